@@ -1,0 +1,183 @@
+//! Every key expression of the protocol, built and parsed here and nowhere else.
+//!
+//! All keys live under `fleetsim/<world>/`. Per-server keys end in the server id so that
+//! several servers can serve one world: a wildcard (`*`) in that place reaches them all.
+
+use crate::spec::validate_id;
+use crate::ProtoError;
+
+/// First chunk of every key.
+pub const ROOT: &str = "fleetsim";
+
+/// The queryables every server declares, each at `fleetsim/<world>/<verb>/<server>`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Verb {
+    Spawn,
+    Despawn,
+    Robots,
+    Control,
+    Stats,
+}
+
+impl Verb {
+    pub const ALL: [Verb; 5] = [
+        Verb::Spawn,
+        Verb::Despawn,
+        Verb::Robots,
+        Verb::Control,
+        Verb::Stats,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verb::Spawn => "spawn",
+            Verb::Despawn => "despawn",
+            Verb::Robots => "robots",
+            Verb::Control => "control",
+            Verb::Stats => "stats",
+        }
+    }
+}
+
+/// The per-robot keys, at `fleetsim/<world>/robot/<id>/<topic>`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RobotTopic {
+    /// Commands, put by clients.
+    Cmd,
+    /// Ground-truth state, put by the owning server.
+    State,
+    /// Odometry estimate, put by the owning server.
+    Odom,
+    /// Liveliness token of the owning server while the robot exists.
+    Alive,
+    /// Liveliness token a client declares while it controls the robot.
+    Controller,
+}
+
+impl RobotTopic {
+    pub const ALL: [RobotTopic; 5] = [
+        RobotTopic::Cmd,
+        RobotTopic::State,
+        RobotTopic::Odom,
+        RobotTopic::Alive,
+        RobotTopic::Controller,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RobotTopic::Cmd => "cmd",
+            RobotTopic::State => "state",
+            RobotTopic::Odom => "odom",
+            RobotTopic::Alive => "alive",
+            RobotTopic::Controller => "controller",
+        }
+    }
+}
+
+/// Builds the keys of one world.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WorldKeys {
+    prefix: String,
+}
+
+impl WorldKeys {
+    /// Keys of world `world` (a valid id).
+    pub fn new(world: &str) -> Result<Self, ProtoError> {
+        validate_id(world).map_err(|e| e.at("world"))?;
+        Ok(WorldKeys {
+            prefix: format!("{ROOT}/{world}"),
+        })
+    }
+
+    /// `fleetsim/<world>`.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// `fleetsim/<world>/robot/<id>/<topic>`; `id` may be `*`.
+    pub fn robot(&self, id: &str, topic: RobotTopic) -> String {
+        format!("{}/robot/{id}/{}", self.prefix, topic.as_str())
+    }
+
+    /// `fleetsim/<world>/robot/*/<topic>`: that topic of every robot.
+    pub fn all_robots(&self, topic: RobotTopic) -> String {
+        self.robot("*", topic)
+    }
+
+    /// `fleetsim/<world>/frame/<server>`; `server` may be `*`.
+    pub fn frame(&self, server: &str) -> String {
+        format!("{}/frame/{server}", self.prefix)
+    }
+
+    /// `fleetsim/<world>/events/<server>`; `server` may be `*`.
+    pub fn events(&self, server: &str) -> String {
+        format!("{}/events/{server}", self.prefix)
+    }
+
+    /// `fleetsim/<world>/server/<server>`: a server's liveliness token; `server` may be `*`.
+    pub fn server(&self, server: &str) -> String {
+        format!("{}/server/{server}", self.prefix)
+    }
+
+    /// `fleetsim/<world>/<verb>/<server>`; `server` may be `*` (every server).
+    pub fn query(&self, verb: Verb, server: &str) -> String {
+        format!("{}/{}/{server}", self.prefix, verb.as_str())
+    }
+
+    /// Parse a key of this world.
+    pub fn parse<'k>(&self, key: &'k str) -> Option<Key<'k>> {
+        let rest = key.strip_prefix(self.prefix.as_str())?.strip_prefix('/')?;
+        let parts: Vec<&str> = rest.split('/').collect();
+        match parts.as_slice() {
+            ["robot", id, topic] => {
+                let topic = RobotTopic::ALL.into_iter().find(|t| t.as_str() == *topic)?;
+                validate_id(id).ok()?;
+                Some(Key::Robot { id, topic })
+            }
+            ["frame", s] => Some(Key::Frame { server: s }),
+            ["events", s] => Some(Key::Events { server: s }),
+            ["server", s] => Some(Key::Server { server: s }),
+            [verb, s] => {
+                let verb = Verb::ALL.into_iter().find(|v| v.as_str() == *verb)?;
+                Some(Key::Query { verb, server: s })
+            }
+            _ => None,
+        }
+    }
+}
+
+/// A parsed key of one world.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Key<'k> {
+    Robot { id: &'k str, topic: RobotTopic },
+    Frame { server: &'k str },
+    Events { server: &'k str },
+    Server { server: &'k str },
+    Query { verb: Verb, server: &'k str },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn build_and_parse_round_trip() {
+        let k = WorldKeys::new("demo").expect("valid world");
+        for topic in RobotTopic::ALL {
+            let key = k.robot("r1", topic);
+            assert_eq!(k.parse(&key), Some(Key::Robot { id: "r1", topic }));
+        }
+        for verb in Verb::ALL {
+            let key = k.query(verb, "s0");
+            assert_eq!(k.parse(&key), Some(Key::Query { verb, server: "s0" }));
+        }
+        assert_eq!(
+            k.parse(&k.frame("s0")),
+            Some(Key::Frame { server: "s0" })
+        );
+        assert_eq!(k.parse("fleetsim/demo/robot/a/b/cmd"), None);
+        assert_eq!(k.parse("fleetsim/other/robot/a/cmd"), None);
+        assert_eq!(k.parse("fleetsim/demo/robot/a/nope"), None);
+        assert!(WorldKeys::new("bad/world").is_err());
+    }
+}

@@ -1,0 +1,29 @@
+//! The fleetsim wire vocabulary, shared by the server and every client.
+//!
+//! # Layout
+//! - [`spec`]: what a robot *is* — id, drive type with its parameters and limits, initial pose.
+//! - [`command`]: what a robot is *told* — each drive's native inputs, a universal body
+//!   twist every robot accepts, and stop.
+//! - [`state`]: what a robot *reports* — pose, body twist, drive-specific state; and the
+//!   whole-fleet [`state::Frame`].
+//! - [`control`]: spawn, despawn, list, control (pause, resume, reset, rates, lockstep
+//!   step) and stats requests and replies, plus the events published on bad input.
+//! - [`keys`]: every Zenoh key expression, built and parsed in one place.
+//! - [`codec`]: the one place that turns messages into bytes and back (JSON).
+//! - [`error`]: the error type and its stable codes.
+//!
+//! This crate has no Zenoh and no async dependency: any transport can carry these
+//! messages, and `PROTOCOL.md` at the repository root documents them for other languages.
+
+pub mod codec;
+pub mod command;
+pub mod control;
+pub mod error;
+pub mod keys;
+pub mod spec;
+pub mod state;
+
+pub use command::{Command, Twist};
+pub use error::{ErrorCode, ProtoError};
+pub use spec::{DriveKind, DriveSpec, Pose, RobotSpec};
+pub use state::{DriveState, Frame, RobotState};
