@@ -1,0 +1,226 @@
+//! Ackermann (car-like) drive, lecture 2.2.4: configuration q = (x, y, θ, α), α the
+//! virtual central steering angle, |α| ≤ α_max; d the wheelbase, D the track; reference
+//! point at the rear axle midpoint.
+//!
+//! Kinematics (lecture 2.2.4, from the Pfaffian constraints): ẋ = v cos α cos θ,
+//! ẏ = v cos α sin θ, θ̇ = (v/d) sin α, α̇ = ω, with v the front wheels' speed (u₁) and ω
+//! the steering rate (u₂). Users may instead give a steering-angle set-point, tracked at
+//! `max_steer_rate`.
+//!
+//! Integration of one step: while α moves (at a constant rate, so α(t) is exact) the
+//! pose is integrated by classical RK4 on [`SUBSTEPS`] substeps ([`se2::rk4`]); from the
+//! moment α reaches its set-point or limit it is constant and the rest of the step is an
+//! exact arc ([`se2::exp`]).
+//!
+//! Front wheel angles (the corrected Ackermann equation, see NOTES.md):
+//! cot α_outer − cot α_inner = D/d and cot α = cot α_inner + D/(2d); the inner wheel turns
+//! more. In tangent form, for either sign of α: tan α_L = 2d·tan α/(2d − D·tan α),
+//! tan α_R = 2d·tan α/(2d + D·tan α).
+
+use super::tricycle::{steered_inverse, steered_twist};
+use super::{wrong_drive, DriveModel, Ik};
+use crate::sim::se2;
+use fleetsim_proto::error::{positive, within};
+use fleetsim_proto::spec::AckermannParams;
+use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ErrorCode, ProtoError, Twist};
+use nalgebra::Isometry2;
+use std::f64::consts::FRAC_PI_2;
+
+/// RK4 substeps per step while the steering angle moves.
+pub const SUBSTEPS: u32 = 4;
+
+model_newtype!(
+    /// The Ackermann drive's equations over its parameters.
+    Ackermann(AckermannParams)
+);
+
+/// How the steering angle is driven.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Steer {
+    /// Track this α at `max_steer_rate`.
+    Target(f64),
+    /// α̇ (the lecture's u₂), until α reaches ±α_max.
+    Rate(f64),
+}
+
+/// Front-wheel speed v (m/s) and the steering input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Input {
+    pub v: f64,
+    pub steer: Steer,
+}
+
+impl Default for Input {
+    fn default() -> Self {
+        Input {
+            v: 0.0,
+            steer: Steer::Target(0.0),
+        }
+    }
+}
+
+/// The steering angle α and the rear wheels' rotations (rad), left then right.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct State {
+    pub steer: f64,
+    pub wheel_angles: [f64; 2],
+}
+
+impl Ackermann {
+    /// Front wheel angles (α_L, α_R) for the central angle α.
+    pub fn wheel_steer(&self, steer: f64) -> [f64; 2] {
+        let (d2, tr) = (2.0 * self.wheelbase, self.track);
+        let t = steer.tan();
+        [(d2 * t / (d2 - tr * t)).atan(), (d2 * t / (d2 + tr * t)).atan()]
+    }
+
+    /// Signed turning radius of the rear axle midpoint, R = d·cot α.
+    pub fn turning_radius(&self, steer: f64) -> f64 {
+        self.wheelbase * (FRAC_PI_2 - steer).tan()
+    }
+
+    /// The smallest turning radius, d·cot α_max.
+    pub fn min_turning_radius(&self) -> f64 {
+        self.turning_radius(self.max_steer_angle)
+    }
+
+    /// The set-point α is heading to under this input.
+    pub fn steer_target(&self, s: &State, i: &Input) -> f64 {
+        match i.steer {
+            Steer::Target(a) => a,
+            Steer::Rate(u) if u > 0.0 => self.max_steer_angle,
+            Steer::Rate(u) if u < 0.0 => -self.max_steer_angle,
+            Steer::Rate(_) => s.steer,
+        }
+    }
+}
+
+impl DriveModel for Ackermann {
+    type Input = Input;
+    type State = State;
+    const KIND: DriveKind = DriveKind::Ackermann;
+
+    fn validate(&self) -> Result<(), ProtoError> {
+        positive("wheelbase", self.wheelbase)?;
+        positive("track", self.track)?;
+        positive("wheel_radius", self.wheel_radius)?;
+        positive("max_speed", self.max_speed)?;
+        positive("max_steer_angle", self.max_steer_angle)?;
+        positive("max_steer_rate", self.max_steer_rate)?;
+        if self.max_steer_angle >= FRAC_PI_2
+            || self.max_steer_angle.tan() >= 2.0 * self.wheelbase / self.track
+        {
+            return Err(ProtoError::new(
+                ErrorCode::OutOfRange,
+                format!(
+                    "`max_steer_angle` = {} turns the inner wheel past 90°: need tan α_max < 2d/D = {}",
+                    self.max_steer_angle,
+                    2.0 * self.wheelbase / self.track
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn native(&self, _: &State, cmd: &Command) -> Result<Input, ProtoError> {
+        match *cmd {
+            Command::Ackermann { v, steer } => {
+                within("v", v, self.max_speed)?;
+                within("steer", steer, self.max_steer_angle)?;
+                Ok(Input {
+                    v,
+                    steer: Steer::Target(steer),
+                })
+            }
+            Command::AckermannRate { v, steer_rate } => {
+                within("v", v, self.max_speed)?;
+                within("steer_rate", steer_rate, self.max_steer_rate)?;
+                Ok(Input {
+                    v,
+                    steer: Steer::Rate(steer_rate),
+                })
+            }
+            _ => Err(wrong_drive(Self::KIND, cmd)),
+        }
+    }
+
+    fn stop(&self, s: &State, _: &Input) -> Input {
+        Input {
+            v: 0.0,
+            steer: Steer::Target(s.steer),
+        }
+    }
+
+    fn forward(&self, s: &State, i: &Input) -> Twist {
+        steered_twist(self.wheelbase, i.v, s.steer)
+    }
+
+    /// The tricycle's steered inverse with α_max; the set-point is reached at
+    /// `max_steer_rate`, so `achieved` is the twist once steering has settled.
+    fn inverse(&self, s: &State, t: Twist) -> Ik<Input> {
+        let (v, steer) = steered_inverse(
+            self.wheelbase,
+            self.max_steer_angle,
+            self.max_speed,
+            s.steer,
+            t,
+        );
+        let i = Input {
+            v,
+            steer: Steer::Target(steer),
+        };
+        Ik::new(i, t, steered_twist(self.wheelbase, v, steer))
+    }
+
+    fn step(&self, pose: &mut Isometry2<f64>, s: &mut State, i: &Input, dt: f64) {
+        let a0 = s.steer;
+        let target = self.steer_target(s, i);
+        let rate = match i.steer {
+            Steer::Target(_) => self.max_steer_rate.copysign(target - a0),
+            Steer::Rate(u) => u,
+        };
+        let t_move = if target == a0 || rate == 0.0 {
+            0.0
+        } else {
+            ((target - a0) / rate).max(0.0)
+        };
+        let (d, v) = (self.wheelbase, i.v);
+        let mut path = 0.0;
+        let mut turn = 0.0;
+        let t1 = t_move.min(dt);
+        if t1 > 0.0 {
+            let (delta, dist) = se2::rk4(t1, SUBSTEPS, |t| {
+                let (sn, c) = (a0 + rate * t).sin_cos();
+                (v * c, v * sn / d)
+            });
+            se2::compose(pose, &delta);
+            path += dist;
+            turn += delta.rotation.angle();
+            s.steer = if t1 == t_move { target } else { a0 + rate * t1 };
+        }
+        let t2 = dt - t1;
+        if t2 > 0.0 {
+            let tw = steered_twist(d, v, s.steer);
+            se2::compose(pose, &se2::exp(tw, t2));
+            path += tw.vx * t2;
+            turn += tw.omega * t2;
+        }
+        let half = self.track / 2.0 * turn;
+        s.wheel_angles[0] += (path - half) / self.wheel_radius;
+        s.wheel_angles[1] += (path + half) / self.wheel_radius;
+    }
+
+    fn report(&self, s: &State, i: &Input) -> DriveState {
+        DriveState::Ackermann {
+            speed: i.v,
+            steer: s.steer,
+            steer_target: self.steer_target(s, i),
+            wheel_steer: self.wheel_steer(s.steer),
+            wheel_angles: s.wheel_angles,
+        }
+    }
+
+    fn spec(&self) -> DriveSpec {
+        DriveSpec::Ackermann(self.0)
+    }
+}

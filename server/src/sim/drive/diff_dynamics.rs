@@ -1,0 +1,214 @@
+//! Differential drive with wheel-torque dynamics, lecture 2.2.1 (Lagrange model after
+//! Velagić, Lačević and Peruničić 2005).
+//!
+//! Equations of motion (lecture, "Dinamička jednadžba mobilnog robota"):
+//! A·θ̈_R + B·θ̈_L = τ_R − K_tr·θ̇_R,  B·θ̈_R + A·θ̈_L = τ_L − K_tr·θ̇_L, with
+//! A = m r²/4 + r² I₁/D² + I₀, B = m r²/4 − r² I₁/D², I₁ = I_A + m d², I_A = I_C + m d²
+//! (the lecture's kinetic-energy expression; its 8R² typo read as 2D², see NOTES.md).
+//!
+//! Decoupled with s = θ̇_R + θ̇_L and δ = θ̇_R − θ̇_L:
+//! (A+B)·ṡ = τ_R + τ_L − K_tr·s,  (A−B)·δ̇ = τ_R − τ_L − K_tr·δ — linear, so for torques
+//! held over a step the wheel rates are integrated *exactly* (exponentials, steady state
+//! (τ_R ± τ_L)/K_tr, time constants (A ± B)/K_tr), and so are the wheel angles. The pose
+//! follows the kinematics v = r·s/2, ω = r·δ/D, whose integral has no simple closed form:
+//! it is integrated by classical RK4 on [`SUBSTEPS`] substeps of each step with the exact
+//! v(t), ω(t) ([`se2::rk4`]).
+
+use super::{check_limit, scale_to_limit, wrong_drive, DriveModel, Ik};
+use crate::sim::se2;
+use fleetsim_proto::error::{finite, non_negative, positive};
+use fleetsim_proto::spec::DiffDynamicsParams;
+use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ErrorCode, ProtoError, Twist};
+use nalgebra::Isometry2;
+
+/// RK4 substeps per step for the pose.
+pub const SUBSTEPS: u32 = 4;
+
+model_newtype!(
+    /// The torque-driven differential drive's equations over its parameters.
+    DiffDynamics(DiffDynamicsParams)
+);
+
+/// Wheel torques τ_L, τ_R (N·m).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Torques {
+    pub left: f64,
+    pub right: f64,
+}
+
+/// Wheel rates θ̇_L, θ̇_R (rad/s) and accumulated wheel angles (rad), left then right.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct State {
+    pub wheel_rates: [f64; 2],
+    pub wheel_angles: [f64; 2],
+}
+
+/// One decoupled mode M·ẋ = u − K·x: x(t) and ∫₀ᵗ x for constant u, exactly.
+#[derive(Debug, Clone, Copy)]
+struct Mode {
+    /// K/M (1/s).
+    a: f64,
+    /// u/M.
+    b: f64,
+}
+
+impl Mode {
+    /// g(t) = (1 − e^(−at))/a and h(t) = ∫₀ᵗ g = (t − g)/a, without cancellation.
+    fn g_h(&self, t: f64) -> (f64, f64) {
+        let at = self.a * t;
+        let g = -(-at).exp_m1() / self.a;
+        let h = if at < 1e-2 {
+            // t²/2 − a t³/6 + a² t⁴/24 − a³ t⁵/120
+            t * t * (0.5 - at / 6.0 * (1.0 - at / 4.0 * (1.0 - at / 5.0)))
+        } else {
+            (t - g) / self.a
+        };
+        (g, h)
+    }
+
+    /// x(t) = x₀ e^(−at) + b·g(t).
+    fn value(&self, x0: f64, t: f64) -> f64 {
+        let (g, _) = self.g_h(t);
+        x0 * (-self.a * t).exp() + self.b * g
+    }
+
+    /// (x(t), ∫₀ᵗ x) = (x₀ e^(−at) + b g, x₀ g + b h).
+    fn advance(&self, x0: f64, t: f64) -> (f64, f64) {
+        let (g, h) = self.g_h(t);
+        (x0 * (-self.a * t).exp() + self.b * g, x0 * g + self.b * h)
+    }
+}
+
+impl DiffDynamics {
+    /// I₁ = I_A + m d² with I_A = I_C + m d² (lecture's energy expression).
+    pub fn i1(&self) -> f64 {
+        let md2 = self.mass * self.com_offset * self.com_offset;
+        self.inertia + md2 + md2
+    }
+
+    /// The lecture's inertia coefficients (A, B).
+    pub fn a_b(&self) -> (f64, f64) {
+        let r2 = self.wheel_radius * self.wheel_radius;
+        let d2 = self.wheel_separation * self.wheel_separation;
+        let mr = self.mass * r2 / 4.0;
+        let rot = r2 * self.i1() / d2;
+        (mr + rot + self.wheel_inertia, mr - rot)
+    }
+
+    /// Time constants ((A+B)/K_tr, (A−B)/K_tr) of s = θ̇_R + θ̇_L and δ = θ̇_R − θ̇_L.
+    pub fn time_constants(&self) -> (f64, f64) {
+        let (a, b) = self.a_b();
+        ((a + b) / self.friction, (a - b) / self.friction)
+    }
+
+    /// Steady wheel rates (θ̇_L, θ̇_R) = (τ_L/K_tr, τ_R/K_tr) under constant torques.
+    pub fn steady_rates(&self, t: &Torques) -> [f64; 2] {
+        [t.left / self.friction, t.right / self.friction]
+    }
+
+    /// Kinematics of the rates: v = r(θ̇_R + θ̇_L)/2, ω = r(θ̇_R − θ̇_L)/D.
+    pub fn body_twist(&self, rates: [f64; 2]) -> Twist {
+        let r = self.wheel_radius;
+        Twist::new(
+            r * (rates[1] + rates[0]) / 2.0,
+            0.0,
+            r * (rates[1] - rates[0]) / self.wheel_separation,
+        )
+    }
+
+    fn modes(&self, t: &Torques) -> (Mode, Mode) {
+        let (a, b) = self.a_b();
+        let (ms, md) = (a + b, a - b);
+        (
+            Mode {
+                a: self.friction / ms,
+                b: (t.right + t.left) / ms,
+            },
+            Mode {
+                a: self.friction / md,
+                b: (t.right - t.left) / md,
+            },
+        )
+    }
+}
+
+impl DriveModel for DiffDynamics {
+    type Input = Torques;
+    type State = State;
+    const KIND: DriveKind = DriveKind::DiffDynamics;
+
+    fn validate(&self) -> Result<(), ProtoError> {
+        positive("wheel_separation", self.wheel_separation)?;
+        positive("wheel_radius", self.wheel_radius)?;
+        positive("mass", self.mass)?;
+        finite("com_offset", self.com_offset)?;
+        non_negative("inertia", self.inertia)?;
+        non_negative("wheel_inertia", self.wheel_inertia)?;
+        positive("friction", self.friction)?;
+        positive("max_torque", self.max_torque)?;
+        let (a, b) = self.a_b();
+        if a - b <= 0.0 {
+            return Err(ProtoError::new(
+                ErrorCode::OutOfRange,
+                "A − B = 2r²I₁/D² + I₀ must be > 0: give `inertia` or `wheel_inertia` a positive value",
+            ));
+        }
+        Ok(())
+    }
+
+    fn native(&self, _: &State, cmd: &Command) -> Result<Torques, ProtoError> {
+        match *cmd {
+            Command::Torques { left, right } => {
+                check_limit("torques", &[left, right], self.max_torque)?;
+                Ok(Torques { left, right })
+            }
+            _ => Err(wrong_drive(Self::KIND, cmd)),
+        }
+    }
+
+    fn forward(&self, s: &State, _: &Torques) -> Twist {
+        self.body_twist(s.wheel_rates)
+    }
+
+    /// Steady-state inverse: the torques τ = K_tr·θ̇* that hold the wheel rates θ̇* of the
+    /// wanted (v, ω) (differential-drive inverse kinematics), scaled into `max_torque`.
+    /// The robot reaches the twist with the time constants (A ± B)/K_tr.
+    fn inverse(&self, _: &State, t: Twist) -> Ik<Torques> {
+        let half = t.omega * self.wheel_separation / 2.0;
+        let want = [
+            self.friction * (t.vx - half) / self.wheel_radius,
+            self.friction * (t.vx + half) / self.wheel_radius,
+        ];
+        let [left, right] = scale_to_limit(want, self.max_torque);
+        let tq = Torques { left, right };
+        Ik::new(tq, t, self.body_twist(self.steady_rates(&tq)))
+    }
+
+    fn step(&self, pose: &mut Isometry2<f64>, s: &mut State, tq: &Torques, dt: f64) {
+        let (ms, md) = self.modes(tq);
+        let [l, r] = s.wheel_rates;
+        let (s0, d0) = (r + l, r - l);
+        let (rad, sep) = (self.wheel_radius, self.wheel_separation);
+        let (delta, _) = se2::rk4(dt, SUBSTEPS, |t| {
+            (rad * ms.value(s0, t) / 2.0, rad * md.value(d0, t) / sep)
+        });
+        se2::compose(pose, &delta);
+        let (s1, s_int) = ms.advance(s0, dt);
+        let (d1, d_int) = md.advance(d0, dt);
+        s.wheel_rates = [(s1 - d1) / 2.0, (s1 + d1) / 2.0];
+        s.wheel_angles[0] += (s_int - d_int) / 2.0;
+        s.wheel_angles[1] += (s_int + d_int) / 2.0;
+    }
+
+    fn report(&self, s: &State, tq: &Torques) -> DriveState {
+        DriveState::DiffDynamics {
+            wheel_rates: s.wheel_rates,
+            wheel_angles: s.wheel_angles,
+            torques: [tq.left, tq.right],
+        }
+    }
+
+    fn spec(&self) -> DriveSpec {
+        DriveSpec::DiffDynamics(self.0)
+    }
+}

@@ -1,0 +1,102 @@
+//! Three-wheel omnidirectional drive, lecture 2.2.5 (Holland 1983): wheels at 120°, r the
+//! effective wheel radius, R the wheels' distance from the pivot axis C, v_i = ω_i·r.
+//!
+//! Inverse kinematics (lecture 2.2.5): v₁ = v_x + ω_p R,
+//! v₂ = −v_x/2 + (√3/2)·v_y + ω_p R, v₃ = −v_x/2 − (√3/2)·v_y + ω_p R.
+//! Forward kinematics: v_x = (2v₁ − v₂ − v₃)/3, v_y = (v₂ − v₃)/√3, ω_p = (v₁+v₂+v₃)/(3R)
+//! (the lecture's 1.734 is a typo for √3). (v_x, v_y) are in the robot frame; a constant
+//! body twist integrates exactly ([`se2::exp`]).
+
+use super::{check_limit, scale_to_limit, wrong_drive, DriveModel, Ik};
+use crate::sim::se2;
+use fleetsim_proto::error::positive;
+use fleetsim_proto::spec::Omni3Params;
+use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ProtoError, Twist};
+use nalgebra::Isometry2;
+
+const SQRT3: f64 = 1.732_050_807_568_877_2;
+
+model_newtype!(
+    /// The three-wheel omnidirectional drive's equations over its parameters.
+    Omni3(Omni3Params)
+);
+
+/// Wheel rim speeds v₁, v₂, v₃ (m/s).
+pub type Wheels = [f64; 3];
+
+/// Accumulated wheel rotations (rad).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct State {
+    pub wheel_angles: [f64; 3],
+}
+
+impl Omni3 {
+    /// Holland's equations: wheel speeds for a body twist (unclamped).
+    pub fn wheel_speeds(&self, t: Twist) -> Wheels {
+        let w = t.omega * self.base_radius;
+        [
+            t.vx + w,
+            -t.vx / 2.0 + SQRT3 / 2.0 * t.vy + w,
+            -t.vx / 2.0 - SQRT3 / 2.0 * t.vy + w,
+        ]
+    }
+
+    /// Holland's equations inverted: the body twist of wheel speeds.
+    pub fn body_twist(&self, v: &Wheels) -> Twist {
+        Twist::new(
+            (2.0 * v[0] - v[1] - v[2]) / 3.0,
+            (v[1] - v[2]) / SQRT3,
+            (v[0] + v[1] + v[2]) / (3.0 * self.base_radius),
+        )
+    }
+}
+
+impl DriveModel for Omni3 {
+    type Input = Wheels;
+    type State = State;
+    const KIND: DriveKind = DriveKind::Omni3;
+
+    fn validate(&self) -> Result<(), ProtoError> {
+        positive("wheel_radius", self.wheel_radius)?;
+        positive("base_radius", self.base_radius)?;
+        positive("max_wheel_speed", self.max_wheel_speed)
+    }
+
+    fn native(&self, _: &State, cmd: &Command) -> Result<Wheels, ProtoError> {
+        match *cmd {
+            Command::Omni3 { wheels } => {
+                check_limit("wheels", &wheels, self.max_wheel_speed)?;
+                Ok(wheels)
+            }
+            _ => Err(wrong_drive(Self::KIND, cmd)),
+        }
+    }
+
+    fn forward(&self, _: &State, v: &Wheels) -> Twist {
+        self.body_twist(v)
+    }
+
+    fn inverse(&self, _: &State, t: Twist) -> Ik<Wheels> {
+        let v = scale_to_limit(self.wheel_speeds(t), self.max_wheel_speed);
+        Ik::new(v, t, self.body_twist(&v))
+    }
+
+    #[inline]
+    fn step(&self, pose: &mut Isometry2<f64>, s: &mut State, v: &Wheels, dt: f64) {
+        se2::compose(pose, &se2::exp(self.body_twist(v), dt));
+        for (a, vi) in s.wheel_angles.iter_mut().zip(v) {
+            *a += vi * dt / self.wheel_radius;
+        }
+    }
+
+    fn report(&self, s: &State, v: &Wheels) -> DriveState {
+        DriveState::Omni3 {
+            wheel_speeds: *v,
+            wheel_angles: s.wheel_angles,
+        }
+    }
+
+    fn spec(&self) -> DriveSpec {
+        DriveSpec::Omni3(self.0)
+    }
+}

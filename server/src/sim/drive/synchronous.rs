@@ -1,0 +1,86 @@
+//! Synchronous drive, lecture 2.2.2: every wheel rolls at one speed v and steers at one
+//! rate ω, so the wheels stay parallel and θ is their common direction.
+//!
+//! Kinematics (lecture 2.2.2, direct kinematics): ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω — the
+//! same exact arc as the differential drive for inputs held over a step ([`se2::exp`]).
+//! Inverse kinematics (lecture): v and ω are set independently; the two special cases
+//! (v = 0: turn in place; ω = 0: straight line) are the rotate–drive–rotate strategy.
+//! Odometry: d = 2πN·R_e/C_e (lecture 2.2.2); [`State::wheel_angle`] is 2πN.
+
+use super::{check_limit, wrong_drive, DriveModel, Ik};
+use crate::sim::se2;
+use fleetsim_proto::error::positive;
+use fleetsim_proto::spec::SynchronousParams;
+use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ProtoError, Twist};
+use nalgebra::Isometry2;
+
+model_newtype!(
+    /// The synchronous drive's equations over its parameters.
+    Synchronous(SynchronousParams)
+);
+
+/// Rolling speed v (m/s) and steering rate ω (rad/s).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Input {
+    pub v: f64,
+    pub omega: f64,
+}
+
+/// Accumulated wheel rotation (rad).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct State {
+    pub wheel_angle: f64,
+}
+
+impl DriveModel for Synchronous {
+    type Input = Input;
+    type State = State;
+    const KIND: DriveKind = DriveKind::Synchronous;
+
+    fn validate(&self) -> Result<(), ProtoError> {
+        positive("wheel_radius", self.wheel_radius)?;
+        positive("max_speed", self.max_speed)?;
+        positive("max_steer_rate", self.max_steer_rate)
+    }
+
+    fn native(&self, _: &State, cmd: &Command) -> Result<Input, ProtoError> {
+        match *cmd {
+            Command::Synchronous { v, omega } => {
+                check_limit("v", &[v], self.max_speed)?;
+                check_limit("omega", &[omega], self.max_steer_rate)?;
+                Ok(Input { v, omega })
+            }
+            _ => Err(wrong_drive(Self::KIND, cmd)),
+        }
+    }
+
+    fn forward(&self, _: &State, i: &Input) -> Twist {
+        Twist::new(i.v, 0.0, i.omega)
+    }
+
+    fn inverse(&self, _: &State, t: Twist) -> Ik<Input> {
+        let i = Input {
+            v: t.vx.clamp(-self.max_speed, self.max_speed),
+            omega: t.omega.clamp(-self.max_steer_rate, self.max_steer_rate),
+        };
+        Ik::new(i, t, self.forward(&State::default(), &i))
+    }
+
+    #[inline]
+    fn step(&self, pose: &mut Isometry2<f64>, s: &mut State, i: &Input, dt: f64) {
+        se2::compose(pose, &se2::exp(Twist::new(i.v, 0.0, i.omega), dt));
+        s.wheel_angle += i.v * dt / self.wheel_radius;
+    }
+
+    fn report(&self, s: &State, i: &Input) -> DriveState {
+        DriveState::Synchronous {
+            speed: i.v,
+            steer_rate: i.omega,
+            wheel_angle: s.wheel_angle,
+        }
+    }
+
+    fn spec(&self) -> DriveSpec {
+        DriveSpec::Synchronous(self.0)
+    }
+}

@@ -1,0 +1,144 @@
+//! Tricycle drive, lecture 2.2.3: one steered, driven front wheel (speed v_p, angle α) and
+//! two passive rear wheels; the reference point is the rear axle midpoint.
+//!
+//! Forward kinematics (lecture 2.2.3): v = v_p cos α, ω = (v_p/d) sin α
+//! (= v_p/√(d² + R²)), R = d·tan(π/2 − α). With α held over a step the motion is an
+//! exact arc ([`se2::exp`]); α = ±90° turns the robot in place (θ̇ = ±v_p/d).
+//! A steering limit |α| ≤ α_max bounds the turning radius from below.
+
+use super::{wrong_drive, DriveModel, Ik};
+use crate::sim::se2;
+use fleetsim_proto::error::{positive, within};
+use fleetsim_proto::spec::TricycleParams;
+use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ErrorCode, ProtoError, Twist};
+use nalgebra::Isometry2;
+use std::f64::consts::FRAC_PI_2;
+
+model_newtype!(
+    /// The tricycle drive's equations over its parameters.
+    Tricycle(TricycleParams)
+);
+
+/// Front wheel speed v_p (m/s) and steering angle α (rad).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Input {
+    pub v: f64,
+    pub steer: f64,
+}
+
+/// Accumulated front wheel rotation (rad).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct State {
+    pub wheel_angle: f64,
+}
+
+/// Steered drives (tricycle 2.2.3, Ackermann 2.2.4) share this inverse: the front wheel
+/// speed v_p and angle α with v_p cos α = v_x and (v_p/d) sin α = ω, |α| ≤ π/2, then α
+/// clamped to ±`max_steer` keeping v_x (so ω drops to what the limit allows) and v_p
+/// scaled into ±`max_speed`. `hold` is the angle kept when no motion is asked for.
+pub fn steered_inverse(
+    wheelbase: f64,
+    max_steer: f64,
+    max_speed: f64,
+    hold: f64,
+    t: Twist,
+) -> (f64, f64) {
+    let lateral = t.omega * wheelbase;
+    if t.vx == 0.0 && lateral == 0.0 {
+        return (0.0, hold);
+    }
+    let sign = if t.vx < 0.0 { -1.0 } else { 1.0 };
+    let mut steer = (sign * lateral).atan2(sign * t.vx);
+    let mut v = sign * t.vx.hypot(lateral);
+    if steer.abs() > max_steer {
+        steer = steer.clamp(-max_steer, max_steer);
+        let c = steer.cos();
+        v = if c > 1e-12 { t.vx / c } else { 0.0 };
+    }
+    (v.clamp(-max_speed, max_speed), steer)
+}
+
+/// v = v_p cos α, ω = (v_p/d) sin α (lecture 2.2.3 and 2.2.4).
+pub fn steered_twist(wheelbase: f64, v: f64, steer: f64) -> Twist {
+    let (s, c) = steer.sin_cos();
+    Twist::new(v * c, 0.0, v * s / wheelbase)
+}
+
+impl Tricycle {
+    /// Lecture 2.2.3: R = d·tan(π/2 − α), signed, from the rear axle midpoint to the ICC.
+    pub fn turning_radius(&self, steer: f64) -> f64 {
+        self.wheelbase * (FRAC_PI_2 - steer).tan()
+    }
+
+    /// The smallest |R| the steering limit allows (0 when α may reach ±90°).
+    pub fn min_turning_radius(&self) -> f64 {
+        self.turning_radius(self.max_steer_angle).abs()
+    }
+}
+
+impl DriveModel for Tricycle {
+    type Input = Input;
+    type State = State;
+    const KIND: DriveKind = DriveKind::Tricycle;
+
+    fn validate(&self) -> Result<(), ProtoError> {
+        positive("wheelbase", self.wheelbase)?;
+        positive("wheel_radius", self.wheel_radius)?;
+        positive("max_speed", self.max_speed)?;
+        positive("max_steer_angle", self.max_steer_angle)?;
+        if self.max_steer_angle > FRAC_PI_2 {
+            return Err(ProtoError::new(
+                ErrorCode::OutOfRange,
+                format!("`max_steer_angle` must be ≤ π/2, got {}", self.max_steer_angle),
+            ));
+        }
+        Ok(())
+    }
+
+    fn native(&self, _: &State, cmd: &Command) -> Result<Input, ProtoError> {
+        match *cmd {
+            Command::Tricycle { v, steer } => {
+                within("v", v, self.max_speed)?;
+                within("steer", steer, self.max_steer_angle)?;
+                Ok(Input { v, steer })
+            }
+            _ => Err(wrong_drive(Self::KIND, cmd)),
+        }
+    }
+
+    fn stop(&self, _: &State, i: &Input) -> Input {
+        Input {
+            v: 0.0,
+            steer: i.steer,
+        }
+    }
+
+    fn forward(&self, _: &State, i: &Input) -> Twist {
+        steered_twist(self.wheelbase, i.v, i.steer)
+    }
+
+    fn inverse(&self, _: &State, t: Twist) -> Ik<Input> {
+        let (v, steer) =
+            steered_inverse(self.wheelbase, self.max_steer_angle, self.max_speed, 0.0, t);
+        let i = Input { v, steer };
+        Ik::new(i, t, self.forward(&State::default(), &i))
+    }
+
+    #[inline]
+    fn step(&self, pose: &mut Isometry2<f64>, s: &mut State, i: &Input, dt: f64) {
+        se2::compose(pose, &se2::exp(steered_twist(self.wheelbase, i.v, i.steer), dt));
+        s.wheel_angle += i.v * dt / self.wheel_radius;
+    }
+
+    fn report(&self, s: &State, i: &Input) -> DriveState {
+        DriveState::Tricycle {
+            speed: i.v,
+            steer: i.steer,
+            wheel_angle: s.wheel_angle,
+        }
+    }
+
+    fn spec(&self) -> DriveSpec {
+        DriveSpec::Tricycle(self.0)
+    }
+}

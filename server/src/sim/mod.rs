@@ -1,0 +1,17 @@
+//! The pure simulation core: drive models and the world step. No Zenoh, no tokio, no
+//! clock, no I/O — clients reuse it (`fleetsim-server` with `default-features = false`)
+//! for inverse kinematics and turning radii, so every equation is written once.
+//!
+//! - [`se2`]: exact planar motion for a body twist held over a step, and the 4th-order
+//!   integrator used where no closed form exists.
+//! - [`drive`]: one file per drive model of the lecture, tied together by
+//!   [`drive::DriveModel`] and [`drive::Model`].
+//! - [`world`]: robots in contiguous storage addressed by handles; a stateless,
+//!   deterministic, optionally parallel step.
+
+pub mod drive;
+pub mod se2;
+pub mod world;
+
+pub use drive::{DriveModel, Ik, Model};
+pub use world::{Handle, Robot, World};

@@ -1,0 +1,311 @@
+//! Robots in contiguous storage addressed by generational handles, and the world step.
+//!
+//! The step is a pure function of each robot's own pose, model and inputs, so it runs in
+//! parallel (feature `parallel`, rayon) with results bit-identical for any thread count.
+
+use super::drive::Model;
+use fleetsim_proto::{Command, ErrorCode, Pose, ProtoError, RobotSpec, RobotState};
+use nalgebra::Isometry2;
+use std::collections::HashMap;
+
+/// A robot's address in a [`World`]; stale once the robot is despawned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Handle {
+    index: u32,
+    generation: u32,
+}
+
+/// What the world stores per robot, contiguously.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Robot {
+    /// `world_from_robot`.
+    pub pose: Isometry2<f64>,
+    pub model: Model,
+    /// The last command was clamped by inverse kinematics.
+    pub saturated: bool,
+    /// Whether the current inputs came from a command that has since expired.
+    pub expired: bool,
+    /// Seconds a command holds; 0 for ever.
+    pub timeout: f64,
+    /// When the last command arrived, on the clock the caller passes to
+    /// [`World::stop_stale`].
+    pub cmd_stamp: f64,
+}
+
+impl Robot {
+    fn new(spec: &RobotSpec, timeout: f64, stamp: f64) -> Result<Robot, ProtoError> {
+        Ok(Robot {
+            pose: spec.pose.to_isometry(),
+            model: Model::new(&spec.drive)?,
+            saturated: false,
+            expired: false,
+            timeout,
+            cmd_stamp: stamp,
+        })
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct SlotEntry {
+    generation: u32,
+    /// Index into the dense arrays, or `FREE`.
+    dense: u32,
+}
+
+const FREE: u32 = u32::MAX;
+
+/// A world of robots.
+#[derive(Debug, Default)]
+pub struct World {
+    robots: Vec<Robot>,
+    specs: Vec<RobotSpec>,
+    handles: Vec<Handle>,
+    slots: Vec<SlotEntry>,
+    free: Vec<u32>,
+    by_id: HashMap<String, Handle>,
+    time: f64,
+    steps: u64,
+}
+
+impl World {
+    pub fn new() -> Self {
+        World::default()
+    }
+
+    pub fn len(&self) -> usize {
+        self.robots.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.robots.is_empty()
+    }
+
+    /// Sim time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    pub fn handle(&self, id: &str) -> Option<Handle> {
+        self.by_id.get(id).copied()
+    }
+
+    pub fn contains(&self, id: &str) -> bool {
+        self.by_id.contains_key(id)
+    }
+
+    fn dense(&self, h: Handle) -> Option<usize> {
+        let e = self.slots.get(h.index as usize)?;
+        (e.generation == h.generation && e.dense != FREE).then_some(e.dense as usize)
+    }
+
+    pub fn robot(&self, h: Handle) -> Option<&Robot> {
+        self.dense(h).map(|i| &self.robots[i])
+    }
+
+    pub fn spec(&self, h: Handle) -> Option<&RobotSpec> {
+        self.dense(h).map(|i| &self.specs[i])
+    }
+
+    /// Every robot, in storage order.
+    pub fn robots(&self) -> &[Robot] {
+        &self.robots
+    }
+
+    /// Every spec, in storage order.
+    pub fn specs(&self) -> &[RobotSpec] {
+        &self.specs
+    }
+
+    /// Check a batch of specs against the world and each other, without spawning.
+    pub fn check_spawn(&self, specs: &[RobotSpec]) -> Result<(), ProtoError> {
+        let mut seen = std::collections::HashSet::with_capacity(specs.len());
+        for (i, s) in specs.iter().enumerate() {
+            let place = format!("robot {i} ({:?})", s.id);
+            s.validate().map_err(|e| e.clone().at(&place))?;
+            Model::new(&s.drive).map_err(|e| e.at(&place))?;
+            if self.by_id.contains_key(&s.id) || !seen.insert(s.id.as_str()) {
+                return Err(ProtoError::new(
+                    ErrorCode::DuplicateId,
+                    format!("{place}: a robot with id {:?} already exists", s.id),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Spawn a batch atomically: either every spec is valid and new, or nothing changes.
+    /// `default_timeout` applies where a spec names none; `stamp` starts the command clock.
+    pub fn spawn(
+        &mut self,
+        specs: Vec<RobotSpec>,
+        default_timeout: f64,
+        stamp: f64,
+    ) -> Result<Vec<Handle>, ProtoError> {
+        self.check_spawn(&specs)?;
+        self.robots.reserve(specs.len());
+        self.specs.reserve(specs.len());
+        self.handles.reserve(specs.len());
+        let mut out = Vec::with_capacity(specs.len());
+        for spec in specs {
+            let timeout = spec.command_timeout.unwrap_or(default_timeout);
+            let robot = Robot::new(&spec, timeout, stamp)?;
+            let dense = self.robots.len() as u32;
+            let handle = match self.free.pop() {
+                Some(index) => {
+                    let e = &mut self.slots[index as usize];
+                    e.dense = dense;
+                    Handle {
+                        index,
+                        generation: e.generation,
+                    }
+                }
+                None => {
+                    self.slots.push(SlotEntry {
+                        generation: 0,
+                        dense,
+                    });
+                    Handle {
+                        index: self.slots.len() as u32 - 1,
+                        generation: 0,
+                    }
+                }
+            };
+            self.by_id.insert(spec.id.clone(), handle);
+            self.robots.push(robot);
+            self.specs.push(spec);
+            self.handles.push(handle);
+            out.push(handle);
+        }
+        Ok(out)
+    }
+
+    /// Remove a robot; returns its spec.
+    pub fn despawn(&mut self, id: &str) -> Option<RobotSpec> {
+        let h = self.by_id.remove(id)?;
+        let i = self.dense(h)?;
+        self.robots.swap_remove(i);
+        let spec = self.specs.swap_remove(i);
+        self.handles.swap_remove(i);
+        if let Some(moved) = self.handles.get(i) {
+            self.slots[moved.index as usize].dense = i as u32;
+        }
+        let e = &mut self.slots[h.index as usize];
+        e.dense = FREE;
+        e.generation = e.generation.wrapping_add(1);
+        self.free.push(h.index);
+        Some(spec)
+    }
+
+    /// Apply a command to a robot; `stamp` restarts its command timeout.
+    pub fn command(&mut self, id: &str, cmd: &Command, stamp: f64) -> Result<(), ProtoError> {
+        let i = self
+            .handle(id)
+            .and_then(|h| self.dense(h))
+            .ok_or_else(|| unknown_robot(id))?;
+        let r = &mut self.robots[i];
+        r.saturated = r.model.command(cmd)?;
+        r.cmd_stamp = stamp;
+        r.expired = false;
+        Ok(())
+    }
+
+    /// Stop a robot now (its controller went away); false if it does not exist.
+    pub fn stop(&mut self, id: &str) -> bool {
+        let Some(i) = self.handle(id).and_then(|h| self.dense(h)) else {
+            return false;
+        };
+        let r = &mut self.robots[i];
+        // `stop` is accepted by every model.
+        let _ = r.model.command(&Command::Stop);
+        r.saturated = false;
+        r.expired = true;
+        true
+    }
+
+    /// Stop every robot whose last command is older than its timeout at `now` (same clock
+    /// as the stamps). Returns the ids stopped by this call.
+    pub fn stop_stale(&mut self, now: f64) -> Vec<String> {
+        let mut stopped = Vec::new();
+        for (i, r) in self.robots.iter_mut().enumerate() {
+            if r.timeout > 0.0 && !r.expired && now - r.cmd_stamp > r.timeout {
+                let _ = r.model.command(&Command::Stop);
+                r.saturated = false;
+                r.expired = true;
+                stopped.push(self.specs[i].id.clone());
+            }
+        }
+        stopped
+    }
+
+    /// Restart every robot's command clock at `stamp` (after a pause, or a mode change).
+    pub fn restamp(&mut self, stamp: f64) {
+        self.robots.iter_mut().for_each(|r| r.cmd_stamp = stamp);
+    }
+
+    /// Advance every robot by `dt` seconds with its inputs held.
+    pub fn step(&mut self, dt: f64) {
+        step_all(&mut self.robots, dt);
+        self.steps += 1;
+        self.time += dt;
+    }
+
+    /// Every robot back to its spawn pose and rest; time and steps to zero.
+    pub fn reset(&mut self, stamp: f64) {
+        for (r, s) in self.robots.iter_mut().zip(&self.specs) {
+            if let Ok(fresh) = Robot::new(s, r.timeout, stamp) {
+                *r = fresh;
+            }
+        }
+        self.time = 0.0;
+        self.steps = 0;
+    }
+
+    /// The wire state of the robot at dense index `i`.
+    fn state_at(&self, i: usize) -> RobotState {
+        let r = &self.robots[i];
+        RobotState {
+            id: self.specs[i].id.clone(),
+            time: self.time,
+            pose: Pose::from_isometry(&r.pose),
+            twist: r.model.twist(),
+            saturated: r.saturated,
+            drive: r.model.report(),
+        }
+    }
+
+    pub fn state(&self, id: &str) -> Option<RobotState> {
+        let i = self.handle(id).and_then(|h| self.dense(h))?;
+        Some(self.state_at(i))
+    }
+
+    /// Every robot's state, in storage order.
+    pub fn states(&self) -> Vec<RobotState> {
+        (0..self.robots.len()).map(|i| self.state_at(i)).collect()
+    }
+}
+
+pub(crate) fn unknown_robot(id: &str) -> ProtoError {
+    ProtoError::new(ErrorCode::UnknownRobot, format!("no robot {id:?} in this world"))
+}
+
+/// Robots per rayon task: large enough to amortise scheduling, small enough to balance.
+#[cfg(feature = "parallel")]
+const CHUNK: usize = 4096;
+
+#[cfg(feature = "parallel")]
+fn step_all(robots: &mut [Robot], dt: f64) {
+    use rayon::prelude::*;
+    robots
+        .par_chunks_mut(CHUNK)
+        .for_each(|chunk| chunk.iter_mut().for_each(|r| r.model.step(&mut r.pose, dt)));
+}
+
+#[cfg(not(feature = "parallel"))]
+fn step_all(robots: &mut [Robot], dt: f64) {
+    robots.iter_mut().for_each(|r| r.model.step(&mut r.pose, dt));
+}
