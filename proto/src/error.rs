@@ -28,6 +28,8 @@ pub enum ErrorCode {
     /// A native command for another drive type than the robot's (e.g. `wheels` sent to
     /// an Ackermann robot).
     WrongDrive,
+    /// A spawn names a server that is not serving this world.
+    UnknownServer,
     /// The request is not valid in the current clock mode (e.g. `step` outside lockstep).
     WrongMode,
     /// A key expression that does not belong to the protocol (e.g. `robot/a/b/cmd`).
@@ -38,7 +40,7 @@ pub enum ErrorCode {
 
 impl ErrorCode {
     /// Every code, for counting and documentation.
-    pub const ALL: [ErrorCode; 12] = [
+    pub const ALL: [ErrorCode; 13] = [
         ErrorCode::Malformed,
         ErrorCode::Schema,
         ErrorCode::UnknownField,
@@ -48,6 +50,7 @@ impl ErrorCode {
         ErrorCode::UnknownRobot,
         ErrorCode::DuplicateId,
         ErrorCode::WrongDrive,
+        ErrorCode::UnknownServer,
         ErrorCode::WrongMode,
         ErrorCode::BadKey,
         ErrorCode::Internal,
@@ -65,6 +68,7 @@ impl ErrorCode {
             ErrorCode::UnknownRobot => "unknown_robot",
             ErrorCode::DuplicateId => "duplicate_id",
             ErrorCode::WrongDrive => "wrong_drive",
+            ErrorCode::UnknownServer => "unknown_server",
             ErrorCode::WrongMode => "wrong_mode",
             ErrorCode::BadKey => "bad_key",
             ErrorCode::Internal => "internal",

@@ -8,11 +8,29 @@
 //! Built with the default feature `net` only:
 //! - `config`: the TOML fleet config (world, Zenoh, robots, fleets with layouts) and
 //!   the embedded default.
-//! - `zenoh_args`: the Zenoh CLI options shared by every binary, turned into a
-//!   `zenoh::Config` in one place.
-//! - `clock`: realtime, fast and lockstep stepping.
+//! - `clock`: the realtime / fast / lockstep schedule and the stats it keeps.
 //! - `net`: the only Zenoh code — subscribers, publishers, queryables, liveliness.
-//! - `server`: [`run`]`(config, shutdown)`, the entry point of the binary and the tests.
+//! - `server`: [`run`]`(config, shutdown)`, the entry point of the binary and the tests;
+//!   the task that owns the world and serves every request.
 //! - `cli`: the binary's argument parsing, tracing and signal handling.
+//!
+//! The Zenoh command-line options and their `zenoh::Config` live in the
+//! `fleetsim-zenoh-args` crate, shared with the client tools.
 
 pub mod sim;
+
+#[cfg(feature = "net")]
+pub mod cli;
+#[cfg(feature = "net")]
+pub mod clock;
+#[cfg(feature = "net")]
+pub mod config;
+#[cfg(feature = "net")]
+pub mod net;
+#[cfg(feature = "net")]
+pub mod server;
+
+#[cfg(feature = "net")]
+pub use config::Config;
+#[cfg(feature = "net")]
+pub use server::run;

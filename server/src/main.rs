@@ -1,1 +1,5 @@
-fn main() {}
+//! `fleetsim-server`: see [`fleetsim_server::cli`].
+
+fn main() -> anyhow::Result<()> {
+    fleetsim_server::cli::main()
+}

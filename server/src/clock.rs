@@ -1,0 +1,149 @@
+//! The world's clock: realtime, fast and lockstep schedules, and the timing statistics.
+
+use fleetsim_proto::control::ClockMode;
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+/// Steps averaged for the mean step time.
+const WINDOW: usize = 1000;
+
+/// When steps are due, and how stepping has gone.
+#[derive(Debug)]
+pub struct Clock {
+    pub mode: ClockMode,
+    pub paused: bool,
+    pub step_hz: f64,
+    pub publish_hz: f64,
+    pub realtime_factor: f64,
+    /// Realtime steps that started more than one period late.
+    pub overruns: u64,
+    started: Instant,
+    anchor: Instant,
+    anchor_steps: u64,
+    last_publish: Option<Instant>,
+    step_times: VecDeque<f64>,
+    step_time_sum: f64,
+    step_time_max: f64,
+    rtf_mark: (Instant, f64),
+    rtf_measured: f64,
+}
+
+impl Clock {
+    pub fn new(mode: ClockMode, step_hz: f64, publish_hz: f64, realtime_factor: f64) -> Self {
+        let now = Instant::now();
+        Clock {
+            mode,
+            paused: false,
+            step_hz,
+            publish_hz,
+            realtime_factor,
+            overruns: 0,
+            started: now,
+            anchor: now,
+            anchor_steps: 0,
+            last_publish: None,
+            step_times: VecDeque::with_capacity(WINDOW),
+            step_time_sum: 0.0,
+            step_time_max: 0.0,
+            rtf_mark: (now, 0.0),
+            rtf_measured: 0.0,
+        }
+    }
+
+    /// Sim seconds per step.
+    pub fn dt(&self) -> f64 {
+        1.0 / self.step_hz
+    }
+
+    /// Wall time between realtime steps.
+    fn period(&self) -> Duration {
+        Duration::from_secs_f64(self.dt() / self.realtime_factor)
+    }
+
+    /// When the next step is due on its own; `None` in lockstep or while paused.
+    pub fn next_due(&self) -> Option<Instant> {
+        if self.paused {
+            return None;
+        }
+        match self.mode {
+            ClockMode::Lockstep => None,
+            ClockMode::Fast => Some(Instant::now()),
+            ClockMode::Realtime => {
+                let steps = u32::try_from(self.anchor_steps).unwrap_or(u32::MAX);
+                Some(self.anchor + self.period() * steps)
+            }
+        }
+    }
+
+    /// Start the schedule afresh from now (after a pause, a rate or mode change).
+    pub fn reanchor(&mut self) {
+        self.anchor = Instant::now();
+        self.anchor_steps = 0;
+    }
+
+    /// Record a step that started at `began` and took `took`; `sim_time` after it.
+    pub fn stepped(&mut self, began: Instant, took: Duration, sim_time: f64) {
+        let us = took.as_secs_f64() * 1e6;
+        if self.step_times.len() == WINDOW {
+            self.step_time_sum -= self.step_times.pop_front().unwrap_or(0.0);
+        }
+        self.step_times.push_back(us);
+        self.step_time_sum += us;
+        self.step_time_max = self.step_time_max.max(us);
+        if self.mode == ClockMode::Realtime && !self.paused {
+            let due = self.next_due().unwrap_or(began);
+            self.anchor_steps += 1;
+            // Behind by more than a period: count it and do not try to catch up.
+            if began > due + self.period() {
+                self.overruns += 1;
+                self.reanchor();
+            }
+        }
+        let (mark, mark_sim) = self.rtf_mark;
+        let wall = mark.elapsed().as_secs_f64();
+        if wall >= 1.0 {
+            self.rtf_measured = (sim_time - mark_sim) / wall;
+            self.rtf_mark = (Instant::now(), sim_time);
+        }
+    }
+
+    /// The sim-time mark is reset with the world (reset sets time to 0).
+    pub fn world_reset(&mut self) {
+        self.rtf_mark = (Instant::now(), 0.0);
+    }
+
+    /// Whether a publish tick is due now (wall-clock `publish_hz`).
+    pub fn publish_due(&self) -> bool {
+        self.last_publish
+            .is_none_or(|t| t.elapsed().as_secs_f64() >= 1.0 / self.publish_hz)
+    }
+
+    pub fn published(&mut self) {
+        self.last_publish = Some(Instant::now());
+    }
+
+    /// The clock command timeouts are measured on: sim time in lockstep (a client that
+    /// steps slowly is not a dead client), wall seconds since start otherwise.
+    pub fn stamp(&self, sim_time: f64) -> f64 {
+        match self.mode {
+            ClockMode::Lockstep => sim_time,
+            _ => self.started.elapsed().as_secs_f64(),
+        }
+    }
+
+    pub fn step_time_mean_us(&self) -> f64 {
+        if self.step_times.is_empty() {
+            0.0
+        } else {
+            self.step_time_sum / self.step_times.len() as f64
+        }
+    }
+
+    pub fn step_time_max_us(&self) -> f64 {
+        self.step_time_max
+    }
+
+    pub fn realtime_factor_measured(&self) -> f64 {
+        self.rtf_measured
+    }
+}

@@ -1,0 +1,364 @@
+//! The TOML fleet config: world, Zenoh, single robots and fleets placed by a layout.
+
+use crate::sim::Model;
+use fleetsim_proto::control::ClockMode;
+use fleetsim_proto::error::{non_negative, positive};
+use fleetsim_proto::spec::validate_id;
+use fleetsim_proto::{DriveSpec, ErrorCode, Pose, ProtoError, RobotSpec};
+use fleetsim_zenoh_args::ZenohSettings;
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{PI, TAU};
+use std::path::Path;
+
+/// The shipped mixed fleet, every drive type: what the server runs with no arguments.
+pub const EMBEDDED_DEFAULT: &str = include_str!("../../examples/mixed.toml");
+
+/// A whole fleet config file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    #[serde(default)]
+    pub world: WorldConfig,
+    #[serde(default = "ZenohSettings::server_default")]
+    pub zenoh: ZenohSettings,
+    /// `[[robot]]` tables: one robot each.
+    #[serde(default, rename = "robot")]
+    pub robots: Vec<RobotSpec>,
+    /// `[[fleet]]` tables: many robots from one template.
+    #[serde(default, rename = "fleet")]
+    pub fleets: Vec<FleetConfig>,
+}
+
+/// The `[world]` table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldConfig {
+    /// World name: keys live under `fleetsim/<name>/`.
+    pub name: String,
+    /// This server's id, unique among the world's servers.
+    pub server: String,
+    /// Simulation steps per second of sim time (dt = 1/step_hz).
+    pub step_hz: f64,
+    /// Frames (and robot states) published per second of wall time.
+    pub publish_hz: f64,
+    pub clock: ClockMode,
+    /// Sim seconds per wall second in `realtime`.
+    pub realtime_factor: f64,
+    /// Seed of every random draw (layouts; later odometry noise).
+    pub seed: u64,
+    /// Default command timeout (s); 0 disables.
+    pub command_timeout: f64,
+    /// Publish `robot/<id>/state` for every robot each publish tick (frames are always
+    /// published). Turn off for very large fleets.
+    pub publish_states: bool,
+    /// Threads that step the world; 0: one per core.
+    pub threads: usize,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        WorldConfig {
+            name: "demo".into(),
+            server: "s0".into(),
+            step_hz: 100.0,
+            publish_hz: 20.0,
+            clock: ClockMode::Realtime,
+            realtime_factor: 1.0,
+            seed: 0,
+            command_timeout: 0.5,
+            publish_states: true,
+            threads: 0,
+        }
+    }
+}
+
+impl WorldConfig {
+    pub fn validate(&self) -> Result<(), ProtoError> {
+        validate_id(&self.name).map_err(|e| e.at("world.name"))?;
+        validate_id(&self.server).map_err(|e| e.at("world.server"))?;
+        positive("world.step_hz", self.step_hz)?;
+        positive("world.publish_hz", self.publish_hz)?;
+        positive("world.realtime_factor", self.realtime_factor)?;
+        non_negative("world.command_timeout", self.command_timeout)?;
+        if self.step_hz > 100_000.0 {
+            return Err(ProtoError::new(
+                ErrorCode::OutOfRange,
+                "`world.step_hz` must be ≤ 100000",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A `[[fleet]]` table: `count` robots named `<prefix><index>` from one drive template.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FleetConfig {
+    pub prefix: String,
+    pub count: usize,
+    pub drive: DriveSpec,
+    pub layout: Layout,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command_timeout: Option<f64>,
+}
+
+/// Where a fleet's robots start.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Layout {
+    /// Rows of `columns` robots `spacing` apart, starting at `origin`, all facing
+    /// `origin.theta`.
+    Grid {
+        #[serde(default)]
+        origin: Pose,
+        spacing: f64,
+        #[serde(default)]
+        columns: Option<usize>,
+    },
+    /// A line from `origin` along `origin.theta`, robots facing that way.
+    Line {
+        #[serde(default)]
+        origin: Pose,
+        spacing: f64,
+    },
+    /// Evenly on a circle about `center`, facing counter-clockwise along it.
+    Circle {
+        #[serde(default)]
+        center: Pose,
+        radius: f64,
+    },
+    /// Uniform in the box [min, max], uniform heading; seeded from the world seed.
+    Random { min: [f64; 2], max: [f64; 2] },
+}
+
+/// An error in a fleet config, pointing at the line and field where possible.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    Toml(#[from] toml::de::Error),
+    #[error("{}{place}: {source}", line.map(|l| format!("line {l}: ")).unwrap_or_default())]
+    Invalid {
+        line: Option<usize>,
+        place: String,
+        source: ProtoError,
+    },
+}
+
+impl Config {
+    /// The embedded default (the shipped mixed fleet).
+    pub fn embedded() -> Result<Config, ConfigError> {
+        Config::parse(EMBEDDED_DEFAULT)
+    }
+
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Config::parse(&text)
+    }
+
+    /// Parse and validate; errors name the line of the offending table.
+    pub fn parse(text: &str) -> Result<Config, ConfigError> {
+        let config: Config = toml::from_str(text)?;
+        let invalid = |header: &str, i: usize, place: String, source: ProtoError| {
+            ConfigError::Invalid {
+                line: header_line(text, header, i),
+                place,
+                source,
+            }
+        };
+        config
+            .world
+            .validate()
+            .map_err(|e| invalid("[world]", 0, "[world]".into(), e))?;
+        for (i, r) in config.robots.iter().enumerate() {
+            let place = format!("[[robot]] #{} ({:?})", i + 1, r.id);
+            r.validate()
+                .and_then(|_| Model::new(&r.drive).map(|_| ()))
+                .map_err(|e| invalid("[[robot]]", i, place, e))?;
+        }
+        for (i, f) in config.fleets.iter().enumerate() {
+            let place = format!("[[fleet]] #{} ({:?})", i + 1, f.prefix);
+            f.validate().map_err(|e| invalid("[[fleet]]", i, place, e))?;
+        }
+        Ok(config)
+    }
+
+    /// Every robot of the config, fleets expanded, in file order.
+    pub fn specs(&self) -> Vec<RobotSpec> {
+        let mut out = self.robots.clone();
+        for (i, f) in self.fleets.iter().enumerate() {
+            out.extend(f.specs(self.world.seed, i as u64));
+        }
+        out
+    }
+}
+
+impl FleetConfig {
+    fn validate(&self) -> Result<(), ProtoError> {
+        if self.count == 0 {
+            return Err(ProtoError::new(ErrorCode::OutOfRange, "`count` must be ≥ 1"));
+        }
+        if self.count > 10_000_000 {
+            return Err(ProtoError::new(ErrorCode::OutOfRange, "`count` must be ≤ 10000000"));
+        }
+        // The longest id must be valid; shorter ones then are too.
+        validate_id(&self.id(self.count - 1)).map_err(|e| e.at("prefix"))?;
+        if let Some(t) = self.command_timeout {
+            non_negative("command_timeout", t)?;
+        }
+        Model::new(&self.drive).map_err(|e| e.at("drive"))?;
+        match &self.layout {
+            Layout::Grid {
+                origin,
+                spacing,
+                columns,
+            } => {
+                origin.validate()?;
+                positive("layout.spacing", *spacing)?;
+                if *columns == Some(0) {
+                    return Err(ProtoError::new(ErrorCode::OutOfRange, "`layout.columns` must be ≥ 1"));
+                }
+            }
+            Layout::Line { origin, spacing } => {
+                origin.validate()?;
+                positive("layout.spacing", *spacing)?;
+            }
+            Layout::Circle { center, radius } => {
+                center.validate()?;
+                positive("layout.radius", *radius)?;
+            }
+            Layout::Random { min, max } => {
+                for k in 0..2 {
+                    fleetsim_proto::error::finite("layout.min", min[k])?;
+                    fleetsim_proto::error::finite("layout.max", max[k])?;
+                    if min[k] > max[k] {
+                        return Err(ProtoError::new(ErrorCode::OutOfRange, "`layout.min` must be ≤ `layout.max`"));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// `<prefix><index>`, the index zero-padded to the width of `count − 1`.
+    fn id(&self, i: usize) -> String {
+        let width = (self.count.max(2) - 1).to_string().len();
+        format!("{}{:0width$}", self.prefix, i)
+    }
+
+    /// The fleet's robots; `stream` separates the random draws of different fleets.
+    pub fn specs(&self, seed: u64, stream: u64) -> Vec<RobotSpec> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(stream);
+        (0..self.count)
+            .map(|i| RobotSpec {
+                id: self.id(i),
+                drive: self.drive,
+                pose: self.pose(i, &mut rng),
+                command_timeout: self.command_timeout,
+                server: None,
+            })
+            .collect()
+    }
+
+    fn pose(&self, i: usize, rng: &mut impl Rng) -> Pose {
+        let fi = i as f64;
+        match &self.layout {
+            Layout::Grid {
+                origin,
+                spacing,
+                columns,
+            } => {
+                let cols = columns.unwrap_or_else(|| (self.count as f64).sqrt().ceil() as usize);
+                let (r, c) = ((i / cols) as f64, (i % cols) as f64);
+                let (s, co) = origin.theta.sin_cos();
+                // columns along the heading, rows to its left
+                let (bx, by) = (c * spacing, r * spacing);
+                Pose::new(
+                    origin.x + co * bx - s * by,
+                    origin.y + s * bx + co * by,
+                    origin.theta,
+                )
+            }
+            Layout::Line { origin, spacing } => {
+                let (s, c) = origin.theta.sin_cos();
+                Pose::new(origin.x + c * fi * spacing, origin.y + s * fi * spacing, origin.theta)
+            }
+            Layout::Circle { center, radius } => {
+                let a = TAU * fi / self.count as f64;
+                let heading = (a + PI / 2.0 + PI).rem_euclid(TAU) - PI;
+                Pose::new(center.x + radius * a.cos(), center.y + radius * a.sin(), heading)
+            }
+            Layout::Random { min, max } => {
+                let x = if max[0] > min[0] { rng.gen_range(min[0]..max[0]) } else { min[0] };
+                let y = if max[1] > min[1] { rng.gen_range(min[1]..max[1]) } else { min[1] };
+                Pose::new(x, y, rng.gen_range(-PI..PI))
+            }
+        }
+    }
+}
+
+/// The 1-based line of the `n`-th (0-based) `header` table in `text`.
+fn header_line(text: &str, header: &str, n: usize) -> Option<usize> {
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| l.trim_start().starts_with(header))
+        .nth(n)
+        .map(|(i, _)| i + 1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_default_has_every_drive() {
+        let c = Config::embedded().expect("embedded config parses");
+        let kinds: std::collections::BTreeSet<_> =
+            c.specs().iter().map(|s| s.drive.kind()).collect();
+        assert_eq!(kinds.len(), fleetsim_proto::DriveKind::ALL.len());
+        assert_eq!(c.zenoh.listen, vec![fleetsim_zenoh_args::DEFAULT_ENDPOINT.to_string()]);
+        assert!(!c.zenoh.multicast_scouting);
+    }
+
+    #[test]
+    fn shipped_examples_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+        let big = Config::load(&dir.join("fleet-10k.toml")).expect("10k example parses");
+        assert_eq!(big.specs().len(), 10_000);
+    }
+
+    #[test]
+    fn errors_point_to_line_and_field() {
+        let text = "[world]\nname = \"w\"\n\n[[fleet]]\nprefix = \"a\"\ncount = 2\nlayout = { type = \"line\", spacing = 1.0 }\ndrive = { type = \"differential\", wheel_separation = 0.4, wheel_radius = 0.05 }\n\n[[fleet]]\nprefix = \"b\"\ncount = 2\nlayout = { type = \"line\", spacing = 1.0 }\ndrive = { type = \"differential\", wheel_separation = -0.4, wheel_radius = 0.05 }\n";
+        let e = Config::parse(text).expect_err("negative geometry").to_string();
+        assert!(e.starts_with("line 10:"), "{e}");
+        assert!(e.contains("wheel_separation"), "{e}");
+        let unknown = Config::parse("[world]\nnmae = \"x\"\n").expect_err("typo").to_string();
+        assert!(unknown.contains("line 2"), "{unknown}");
+        assert!(unknown.contains("nmae"), "{unknown}");
+    }
+
+    #[test]
+    fn layouts_place_and_seed() {
+        let text = "[world]\nseed = 7\n[[fleet]]\nprefix = \"r\"\ncount = 20\nlayout = { type = \"random\", min = [0.0, 0.0], max = [10.0, 5.0] }\ndrive = { type = \"omni3\", wheel_radius = 0.03, base_radius = 0.15 }\n";
+        let a = Config::parse(text).expect("parses").specs();
+        let b = Config::parse(text).expect("parses").specs();
+        assert_eq!(a, b, "same seed, same layout");
+        assert_eq!(a[0].id, "r00");
+        assert!(a.iter().all(|s| (0.0..10.0).contains(&s.pose.x) && (0.0..5.0).contains(&s.pose.y)));
+        let c = Config::parse(&text.replace("seed = 7", "seed = 8")).expect("parses").specs();
+        assert_ne!(a, c, "another seed, another layout");
+        let grid = "[[fleet]]\nprefix = \"g\"\ncount = 6\nlayout = { type = \"grid\", spacing = 2.0, columns = 3 }\ndrive = { type = \"omni3\", wheel_radius = 0.03, base_radius = 0.15 }\n";
+        let g = Config::parse(grid).expect("parses").specs();
+        assert_eq!((g[4].pose.x, g[4].pose.y), (2.0, 2.0));
+    }
+}

@@ -1,0 +1,664 @@
+//! The server task: it owns the world, steps it on the clock, applies commands and
+//! serves every query. [`run`] is the whole server: `main` and the tests differ only by
+//! the shutdown future they pass.
+
+use crate::clock::Clock;
+use crate::config::{Config, WorldConfig};
+use crate::net::{Inbound, Net};
+use crate::sim::World;
+use anyhow::Context;
+use fleetsim_proto::codec;
+use fleetsim_proto::control::{
+    ClockMode, ClockStatus, ControlRequest, DespawnReply, DespawnRequest, Event, EventKind,
+    RobotInfo, RobotsReply, SpawnReply, Stats,
+};
+use fleetsim_proto::keys::{RobotTopic, Verb, WorldKeys};
+use fleetsim_proto::{Command, DriveKind, ErrorCode, Frame, ProtoError, RobotSpec};
+use std::collections::{BTreeMap, BTreeSet, HashSet};
+use std::future::Future;
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+use zenoh::query::Query;
+
+/// How long a fast-mode tick steps before it looks at the network again.
+const FAST_SLICE: Duration = Duration::from_millis(2);
+
+/// Run a server until `shutdown` completes: open the Zenoh session, spawn the config's
+/// robots, serve, then publish a last frame, undeclare every liveliness token and close.
+pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+    let zconf = config.zenoh.to_config()?;
+    let session = zenoh::open(zconf)
+        .await
+        .map_err(|e| anyhow::anyhow!("opening the Zenoh session: {e}"))?;
+    let keys = WorldKeys::new(&config.world.name)?;
+    let (tx, rx) = mpsc::unbounded_channel();
+    let net = Net::declare(session, keys, config.world.server.clone(), tx)
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring the server's keys: {e}"))?;
+    let mut server = Server::new(config.world.clone(), net)?;
+    server.start(config.specs()).await?;
+    server.serve(rx, shutdown).await;
+    server.stop().await;
+    Ok(())
+}
+
+#[derive(Debug, Default)]
+struct Counters {
+    commands: u64,
+    frames: u64,
+    errors: BTreeMap<ErrorCode, u64>,
+}
+
+struct Server {
+    cfg: WorldConfig,
+    world: World,
+    clock: Clock,
+    net: Net,
+    pool: Option<rayon::ThreadPool>,
+    /// Robot ids alive on any server of the world (liveliness).
+    roster: HashSet<String>,
+    /// Server ids alive in the world (liveliness), this one included.
+    servers: BTreeSet<String>,
+    counters: Counters,
+}
+
+impl Server {
+    fn new(cfg: WorldConfig, net: Net) -> anyhow::Result<Self> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(cfg.threads)
+            .thread_name(|i| format!("fleetsim-step-{i}"))
+            .build()
+            .context("building the stepping thread pool")?;
+        let clock = Clock::new(cfg.clock, cfg.step_hz, cfg.publish_hz, cfg.realtime_factor);
+        let servers = BTreeSet::from([cfg.server.clone()]);
+        Ok(Server {
+            cfg,
+            world: World::new(),
+            clock,
+            net,
+            pool: Some(pool),
+            roster: HashSet::new(),
+            servers,
+            counters: Counters::default(),
+        })
+    }
+
+    fn keys(&self) -> &WorldKeys {
+        self.net.keys()
+    }
+
+    fn stamp(&self) -> f64 {
+        self.clock.stamp(self.world.time())
+    }
+
+    /// The world's default server: the alive server with the smallest id. It answers
+    /// for robots no server owns and takes spawns that name no server.
+    fn is_default(&self) -> bool {
+        self.servers.first().is_none_or(|s| *s == self.cfg.server)
+    }
+
+    /// Whether this server answers for robot `id`: it owns it, or nobody does and this
+    /// is the default server.
+    fn responsible(&self, id: &str) -> bool {
+        self.world.contains(id) || (!self.roster.contains(id) && self.is_default())
+    }
+
+    async fn start(&mut self, specs: Vec<RobotSpec>) -> anyhow::Result<()> {
+        self.roster = self
+            .net
+            .alive_robots(Duration::from_millis(300))
+            .await
+            .into_iter()
+            .collect();
+        if let Some(dup) = specs.iter().find(|s| self.roster.contains(&s.id)) {
+            anyhow::bail!(
+                "robot id {:?} already exists on another server of world {:?}",
+                dup.id,
+                self.cfg.name
+            );
+        }
+        let n = specs.len();
+        let stamp = self.stamp();
+        self.world
+            .spawn(specs, self.cfg.command_timeout, stamp)
+            .map_err(|e| anyhow::anyhow!("spawning the config's robots: {e}"))?;
+        let ids: Vec<String> = self.world.specs().iter().map(|s| s.id.clone()).collect();
+        self.net.add_robots(&ids).await;
+        self.banner(n);
+        self.publish().await;
+        Ok(())
+    }
+
+    fn banner(&self, robots: usize) {
+        let k = self.keys();
+        let drives: BTreeSet<DriveKind> =
+            self.world.specs().iter().map(|s| s.drive.kind()).collect();
+        let drives: Vec<&str> = drives.iter().map(|d| d.as_str()).collect();
+        println!(
+            "fleetsim server {:?} serving world {:?}: {robots} robots ({}), clock {}, {} Hz step, {} Hz publish",
+            self.cfg.server,
+            self.cfg.name,
+            drives.join(", "),
+            self.cfg.clock.as_str(),
+            self.cfg.step_hz,
+            self.cfg.publish_hz
+        );
+        println!("  command a robot:   put   {}", k.robot("<id>", RobotTopic::Cmd));
+        println!("  robot states:      sub   {}", k.all_robots(RobotTopic::State));
+        println!("  whole-fleet frames sub   {}", k.frame("*"));
+        println!("  errors and events: sub   {}", k.events("*"));
+        for verb in Verb::ALL {
+            println!("  {:<18} get   {}", verb.as_str(), k.query(verb, "*"));
+        }
+        println!("  (protocol: PROTOCOL.md)");
+    }
+
+    async fn serve(&mut self, mut rx: mpsc::UnboundedReceiver<Inbound>, shutdown: impl Future<Output = ()>) {
+        tokio::pin!(shutdown);
+        loop {
+            let due = self.clock.next_due();
+            let sleep = async move {
+                match due {
+                    Some(t) => tokio::time::sleep_until(t.into()).await,
+                    None => std::future::pending().await,
+                }
+            };
+            tokio::select! {
+                biased;
+                _ = &mut shutdown => break,
+                msg = rx.recv() => match msg {
+                    Some(m) => self.handle(m).await,
+                    None => break,
+                },
+                _ = sleep => self.tick().await,
+            }
+        }
+    }
+
+    async fn stop(mut self) {
+        self.publish().await;
+        tracing::info!(server = %self.cfg.server, "shutting down");
+        self.pool = None;
+        self.net.close().await;
+    }
+
+    /// Steps due on the clock, then a publish if one is due.
+    async fn tick(&mut self) {
+        let began = Instant::now();
+        loop {
+            self.step_once().await;
+            if self.clock.mode != ClockMode::Fast || began.elapsed() >= FAST_SLICE {
+                break;
+            }
+        }
+        if self.clock.publish_due() {
+            self.publish().await;
+        }
+    }
+
+    async fn step_once(&mut self) {
+        let t0 = Instant::now();
+        let dt = self.clock.dt();
+        let world = &mut self.world;
+        match &self.pool {
+            Some(pool) => pool.install(|| world.step(dt)),
+            None => world.step(dt),
+        }
+        self.clock.stepped(t0, t0.elapsed(), self.world.time());
+        let stale = self.world.stop_stale(self.stamp());
+        for id in stale {
+            self.event(EventKind::Stopped, None, "command timeout".into(), Some(id), None)
+                .await;
+        }
+    }
+
+    /// Publish the frame (and, if configured, every robot's state); returns the frame's
+    /// encoding for a lockstep reply.
+    async fn publish(&mut self) -> Vec<u8> {
+        let robots = self.world.states();
+        if self.cfg.publish_states {
+            for s in &robots {
+                let key = self.keys().robot(&s.id, RobotTopic::State);
+                self.net.put(key, codec::encode(s)).await;
+            }
+        }
+        let frame = Frame {
+            server: self.cfg.server.clone(),
+            step: self.world.steps(),
+            time: self.world.time(),
+            robots,
+        };
+        let bytes = codec::encode(&frame);
+        self.net.put(self.keys().frame(&self.cfg.server), bytes.clone()).await;
+        self.counters.frames += 1;
+        self.clock.published();
+        bytes
+    }
+
+    async fn event(
+        &self,
+        kind: EventKind,
+        code: Option<ErrorCode>,
+        message: String,
+        robot: Option<String>,
+        key: Option<String>,
+    ) {
+        let ev = Event {
+            server: self.cfg.server.clone(),
+            time: self.world.time(),
+            kind,
+            code,
+            message,
+            robot,
+            key,
+        };
+        self.net
+            .put(self.keys().events(&self.cfg.server), codec::encode(&ev))
+            .await;
+    }
+
+    fn count(&mut self, e: &ProtoError) {
+        *self.counters.errors.entry(e.code).or_default() += 1;
+    }
+
+    /// A rejected put: counted, logged, and reported on the events key.
+    async fn reject(&mut self, e: ProtoError, robot: Option<String>, key: Option<String>) {
+        self.count(&e);
+        tracing::warn!(code = %e.code, robot = ?robot, key = ?key, "{}", e.message);
+        self.event(EventKind::Error, Some(e.code), e.message, robot, key)
+            .await;
+    }
+
+    async fn handle(&mut self, msg: Inbound) {
+        match msg {
+            Inbound::Command { id, key, command } => match command {
+                Err(e) => {
+                    if self.responsible(&id) {
+                        self.reject(e, Some(id), Some(key)).await;
+                    }
+                }
+                Ok(cmd) => {
+                    if self.world.contains(&id) {
+                        let stamp = self.stamp();
+                        match self.world.command(&id, &cmd, stamp) {
+                            Ok(()) => self.counters.commands += 1,
+                            Err(e) => self.reject(e, Some(id), Some(key)).await,
+                        }
+                    } else if self.responsible(&id) {
+                        let e = crate::sim::world::unknown_robot(&id);
+                        self.reject(e, Some(id), Some(key)).await;
+                    }
+                }
+            },
+            Inbound::BadKey { key, error } => {
+                if self.is_default() {
+                    self.reject(error, None, Some(key)).await;
+                }
+            }
+            Inbound::Query { verb, query } => self.query(verb, query).await,
+            Inbound::Controller { id, alive } => {
+                if !alive && self.world.stop(&id) {
+                    self.event(
+                        EventKind::Stopped,
+                        None,
+                        "controller liveliness token disappeared".into(),
+                        Some(id),
+                        None,
+                    )
+                    .await;
+                }
+            }
+            Inbound::Robot { id, alive } => {
+                if alive {
+                    self.roster.insert(id);
+                } else {
+                    self.roster.remove(&id);
+                }
+            }
+            Inbound::Server { id, alive } => {
+                if alive {
+                    self.servers.insert(id);
+                } else if id != self.cfg.server {
+                    self.servers.remove(&id);
+                }
+            }
+        }
+    }
+
+    async fn query(&mut self, verb: Verb, query: Query) {
+        // Errors about the request itself are answered by the server it was addressed
+        // to, or by the default server for a wildcard query, so a client gets one.
+        let answers = self.net.addressed_to_me(verb, &query) || self.is_default();
+        let payload = query
+            .payload()
+            .map(|p| p.to_bytes().into_owned())
+            .unwrap_or_default();
+        let result = match verb {
+            Verb::Spawn => self.spawn(&payload, &query).await,
+            Verb::Despawn => self.despawn(&payload).await,
+            Verb::Robots => self.robots(&query).map(Some),
+            Verb::Control => self.control(&payload).await.map(Some),
+            Verb::Stats => Ok(Some(codec::encode(&self.stats()))),
+        };
+        match result {
+            Ok(Some(bytes)) => self.net.reply(verb, &query, Ok(bytes)).await,
+            Ok(None) => {}
+            Err(e) => {
+                if answers {
+                    self.count(&e);
+                    tracing::warn!(verb = verb.as_str(), code = %e.code, "{}", e.message);
+                    self.net.reply(verb, &query, Err(e)).await;
+                }
+            }
+        }
+    }
+
+    /// `Ok(None)`: nothing in the request for this server.
+    async fn spawn(&mut self, payload: &[u8], query: &Query) -> Result<Option<Vec<u8>>, ProtoError> {
+        let specs = codec::decode_specs(payload)?;
+        let explicit = self.net.addressed_to_me(Verb::Spawn, query);
+        let takes_unassigned = explicit || self.is_default();
+        let mut mine = Vec::new();
+        for s in specs {
+            match s.server.as_deref() {
+                Some(srv) if srv == self.cfg.server => mine.push(s),
+                None if takes_unassigned => mine.push(s),
+                None => {}
+                Some(srv) => {
+                    if explicit || !self.servers.contains(srv) {
+                        return Err(ProtoError::new(
+                            ErrorCode::UnknownServer,
+                            format!(
+                                "robot {:?} names server {srv:?}, which is not serving world {:?} here (servers: {:?})",
+                                s.id, self.cfg.name, self.servers
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
+        if mine.is_empty() {
+            return Ok(None);
+        }
+        if let Some(dup) = mine
+            .iter()
+            .find(|s| self.roster.contains(&s.id) && !self.world.contains(&s.id))
+        {
+            return Err(ProtoError::new(
+                ErrorCode::DuplicateId,
+                format!("a robot with id {:?} already exists on another server", dup.id),
+            ));
+        }
+        let stamp = self.stamp();
+        let handles = self.world.spawn(mine, self.cfg.command_timeout, stamp)?;
+        let ids: Vec<String> = handles
+            .iter()
+            .filter_map(|h| self.world.spec(*h).map(|s| s.id.clone()))
+            .collect();
+        self.net.add_robots(&ids).await;
+        self.event(
+            EventKind::Spawned,
+            None,
+            format!("spawned {}", ids.join(", ")),
+            None,
+            None,
+        )
+        .await;
+        Ok(Some(codec::encode(&SpawnReply {
+            server: self.cfg.server.clone(),
+            spawned: ids,
+        })))
+    }
+
+    async fn despawn(&mut self, payload: &[u8]) -> Result<Option<Vec<u8>>, ProtoError> {
+        let req: DespawnRequest = codec::decode(payload)?;
+        self.check_known(req.ids.iter())?;
+        let mine: Vec<String> = req
+            .ids
+            .into_iter()
+            .filter(|id| self.world.contains(id))
+            .collect();
+        if mine.is_empty() {
+            return Ok(None);
+        }
+        for id in &mine {
+            self.world.despawn(id);
+        }
+        self.net.remove_robots(&mine).await;
+        self.event(
+            EventKind::Despawned,
+            None,
+            format!("despawned {}", mine.join(", ")),
+            None,
+            None,
+        )
+        .await;
+        Ok(Some(codec::encode(&DespawnReply {
+            server: self.cfg.server.clone(),
+            despawned: mine,
+        })))
+    }
+
+    /// Every id must exist on some server of the world; else the whole request fails
+    /// (every server sees the same roster, so all of them refuse alike).
+    fn check_known<'a>(&self, ids: impl Iterator<Item = &'a String>) -> Result<(), ProtoError> {
+        let unknown: Vec<&String> = ids
+            .filter(|id| !self.world.contains(id) && !self.roster.contains(*id))
+            .collect();
+        if unknown.is_empty() {
+            Ok(())
+        } else {
+            Err(ProtoError::new(
+                ErrorCode::UnknownRobot,
+                format!("no robot {unknown:?} in world {:?}", self.cfg.name),
+            ))
+        }
+    }
+
+    fn robots(&self, query: &Query) -> Result<Vec<u8>, ProtoError> {
+        let filter = Filter::parse(query.parameters().iter())?;
+        let robots = self
+            .world
+            .specs()
+            .iter()
+            .filter(|s| filter.matches(s))
+            .filter_map(|s| {
+                Some(RobotInfo {
+                    spec: s.clone(),
+                    state: self.world.state(&s.id)?,
+                })
+            })
+            .collect();
+        Ok(codec::encode(&RobotsReply {
+            server: self.cfg.server.clone(),
+            robots,
+        }))
+    }
+
+    fn status(&self) -> ClockStatus {
+        ClockStatus {
+            server: self.cfg.server.clone(),
+            mode: self.clock.mode,
+            paused: self.clock.paused,
+            step_hz: self.clock.step_hz,
+            publish_hz: self.clock.publish_hz,
+            realtime_factor: self.clock.realtime_factor,
+            step: self.world.steps(),
+            time: self.world.time(),
+        }
+    }
+
+    fn stats(&self) -> Stats {
+        Stats {
+            server: self.cfg.server.clone(),
+            world: self.cfg.name.clone(),
+            clock: self.status(),
+            robots: self.world.len(),
+            realtime_factor_measured: self.clock.realtime_factor_measured(),
+            step_time_us_mean: self.clock.step_time_mean_us(),
+            step_time_us_max: self.clock.step_time_max_us(),
+            overruns: self.clock.overruns,
+            commands: self.counters.commands,
+            frames_published: self.counters.frames,
+            errors: self.counters.errors.clone(),
+            errors_total: self.counters.errors.values().sum(),
+        }
+    }
+
+    async fn control(&mut self, payload: &[u8]) -> Result<Vec<u8>, ProtoError> {
+        let req: ControlRequest = codec::decode(payload)?;
+        match req {
+            ControlRequest::Pause => self.clock.paused = true,
+            ControlRequest::Resume => {
+                self.clock.paused = false;
+                self.clock.reanchor();
+            }
+            ControlRequest::Reset => {
+                let stamp = self.stamp();
+                self.world.reset(stamp);
+                self.clock.world_reset();
+                self.clock.reanchor();
+                self.publish().await;
+            }
+            ControlRequest::SetRate {
+                step_hz,
+                publish_hz,
+                realtime_factor,
+            } => {
+                if let Some(v) = step_hz {
+                    self.clock.step_hz = v;
+                }
+                if let Some(v) = publish_hz {
+                    self.clock.publish_hz = v;
+                }
+                if let Some(v) = realtime_factor {
+                    self.clock.realtime_factor = v;
+                }
+                self.clock.reanchor();
+            }
+            ControlRequest::SetMode { mode } => {
+                self.clock.mode = mode;
+                self.clock.reanchor();
+                let stamp = self.stamp();
+                self.world.restamp(stamp);
+            }
+            ControlRequest::Step { steps, commands } => {
+                return self.lockstep(steps, commands).await;
+            }
+        }
+        Ok(codec::encode(&self.status()))
+    }
+
+    /// Apply `commands` (all or none), take `steps` steps, publish and return the frame.
+    async fn lockstep(
+        &mut self,
+        steps: u32,
+        commands: BTreeMap<String, Command>,
+    ) -> Result<Vec<u8>, ProtoError> {
+        if self.clock.mode != ClockMode::Lockstep {
+            return Err(ProtoError::new(
+                ErrorCode::WrongMode,
+                format!(
+                    "`step` needs the lockstep clock; this server runs {} (send {{\"op\":\"set_mode\",\"mode\":\"lockstep\"}} first)",
+                    self.clock.mode.as_str()
+                ),
+            ));
+        }
+        self.check_known(commands.keys())?;
+        // Check every command against a copy first, so that a bad one applies none.
+        for (id, cmd) in &commands {
+            if let Some(r) = self.world.handle(id).and_then(|h| self.world.robot(h)) {
+                let mut probe = r.model;
+                probe
+                    .command(cmd)
+                    .map_err(|e| e.at(format!("commands.{id}")))?;
+            }
+        }
+        let stamp = self.stamp();
+        for (id, cmd) in &commands {
+            if self.world.contains(id) {
+                self.world.command(id, cmd, stamp)?;
+                self.counters.commands += 1;
+            }
+        }
+        for _ in 0..steps {
+            self.step_once().await;
+        }
+        Ok(self.publish().await)
+    }
+}
+
+/// The `robots` selector's filter: `id` (comma-separated, `*` globs) and `drive`.
+#[derive(Debug, Default)]
+struct Filter {
+    ids: Vec<String>,
+    drives: Vec<DriveKind>,
+}
+
+impl Filter {
+    fn parse<'a>(params: impl Iterator<Item = (&'a str, &'a str)>) -> Result<Filter, ProtoError> {
+        let mut f = Filter::default();
+        for (k, v) in params {
+            match k {
+                "id" => f.ids.extend(v.split(',').filter(|s| !s.is_empty()).map(String::from)),
+                "drive" => {
+                    for d in v.split(',').filter(|s| !s.is_empty()) {
+                        f.drives.push(DriveKind::parse(d).ok_or_else(|| {
+                            ProtoError::new(ErrorCode::Schema, format!("unknown drive type {d:?}"))
+                        })?);
+                    }
+                }
+                // Zenoh's own parameters start with an underscore.
+                k if k.starts_with('_') => {}
+                k => {
+                    return Err(ProtoError::new(
+                        ErrorCode::UnknownField,
+                        format!("unknown selector parameter {k:?} (use `id` and `drive`)"),
+                    ))
+                }
+            }
+        }
+        Ok(f)
+    }
+
+    fn matches(&self, s: &RobotSpec) -> bool {
+        (self.ids.is_empty() || self.ids.iter().any(|p| glob(p, &s.id)))
+            && (self.drives.is_empty() || self.drives.contains(&s.drive.kind()))
+    }
+}
+
+/// `*` matches any run of characters; everything else matches itself.
+fn glob(pattern: &str, text: &str) -> bool {
+    let parts: Vec<&str> = pattern.split('*').collect();
+    if parts.len() == 1 {
+        return pattern == text;
+    }
+    let (first, last) = (parts[0], parts[parts.len() - 1]);
+    if !text.starts_with(first) || !text[first.len()..].ends_with(last) {
+        return false;
+    }
+    let mut rest = &text[first.len()..text.len() - last.len()];
+    for mid in &parts[1..parts.len() - 1] {
+        match rest.find(mid) {
+            Some(i) => rest = &rest[i + mid.len()..],
+            None => return false,
+        }
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::glob;
+
+    #[test]
+    fn globs() {
+        assert!(glob("car-*", "car-01"));
+        assert!(glob("*", "x"));
+        assert!(glob("a*b*c", "aXbYc"));
+        assert!(!glob("a*b*c", "aXcYb"));
+        assert!(!glob("car", "car-01"));
+        assert!(glob("ab*ab", "abab"));
+        assert!(!glob("ab*ab", "aba"));
+    }
+}
