@@ -80,7 +80,8 @@ pub fn decode_specs(bytes: &[u8]) -> Result<Vec<RobotSpec>, ProtoError> {
         vec![serde_json::from_slice(bytes).map_err(|e| json_error(bytes, &e))?]
     };
     for (i, s) in specs.iter().enumerate() {
-        s.validate().map_err(|e| e.at(format!("robot {i} ({:?})", s.id)))?;
+        s.validate()
+            .map_err(|e| e.at(format!("robot {i} ({:?})", s.id)))?;
     }
     Ok(specs)
 }
@@ -89,9 +90,7 @@ pub fn decode_specs(bytes: &[u8]) -> Result<Vec<RobotSpec>, ProtoError> {
 fn json_error(bytes: &[u8], e: &serde_json::Error) -> ProtoError {
     let text = e.to_string();
     let code = match e.classify() {
-        serde_json::error::Category::Io | serde_json::error::Category::Eof => {
-            ErrorCode::Malformed
-        }
+        serde_json::error::Category::Io | serde_json::error::Category::Eof => ErrorCode::Malformed,
         serde_json::error::Category::Syntax => {
             if text.contains("number out of range") || non_finite_literal_at(bytes, e) {
                 ErrorCode::NonFinite
@@ -123,11 +122,9 @@ fn non_finite_literal_at(bytes: &[u8], e: &serde_json::Error) -> bool {
     let col = e.column().saturating_sub(1);
     let start = col.saturating_sub(2).min(line.len());
     let window = line.get(start..).unwrap_or("");
-    ["NaN", "Infinity"].iter().any(|lit| {
-        window
-            .find(lit)
-            .is_some_and(|pos| pos <= 3)
-    })
+    ["NaN", "Infinity"]
+        .iter()
+        .any(|lit| window.find(lit).is_some_and(|pos| pos <= 3))
 }
 
 #[cfg(test)]
@@ -143,7 +140,10 @@ mod tests {
     fn command_errors_have_stable_codes() {
         assert_eq!(code::<Command>("{not json"), ErrorCode::Malformed);
         assert_eq!(code::<Command>(""), ErrorCode::Malformed);
-        assert_eq!(code::<Command>(r#"{"type":"wheels","left":1}"#), ErrorCode::Schema);
+        assert_eq!(
+            code::<Command>(r#"{"type":"wheels","left":1}"#),
+            ErrorCode::Schema
+        );
         assert_eq!(code::<Command>(r#"{"type":"fly"}"#), ErrorCode::Schema);
         assert_eq!(
             code::<Command>(r#"{"type":"wheels","left":1,"right":1,"extra":0}"#),
@@ -171,18 +171,37 @@ mod tests {
     fn commands_round_trip() {
         let cmds = [
             Command::Stop,
-            Command::Twist { vx: 0.5, vy: 0.0, omega: -0.25 },
-            Command::Wheels { left: 0.1, right: 0.2 },
+            Command::Twist {
+                vx: 0.5,
+                vy: 0.0,
+                omega: -0.25,
+            },
+            Command::Wheels {
+                left: 0.1,
+                right: 0.2,
+            },
             Command::Ackermann { v: 1.0, steer: 0.3 },
-            Command::AckermannRate { v: 1.0, steer_rate: -0.3 },
-            Command::Mecanum { wheels: [1.0, 2.0, 3.0, 4.0] },
+            Command::AckermannRate {
+                v: 1.0,
+                steer_rate: -0.3,
+            },
+            Command::Mecanum {
+                wheels: [1.0, 2.0, 3.0, 4.0],
+            },
         ];
         for c in cmds {
             let back: Command = decode(&encode(&c)).expect("round trip");
             assert_eq!(back, c);
         }
         let twist: Command = decode(br#"{"type":"twist","vx":1}"#).expect("defaults");
-        assert_eq!(twist, Command::Twist { vx: 1.0, vy: 0.0, omega: 0.0 });
+        assert_eq!(
+            twist,
+            Command::Twist {
+                vx: 1.0,
+                vy: 0.0,
+                omega: 0.0
+            }
+        );
     }
 
     #[test]
@@ -203,7 +222,9 @@ mod tests {
         assert_eq!(decode_specs(many.as_bytes()).expect("many").len(), 2);
         let unknown = one.replace("\"wheel_radius\"", "\"wheel_radius\":1,\"wheel_radus\"");
         assert_eq!(
-            decode_specs(unknown.as_bytes()).expect_err("unknown field").code,
+            decode_specs(unknown.as_bytes())
+                .expect_err("unknown field")
+                .code,
             ErrorCode::UnknownField
         );
         let bad_id = one.replace("r1", "r/1");
@@ -226,7 +247,10 @@ mod tests {
         let step: ControlRequest = decode(br#"{"op":"step"}"#).expect("defaults");
         assert_eq!(
             step,
-            ControlRequest::Step { steps: 1, commands: Default::default() }
+            ControlRequest::Step {
+                steps: 1,
+                commands: Default::default()
+            }
         );
     }
 }

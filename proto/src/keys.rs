@@ -171,10 +171,7 @@ mod tests {
             let key = k.query(verb, "s0");
             assert_eq!(k.parse(&key), Some(Key::Query { verb, server: "s0" }));
         }
-        assert_eq!(
-            k.parse(&k.frame("s0")),
-            Some(Key::Frame { server: "s0" })
-        );
+        assert_eq!(k.parse(&k.frame("s0")), Some(Key::Frame { server: "s0" }));
         assert_eq!(k.parse("fleetsim/demo/robot/a/b/cmd"), None);
         assert_eq!(k.parse("fleetsim/other/robot/a/cmd"), None);
         assert_eq!(k.parse("fleetsim/demo/robot/a/nope"), None);

@@ -58,7 +58,9 @@ impl Args {
     /// The config file (or the embedded default) with the command line applied.
     pub fn config(&self) -> anyhow::Result<Config> {
         let mut c = match &self.fleet {
-            Some(p) => Config::load(p).with_context(|| format!("in fleet config {}", p.display()))?,
+            Some(p) => {
+                Config::load(p).with_context(|| format!("in fleet config {}", p.display()))?
+            }
             None => Config::embedded().context("in the embedded default config")?,
         };
         let w = &mut c.world;

@@ -122,13 +122,11 @@ impl Clock {
         self.last_publish = Some(Instant::now());
     }
 
-    /// The clock command timeouts are measured on: sim time in lockstep (a client that
-    /// steps slowly is not a dead client), wall seconds since start otherwise.
-    pub fn stamp(&self, sim_time: f64) -> f64 {
-        match self.mode {
-            ClockMode::Lockstep => sim_time,
-            _ => self.started.elapsed().as_secs_f64(),
-        }
+    /// The clock command timeouts are measured on: wall seconds since start. (They
+    /// apply in realtime and fast mode only: in lockstep nothing moves unless a client
+    /// steps, so commands hold until replaced.)
+    pub fn stamp(&self) -> f64 {
+        self.started.elapsed().as_secs_f64()
     }
 
     pub fn step_time_mean_us(&self) -> f64 {

@@ -54,6 +54,12 @@ pub struct WorldConfig {
     pub publish_states: bool,
     /// Threads that step the world; 0: one per core.
     pub threads: usize,
+    /// Declare a liveliness token per robot (`robot/<id>/alive`). Other servers of the
+    /// world learn the robot's id from it (unique ids, routing of errors). Zenoh 1.10
+    /// declares tokens in time that grows with the number already declared (a 10,000
+    /// robot fleet takes tens of seconds in a debug build), so very large single-server
+    /// fleets may turn it off.
+    pub robot_liveliness: bool,
 }
 
 impl Default for WorldConfig {
@@ -69,6 +75,7 @@ impl Default for WorldConfig {
             command_timeout: 0.5,
             publish_states: true,
             threads: 0,
+            robot_liveliness: true,
         }
     }
 }
@@ -167,13 +174,12 @@ impl Config {
     /// Parse and validate; errors name the line of the offending table.
     pub fn parse(text: &str) -> Result<Config, ConfigError> {
         let config: Config = toml::from_str(text)?;
-        let invalid = |header: &str, i: usize, place: String, source: ProtoError| {
-            ConfigError::Invalid {
+        let invalid =
+            |header: &str, i: usize, place: String, source: ProtoError| ConfigError::Invalid {
                 line: header_line(text, header, i),
                 place,
                 source,
-            }
-        };
+            };
         config
             .world
             .validate()
@@ -186,7 +192,8 @@ impl Config {
         }
         for (i, f) in config.fleets.iter().enumerate() {
             let place = format!("[[fleet]] #{} ({:?})", i + 1, f.prefix);
-            f.validate().map_err(|e| invalid("[[fleet]]", i, place, e))?;
+            f.validate()
+                .map_err(|e| invalid("[[fleet]]", i, place, e))?;
         }
         Ok(config)
     }
@@ -204,10 +211,16 @@ impl Config {
 impl FleetConfig {
     fn validate(&self) -> Result<(), ProtoError> {
         if self.count == 0 {
-            return Err(ProtoError::new(ErrorCode::OutOfRange, "`count` must be ≥ 1"));
+            return Err(ProtoError::new(
+                ErrorCode::OutOfRange,
+                "`count` must be ≥ 1",
+            ));
         }
         if self.count > 10_000_000 {
-            return Err(ProtoError::new(ErrorCode::OutOfRange, "`count` must be ≤ 10000000"));
+            return Err(ProtoError::new(
+                ErrorCode::OutOfRange,
+                "`count` must be ≤ 10000000",
+            ));
         }
         // The longest id must be valid; shorter ones then are too.
         validate_id(&self.id(self.count - 1)).map_err(|e| e.at("prefix"))?;
@@ -224,7 +237,10 @@ impl FleetConfig {
                 origin.validate()?;
                 positive("layout.spacing", *spacing)?;
                 if *columns == Some(0) {
-                    return Err(ProtoError::new(ErrorCode::OutOfRange, "`layout.columns` must be ≥ 1"));
+                    return Err(ProtoError::new(
+                        ErrorCode::OutOfRange,
+                        "`layout.columns` must be ≥ 1",
+                    ));
                 }
             }
             Layout::Line { origin, spacing } => {
@@ -240,7 +256,10 @@ impl FleetConfig {
                     fleetsim_proto::error::finite("layout.min", min[k])?;
                     fleetsim_proto::error::finite("layout.max", max[k])?;
                     if min[k] > max[k] {
-                        return Err(ProtoError::new(ErrorCode::OutOfRange, "`layout.min` must be ≤ `layout.max`"));
+                        return Err(ProtoError::new(
+                            ErrorCode::OutOfRange,
+                            "`layout.min` must be ≤ `layout.max`",
+                        ));
                     }
                 }
             }
@@ -290,16 +309,32 @@ impl FleetConfig {
             }
             Layout::Line { origin, spacing } => {
                 let (s, c) = origin.theta.sin_cos();
-                Pose::new(origin.x + c * fi * spacing, origin.y + s * fi * spacing, origin.theta)
+                Pose::new(
+                    origin.x + c * fi * spacing,
+                    origin.y + s * fi * spacing,
+                    origin.theta,
+                )
             }
             Layout::Circle { center, radius } => {
                 let a = TAU * fi / self.count as f64;
                 let heading = (a + PI / 2.0 + PI).rem_euclid(TAU) - PI;
-                Pose::new(center.x + radius * a.cos(), center.y + radius * a.sin(), heading)
+                Pose::new(
+                    center.x + radius * a.cos(),
+                    center.y + radius * a.sin(),
+                    heading,
+                )
             }
             Layout::Random { min, max } => {
-                let x = if max[0] > min[0] { rng.gen_range(min[0]..max[0]) } else { min[0] };
-                let y = if max[1] > min[1] { rng.gen_range(min[1]..max[1]) } else { min[1] };
+                let x = if max[0] > min[0] {
+                    rng.gen_range(min[0]..max[0])
+                } else {
+                    min[0]
+                };
+                let y = if max[1] > min[1] {
+                    rng.gen_range(min[1]..max[1])
+                } else {
+                    min[1]
+                };
                 Pose::new(x, y, rng.gen_range(-PI..PI))
             }
         }
@@ -325,7 +360,10 @@ mod tests {
         let kinds: std::collections::BTreeSet<_> =
             c.specs().iter().map(|s| s.drive.kind()).collect();
         assert_eq!(kinds.len(), fleetsim_proto::DriveKind::ALL.len());
-        assert_eq!(c.zenoh.listen, vec![fleetsim_zenoh_args::DEFAULT_ENDPOINT.to_string()]);
+        assert_eq!(
+            c.zenoh.listen,
+            vec![fleetsim_zenoh_args::DEFAULT_ENDPOINT.to_string()]
+        );
         assert!(!c.zenoh.multicast_scouting);
     }
 
@@ -339,10 +377,14 @@ mod tests {
     #[test]
     fn errors_point_to_line_and_field() {
         let text = "[world]\nname = \"w\"\n\n[[fleet]]\nprefix = \"a\"\ncount = 2\nlayout = { type = \"line\", spacing = 1.0 }\ndrive = { type = \"differential\", wheel_separation = 0.4, wheel_radius = 0.05 }\n\n[[fleet]]\nprefix = \"b\"\ncount = 2\nlayout = { type = \"line\", spacing = 1.0 }\ndrive = { type = \"differential\", wheel_separation = -0.4, wheel_radius = 0.05 }\n";
-        let e = Config::parse(text).expect_err("negative geometry").to_string();
+        let e = Config::parse(text)
+            .expect_err("negative geometry")
+            .to_string();
         assert!(e.starts_with("line 10:"), "{e}");
         assert!(e.contains("wheel_separation"), "{e}");
-        let unknown = Config::parse("[world]\nnmae = \"x\"\n").expect_err("typo").to_string();
+        let unknown = Config::parse("[world]\nnmae = \"x\"\n")
+            .expect_err("typo")
+            .to_string();
         assert!(unknown.contains("line 2"), "{unknown}");
         assert!(unknown.contains("nmae"), "{unknown}");
     }
@@ -354,8 +396,12 @@ mod tests {
         let b = Config::parse(text).expect("parses").specs();
         assert_eq!(a, b, "same seed, same layout");
         assert_eq!(a[0].id, "r00");
-        assert!(a.iter().all(|s| (0.0..10.0).contains(&s.pose.x) && (0.0..5.0).contains(&s.pose.y)));
-        let c = Config::parse(&text.replace("seed = 7", "seed = 8")).expect("parses").specs();
+        assert!(a
+            .iter()
+            .all(|s| (0.0..10.0).contains(&s.pose.x) && (0.0..5.0).contains(&s.pose.y)));
+        let c = Config::parse(&text.replace("seed = 7", "seed = 8"))
+            .expect("parses")
+            .specs();
         assert_ne!(a, c, "another seed, another layout");
         let grid = "[[fleet]]\nprefix = \"g\"\ncount = 6\nlayout = { type = \"grid\", spacing = 2.0, columns = 3 }\ndrive = { type = \"omni3\", wheel_radius = 0.03, base_radius = 0.15 }\n";
         let g = Config::parse(grid).expect("parses").specs();

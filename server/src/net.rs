@@ -91,10 +91,7 @@ impl Net {
                 .await?,
         );
 
-        for (topic, make) in [
-            (RobotTopic::Controller, true),
-            (RobotTopic::Alive, false),
-        ] {
+        for (topic, make) in [(RobotTopic::Controller, true), (RobotTopic::Alive, false)] {
             let (k, t) = (keys.clone(), tx.clone());
             subscribers.push(
                 session
@@ -220,11 +217,20 @@ impl Net {
 
     /// Put a JSON payload on `key`; dropped rather than blocking under congestion.
     pub async fn put(&self, key: String, bytes: Vec<u8>) {
+        self.put_with(key, bytes, CongestionControl::Drop).await;
+    }
+
+    /// Put that waits for room rather than being dropped (the last frame).
+    pub async fn put_blocking(&self, key: String, bytes: Vec<u8>) {
+        self.put_with(key, bytes, CongestionControl::Block).await;
+    }
+
+    async fn put_with(&self, key: String, bytes: Vec<u8>, cc: CongestionControl) {
         if let Err(e) = self
             .session
             .put(key, bytes)
             .encoding(self.json.clone())
-            .congestion_control(CongestionControl::Drop)
+            .congestion_control(cc)
             .await
         {
             tracing::debug!(error = %e, "put failed");

@@ -88,7 +88,7 @@ impl Server {
     }
 
     fn stamp(&self) -> f64 {
-        self.clock.stamp(self.world.time())
+        self.clock.stamp()
     }
 
     /// The world's default server: the alive server with the smallest id. It answers
@@ -123,10 +123,16 @@ impl Server {
             .spawn(specs, self.cfg.command_timeout, stamp)
             .map_err(|e| anyhow::anyhow!("spawning the config's robots: {e}"))?;
         let ids: Vec<String> = self.world.specs().iter().map(|s| s.id.clone()).collect();
-        self.net.add_robots(&ids).await;
+        self.add_tokens(&ids).await;
         self.banner(n);
         self.publish().await;
         Ok(())
+    }
+
+    async fn add_tokens(&mut self, ids: &[String]) {
+        if self.cfg.robot_liveliness {
+            self.net.add_robots(ids).await;
+        }
     }
 
     fn banner(&self, robots: usize) {
@@ -143,8 +149,14 @@ impl Server {
             self.cfg.step_hz,
             self.cfg.publish_hz
         );
-        println!("  command a robot:   put   {}", k.robot("<id>", RobotTopic::Cmd));
-        println!("  robot states:      sub   {}", k.all_robots(RobotTopic::State));
+        println!(
+            "  command a robot:   put   {}",
+            k.robot("<id>", RobotTopic::Cmd)
+        );
+        println!(
+            "  robot states:      sub   {}",
+            k.all_robots(RobotTopic::State)
+        );
         println!("  whole-fleet frames sub   {}", k.frame("*"));
         println!("  errors and events: sub   {}", k.events("*"));
         for verb in Verb::ALL {
@@ -153,7 +165,11 @@ impl Server {
         println!("  (protocol: PROTOCOL.md)");
     }
 
-    async fn serve(&mut self, mut rx: mpsc::UnboundedReceiver<Inbound>, shutdown: impl Future<Output = ()>) {
+    async fn serve(
+        &mut self,
+        mut rx: mpsc::UnboundedReceiver<Inbound>,
+        shutdown: impl Future<Output = ()>,
+    ) {
         tokio::pin!(shutdown);
         loop {
             let due = self.clock.next_due();
@@ -176,7 +192,12 @@ impl Server {
     }
 
     async fn stop(mut self) {
-        self.publish().await;
+        let last = self.publish().await;
+        // Again, blocking: the frame above may be dropped under congestion; this one
+        // waits for room so that subscribers see the final state.
+        self.net
+            .put_blocking(self.keys().frame(&self.cfg.server), last)
+            .await;
         tracing::info!(server = %self.cfg.server, "shutting down");
         self.pool = None;
         self.net.close().await;
@@ -205,10 +226,19 @@ impl Server {
             None => world.step(dt),
         }
         self.clock.stepped(t0, t0.elapsed(), self.world.time());
+        if self.clock.mode == ClockMode::Lockstep {
+            return;
+        }
         let stale = self.world.stop_stale(self.stamp());
         for id in stale {
-            self.event(EventKind::Stopped, None, "command timeout".into(), Some(id), None)
-                .await;
+            self.event(
+                EventKind::Stopped,
+                None,
+                "command timeout".into(),
+                Some(id),
+                None,
+            )
+            .await;
         }
     }
 
@@ -229,7 +259,9 @@ impl Server {
             robots,
         };
         let bytes = codec::encode(&frame);
-        self.net.put(self.keys().frame(&self.cfg.server), bytes.clone()).await;
+        self.net
+            .put(self.keys().frame(&self.cfg.server), bytes.clone())
+            .await;
         self.counters.frames += 1;
         self.clock.published();
         bytes
@@ -354,7 +386,11 @@ impl Server {
     }
 
     /// `Ok(None)`: nothing in the request for this server.
-    async fn spawn(&mut self, payload: &[u8], query: &Query) -> Result<Option<Vec<u8>>, ProtoError> {
+    async fn spawn(
+        &mut self,
+        payload: &[u8],
+        query: &Query,
+    ) -> Result<Option<Vec<u8>>, ProtoError> {
         let specs = codec::decode_specs(payload)?;
         let explicit = self.net.addressed_to_me(Verb::Spawn, query);
         let takes_unassigned = explicit || self.is_default();
@@ -386,7 +422,10 @@ impl Server {
         {
             return Err(ProtoError::new(
                 ErrorCode::DuplicateId,
-                format!("a robot with id {:?} already exists on another server", dup.id),
+                format!(
+                    "a robot with id {:?} already exists on another server",
+                    dup.id
+                ),
             ));
         }
         let stamp = self.stamp();
@@ -395,7 +434,7 @@ impl Server {
             .iter()
             .filter_map(|h| self.world.spec(*h).map(|s| s.id.clone()))
             .collect();
-        self.net.add_robots(&ids).await;
+        self.add_tokens(&ids).await;
         self.event(
             EventKind::Spawned,
             None,
@@ -600,7 +639,9 @@ impl Filter {
         let mut f = Filter::default();
         for (k, v) in params {
             match k {
-                "id" => f.ids.extend(v.split(',').filter(|s| !s.is_empty()).map(String::from)),
+                "id" => f
+                    .ids
+                    .extend(v.split(',').filter(|s| !s.is_empty()).map(String::from)),
                 "drive" => {
                     for d in v.split(',').filter(|s| !s.is_empty()) {
                         f.drives.push(DriveKind::parse(d).ok_or_else(|| {

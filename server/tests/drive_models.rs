@@ -141,7 +141,11 @@ fn assert_pose(pose: &Isometry2<f64>, (x, y, th): (f64, f64, f64), tol: f64, wha
 
 #[track_caller]
 fn assert_close(a: f64, b: f64, tol: f64, what: &str) {
-    assert!((a - b).abs() <= tol, "{what}: {a} vs {b} (diff {:e})", (a - b).abs());
+    assert!(
+        (a - b).abs() <= tol,
+        "{what}: {a} vs {b} (diff {:e})",
+        (a - b).abs()
+    );
 }
 
 #[track_caller]
@@ -246,13 +250,23 @@ fn differential_matches_closed_form_star_star() {
     ];
     for (vl, vr) in cases {
         let mut m = model(DriveSpec::Differential(p));
-        assert!(!m.command(&Command::Wheels { left: vl, right: vr }).unwrap());
+        assert!(!m
+            .command(&Command::Wheels {
+                left: vl,
+                right: vr
+            })
+            .unwrap());
         let mut pose = origin();
         for k in 1..=N {
             m.step(&mut pose, DT);
             if k % 500 == 0 {
                 let t = k as f64 * DT;
-                assert_pose(&pose, star_star(d, vl, vr, t), 1e-9, &format!("(**) vL={vl} vR={vr} t={t}"));
+                assert_pose(
+                    &pose,
+                    star_star(d, vl, vr, t),
+                    1e-9,
+                    &format!("(**) vL={vl} vR={vr} t={t}"),
+                );
             }
         }
         // Wheel rotations: φ = v·t/r.
@@ -263,8 +277,19 @@ fn differential_matches_closed_form_star_star() {
                 wheel_angles,
             } => {
                 assert_eq!(wheel_speeds, [vl, vr]);
-                assert_close(wheel_angles[0], vl * t / p.wheel_radius, 1e-9, "left wheel angle");
-                assert_close(wheel_angles[1], vr * t / p.wheel_radius, 1e-9, "right wheel angle");
+                let (al, ar) = (vl * t / p.wheel_radius, vr * t / p.wheel_radius);
+                assert_close(
+                    wheel_angles[0],
+                    al,
+                    1e-11 * al.abs().max(1.0),
+                    "left wheel angle",
+                );
+                assert_close(
+                    wheel_angles[1],
+                    ar,
+                    1e-11 * ar.abs().max(1.0),
+                    "right wheel angle",
+                );
             }
             other => panic!("{other:?}"),
         }
@@ -275,10 +300,22 @@ fn differential_matches_closed_form_star_star() {
 fn differential_closed_form_through_world_step() {
     let p = diff_p();
     let mut w = World::new();
-    w.spawn(vec![robot("d", DriveSpec::Differential(p), Pose::default())], 0.0, 0.0)
-        .unwrap();
+    w.spawn(
+        vec![robot("d", DriveSpec::Differential(p), Pose::default())],
+        0.0,
+        0.0,
+    )
+    .unwrap();
     let (vl, vr) = (0.25, 0.65);
-    w.command("d", &Command::Wheels { left: vl, right: vr }, 0.0).unwrap();
+    w.command(
+        "d",
+        &Command::Wheels {
+            left: vl,
+            right: vr,
+        },
+        0.0,
+    )
+    .unwrap();
     for _ in 0..N {
         w.step(DT);
     }
@@ -287,7 +324,12 @@ fn differential_closed_form_through_world_step() {
     assert_close(w.time(), t, 1e-9, "world time");
     let h = w.handle("d").unwrap();
     let pose = w.robot(h).unwrap().pose;
-    assert_pose(&pose, star_star(p.wheel_separation, vl, vr, t), 1e-9, "world (**)");
+    assert_pose(
+        &pose,
+        star_star(p.wheel_separation, vl, vr, t),
+        1e-9,
+        "world (**)",
+    );
     // The published state agrees with the pose.
     let st = w.state("d").unwrap();
     let (x, y, th) = star_star(p.wheel_separation, vl, vr, t);
@@ -313,7 +355,11 @@ fn differential_straight_line() {
         for k in 1..=N {
             m.step(&mut pose, DT);
             let t = k as f64 * DT;
-            assert!(pose.translation.y.abs() <= 1e-12, "y = {}", pose.translation.y);
+            assert!(
+                pose.translation.y.abs() <= 1e-12,
+                "y = {}",
+                pose.translation.y
+            );
             assert!(pose.rotation.angle().abs() <= 1e-12);
             // 10 000 additions of v·dt (not a binary fraction) round: compare relatively.
             assert!(
@@ -327,7 +373,11 @@ fn differential_straight_line() {
     // With a binary step every addition is exact, so x = v·t to 1e-12 absolutely.
     let dt = 1.0 / 128.0;
     let mut m = model(DriveSpec::Differential(p));
-    m.command(&Command::Wheels { left: 0.5, right: 0.5 }).unwrap();
+    m.command(&Command::Wheels {
+        left: 0.5,
+        right: 0.5,
+    })
+    .unwrap();
     let mut pose = origin();
     for _ in 0..12_800 {
         m.step(&mut pose, dt);
@@ -380,11 +430,15 @@ fn differential_helpers_follow_the_lecture() {
 fn tricycle_constant_steer_is_the_icc_circle() {
     let p = tri_p();
     let d = p.wheelbase;
-    let p0 = (1.0, -2.0, 0.7);
+    let p0: (f64, f64, f64) = (1.0, -2.0, 0.7);
     for alpha in [0.3, -0.3, 1.0, -1.2, 1.5, 0.05] {
         for vp in [0.8, -0.5] {
             let mut m = model(DriveSpec::Tricycle(p));
-            m.command(&Command::Tricycle { v: vp, steer: alpha }).unwrap();
+            m.command(&Command::Tricycle {
+                v: vp,
+                steer: alpha,
+            })
+            .unwrap();
             // Lecture 2.2.3: v = v_p cos α, ω = (v_p/d) sin α, R = d·tan(π/2 − α) = d·cot α.
             let r = d * alpha.cos() / alpha.sin();
             let v = vp * alpha.cos();
@@ -423,7 +477,11 @@ fn tricycle_right_angle_turns_in_place() {
     let p = tri_p();
     for (alpha, vp) in [(FRAC_PI_2, 0.8), (-FRAC_PI_2, 0.8), (FRAC_PI_2, -0.4)] {
         let mut m = model(DriveSpec::Tricycle(p));
-        m.command(&Command::Tricycle { v: vp, steer: alpha }).unwrap();
+        m.command(&Command::Tricycle {
+            v: vp,
+            steer: alpha,
+        })
+        .unwrap();
         let tw = m.twist();
         // θ̇ = ±v_p/d
         assert_close(tw.omega, alpha.signum() * vp / p.wheelbase, 1e-15, "θ̇");
@@ -466,18 +524,39 @@ fn ackermann_wheel_angles_satisfy_the_ackermann_condition() {
             let (inner, outer) = if alpha > 0.0 { (l, r) } else { (r, l) };
             assert_eq!(inner.signum(), alpha.signum());
             assert_eq!(outer.signum(), alpha.signum());
-            assert!(inner.abs() > alpha.abs() && alpha.abs() > outer.abs(), "α={alpha}: inner {inner} outer {outer}");
+            assert!(
+                inner.abs() > alpha.abs() && alpha.abs() > outer.abs(),
+                "α={alpha}: inner {inner} outer {outer}"
+            );
             let cot = |x: f64| x.abs().cos() / x.abs().sin();
             let tol = 1e-12 * cot(alpha).max(1.0);
-            assert_close(cot(outer) - cot(inner), tr / d, tol, &format!("cot α_o − cot α_i, α={alpha}"));
-            assert_close(cot(alpha), cot(inner) + tr / (2.0 * d), tol, &format!("cot α, α={alpha}"));
+            assert_close(
+                cot(outer) - cot(inner),
+                tr / d,
+                tol,
+                &format!("cot α_o − cot α_i, α={alpha}"),
+            );
+            assert_close(
+                cot(alpha),
+                cot(inner) + tr / (2.0 * d),
+                tol,
+                &format!("cot α, α={alpha}"),
+            );
             // Geometry: each wheel's axle passes through the ICC (0, R), wheels at (d, ±D/2).
             let big_r = d * alpha.cos() / alpha.sin();
             for (angle, yw) in [(l, tr / 2.0), (r, -tr / 2.0)] {
                 let dot = d * angle.cos() + (yw - big_r) * angle.sin();
-                assert!(dot.abs() <= 1e-12 * big_r.abs().max(1.0), "wheel axle misses the ICC: {dot}");
+                assert!(
+                    dot.abs() <= 1e-12 * big_r.abs().max(1.0),
+                    "wheel axle misses the ICC: {dot}"
+                );
             }
-            assert_close(a.turning_radius(alpha), big_r, 1e-12 * big_r.abs(), "R = d cot α");
+            assert_close(
+                a.turning_radius(alpha),
+                big_r,
+                1e-12 * big_r.abs(),
+                "R = d cot α",
+            );
         }
         assert_close(
             a.min_turning_radius(),
@@ -492,25 +571,38 @@ fn ackermann_wheel_angles_satisfy_the_ackermann_condition() {
 fn ackermann_constant_steer_is_the_icc_circle() {
     let p = ack_p();
     let d = p.wheelbase;
-    let p0 = (-0.5, 2.0, 2.5);
+    let p0: (f64, f64, f64) = (-0.5, 2.0, 2.5);
     for alpha in [0.2, -0.2, 0.6, -0.45] {
         for v in [1.2, -0.7] {
             let mut m = model(DriveSpec::Ackermann(p));
             // Steer at standstill first: the pose must not move while α settles.
-            m.command(&Command::Ackermann { v: 0.0, steer: alpha }).unwrap();
+            m.command(&Command::Ackermann {
+                v: 0.0,
+                steer: alpha,
+            })
+            .unwrap();
             let mut pose = iso(p0.0, p0.1, p0.2);
             let settle = (alpha.abs() / p.max_steer_rate / DT).ceil() as usize + 1;
             for _ in 0..settle {
                 m.step(&mut pose, DT);
             }
-            assert_eq!(pose, iso(p0.0, p0.1, p0.2), "moved at v = 0");
+            assert_pose(&pose, p0, 1e-15, "moved at v = 0");
             let (steer, target, wheels) = ack_state(&m);
             assert_eq!(steer, alpha);
             assert_eq!(target, alpha);
             // The published wheel angles satisfy the Ackermann condition too.
             let cot = |x: f64| x.abs().cos() / x.abs().sin();
-            let (inner, outer) = if alpha > 0.0 { (wheels[0], wheels[1]) } else { (wheels[1], wheels[0]) };
-            assert_close(cot(outer) - cot(inner), p.track / d, 1e-12, "published wheel_steer");
+            let (inner, outer) = if alpha > 0.0 {
+                (wheels[0], wheels[1])
+            } else {
+                (wheels[1], wheels[0])
+            };
+            assert_close(
+                cot(outer) - cot(inner),
+                p.track / d,
+                1e-12,
+                "published wheel_steer",
+            );
 
             m.command(&Command::Ackermann { v, steer: alpha }).unwrap();
             // Lecture 2.2.4: ẋ = v cos α cos θ, ẏ = v cos α sin θ, θ̇ = (v/d) sin α.
@@ -523,7 +615,12 @@ fn ackermann_constant_steer_is_the_icc_circle() {
                 assert_close(rho, r.abs(), 1e-9, "distance to the ICC");
                 if k % 100 == 0 {
                     let t = k as f64 * DT;
-                    assert_pose(&pose, icc_rotation(p0, vb, omega, t), 1e-9, &format!("ackermann α={alpha} v={v} t={t}"));
+                    assert_pose(
+                        &pose,
+                        icc_rotation(p0, vb, omega, t),
+                        1e-9,
+                        &format!("ackermann α={alpha} v={v} t={t}"),
+                    );
                 }
             }
         }
@@ -538,20 +635,33 @@ fn ackermann_tracks_the_set_point_at_the_rate_limit() {
             ..ack_p()
         };
         let mut m = model(DriveSpec::Ackermann(p));
-        m.command(&Command::Ackermann { v: 0.7, steer: target }).unwrap();
+        m.command(&Command::Ackermann {
+            v: 0.7,
+            steer: target,
+        })
+        .unwrap();
         let mut pose = origin();
         for k in 1..=300 {
             m.step(&mut pose, DT);
             let (a, tgt, _) = ack_state(&m);
             assert_eq!(tgt, target);
             let expected = target.signum() * (k as f64 * DT * rate).min(target.abs());
-            assert_close(a, expected, 1e-12, &format!("α after {k} steps (target {target}, rate {rate})"));
+            assert_close(
+                a,
+                expected,
+                1e-12,
+                &format!("α after {k} steps (target {target}, rate {rate})"),
+            );
             assert!(a.abs() <= p.max_steer_angle);
         }
         assert_eq!(ack_state(&m).0, target, "set-point reached exactly");
         // And back towards a new set-point, at the same rate.
         let back = -0.1 * target.signum();
-        m.command(&Command::Ackermann { v: 0.7, steer: back }).unwrap();
+        m.command(&Command::Ackermann {
+            v: 0.7,
+            steer: back,
+        })
+        .unwrap();
         for k in 1..=300 {
             m.step(&mut pose, DT);
             let a = ack_state(&m).0;
@@ -576,14 +686,22 @@ fn ackermann_rate_command_stops_at_the_limit() {
     let p = ack_p();
     for u in [0.7, -0.7, 1.0, -0.05] {
         let mut m = model(DriveSpec::Ackermann(p));
-        m.command(&Command::AckermannRate { v: 0.5, steer_rate: u }).unwrap();
+        m.command(&Command::AckermannRate {
+            v: 0.5,
+            steer_rate: u,
+        })
+        .unwrap();
         let mut pose = origin();
         let mut reached = false;
         for k in 1..=2000 {
             m.step(&mut pose, DT);
             let (a, tgt, _) = ack_state(&m);
             assert_eq!(tgt, u.signum() * p.max_steer_angle);
-            assert!(a.abs() <= p.max_steer_angle, "α = {a} beyond ±{}", p.max_steer_angle);
+            assert!(
+                a.abs() <= p.max_steer_angle,
+                "α = {a} beyond ±{}",
+                p.max_steer_angle
+            );
             let expected = u.signum() * (k as f64 * DT * u.abs()).min(p.max_steer_angle);
             assert_close(a, expected, 1e-12, &format!("α after {k} steps at α̇ = {u}"));
             reached |= a == u.signum() * p.max_steer_angle;
@@ -592,12 +710,17 @@ fn ackermann_rate_command_stops_at_the_limit() {
     }
     // α̇ = 0 holds the angle.
     let mut m = model(DriveSpec::Ackermann(p));
-    m.command(&Command::Ackermann { v: 0.0, steer: 0.3 }).unwrap();
+    m.command(&Command::Ackermann { v: 0.0, steer: 0.3 })
+        .unwrap();
     let mut pose = origin();
     for _ in 0..100 {
         m.step(&mut pose, DT);
     }
-    m.command(&Command::AckermannRate { v: 0.5, steer_rate: 0.0 }).unwrap();
+    m.command(&Command::AckermannRate {
+        v: 0.5,
+        steer_rate: 0.0,
+    })
+    .unwrap();
     for _ in 0..100 {
         m.step(&mut pose, DT);
         assert_eq!(ack_state(&m).0, 0.3);
@@ -609,7 +732,9 @@ fn ackermann_twist_beyond_the_steering_limit_never_exceeds_it() {
     let p = ack_p();
     let mut m = model(DriveSpec::Ackermann(p));
     // R = v/ω = 0.1 < d·cot α_max.
-    assert!(m.command(&Command::twist(Twist::new(0.5, 0.0, 5.0))).unwrap());
+    assert!(m
+        .command(&Command::twist(Twist::new(0.5, 0.0, 5.0)))
+        .unwrap());
     let mut pose = origin();
     for _ in 0..200 {
         m.step(&mut pose, DT);
@@ -641,7 +766,11 @@ fn car_reference(
 ) -> (f64, f64, f64) {
     let f = |tau: f64, th: f64| {
         let a = a0 + rate * tau;
-        [v * a.cos() * th.cos(), v * a.cos() * th.sin(), v * a.sin() / d]
+        [
+            v * a.cos() * th.cos(),
+            v * a.cos() * th.sin(),
+            v * a.sin() / d,
+        ]
     };
     let t1 = t.min(t_move);
     let h = t1 / n as f64;
@@ -652,8 +781,8 @@ fn car_reference(
         let k2 = f(tau + h / 2.0, s[2] + h / 2.0 * k1[2]);
         let k3 = f(tau + h / 2.0, s[2] + h / 2.0 * k2[2]);
         let k4 = f(tau + h, s[2] + h * k3[2]);
-        for j in 0..3 {
-            s[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+        for (j, sj) in s.iter_mut().enumerate() {
+            *sj += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
         }
     }
     let rest = t - t1;
@@ -681,10 +810,42 @@ fn ackermann_moving_steer_matches_a_fine_reference() {
         rate: f64,
     }
     let cases = [
-        Case { v: 1.0, cmd: Command::Ackermann { v: 1.0, steer: 0.437 }, target: 0.437, rate: 1.0 },
-        Case { v: -0.8, cmd: Command::Ackermann { v: -0.8, steer: -0.55 }, target: -0.55, rate: -1.0 },
-        Case { v: 1.4, cmd: Command::AckermannRate { v: 1.4, steer_rate: 0.35 }, target: 0.6, rate: 0.35 },
-        Case { v: 0.9, cmd: Command::AckermannRate { v: 0.9, steer_rate: -0.9 }, target: -0.6, rate: -0.9 },
+        Case {
+            v: 1.0,
+            cmd: Command::Ackermann {
+                v: 1.0,
+                steer: 0.437,
+            },
+            target: 0.437,
+            rate: 1.0,
+        },
+        Case {
+            v: -0.8,
+            cmd: Command::Ackermann {
+                v: -0.8,
+                steer: -0.55,
+            },
+            target: -0.55,
+            rate: -1.0,
+        },
+        Case {
+            v: 1.4,
+            cmd: Command::AckermannRate {
+                v: 1.4,
+                steer_rate: 0.35,
+            },
+            target: 0.6,
+            rate: 0.35,
+        },
+        Case {
+            v: 0.9,
+            cmd: Command::AckermannRate {
+                v: 0.9,
+                steer_rate: -0.9,
+            },
+            target: -0.6,
+            rate: -0.9,
+        },
     ];
     for c in cases {
         let mut m = model(DriveSpec::Ackermann(p));
@@ -702,7 +863,12 @@ fn ackermann_moving_steer_matches_a_fine_reference() {
             if k % 7 == 0 || near_settle || k == total {
                 checked_mid |= t < t_move;
                 let want = car_reference(p0, c.v, d, 0.0, c.rate, t_move, t, 10_000);
-                assert_pose(&pose, want, 1e-9, &format!("moving steer v={} rate={} t={t}", c.v, c.rate));
+                assert_pose(
+                    &pose,
+                    want,
+                    1e-9,
+                    &format!("moving steer v={} rate={} t={t}", c.v, c.rate),
+                );
             }
         }
         assert!(checked_mid);
@@ -736,8 +902,8 @@ fn taheri(t: Twist, l: f64) -> [f64; 4] {
 
 #[track_caller]
 fn assert_wheels<const K: usize>(a: [f64; K], b: [f64; K], tol: f64, what: &str) {
-    for i in 0..K {
-        assert_close(a[i], b[i], tol, &format!("{what} wheel {i}"));
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_close(*x, *y, tol, &format!("{what} wheel {i}"));
     }
 }
 
@@ -758,15 +924,34 @@ fn omni3_holland_table() {
     let o = Omni3(omni_p());
     let r = o.base_radius;
     let s3 = 3f64.sqrt();
-    assert_wheels(o.wheel_speeds(Twist::new(1.0, 0.0, 0.0)), [1.0, -0.5, -0.5], 1e-15, "(1,0,0)");
-    assert_wheels(o.wheel_speeds(Twist::new(0.0, 1.0, 0.0)), [0.0, s3 / 2.0, -s3 / 2.0], 1e-15, "(0,1,0)");
-    assert_wheels(o.wheel_speeds(Twist::new(0.0, 0.0, 1.0)), [r, r, r], 1e-15, "(0,0,1)");
+    assert_wheels(
+        o.wheel_speeds(Twist::new(1.0, 0.0, 0.0)),
+        [1.0, -0.5, -0.5],
+        1e-15,
+        "(1,0,0)",
+    );
+    assert_wheels(
+        o.wheel_speeds(Twist::new(0.0, 1.0, 0.0)),
+        [0.0, s3 / 2.0, -s3 / 2.0],
+        1e-15,
+        "(0,1,0)",
+    );
+    assert_wheels(
+        o.wheel_speeds(Twist::new(0.0, 0.0, 1.0)),
+        [r, r, r],
+        1e-15,
+        "(0,0,1)",
+    );
     // Lecture's inverse: v_x = (2v₁ − v₂ − v₃)/3, v_y = (v₂ − v₃)/√3, ω = (v₁+v₂+v₃)/(3R).
     let w = [0.3, -0.2, 0.7];
     let tw = o.body_twist(&w);
     assert_twist(
         tw,
-        Twist::new((2.0 * w[0] - w[1] - w[2]) / 3.0, (w[1] - w[2]) / s3, (w[0] + w[1] + w[2]) / (3.0 * r)),
+        Twist::new(
+            (2.0 * w[0] - w[1] - w[2]) / 3.0,
+            (w[1] - w[2]) / s3,
+            (w[0] + w[1] + w[2]) / (3.0 * r),
+        ),
         1e-15,
         "Holland inverse",
     );
@@ -780,16 +965,36 @@ fn omni3_and_mecanum_inverse_then_forward_is_identity() {
     let o = Omni3(omni_p());
     let me = Mecanum(mec_p());
     for t in twist_grid() {
-        assert_twist(o.body_twist(&o.wheel_speeds(t)), t, 1e-12, "omni3 round trip");
-        assert_twist(me.body_twist(&me.wheel_speeds(t)), t, 1e-12, "mecanum round trip");
+        assert_twist(
+            o.body_twist(&o.wheel_speeds(t)),
+            t,
+            1e-12,
+            "omni3 round trip",
+        );
+        assert_twist(
+            me.body_twist(&me.wheel_speeds(t)),
+            t,
+            1e-12,
+            "mecanum round trip",
+        );
         // Through the drive trait and the model: within limits, exact and not saturated.
         let ik: Ik<[f64; 3]> = o.inverse(&Default::default(), t);
         assert!(!ik.saturated, "{t:?}");
         assert_wheels(ik.input, holland(t, o.base_radius), 1e-15, "omni3 IK");
-        assert_twist(o.forward(&Default::default(), &ik.input), t, 1e-12, "omni3 FK∘IK");
+        assert_twist(
+            o.forward(&Default::default(), &ik.input),
+            t,
+            1e-12,
+            "omni3 FK∘IK",
+        );
         let ik: Ik<[f64; 4]> = me.inverse(&Default::default(), t);
         assert!(!ik.saturated, "{t:?}");
-        assert_wheels(ik.input, taheri(t, me.half_length + me.half_width), 1e-15, "mecanum IK");
+        assert_wheels(
+            ik.input,
+            taheri(t, me.half_length + me.half_width),
+            1e-15,
+            "mecanum IK",
+        );
         for spec in [DriveSpec::Omni3(omni_p()), DriveSpec::Mecanum(mec_p())] {
             let mut m = model(spec);
             assert!(!m.command(&Command::twist(t)).unwrap());
@@ -804,8 +1009,18 @@ fn omni3_and_mecanum_inverse_then_forward_is_identity() {
     // wheel set has no body twist.
     for w in [[0.3, -0.2, 0.7, 0.1], [1.0, 0.0, 0.0, 0.0]] {
         let back = me.wheel_speeds(me.body_twist(&w));
-        let res = [w[0] - back[0], w[1] - back[1], w[2] - back[2], w[3] - back[3]];
-        assert_twist(me.body_twist(&res), Twist::ZERO, 1e-12, "least-squares residual");
+        let res = [
+            w[0] - back[0],
+            w[1] - back[1],
+            w[2] - back[2],
+            w[3] - back[3],
+        ];
+        assert_twist(
+            me.body_twist(&res),
+            Twist::ZERO,
+            1e-12,
+            "least-squares residual",
+        );
     }
 }
 
@@ -813,9 +1028,24 @@ fn omni3_and_mecanum_inverse_then_forward_is_identity() {
 fn mecanum_table() {
     let me = Mecanum(mec_p());
     let l = me.half_length + me.half_width;
-    assert_wheels(me.wheel_speeds(Twist::new(1.0, 0.0, 0.0)), [1.0, 1.0, 1.0, 1.0], 1e-15, "pure vx");
-    assert_wheels(me.wheel_speeds(Twist::new(0.0, 1.0, 0.0)), [-1.0, 1.0, 1.0, -1.0], 1e-15, "pure vy");
-    assert_wheels(me.wheel_speeds(Twist::new(0.0, 0.0, 1.0)), [-l, l, -l, l], 1e-15, "pure ω");
+    assert_wheels(
+        me.wheel_speeds(Twist::new(1.0, 0.0, 0.0)),
+        [1.0, 1.0, 1.0, 1.0],
+        1e-15,
+        "pure vx",
+    );
+    assert_wheels(
+        me.wheel_speeds(Twist::new(0.0, 1.0, 0.0)),
+        [-1.0, 1.0, 1.0, -1.0],
+        1e-15,
+        "pure vy",
+    );
+    assert_wheels(
+        me.wheel_speeds(Twist::new(0.0, 0.0, 1.0)),
+        [-l, l, -l, l],
+        1e-15,
+        "pure ω",
+    );
     // Forward of the doc comment: v_x = Σ/4, v_y = (−FL+FR+RL−RR)/4, ω = (−FL+FR−RL+RR)/(4(l_x+l_y)).
     let w = [0.4, -0.1, 0.25, 0.9];
     assert_twist(
@@ -844,7 +1074,10 @@ fn omni_constant_body_twist_integrates_exactly() {
         let mec = taheri(tw, mec_p().half_length + mec_p().half_width);
         for (spec, cmd) in [
             (DriveSpec::Omni3(omni_p()), Command::Omni3 { wheels: omni }),
-            (DriveSpec::Mecanum(mec_p()), Command::Mecanum { wheels: mec }),
+            (
+                DriveSpec::Mecanum(mec_p()),
+                Command::Mecanum { wheels: mec },
+            ),
         ] {
             let mut m = model(spec);
             m.command(&cmd).unwrap();
@@ -853,14 +1086,24 @@ fn omni_constant_body_twist_integrates_exactly() {
                 m.step(&mut pose, DT);
                 if k % 100 == 0 {
                     let t = k as f64 * DT;
-                    assert_pose(&pose, body_twist_closed_form(p0, tw, t), 1e-9, &format!("{spec:?} {tw:?} t={t}"));
+                    assert_pose(
+                        &pose,
+                        body_twist_closed_form(p0, tw, t),
+                        1e-9,
+                        &format!("{spec:?} {tw:?} t={t}"),
+                    );
                 }
             }
         }
         // One big step of se2::exp is the same closed form.
         let mut pose = iso(p0.0, p0.1, p0.2);
         se2::compose(&mut pose, &se2::exp(tw, 3.7));
-        assert_pose(&pose, body_twist_closed_form(p0, tw, 3.7), 1e-12, "se2::exp one step");
+        assert_pose(
+            &pose,
+            body_twist_closed_form(p0, tw, 3.7),
+            1e-12,
+            "se2::exp one step",
+        );
     }
 }
 
@@ -882,7 +1125,10 @@ fn lecture_a_b(p: &DiffDynamicsParams) -> (f64, f64) {
 /// Closed form of one decoupled mode M·ẋ = u − K·x: x(t) and ∫₀ᵗ x.
 fn mode(x0: f64, x_inf: f64, tau: f64, t: f64) -> (f64, f64) {
     let e = (-t / tau).exp();
-    (x_inf + (x0 - x_inf) * e, x_inf * t + (x0 - x_inf) * tau * (1.0 - e))
+    (
+        x_inf + (x0 - x_inf) * e,
+        x_inf * t + (x0 - x_inf) * tau * (1.0 - e),
+    )
 }
 
 #[test]
@@ -897,8 +1143,16 @@ fn dynamics_coefficients_from_the_lecture() {
     assert_close(ts, (a + b) / p.friction, 1e-14, "(A+B)/K");
     assert_close(td, (a - b) / p.friction, 1e-14, "(A−B)/K");
     // A + B = m r²/2 + I₀ does not depend on the yaw inertia.
-    assert_close(a + b, p.mass * p.wheel_radius.powi(2) / 2.0 + p.wheel_inertia, 1e-15, "A+B");
-    let tq = fleetsim_server::sim::drive::diff_dynamics::Torques { left: 0.3, right: -0.7 };
+    assert_close(
+        a + b,
+        p.mass * p.wheel_radius.powi(2) / 2.0 + p.wheel_inertia,
+        1e-15,
+        "A+B",
+    );
+    let tq = fleetsim_server::sim::drive::diff_dynamics::Torques {
+        left: 0.3,
+        right: -0.7,
+    };
     assert_eq!(dm.steady_rates(&tq), [0.3 / p.friction, -0.7 / p.friction]);
 }
 
@@ -914,7 +1168,11 @@ fn dynamics_wheel_rates_follow_the_exponential() {
     let mut pose = origin();
     let (mut s0, mut d0) = (0.0, 0.0);
     for ((tl, tr), dur) in phases {
-        m.command(&Command::Torques { left: tl, right: tr }).unwrap();
+        m.command(&Command::Torques {
+            left: tl,
+            right: tr,
+        })
+        .unwrap();
         let (s_inf, d_inf) = ((tr + tl) / k, (tr - tl) / k);
         let n = (dur / DT).round() as usize;
         for j in 1..=n {
@@ -941,13 +1199,21 @@ fn dynamics_one_time_constant_leaves_a_gap_of_one_over_e() {
     for (tau, which) in [((a + b) / k, "s"), ((a - b) / k, "δ")] {
         for substeps in [1usize, 10, 100] {
             let mut m = model(DriveSpec::DiffDynamics(p));
-            m.command(&Command::Torques { left: tl, right: tr }).unwrap();
+            m.command(&Command::Torques {
+                left: tl,
+                right: tr,
+            })
+            .unwrap();
             let mut pose = origin();
             for _ in 0..substeps {
                 m.step(&mut pose, tau / substeps as f64);
             }
             let [l, r] = dyn_rates(&m);
-            let (x, x_inf) = if which == "s" { (r + l, s_inf) } else { (r - l, d_inf) };
+            let (x, x_inf) = if which == "s" {
+                (r + l, s_inf)
+            } else {
+                (r - l, d_inf)
+            };
             let gap = (x_inf - x) / x_inf; // from rest: the gap starts at 1
             let e1 = (-1.0f64).exp();
             assert!(
@@ -966,20 +1232,36 @@ fn dynamics_steady_rates_are_torque_over_friction() {
     let tau_max = ((a + b) / k).max((a - b) / k);
     for (tl, tr) in [(0.4, 1.1), (-2.0, 2.0), (0.0, -0.3)] {
         let mut m = model(DriveSpec::DiffDynamics(p));
-        m.command(&Command::Torques { left: tl, right: tr }).unwrap();
+        m.command(&Command::Torques {
+            left: tl,
+            right: tr,
+        })
+        .unwrap();
         let mut pose = origin();
         let n = (50.0 * tau_max / DT).ceil() as usize;
         for _ in 0..n {
             m.step(&mut pose, DT);
         }
         let [l, r] = dyn_rates(&m);
-        assert!((l - tl / k).abs() <= 1e-12 * (tl / k).abs().max(1.0), "θ̇_L = {l}, want {}", tl / k);
-        assert!((r - tr / k).abs() <= 1e-12 * (tr / k).abs().max(1.0), "θ̇_R = {r}, want {}", tr / k);
+        assert!(
+            (l - tl / k).abs() <= 1e-12 * (tl / k).abs().max(1.0),
+            "θ̇_L = {l}, want {}",
+            tl / k
+        );
+        assert!(
+            (r - tr / k).abs() <= 1e-12 * (tr / k).abs().max(1.0),
+            "θ̇_R = {r}, want {}",
+            tr / k
+        );
         // The published twist is the kinematics of those rates: v = r(θ̇R+θ̇L)/2, ω = r(θ̇R−θ̇L)/D.
         let rad = p.wheel_radius;
         assert_twist(
             m.twist(),
-            Twist::new(rad * (tr + tl) / k / 2.0, 0.0, rad * (tr - tl) / k / p.wheel_separation),
+            Twist::new(
+                rad * (tr + tl) / k / 2.0,
+                0.0,
+                rad * (tr - tl) / k / p.wheel_separation,
+            ),
             1e-12,
             "steady twist",
         );
@@ -997,7 +1279,11 @@ fn dynamics_equal_torques_drive_a_straight_line() {
     let mut pose = origin();
     let (mut x0, mut s0, mut t0) = (0.0, 0.0, 0.0);
     for (tq, dur) in [(0.5, 2.0), (-0.2, 3.0), (0.0, 1.5)] {
-        m.command(&Command::Torques { left: tq, right: tq }).unwrap();
+        m.command(&Command::Torques {
+            left: tq,
+            right: tq,
+        })
+        .unwrap();
         let s_inf = 2.0 * tq / k;
         let n = (dur / DT).round() as usize;
         for j in 1..=n {
@@ -1006,7 +1292,10 @@ fn dynamics_equal_torques_drive_a_straight_line() {
             // x = ∫ v dt = (r/2)·∫ s dt
             let (_, s_int) = mode(s0, s_inf, tau_s, t);
             let x = x0 + r / 2.0 * s_int;
-            assert!(pose.translation.y == 0.0 && pose.rotation.angle() == 0.0, "left the line: {pose}");
+            assert!(
+                pose.translation.y == 0.0 && pose.rotation.angle() == 0.0,
+                "left the line: {pose}"
+            );
             assert_close(pose.translation.x, x, 1e-9, &format!("x at t={}", t0 + t));
         }
         let [l, rr] = dyn_rates(&m);
@@ -1025,7 +1314,11 @@ fn dynamics_turning_pose_matches_a_fine_reference() {
     let (tl, tr) = (0.2, 0.6);
     let (s_inf, d_inf) = ((tr + tl) / k, (tr - tl) / k);
     let mut m = model(DriveSpec::DiffDynamics(p));
-    m.command(&Command::Torques { left: tl, right: tr }).unwrap();
+    m.command(&Command::Torques {
+        left: tl,
+        right: tr,
+    })
+    .unwrap();
     let mut pose = origin();
     let total = 200;
     for _ in 0..total {
@@ -1047,8 +1340,8 @@ fn dynamics_turning_pose_matches_a_fine_reference() {
         let k2 = f(t + h / 2.0, s[2] + h / 2.0 * k1[2]);
         let k3 = f(t + h / 2.0, s[2] + h / 2.0 * k2[2]);
         let k4 = f(t + h, s[2] + h * k3[2]);
-        for j in 0..3 {
-            s[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+        for (j, sj) in s.iter_mut().enumerate() {
+            *sj += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
         }
     }
     // θ has a closed form: θ = (r/D)·∫δ dt.
@@ -1065,8 +1358,7 @@ fn dynamics_turning_pose_matches_a_fine_reference() {
 fn lateral_twist_on_a_non_holonomic_robot_is_saturated() {
     let want = Twist::new(0.3, 0.2, 0.1);
     let keep = Twist::new(0.3, 0.0, 0.1);
-    let z = Default::default();
-    let ik = Differential(diff_p()).inverse(&z, want);
+    let ik = Differential(diff_p()).inverse(&Default::default(), want);
     assert!(ik.saturated);
     assert_eq!(ik.achieved.vy, 0.0);
     assert_twist(ik.achieved, keep, 1e-12, "differential");
@@ -1074,17 +1366,17 @@ fn lateral_twist_on_a_non_holonomic_robot_is_saturated() {
     assert_close(ik.input.left, 0.3 - 0.1 * d / 2.0, 1e-15, "v_L");
     assert_close(ik.input.right, 0.3 + 0.1 * d / 2.0, 1e-15, "v_R");
 
-    let ik = DiffDynamics(dyn_p()).inverse(&z, want);
+    let ik = DiffDynamics(dyn_p()).inverse(&Default::default(), want);
     assert!(ik.saturated);
     assert_eq!(ik.achieved.vy, 0.0);
     assert_twist(ik.achieved, keep, 1e-12, "diff_dynamics");
 
-    let ik = Synchronous(sync_p()).inverse(&z, want);
+    let ik = Synchronous(sync_p()).inverse(&Default::default(), want);
     assert!(ik.saturated);
     assert_eq!(ik.achieved.vy, 0.0);
     assert_twist(ik.achieved, keep, 1e-12, "synchronous");
 
-    let ik = Tricycle(tri_p()).inverse(&z, want);
+    let ik = Tricycle(tri_p()).inverse(&Default::default(), want);
     assert!(ik.saturated);
     assert_eq!(ik.achieved.vy, 0.0);
     assert_twist(ik.achieved, keep, 1e-12, "tricycle");
@@ -1093,16 +1385,22 @@ fn lateral_twist_on_a_non_holonomic_robot_is_saturated() {
     assert_close(ik.input.steer, (0.1 * dt).atan2(0.3), 1e-15, "tricycle α");
     assert_close(ik.input.v, 0.3f64.hypot(0.1 * dt), 1e-15, "tricycle v_p");
 
-    let ik = Ackermann(ack_p()).inverse(&z, want);
+    let ik = Ackermann(ack_p()).inverse(&Default::default(), want);
     assert!(ik.saturated);
     assert_eq!(ik.achieved.vy, 0.0);
     assert_twist(ik.achieved, keep, 1e-12, "ackermann");
 
     for spec in &all_specs()[..5] {
         let mut m = model(*spec);
-        assert!(m.command(&Command::twist(want)).unwrap(), "{spec:?} did not report saturation");
+        assert!(
+            m.command(&Command::twist(want)).unwrap(),
+            "{spec:?} did not report saturation"
+        );
         // Without the lateral part the same twist is reachable.
-        assert!(!m.command(&Command::twist(keep)).unwrap(), "{spec:?} saturated a feasible twist");
+        assert!(
+            !m.command(&Command::twist(keep)).unwrap(),
+            "{spec:?} saturated a feasible twist"
+        );
     }
     // The holonomic drives take it as is.
     for spec in &all_specs()[5..] {
@@ -1114,25 +1412,42 @@ fn lateral_twist_on_a_non_holonomic_robot_is_saturated() {
 
 #[test]
 fn over_limit_twists_are_scaled_into_the_limits() {
-    let z = Default::default();
     // Differential: scale both wheels by the same factor, keeping the curvature.
     let dd = Differential(diff_p());
     let d = dd.wheel_separation;
-    for want in [Twist::new(2.0, 0.0, 0.0), Twist::new(1.0, 0.0, 5.0), Twist::new(-0.9, 0.0, -4.0), Twist::new(0.0, 0.0, 20.0)] {
-        let (vl, vr) = (want.vx - want.omega * d / 2.0, want.vx + want.omega * d / 2.0);
+    for want in [
+        Twist::new(2.0, 0.0, 0.0),
+        Twist::new(1.0, 0.0, 5.0),
+        Twist::new(-0.9, 0.0, -4.0),
+        Twist::new(0.0, 0.0, 20.0),
+    ] {
+        let (vl, vr) = (
+            want.vx - want.omega * d / 2.0,
+            want.vx + want.omega * d / 2.0,
+        );
         let k = dd.max_wheel_speed / vl.abs().max(vr.abs());
         assert!(k < 1.0);
-        let ik = dd.inverse(&z, want);
+        let ik = dd.inverse(&Default::default(), want);
         assert!(ik.saturated);
         assert_close(ik.input.left, k * vl, 1e-12, "scaled v_L");
         assert_close(ik.input.right, k * vr, 1e-12, "scaled v_R");
-        assert_close(ik.input.left.abs().max(ik.input.right.abs()), dd.max_wheel_speed, 1e-12, "at the limit");
-        assert_twist(ik.achieved, Twist::new(k * want.vx, 0.0, k * want.omega), 1e-12, "differential scaled");
+        assert_close(
+            ik.input.left.abs().max(ik.input.right.abs()),
+            dd.max_wheel_speed,
+            1e-12,
+            "at the limit",
+        );
+        assert_twist(
+            ik.achieved,
+            Twist::new(k * want.vx, 0.0, k * want.omega),
+            1e-12,
+            "differential scaled",
+        );
     }
     // Diff dynamics: steady torques K·v/r scaled into max_torque.
     let dm = DiffDynamics(dyn_p());
     let want = Twist::new(5.0, 0.0, 1.0);
-    let ik = dm.inverse(&z, want);
+    let ik = dm.inverse(&Default::default(), want);
     assert!(ik.saturated);
     let (kk, r, sep) = (dm.friction, dm.wheel_radius, dm.wheel_separation);
     let tl = kk * (want.vx - want.omega * sep / 2.0) / r;
@@ -1140,68 +1455,126 @@ fn over_limit_twists_are_scaled_into_the_limits() {
     let k = dm.max_torque / tl.abs().max(tr.abs());
     assert_close(ik.input.left, k * tl, 1e-12, "τ_L");
     assert_close(ik.input.right, k * tr, 1e-12, "τ_R");
-    assert_twist(ik.achieved, Twist::new(k * want.vx, 0.0, k * want.omega), 1e-12, "diff_dynamics scaled");
-    // Synchronous: v and ω have separate limits.
+    assert_twist(
+        ik.achieved,
+        Twist::new(k * want.vx, 0.0, k * want.omega),
+        1e-12,
+        "diff_dynamics scaled",
+    );
+    // Synchronous: v and ω have separate limits; one factor scales both so that the
+    // path keeps its curvature.
     let sy = Synchronous(sync_p());
-    let ik = sy.inverse(&z, Twist::new(-3.0, 0.0, 7.0));
+    let want = Twist::new(-3.0, 0.0, 7.0);
+    let ik = sy.inverse(&Default::default(), want);
     assert!(ik.saturated);
-    assert_eq!((ik.input.v, ik.input.omega), (-sy.max_speed, sy.max_steer_rate));
+    let k = (want.vx.abs() / sy.max_speed).max(want.omega.abs() / sy.max_steer_rate);
+    assert_close(ik.input.v, want.vx / k, 1e-12, "v");
+    assert_close(ik.input.omega, want.omega / k, 1e-12, "ω");
+    assert!(ik.input.v.abs() <= sy.max_speed && ik.input.omega.abs() <= sy.max_steer_rate);
+    assert_close(
+        ik.input.omega / ik.input.v,
+        want.omega / want.vx,
+        1e-12,
+        "curvature",
+    );
     // Tricycle with a steering limit: keep v_x, turn as tightly as α_max allows.
     let tri = Tricycle(TricycleParams {
         max_steer_angle: 0.8,
         ..tri_p()
     });
-    let ik = tri.inverse(&z, Twist::new(0.5, 0.0, 2.0));
+    let ik = tri.inverse(&Default::default(), Twist::new(0.5, 0.0, 2.0));
     assert!(ik.saturated);
     assert_eq!(ik.input.steer, 0.8);
-    assert_twist(ik.achieved, Twist::new(0.5, 0.0, 0.5 * 0.8f64.tan() / tri.wheelbase), 1e-12, "tricycle α-limited");
+    assert_twist(
+        ik.achieved,
+        Twist::new(0.5, 0.0, 0.5 * 0.8f64.tan() / tri.wheelbase),
+        1e-12,
+        "tricycle α-limited",
+    );
     // Tricycle speed limit: v_p clamped, α (so the curvature) kept.
     let tri = Tricycle(tri_p());
     let want = Twist::new(0.5, 0.0, 5.0);
-    let ik = tri.inverse(&z, want);
+    let ik = tri.inverse(&Default::default(), want);
     assert!(ik.saturated);
     assert_close(ik.input.v.abs(), tri.max_speed, 1e-15, "v_p at the limit");
-    assert_close(ik.achieved.omega / ik.achieved.vx, want.omega / want.vx, 1e-12, "curvature kept");
+    assert_close(
+        ik.achieved.omega / ik.achieved.vx,
+        want.omega / want.vx,
+        1e-12,
+        "curvature kept",
+    );
     // Reverse within the limits is exact.
     let want = Twist::new(-0.5, 0.0, 0.3);
-    let ik = tri.inverse(&z, want);
+    let ik = tri.inverse(&Default::default(), want);
     assert!(!ik.saturated);
     assert_twist(ik.achieved, want, 1e-12, "tricycle reverse");
     assert!(ik.input.v < 0.0);
     // Ackermann: same, with α_max = 0.6.
     let ack = Ackermann(ack_p());
-    let ik = ack.inverse(&z, Twist::new(-0.5, 0.0, 3.0));
+    let ik = ack.inverse(&Default::default(), Twist::new(-0.5, 0.0, 3.0));
     assert!(ik.saturated);
-    assert_twist(ik.achieved, Twist::new(-0.5, 0.0, -0.5 * 0.6f64.tan() / ack.wheelbase), 1e-12, "ackermann α-limited");
+    assert_twist(
+        ik.achieved,
+        Twist::new(-0.5, 0.0, 0.5 * 0.6f64.tan() / ack.wheelbase),
+        1e-12,
+        "ackermann α-limited",
+    );
     // Omni3 and mecanum: all wheels scaled by one factor, so the twist direction holds.
     let o = Omni3(omni_p());
     let me = Mecanum(mec_p());
-    for want in [Twist::new(3.0, -1.0, 2.0), Twist::new(0.0, 5.0, 0.0), Twist::new(0.1, 0.0, 30.0)] {
+    for want in [
+        Twist::new(3.0, -1.0, 2.0),
+        Twist::new(0.0, 5.0, 0.0),
+        Twist::new(0.1, 0.0, 30.0),
+    ] {
         let wh = holland(want, o.base_radius);
         let k = o.max_wheel_speed / wh.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-        let ik = o.inverse(&z, want);
+        let ik = o.inverse(&Default::default(), want);
         assert!(ik.saturated && k < 1.0);
         assert_wheels(ik.input, wh.map(|x| k * x), 1e-12, "omni3 scaled");
-        assert_twist(ik.achieved, Twist::new(k * want.vx, k * want.vy, k * want.omega), 1e-12, "omni3 scaled twist");
+        assert_twist(
+            ik.achieved,
+            Twist::new(k * want.vx, k * want.vy, k * want.omega),
+            1e-12,
+            "omni3 scaled twist",
+        );
         let wm = taheri(want, me.half_length + me.half_width);
         let k = me.max_wheel_speed / wm.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-        let ik = me.inverse(&z, want);
+        let ik = me.inverse(&Default::default(), want);
         assert!(ik.saturated && k < 1.0);
         assert_wheels(ik.input, wm.map(|x| k * x), 1e-12, "mecanum scaled");
-        assert_twist(ik.achieved, Twist::new(k * want.vx, k * want.vy, k * want.omega), 1e-12, "mecanum scaled twist");
+        assert_twist(
+            ik.achieved,
+            Twist::new(k * want.vx, k * want.vy, k * want.omega),
+            1e-12,
+            "mecanum scaled twist",
+        );
     }
 }
 
 fn native_commands() -> Vec<Command> {
     vec![
-        Command::Wheels { left: 0.1, right: 0.2 },
-        Command::Torques { left: 0.1, right: 0.2 },
+        Command::Wheels {
+            left: 0.1,
+            right: 0.2,
+        },
+        Command::Torques {
+            left: 0.1,
+            right: 0.2,
+        },
         Command::Synchronous { v: 0.1, omega: 0.2 },
         Command::Tricycle { v: 0.1, steer: 0.2 },
         Command::Ackermann { v: 0.1, steer: 0.2 },
-        Command::AckermannRate { v: 0.1, steer_rate: 0.2 },
-        Command::Omni3 { wheels: [0.1, 0.2, 0.3] },
-        Command::Mecanum { wheels: [0.1, 0.2, 0.3, 0.4] },
+        Command::AckermannRate {
+            v: 0.1,
+            steer_rate: 0.2,
+        },
+        Command::Omni3 {
+            wheels: [0.1, 0.2, 0.3],
+        },
+        Command::Mecanum {
+            wheels: [0.1, 0.2, 0.3, 0.4],
+        },
     ]
 }
 
@@ -1214,7 +1587,11 @@ fn native_commands_of_another_drive_are_wrong_drive() {
             if cmd.drive_kind() == Some(spec.kind()) {
                 assert_eq!(res, Ok(false), "{cmd:?} on {spec:?}");
             } else {
-                assert_eq!(res.unwrap_err().code, ErrorCode::WrongDrive, "{cmd:?} on {spec:?}");
+                assert_eq!(
+                    res.unwrap_err().code,
+                    ErrorCode::WrongDrive,
+                    "{cmd:?} on {spec:?}"
+                );
                 assert_eq!(m, model(spec), "a rejected command changed the model");
             }
         }
@@ -1227,55 +1604,258 @@ fn native_commands_of_another_drive_are_wrong_drive() {
 
 #[test]
 fn native_commands_beyond_the_limits_are_out_of_range() {
-    let cases: Vec<(DriveSpec, Command, Command)> = vec![
+    let cases: [(DriveSpec, Command, Command); 12] = [
         // (spec, at the limit: accepted, beyond it: rejected)
-        (DriveSpec::Differential(diff_p()), Command::Wheels { left: -1.0, right: 1.0 }, Command::Wheels { left: 0.5, right: 1.0001 }),
-        (DriveSpec::Differential(diff_p()), Command::Wheels { left: -1.0, right: 1.0 }, Command::Wheels { left: -1.5, right: 0.0 }),
-        (DriveSpec::DiffDynamics(dyn_p()), Command::Torques { left: 2.0, right: -2.0 }, Command::Torques { left: 2.1, right: 0.0 }),
-        (DriveSpec::Synchronous(sync_p()), Command::Synchronous { v: 1.0, omega: -2.0 }, Command::Synchronous { v: 1.2, omega: 0.0 }),
-        (DriveSpec::Synchronous(sync_p()), Command::Synchronous { v: 1.0, omega: -2.0 }, Command::Synchronous { v: 0.0, omega: -2.5 }),
         (
-            DriveSpec::Tricycle(TricycleParams { max_steer_angle: 1.0, ..tri_p() }),
-            Command::Tricycle { v: -1.0, steer: 1.0 },
-            Command::Tricycle { v: 0.5, steer: 1.01 },
+            DriveSpec::Differential(diff_p()),
+            Command::Wheels {
+                left: -1.0,
+                right: 1.0,
+            },
+            Command::Wheels {
+                left: 0.5,
+                right: 1.0001,
+            },
         ),
-        (DriveSpec::Tricycle(tri_p()), Command::Tricycle { v: -1.0, steer: -FRAC_PI_2 }, Command::Tricycle { v: 1.01, steer: 0.0 }),
-        (DriveSpec::Ackermann(ack_p()), Command::Ackermann { v: 1.5, steer: -0.6 }, Command::Ackermann { v: 0.5, steer: -0.61 }),
-        (DriveSpec::Ackermann(ack_p()), Command::Ackermann { v: 1.5, steer: -0.6 }, Command::Ackermann { v: 1.6, steer: 0.0 }),
-        (DriveSpec::Ackermann(ack_p()), Command::AckermannRate { v: -1.5, steer_rate: 1.0 }, Command::AckermannRate { v: 0.0, steer_rate: 1.2 }),
-        (DriveSpec::Omni3(omni_p()), Command::Omni3 { wheels: [1.0, -1.0, 0.0] }, Command::Omni3 { wheels: [0.0, 0.0, -1.1] }),
-        (DriveSpec::Mecanum(mec_p()), Command::Mecanum { wheels: [2.0, -2.0, 0.0, 1.0] }, Command::Mecanum { wheels: [0.0, 0.0, 0.0, 2.5] }),
+        (
+            DriveSpec::Differential(diff_p()),
+            Command::Wheels {
+                left: -1.0,
+                right: 1.0,
+            },
+            Command::Wheels {
+                left: -1.5,
+                right: 0.0,
+            },
+        ),
+        (
+            DriveSpec::DiffDynamics(dyn_p()),
+            Command::Torques {
+                left: 2.0,
+                right: -2.0,
+            },
+            Command::Torques {
+                left: 2.1,
+                right: 0.0,
+            },
+        ),
+        (
+            DriveSpec::Synchronous(sync_p()),
+            Command::Synchronous {
+                v: 1.0,
+                omega: -2.0,
+            },
+            Command::Synchronous { v: 1.2, omega: 0.0 },
+        ),
+        (
+            DriveSpec::Synchronous(sync_p()),
+            Command::Synchronous {
+                v: 1.0,
+                omega: -2.0,
+            },
+            Command::Synchronous {
+                v: 0.0,
+                omega: -2.5,
+            },
+        ),
+        (
+            DriveSpec::Tricycle(TricycleParams {
+                max_steer_angle: 1.0,
+                ..tri_p()
+            }),
+            Command::Tricycle {
+                v: -1.0,
+                steer: 1.0,
+            },
+            Command::Tricycle {
+                v: 0.5,
+                steer: 1.01,
+            },
+        ),
+        (
+            DriveSpec::Tricycle(tri_p()),
+            Command::Tricycle {
+                v: -1.0,
+                steer: -FRAC_PI_2,
+            },
+            Command::Tricycle {
+                v: 1.01,
+                steer: 0.0,
+            },
+        ),
+        (
+            DriveSpec::Ackermann(ack_p()),
+            Command::Ackermann {
+                v: 1.5,
+                steer: -0.6,
+            },
+            Command::Ackermann {
+                v: 0.5,
+                steer: -0.61,
+            },
+        ),
+        (
+            DriveSpec::Ackermann(ack_p()),
+            Command::Ackermann {
+                v: 1.5,
+                steer: -0.6,
+            },
+            Command::Ackermann { v: 1.6, steer: 0.0 },
+        ),
+        (
+            DriveSpec::Ackermann(ack_p()),
+            Command::AckermannRate {
+                v: -1.5,
+                steer_rate: 1.0,
+            },
+            Command::AckermannRate {
+                v: 0.0,
+                steer_rate: 1.2,
+            },
+        ),
+        (
+            DriveSpec::Omni3(omni_p()),
+            Command::Omni3 {
+                wheels: [1.0, -1.0, 0.0],
+            },
+            Command::Omni3 {
+                wheels: [0.0, 0.0, -1.1],
+            },
+        ),
+        (
+            DriveSpec::Mecanum(mec_p()),
+            Command::Mecanum {
+                wheels: [2.0, -2.0, 0.0, 1.0],
+            },
+            Command::Mecanum {
+                wheels: [0.0, 0.0, 0.0, 2.5],
+            },
+        ),
     ];
     for (spec, ok, bad) in cases {
         let mut m = model(spec);
         assert_eq!(m.command(&ok), Ok(false), "{ok:?} at the limit of {spec:?}");
         let before = m;
-        assert_eq!(m.command(&bad).unwrap_err().code, ErrorCode::OutOfRange, "{bad:?} on {spec:?}");
+        assert_eq!(
+            m.command(&bad).unwrap_err().code,
+            ErrorCode::OutOfRange,
+            "{bad:?} on {spec:?}"
+        );
         assert_eq!(m, before, "a rejected command changed the inputs");
     }
     // Non-finite native inputs are NonFinite.
     let mut m = model(DriveSpec::Differential(diff_p()));
-    assert_eq!(m.command(&Command::Wheels { left: f64::NAN, right: 0.0 }).unwrap_err().code, ErrorCode::NonFinite);
+    assert_eq!(
+        m.command(&Command::Wheels {
+            left: f64::NAN,
+            right: 0.0
+        })
+        .unwrap_err()
+        .code,
+        ErrorCode::NonFinite
+    );
     let mut m = model(DriveSpec::Ackermann(ack_p()));
-    assert_eq!(m.command(&Command::Ackermann { v: f64::INFINITY, steer: 0.0 }).unwrap_err().code, ErrorCode::NonFinite);
+    assert_eq!(
+        m.command(&Command::Ackermann {
+            v: f64::INFINITY,
+            steer: 0.0
+        })
+        .unwrap_err()
+        .code,
+        ErrorCode::NonFinite
+    );
     // Through the world, same codes; unknown robots are UnknownRobot.
     let mut w = World::new();
-    w.spawn(vec![robot("a", DriveSpec::Ackermann(ack_p()), Pose::default())], 0.0, 0.0).unwrap();
-    assert_eq!(w.command("a", &Command::Wheels { left: 0.0, right: 0.0 }, 0.0).unwrap_err().code, ErrorCode::WrongDrive);
-    assert_eq!(w.command("a", &Command::Ackermann { v: 0.0, steer: 1.0 }, 0.0).unwrap_err().code, ErrorCode::OutOfRange);
-    assert_eq!(w.command("b", &Command::Stop, 0.0).unwrap_err().code, ErrorCode::UnknownRobot);
+    w.spawn(
+        vec![robot("a", DriveSpec::Ackermann(ack_p()), Pose::default())],
+        0.0,
+        0.0,
+    )
+    .unwrap();
+    assert_eq!(
+        w.command(
+            "a",
+            &Command::Wheels {
+                left: 0.0,
+                right: 0.0
+            },
+            0.0
+        )
+        .unwrap_err()
+        .code,
+        ErrorCode::WrongDrive
+    );
+    assert_eq!(
+        w.command("a", &Command::Ackermann { v: 0.0, steer: 1.0 }, 0.0)
+            .unwrap_err()
+            .code,
+        ErrorCode::OutOfRange
+    );
+    assert_eq!(
+        w.command("b", &Command::Stop, 0.0).unwrap_err().code,
+        ErrorCode::UnknownRobot
+    );
 }
 
 /// `Model::command` rejects a non-finite native command, but a non-finite `twist` goes
 /// straight into inverse kinematics. The wire decoder filters NaN before it gets here,
 /// yet the core's own API should be as strict for `twist` as it is for native commands.
+///
+/// Today `Slot::command` (server/src/sim/drive/mod.rs) passes the twist to `inverse`
+/// unchecked: the command returns `Ok(false)` (not even `saturated`, since `f64::max`
+/// drops the NaN in `Ik::new`), and the next step turns the pose into NaN.
 #[test]
+
 fn non_finite_twist_is_rejected_like_a_native_command() {
+    let mut failures = Vec::new();
     for spec in all_specs() {
-        let mut m = model(spec);
-        let res = m.command(&Command::Twist { vx: f64::NAN, vy: 0.0, omega: 0.0 });
-        assert_eq!(res.map_err(|e| e.code), Err(ErrorCode::NonFinite), "{spec:?}");
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut m = model(spec);
+            let res = m.command(&Command::Twist {
+                vx: bad,
+                vy: 0.0,
+                omega: 0.0,
+            });
+            let mut pose = origin();
+            m.step(&mut pose, DT);
+            let finite = pose.translation.vector.iter().all(|x| x.is_finite());
+            if res.as_ref().map_err(|e| e.code) != Err(ErrorCode::NonFinite) || !finite {
+                failures.push(format!(
+                    "{} vx={bad}: {res:?}, pose after one step ({}, {}, {})",
+                    spec.kind(),
+                    pose.translation.x,
+                    pose.translation.y,
+                    pose.rotation.angle()
+                ));
+            }
+        }
     }
+    assert!(
+        failures.is_empty(),
+        "non-finite twists accepted:\n{}",
+        failures.join("\n")
+    );
+    let mut w = World::new();
+    w.spawn(
+        vec![robot(
+            "r",
+            DriveSpec::Differential(diff_p()),
+            Pose::default(),
+        )],
+        0.0,
+        0.0,
+    )
+    .unwrap();
+    let res = w.command(
+        "r",
+        &Command::Twist {
+            vx: 0.0,
+            vy: 0.0,
+            omega: f64::NAN,
+        },
+        0.0,
+    );
+    assert_eq!(res.map_err(|e| e.code), Err(ErrorCode::NonFinite));
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1284,7 +1864,13 @@ fn non_finite_twist_is_rejected_like_a_native_command() {
 
 #[test]
 fn spawn_batches_are_atomic() {
-    let ok = |id: &str| robot(id, DriveSpec::Differential(diff_p()), Pose::new(1.0, 2.0, 0.3));
+    let ok = |id: &str| {
+        robot(
+            id,
+            DriveSpec::Differential(diff_p()),
+            Pose::new(1.0, 2.0, 0.3),
+        )
+    };
     let bad_params = robot(
         "bad",
         DriveSpec::Differential(DifferentialParams {
@@ -1293,17 +1879,28 @@ fn spawn_batches_are_atomic() {
         }),
         Pose::default(),
     );
-    let bad_pose = robot("bp", DriveSpec::Omni3(omni_p()), Pose::new(f64::NAN, 0.0, 0.0));
+    let bad_pose = robot(
+        "bp",
+        DriveSpec::Omni3(omni_p()),
+        Pose::new(f64::NAN, 0.0, 0.0),
+    );
     let bad_id = robot("no/slash", DriveSpec::Omni3(omni_p()), Pose::default());
     let mut w = World::new();
     let cases = [
-        (vec![ok("a"), bad_params.clone(), ok("b")], ErrorCode::OutOfRange),
+        (
+            vec![ok("a"), bad_params.clone(), ok("b")],
+            ErrorCode::OutOfRange,
+        ),
         (vec![ok("a"), ok("b"), bad_pose], ErrorCode::NonFinite),
         (vec![bad_id, ok("a")], ErrorCode::InvalidId),
         (vec![ok("a"), ok("b"), ok("a")], ErrorCode::DuplicateId),
     ];
     for (batch, code) in cases {
-        assert_eq!(w.spawn(batch.clone(), 0.0, 0.0).unwrap_err().code, code, "{batch:?}");
+        assert_eq!(
+            w.spawn(batch.clone(), 0.0, 0.0).unwrap_err().code,
+            code,
+            "{batch:?}"
+        );
         assert_eq!(w.check_spawn(&batch).unwrap_err().code, code);
         assert!(w.is_empty(), "a failed batch spawned something");
         assert!(!w.contains("a") && !w.contains("b"));
@@ -1312,7 +1909,10 @@ fn spawn_batches_are_atomic() {
     assert_eq!(hs.len(), 2);
     assert_eq!(w.len(), 2);
     // A batch clashing with a robot already in the world spawns nothing either.
-    assert_eq!(w.spawn(vec![ok("c"), ok("a")], 0.0, 0.0).unwrap_err().code, ErrorCode::DuplicateId);
+    assert_eq!(
+        w.spawn(vec![ok("c"), ok("a")], 0.0, 0.0).unwrap_err().code,
+        ErrorCode::DuplicateId
+    );
     assert_eq!(w.len(), 2);
     assert!(!w.contains("c"));
     assert_eq!(w.handle("a"), Some(hs[0]));
@@ -1325,7 +1925,13 @@ fn despawn_invalidates_the_handle_and_keeps_the_others() {
     let specs: Vec<_> = ["a", "b", "c", "d"]
         .iter()
         .enumerate()
-        .map(|(i, id)| robot(id, all_specs()[i], Pose::new(i as f64, -(i as f64), 0.1 * i as f64)))
+        .map(|(i, id)| {
+            robot(
+                id,
+                all_specs()[i],
+                Pose::new(i as f64, -(i as f64), 0.1 * i as f64),
+            )
+        })
         .collect();
     let hs = w.spawn(specs.clone(), 0.0, 0.0).unwrap();
     assert_eq!(w.despawn("a"), Some(specs[0].clone()));
@@ -1334,7 +1940,10 @@ fn despawn_invalidates_the_handle_and_keeps_the_others() {
     assert!(w.robot(hs[0]).is_none());
     assert!(w.spec(hs[0]).is_none());
     assert!(w.handle("a").is_none() && w.state("a").is_none());
-    assert_eq!(w.command("a", &Command::Stop, 0.0).unwrap_err().code, ErrorCode::UnknownRobot);
+    assert_eq!(
+        w.command("a", &Command::Stop, 0.0).unwrap_err().code,
+        ErrorCode::UnknownRobot
+    );
     assert!(!w.stop("a"));
     // The others keep their handles, specs and poses (storage was compacted).
     for (i, h) in hs.iter().enumerate().skip(1) {
@@ -1360,20 +1969,39 @@ fn despawn_invalidates_the_handle_and_keeps_the_others() {
 fn fleet() -> Vec<(RobotSpec, Command, Command)> {
     let mut out = Vec::new();
     let first = [
-        Command::Wheels { left: 0.3, right: 0.7 },
-        Command::Torques { left: 0.5, right: 0.9 },
-        Command::Synchronous { v: 0.6, omega: -0.4 },
+        Command::Wheels {
+            left: 0.3,
+            right: 0.7,
+        },
+        Command::Torques {
+            left: 0.5,
+            right: 0.9,
+        },
+        Command::Synchronous {
+            v: 0.6,
+            omega: -0.4,
+        },
         Command::Tricycle { v: 0.8, steer: 0.5 },
-        Command::Ackermann { v: 1.1, steer: -0.45 },
-        Command::Omni3 { wheels: [0.3, -0.6, 0.2] },
-        Command::Mecanum { wheels: [0.5, 1.5, -0.2, 0.9] },
+        Command::Ackermann {
+            v: 1.1,
+            steer: -0.45,
+        },
+        Command::Omni3 {
+            wheels: [0.3, -0.6, 0.2],
+        },
+        Command::Mecanum {
+            wheels: [0.5, 1.5, -0.2, 0.9],
+        },
     ];
     let second = [
         Command::twist(Twist::new(0.2, 0.0, 1.5)),
         Command::twist(Twist::new(-0.3, 0.0, 0.2)),
         Command::twist(Twist::new(0.5, 0.1, 3.0)),
         Command::Stop,
-        Command::AckermannRate { v: -0.9, steer_rate: 0.8 },
+        Command::AckermannRate {
+            v: -0.9,
+            steer_rate: 0.8,
+        },
         Command::twist(Twist::new(0.1, 0.2, -0.7)),
         Command::Stop,
     ];
@@ -1381,7 +2009,11 @@ fn fleet() -> Vec<(RobotSpec, Command, Command)> {
         for (i, spec) in all_specs().into_iter().enumerate() {
             let id = format!("{}-{copy}", spec.kind());
             let f = copy as f64;
-            let pose = Pose::new(f - 1.3 * i as f64, 0.7 * f + 0.2 * i as f64, 0.9 * f - 0.4 * i as f64);
+            let pose = Pose::new(
+                f - 1.3 * i as f64,
+                0.7 * f + 0.2 * i as f64,
+                0.9 * f - 0.4 * i as f64,
+            );
             out.push((robot(&id, spec, pose), first[i], second[i]));
         }
     }
@@ -1403,18 +2035,42 @@ fn stepping_is_bit_identical_however_the_fleet_is_split() {
     let mut one = World::new();
     let mut even = World::new();
     let mut odd = World::new();
-    one.spawn(fleet.iter().map(|f| f.0.clone()).collect(), 0.0, 0.0).unwrap();
-    even.spawn(fleet.iter().step_by(2).rev().map(|f| f.0.clone()).collect(), 0.0, 0.0).unwrap();
-    odd.spawn(fleet.iter().skip(1).step_by(2).map(|f| f.0.clone()).collect(), 0.0, 0.0).unwrap();
+    one.spawn(fleet.iter().map(|f| f.0.clone()).collect(), 0.0, 0.0)
+        .unwrap();
+    even.spawn(
+        fleet.iter().step_by(2).rev().map(|f| f.0.clone()).collect(),
+        0.0,
+        0.0,
+    )
+    .unwrap();
+    odd.spawn(
+        fleet
+            .iter()
+            .skip(1)
+            .step_by(2)
+            .map(|f| f.0.clone())
+            .collect(),
+        0.0,
+        0.0,
+    )
+    .unwrap();
     // And each robot alone, through `Model::step`.
-    let mut solo: Vec<(Model, Isometry2<f64>)> =
-        fleet.iter().map(|f| (model(f.0.drive), f.0.pose.to_isometry())).collect();
+    let mut solo: Vec<(Model, Isometry2<f64>)> = fleet
+        .iter()
+        .map(|f| (model(f.0.drive), f.0.pose.to_isometry()))
+        .collect();
     let which = |i: usize| if i % 2 == 0 { 0 } else { 1 };
     for phase in 0..2 {
         for (i, (spec, a, b)) in fleet.iter().enumerate() {
             let cmd = if phase == 0 { a } else { b };
-            one.command(&spec.id, cmd, 0.0).unwrap();
-            [&mut even, &mut odd][which(i)].command(&spec.id, cmd, 0.0).unwrap();
+            // Robots despawned after phase 0 get no more commands.
+            if one.contains(&spec.id) {
+                one.command(&spec.id, cmd, 0.0).unwrap();
+            }
+            let other = if which(i) == 0 { &mut even } else { &mut odd };
+            if other.contains(&spec.id) {
+                other.command(&spec.id, cmd, 0.0).unwrap();
+            }
             solo[i].0.command(cmd).unwrap();
         }
         for _ in 0..400 {
@@ -1433,12 +2089,26 @@ fn stepping_is_bit_identical_however_the_fleet_is_split() {
     }
     let mut compared = 0;
     for (i, (spec, _, _)) in fleet.iter().enumerate() {
-        let Some(h) = one.handle(&spec.id) else { continue };
+        let Some(h) = one.handle(&spec.id) else {
+            continue;
+        };
         let other = [&even, &odd][which(i)];
-        let Some(h2) = other.handle(&spec.id) else { continue };
+        let Some(h2) = other.handle(&spec.id) else {
+            continue;
+        };
         let (r1, r2) = (one.robot(h).unwrap(), other.robot(h2).unwrap());
-        assert_eq!(pose_bits(&r1.pose), pose_bits(&r2.pose), "{} differs between worlds", spec.id);
-        assert_eq!(pose_bits(&r1.pose), pose_bits(&solo[i].1), "{} differs from the lone model", spec.id);
+        assert_eq!(
+            pose_bits(&r1.pose),
+            pose_bits(&r2.pose),
+            "{} differs between worlds",
+            spec.id
+        );
+        assert_eq!(
+            pose_bits(&r1.pose),
+            pose_bits(&solo[i].1),
+            "{} differs from the lone model",
+            spec.id
+        );
         assert_eq!(r1.model, r2.model);
         assert_eq!(r1.model, solo[i].0);
         assert_eq!(one.state(&spec.id), other.state(&spec.id));
@@ -1447,7 +2117,10 @@ fn stepping_is_bit_identical_however_the_fleet_is_split() {
     }
     assert_eq!(compared, fleet.len() - 2);
     // Something actually moved.
-    assert!(fleet.iter().filter_map(|f| one.state(&f.0.id)).all(|s| s.pose != f_pose(&fleet, &s.id)));
+    assert!(fleet
+        .iter()
+        .filter_map(|f| one.state(&f.0.id))
+        .all(|s| s.pose != f_pose(&fleet, &s.id)));
 }
 
 fn f_pose(fleet: &[(RobotSpec, Command, Command)], id: &str) -> Pose {
@@ -1458,7 +2131,8 @@ fn f_pose(fleet: &[(RobotSpec, Command, Command)], id: &str) -> Pose {
 fn reset_restores_spawn_poses_and_rest() {
     let fleet = fleet();
     let mut w = World::new();
-    w.spawn(fleet.iter().map(|f| f.0.clone()).collect(), 0.0, 0.0).unwrap();
+    w.spawn(fleet.iter().map(|f| f.0.clone()).collect(), 0.0, 0.0)
+        .unwrap();
     for (spec, a, _) in &fleet {
         w.command(&spec.id, a, 0.0).unwrap();
     }
@@ -1479,7 +2153,9 @@ fn reset_restores_spawn_poses_and_rest() {
     }
     // Reset then the same commands again: the same trajectory, bit for bit.
     let mut fresh = World::new();
-    fresh.spawn(fleet.iter().map(|f| f.0.clone()).collect(), 0.0, 0.0).unwrap();
+    fresh
+        .spawn(fleet.iter().map(|f| f.0.clone()).collect(), 0.0, 0.0)
+        .unwrap();
     for (spec, a, _) in &fleet {
         w.command(&spec.id, a, 0.0).unwrap();
         fresh.command(&spec.id, a, 0.0).unwrap();

@@ -1,1 +1,207 @@
-//! placeholder
+//! Harness for fleetsim's end-to-end tests: real servers (in-process through
+//! `fleetsim_server::run`, or as processes) and real clients over Zenoh on loopback,
+//! on free ports, with multicast scouting off. Every wait is bounded.
+
+use fleetsim_client::{Client, World, ZenohSettings};
+use fleetsim_proto::control::ClockMode;
+use fleetsim_proto::spec::*;
+use fleetsim_proto::{DriveSpec, Pose, RobotSpec};
+use fleetsim_server::Config;
+use std::time::Duration;
+use tokio::sync::oneshot;
+
+/// The longest any test waits for a condition.
+pub const WAIT: Duration = Duration::from_secs(20);
+
+/// A TCP port free on 127.0.0.1 right now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free loopback port")
+}
+
+pub fn endpoint(port: u16) -> String {
+    format!("tcp/127.0.0.1:{port}")
+}
+
+/// Log to the test output when `RUST_LOG` is set.
+pub fn init_tracing() {
+    if std::env::var_os("RUST_LOG").is_some() {
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+            .with_test_writer()
+            .try_init();
+    }
+}
+
+/// A server config: world `world`, `clock`, listening on a free loopback port, no robots.
+pub fn config(world: &str, clock: ClockMode) -> Config {
+    let mut c = Config::parse("").expect("the empty config is valid");
+    c.world.name = world.into();
+    c.world.clock = clock;
+    c.zenoh.listen = vec![endpoint(free_port())];
+    c.zenoh.connect.clear();
+    c.zenoh.multicast_scouting = false;
+    c
+}
+
+/// Client settings that connect to `endpoint` only.
+pub fn client_settings(endpoint: &str) -> ZenohSettings {
+    ZenohSettings {
+        connect: vec![endpoint.to_string()],
+        ..ZenohSettings::default()
+    }
+}
+
+/// A server running in this process.
+#[derive(Debug)]
+pub struct TestServer {
+    pub endpoint: String,
+    pub world: String,
+    stop: Option<oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<anyhow::Result<()>>,
+}
+
+impl TestServer {
+    /// Start `config` and wait (bounded) until it answers `stats`.
+    pub async fn start(config: Config) -> anyhow::Result<TestServer> {
+        init_tracing();
+        let endpoint = config.zenoh.listen.first().cloned().unwrap_or_default();
+        let world = config.world.name.clone();
+        let (tx, rx) = oneshot::channel::<()>();
+        let task = tokio::spawn(fleetsim_server::run(config, async move {
+            let _ = rx.await;
+        }));
+        let server = TestServer {
+            endpoint,
+            world,
+            stop: Some(tx),
+            task,
+        };
+        let (_client, _world) = server.connect().await?;
+        Ok(server)
+    }
+
+    /// A new client session and the server's world, once the server answers.
+    pub async fn connect(&self) -> anyhow::Result<(Client, World)> {
+        let client = Client::connect(client_settings(&self.endpoint)).await?;
+        let world = client.world(&self.world)?;
+        wait_answers(&world).await?;
+        Ok((client, world))
+    }
+
+    /// Shut down (as SIGTERM would) and return the server's result.
+    pub async fn stop(mut self) -> anyhow::Result<()> {
+        if let Some(tx) = self.stop.take() {
+            let _ = tx.send(());
+        }
+        tokio::time::timeout(WAIT, self.task).await??
+    }
+}
+
+/// Wait until some server of `world` answers `stats`.
+pub async fn wait_answers(world: &World) -> anyhow::Result<()> {
+    let deadline = tokio::time::Instant::now() + WAIT;
+    loop {
+        match world.stats().await {
+            Ok(_) => return Ok(()),
+            Err(e) if tokio::time::Instant::now() >= deadline => {
+                anyhow::bail!("server never answered: {e}")
+            }
+            Err(_) => tokio::time::sleep(Duration::from_millis(50)).await,
+        }
+    }
+}
+
+/// Poll `f` until it returns `Some`, at most [`WAIT`].
+pub async fn eventually<T, F, Fut>(what: &str, mut f: F) -> anyhow::Result<T>
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = Option<T>>,
+{
+    let deadline = tokio::time::Instant::now() + WAIT;
+    loop {
+        if let Some(v) = f().await {
+            return Ok(v);
+        }
+        if tokio::time::Instant::now() >= deadline {
+            anyhow::bail!("timed out waiting for {what}");
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+/// One robot of every drive type, at distinct poses.
+pub fn mixed_specs(prefix: &str) -> Vec<RobotSpec> {
+    let drives = [
+        DriveSpec::Differential(DifferentialParams {
+            wheel_separation: 0.4,
+            wheel_radius: 0.05,
+            max_wheel_speed: 1.0,
+        }),
+        DriveSpec::DiffDynamics(DiffDynamicsParams {
+            wheel_separation: 0.4,
+            wheel_radius: 0.05,
+            mass: 10.0,
+            com_offset: 0.05,
+            inertia: 0.2,
+            wheel_inertia: 0.002,
+            friction: 0.05,
+            max_torque: 0.5,
+        }),
+        DriveSpec::Synchronous(SynchronousParams {
+            wheel_radius: 0.05,
+            max_speed: 1.0,
+            max_steer_rate: 2.0,
+        }),
+        DriveSpec::Tricycle(TricycleParams {
+            wheelbase: 0.5,
+            wheel_radius: 0.1,
+            max_speed: 1.0,
+            max_steer_angle: std::f64::consts::FRAC_PI_2,
+        }),
+        DriveSpec::Ackermann(AckermannParams {
+            wheelbase: 0.6,
+            track: 0.4,
+            wheel_radius: 0.08,
+            max_speed: 2.0,
+            max_steer_angle: 0.6,
+            max_steer_rate: 1.0,
+        }),
+        DriveSpec::Omni3(Omni3Params {
+            wheel_radius: 0.03,
+            base_radius: 0.15,
+            max_wheel_speed: 1.0,
+        }),
+        DriveSpec::Mecanum(MecanumParams {
+            wheel_radius: 0.05,
+            half_length: 0.2,
+            half_width: 0.15,
+            max_wheel_speed: 1.0,
+        }),
+    ];
+    drives
+        .into_iter()
+        .enumerate()
+        .map(|(i, drive)| RobotSpec {
+            id: format!("{prefix}{}", drive.kind()),
+            drive,
+            pose: Pose::new(i as f64, -(i as f64), 0.1 * i as f64),
+            command_timeout: None,
+            server: None,
+        })
+        .collect()
+}
+
+pub fn differential(id: &str) -> RobotSpec {
+    mixed_specs("")
+        .into_iter()
+        .find(|s| s.drive.kind() == fleetsim_proto::DriveKind::Differential)
+        .map(|mut s| {
+            s.id = id.into();
+            s.pose = Pose::default();
+            s
+        })
+        .expect("mixed_specs has a differential robot")
+}

@@ -180,7 +180,9 @@ mod tests {
         assert_eq!(s.listen, vec![DEFAULT_ENDPOINT.to_string()]);
         assert!(!s.multicast_scouting);
         let c = s.to_config().expect("valid config");
-        let scouting = c.get_json("scouting/multicast/enabled").expect("key exists");
+        let scouting = c
+            .get_json("scouting/multicast/enabled")
+            .expect("key exists");
         assert_eq!(scouting, "false");
         let args = ZenohArgs {
             multicast_scouting: true,

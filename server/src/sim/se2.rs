@@ -27,10 +27,17 @@ pub fn exp(twist: Twist, dt: f64) -> Isometry2<f64> {
     let (a, b) = if phi.abs() < SERIES_BELOW {
         let p2 = phi * phi;
         // sin φ/φ = 1 − φ²/6 + φ⁴/120 …,  (1 − cos φ)/φ = φ/2 − φ³/24 + φ⁵/720 …
-        (1.0 - p2 / 6.0 * (1.0 - p2 / 20.0), phi * (0.5 - p2 / 24.0 * (1.0 - p2 / 30.0)))
+        (
+            1.0 - p2 / 6.0 * (1.0 - p2 / 20.0),
+            phi * (0.5 - p2 / 24.0 * (1.0 - p2 / 30.0)),
+        )
     } else {
         let a = s / phi;
-        let b = if c > 0.0 { s * a / (1.0 + c) } else { (1.0 - c) / phi };
+        let b = if c > 0.0 {
+            s * a / (1.0 + c)
+        } else {
+            (1.0 - c) / phi
+        };
         (a, b)
     };
     let dx = (a * twist.vx - b * twist.vy) * dt;
@@ -76,7 +83,10 @@ pub fn rk4(dt: f64, substeps: u32, f: impl Fn(f64) -> (f64, f64)) -> (Isometry2<
             st[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
         }
     }
-    (Isometry2::new(nalgebra::Vector2::new(st[0], st[1]), st[2]), st[3])
+    (
+        Isometry2::new(nalgebra::Vector2::new(st[0], st[1]), st[2]),
+        st[3],
+    )
 }
 
 #[cfg(test)]

@@ -290,7 +290,10 @@ impl World {
 }
 
 pub(crate) fn unknown_robot(id: &str) -> ProtoError {
-    ProtoError::new(ErrorCode::UnknownRobot, format!("no robot {id:?} in this world"))
+    ProtoError::new(
+        ErrorCode::UnknownRobot,
+        format!("no robot {id:?} in this world"),
+    )
 }
 
 /// Robots per rayon task: large enough to amortise scheduling, small enough to balance.
@@ -307,5 +310,7 @@ fn step_all(robots: &mut [Robot], dt: f64) {
 
 #[cfg(not(feature = "parallel"))]
 fn step_all(robots: &mut [Robot], dt: f64) {
-    robots.iter_mut().for_each(|r| r.model.step(&mut r.pose, dt));
+    robots
+        .iter_mut()
+        .for_each(|r| r.model.step(&mut r.pose, dt));
 }

@@ -71,7 +71,10 @@ impl Ackermann {
     pub fn wheel_steer(&self, steer: f64) -> [f64; 2] {
         let (d2, tr) = (2.0 * self.wheelbase, self.track);
         let t = steer.tan();
-        [(d2 * t / (d2 - tr * t)).atan(), (d2 * t / (d2 + tr * t)).atan()]
+        [
+            (d2 * t / (d2 - tr * t)).atan(),
+            (d2 * t / (d2 + tr * t)).atan(),
+        ]
     }
 
     /// Signed turning radius of the rear axle midpoint, R = d·cot α.

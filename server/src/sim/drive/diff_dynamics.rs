@@ -147,6 +147,8 @@ impl DriveModel for DiffDynamics {
         positive("friction", self.friction)?;
         positive("max_torque", self.max_torque)?;
         let (a, b) = self.a_b();
+        finite("A (from the inertia parameters)", a)?;
+        finite("B (from the inertia parameters)", b)?;
         if a - b <= 0.0 {
             return Err(ProtoError::new(
                 ErrorCode::OutOfRange,

@@ -41,12 +41,12 @@ pub mod tricycle;
 pub use ackermann::Ackermann;
 pub use diff_dynamics::DiffDynamics;
 pub use differential::Differential;
+use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ErrorCode, ProtoError, Twist};
 pub use mecanum::Mecanum;
+use nalgebra::Isometry2;
 pub use omni3::Omni3;
 pub use synchronous::Synchronous;
 pub use tricycle::Tricycle;
-use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ErrorCode, ProtoError, Twist};
-use nalgebra::Isometry2;
 
 /// The result of inverse kinematics: native inputs within the robot's limits, the twist
 /// they produce, and whether that differs from the one asked for.
@@ -102,7 +102,13 @@ pub trait DriveModel: Copy {
     fn inverse(&self, state: &Self::State, twist: Twist) -> Ik<Self::Input>;
 
     /// Advance `world_from_robot` and the state by `dt` with the inputs held.
-    fn step(&self, pose: &mut Isometry2<f64>, state: &mut Self::State, input: &Self::Input, dt: f64);
+    fn step(
+        &self,
+        pose: &mut Isometry2<f64>,
+        state: &mut Self::State,
+        input: &Self::Input,
+        dt: f64,
+    );
 
     /// The drive-specific part of the published state.
     fn report(&self, state: &Self::State, input: &Self::Input) -> DriveState;
@@ -136,11 +142,14 @@ impl<M: DriveModel> Slot<M> {
                 Ok(false)
             }
             Command::Twist { vx, vy, omega } => {
-                let ik = self.params.inverse(&self.state, Twist { vx, vy, omega });
+                let twist = Twist { vx, vy, omega };
+                twist.validate()?;
+                let ik = self.params.inverse(&self.state, twist);
                 self.input = ik.input;
                 Ok(ik.saturated)
             }
             _ => {
+                cmd.validate()?;
                 self.input = self.params.native(&self.state, cmd)?;
                 Ok(false)
             }

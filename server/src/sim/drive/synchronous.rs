@@ -58,10 +58,18 @@ impl DriveModel for Synchronous {
         Twist::new(i.v, 0.0, i.omega)
     }
 
+    /// v = v_x, ω = ω, both scaled by one factor into the limits (keeping the path's
+    /// curvature); v_y cannot be produced.
     fn inverse(&self, _: &State, t: Twist) -> Ik<Input> {
+        let k = [
+            t.vx.abs() / self.max_speed,
+            t.omega.abs() / self.max_steer_rate,
+        ]
+        .into_iter()
+        .fold(1.0f64, f64::max);
         let i = Input {
-            v: t.vx.clamp(-self.max_speed, self.max_speed),
-            omega: t.omega.clamp(-self.max_steer_rate, self.max_steer_rate),
+            v: t.vx / k,
+            omega: t.omega / k,
         };
         Ik::new(i, t, self.forward(&State::default(), &i))
     }

@@ -89,7 +89,10 @@ impl DriveModel for Tricycle {
         if self.max_steer_angle > FRAC_PI_2 {
             return Err(ProtoError::new(
                 ErrorCode::OutOfRange,
-                format!("`max_steer_angle` must be ≤ π/2, got {}", self.max_steer_angle),
+                format!(
+                    "`max_steer_angle` must be ≤ π/2, got {}",
+                    self.max_steer_angle
+                ),
             ));
         }
         Ok(())
@@ -126,7 +129,10 @@ impl DriveModel for Tricycle {
 
     #[inline]
     fn step(&self, pose: &mut Isometry2<f64>, s: &mut State, i: &Input, dt: f64) {
-        se2::compose(pose, &se2::exp(steered_twist(self.wheelbase, i.v, i.steer), dt));
+        se2::compose(
+            pose,
+            &se2::exp(steered_twist(self.wheelbase, i.v, i.steer), dt),
+        );
         s.wheel_angle += i.v * dt / self.wheel_radius;
     }
 

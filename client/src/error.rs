@@ -1,0 +1,45 @@
+//! The client's error type.
+
+use fleetsim_proto::{ErrorCode, ProtoError};
+
+/// Everything that can go wrong talking to fleetsim.
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    /// A server answered with an error (its stable code is in [`ProtoError::code`]).
+    #[error("server error {}", .0)]
+    Server(ProtoError),
+    /// No server answered in time.
+    #[error("no fleetsim server answered {key} within {timeout_s} s (is one running, and are the Zenoh endpoints right?)")]
+    NoReply { key: String, timeout_s: f64 },
+    /// A message could not be decoded.
+    #[error("undecodable message on {key}: {error}")]
+    Decode { key: String, error: ProtoError },
+    /// Invalid input given to the client (an id that is not a key chunk, ...).
+    #[error("{0}")]
+    Invalid(ProtoError),
+    /// The Zenoh layer failed.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    /// Building the Zenoh config failed.
+    #[error(transparent)]
+    Config(#[from] fleetsim_zenoh_args::ZenohArgsError),
+    /// A go-to-pose controller could not reach its goal.
+    #[error("goal not reached: {0}")]
+    Unreachable(String),
+}
+
+impl ClientError {
+    /// The server's error code, if the server refused the request.
+    pub fn code(&self) -> Option<ErrorCode> {
+        match self {
+            ClientError::Server(e) | ClientError::Invalid(e) => Some(e.code),
+            _ => None,
+        }
+    }
+}
+
+impl From<zenoh::Error> for ClientError {
+    fn from(e: zenoh::Error) -> Self {
+        ClientError::Zenoh(e.to_string())
+    }
+}

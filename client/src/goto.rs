@@ -1,0 +1,1 @@
+//! Inverse-kinematics helpers and go-to-pose controllers (issue 4).
