@@ -368,15 +368,19 @@ impl Server {
         let result = match verb {
             Verb::Spawn => self.spawn(&payload, &query).await,
             Verb::Despawn => self.despawn(&payload).await,
-            Verb::Robots => self.robots(&query).map(Some),
-            Verb::Control => self.control(&payload).await.map(Some),
+            Verb::Robots => self.robots(&query).map(Some).map_err(Refusal::from),
+            Verb::Control => self
+                .control(&payload)
+                .await
+                .map(Some)
+                .map_err(Refusal::from),
             Verb::Stats => Ok(Some(codec::encode(&self.stats()))),
         };
         match result {
             Ok(Some(bytes)) => self.net.reply(verb, &query, Ok(bytes)).await,
             Ok(None) => {}
-            Err(e) => {
-                if answers {
+            Err(Refusal { error: e, owned }) => {
+                if answers || owned {
                     self.count(&e);
                     tracing::warn!(verb = verb.as_str(), code = %e.code, "{}", e.message);
                     self.net.reply(verb, &query, Err(e)).await;
@@ -386,11 +390,7 @@ impl Server {
     }
 
     /// `Ok(None)`: nothing in the request for this server.
-    async fn spawn(
-        &mut self,
-        payload: &[u8],
-        query: &Query,
-    ) -> Result<Option<Vec<u8>>, ProtoError> {
+    async fn spawn(&mut self, payload: &[u8], query: &Query) -> Handled {
         let specs = codec::decode_specs(payload)?;
         let explicit = self.net.addressed_to_me(Verb::Spawn, query);
         let takes_unassigned = explicit || self.is_default();
@@ -400,36 +400,41 @@ impl Server {
                 Some(srv) if srv == self.cfg.server => mine.push(s),
                 None if takes_unassigned => mine.push(s),
                 None => {}
-                Some(srv) => {
-                    if explicit || !self.servers.contains(srv) {
-                        return Err(ProtoError::new(
-                            ErrorCode::UnknownServer,
-                            format!(
-                                "robot {:?} names server {srv:?}, which is not serving world {:?} here (servers: {:?})",
-                                s.id, self.cfg.name, self.servers
-                            ),
-                        ));
-                    }
+                // Another server's robot: its server answers for it, unless it does not
+                // exist or the request was addressed to this server.
+                Some(srv) if explicit || !self.servers.contains(srv) => {
+                    return Err(Refusal::from(ProtoError::new(
+                        ErrorCode::UnknownServer,
+                        format!(
+                            "robot {:?} names server {srv:?}, which is not serving world {:?} here (servers: {:?})",
+                            s.id, self.cfg.name, self.servers
+                        ),
+                    )));
                 }
+                Some(_) => {}
             }
         }
         if mine.is_empty() {
             return Ok(None);
         }
+        // From here on the specs are this server's: it answers for them.
         if let Some(dup) = mine
             .iter()
             .find(|s| self.roster.contains(&s.id) && !self.world.contains(&s.id))
         {
-            return Err(ProtoError::new(
+            return Err(Refusal::owned(ProtoError::new(
                 ErrorCode::DuplicateId,
                 format!(
                     "a robot with id {:?} already exists on another server",
                     dup.id
                 ),
-            ));
+            )));
         }
         let stamp = self.stamp();
-        let handles = self.world.spawn(mine, self.cfg.command_timeout, stamp)?;
+        let handles = self
+            .world
+            .spawn(mine, self.cfg.command_timeout, stamp)
+            .map_err(Refusal::owned)?;
         let ids: Vec<String> = handles
             .iter()
             .filter_map(|h| self.world.spec(*h).map(|s| s.id.clone()))
@@ -449,7 +454,7 @@ impl Server {
         })))
     }
 
-    async fn despawn(&mut self, payload: &[u8]) -> Result<Option<Vec<u8>>, ProtoError> {
+    async fn despawn(&mut self, payload: &[u8]) -> Handled {
         let req: DespawnRequest = codec::decode(payload)?;
         self.check_known(req.ids.iter())?;
         let mine: Vec<String> = req
@@ -624,6 +629,34 @@ impl Server {
             self.step_once().await;
         }
         Ok(self.publish().await)
+    }
+}
+
+/// A handler's answer: a reply, nothing (the request is not for this server), or a
+/// refusal.
+type Handled = Result<Option<Vec<u8>>, Refusal>;
+
+/// A refused request. Errors about the request as a whole are answered only by the
+/// server it was addressed to or the default server (so a client gets one answer);
+/// errors about robots this server took on (`owned`) are always answered.
+#[derive(Debug)]
+struct Refusal {
+    error: ProtoError,
+    owned: bool,
+}
+
+impl Refusal {
+    fn owned(error: ProtoError) -> Self {
+        Refusal { error, owned: true }
+    }
+}
+
+impl From<ProtoError> for Refusal {
+    fn from(error: ProtoError) -> Self {
+        Refusal {
+            error,
+            owned: false,
+        }
     }
 }
 

@@ -1,0 +1,185 @@
+//! Several server processes serving one world over ordinary Zenoh peers.
+
+#![allow(clippy::unwrap_used)]
+
+use fleetsim_client::{Client, World};
+use fleetsim_proto::control::ClockMode;
+use fleetsim_proto::keys::RobotTopic;
+use fleetsim_proto::ErrorCode;
+use fleetsim_tests::*;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+/// A real `fleetsim-server` process.
+struct Proc {
+    child: Child,
+}
+
+impl Proc {
+    fn start(config: &fleetsim_server::Config, args: &[&str]) -> Proc {
+        let dir = std::env::temp_dir().join(format!("fleetsim-scale-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path: PathBuf = dir.join(format!("{}.toml", config.world.server));
+        std::fs::write(&path, toml::to_string(config).unwrap()).unwrap();
+        let child = Command::new(env!("CARGO_BIN_EXE_fleetsim-test-server"))
+            .arg(&path)
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        Proc { child }
+    }
+
+    /// SIGTERM, then wait (bounded) for a clean exit.
+    fn terminate(mut self) -> std::process::ExitStatus {
+        let pid = self.child.id().to_string();
+        let sent = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+        assert!(sent.success());
+        let deadline = std::time::Instant::now() + WAIT;
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                return status;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "server did not exit on SIGTERM"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn server_config(id: &str, listen: &str) -> fleetsim_server::Config {
+    let mut c = config("scale", ClockMode::Realtime);
+    c.world.server = id.into();
+    c.world.command_timeout = 0.0;
+    c.world.publish_hz = 20.0;
+    c.zenoh.listen = vec![listen.into()];
+    c.robots = mixed_specs(&format!("{id}-"));
+    c
+}
+
+async fn ids(world: &World) -> Vec<String> {
+    world
+        .robots("")
+        .await
+        .map(|r| r.into_iter().map(|i| i.spec.id).collect())
+        .unwrap_or_default()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_server_processes_serve_one_world() {
+    let (ea, eb) = (endpoint(free_port()), endpoint(free_port()));
+    let a = Proc::start(&server_config("a", &ea), &[]);
+    let b = Proc::start(&server_config("b", &eb), &["--connect", &ea]);
+
+    let client = Client::connect(client_settings(&ea)).await.unwrap();
+    let world = client.world("scale").unwrap();
+    let servers = world.wait_for_servers(2, WAIT).await.unwrap();
+    assert_eq!(servers, vec!["a".to_string(), "b".to_string()]);
+
+    // `robots` replies come from every server.
+    let all = eventually("robots of both servers", || async {
+        let ids = ids(&world).await;
+        (ids.len() == 14).then_some(ids)
+    })
+    .await
+    .unwrap();
+    assert!(all.iter().any(|i| i.starts_with("a-")) && all.iter().any(|i| i.starts_with("b-")));
+    let stats = world.stats().await.unwrap();
+    assert_eq!(stats.len(), 2);
+
+    // Wildcard subscriptions see states from both servers.
+    let mut states = world.states().await.unwrap();
+    let mut seen = std::collections::BTreeSet::new();
+    states
+        .next_where(WAIT, |s| {
+            seen.insert(s.id.chars().next().unwrap_or('?'));
+            seen.len() == 2
+        })
+        .await
+        .expect("states from a and from b");
+
+    // A command reaches the robot on the other server.
+    let b_robot = world.robot("b-omni3").unwrap();
+    let mut b_states = b_robot.states().await.unwrap();
+    b_robot.twist(0.0, 0.2, 0.0).await.unwrap();
+    b_states
+        .next_where(WAIT, |s| s.twist.vy > 0.19)
+        .await
+        .expect("b-omni3 moves");
+
+    // Spawns go where they are told, or to the default server (the smallest id, "a").
+    let mut on_b = differential("new-b");
+    on_b.server = Some("b".into());
+    assert_eq!(
+        world.spawn(&[on_b]).await.unwrap(),
+        vec!["new-b".to_string()]
+    );
+    assert_eq!(
+        world.spawn(&[differential("new-a")]).await.unwrap(),
+        vec!["new-a".to_string()]
+    );
+    let counts = |stats: Vec<fleetsim_proto::control::Stats>| {
+        let mut c: Vec<(String, usize)> = stats.into_iter().map(|s| (s.server, s.robots)).collect();
+        c.sort();
+        c
+    };
+    assert_eq!(
+        counts(world.stats().await.unwrap()),
+        vec![("a".to_string(), 8), ("b".to_string(), 8)]
+    );
+
+    // Ids stay unique across the world.
+    let dup = world.spawn(&[differential("b-omni3")]).await.unwrap_err();
+    assert_eq!(dup.code(), Some(ErrorCode::DuplicateId), "{dup}");
+    let mut elsewhere = differential("a-omni3");
+    elsewhere.server = Some("b".into());
+    let dup = world.spawn(&[elsewhere]).await.unwrap_err();
+    assert_eq!(dup.code(), Some(ErrorCode::DuplicateId), "{dup}");
+    let mut nowhere = differential("z");
+    nowhere.server = Some("c".into());
+    let err = world.spawn(&[nowhere]).await.unwrap_err();
+    assert_eq!(err.code(), Some(ErrorCode::UnknownServer), "{err}");
+
+    // Despawn finds the robot on whichever server owns it.
+    assert_eq!(
+        world.despawn(&["new-b"]).await.unwrap(),
+        vec!["new-b".to_string()]
+    );
+
+    // SIGTERM: a clean exit, its liveliness gone, the other server keeps serving.
+    let alive = world.keys().robot("b-omni3", RobotTopic::Alive);
+    assert_eq!(b.terminate().code(), Some(0));
+    eventually("server b to leave", || async {
+        world
+            .servers()
+            .await
+            .ok()
+            .filter(|s| s == &vec!["a".to_string()])
+    })
+    .await
+    .unwrap();
+    let tokens = client
+        .session()
+        .liveliness()
+        .get(&alive)
+        .timeout(Duration::from_secs(2))
+        .await
+        .unwrap();
+    assert!(
+        tokens.recv_async().await.is_err(),
+        "b's robot tokens are undeclared"
+    );
+    assert_eq!(ids(&world).await.len(), 8);
+    assert_eq!(a.terminate().code(), Some(0));
+}
