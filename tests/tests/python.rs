@@ -1,0 +1,124 @@
+//! The Python examples (only `eclipse-zenoh` and the standard library) against a real
+//! server. The interpreter is `$FLEETSIM_PYTHON` (CI sets it to a virtual environment
+//! with `eclipse-zenoh==1.10.2`), else a virtual environment made once under `target/`.
+
+#![allow(clippy::unwrap_used)]
+
+use fleetsim_proto::control::ClockMode;
+use fleetsim_tests::*;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// A Python with `zenoh` importable.
+fn python() -> PathBuf {
+    static PY: OnceLock<PathBuf> = OnceLock::new();
+    PY.get_or_init(|| {
+        if let Some(p) = std::env::var_os("FLEETSIM_PYTHON") {
+            return PathBuf::from(p);
+        }
+        let venv = repo().join("target/py-venv");
+        let py = venv.join("bin/python");
+        let ok = |py: &Path| {
+            Command::new(py)
+                .args(["-c", "import zenoh"])
+                .status()
+                .is_ok_and(|s| s.success())
+        };
+        if !ok(&py) {
+            let made = Command::new("python3").arg("-m").arg("venv").arg(&venv).status().unwrap();
+            assert!(made.success(), "python3 -m venv failed");
+            let pip = Command::new(venv.join("bin/pip"))
+                .args(["install", "--quiet", "eclipse-zenoh==1.10.2"])
+                .status()
+                .unwrap();
+            assert!(pip.success(), "pip install eclipse-zenoh failed");
+        }
+        assert!(ok(&py), "{} cannot import zenoh", py.display());
+        py
+    })
+    .clone()
+}
+
+/// Run an example to completion (bounded); returns its stdout.
+fn run_example(script: &str, endpoint: &str, world: &str, extra: &[&str]) -> String {
+    let mut child = Command::new(python())
+        .arg(repo().join("examples/python").join(script))
+        .args(["--endpoint", endpoint, "--world", world])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while child.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("{script} did not finish in 120 s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{script} failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+async fn mixed_server(world: &str) -> TestServer {
+    let mut cfg = config(world, ClockMode::Realtime);
+    cfg.robots = fleetsim_server::Config::embedded().unwrap().robots;
+    TestServer::start(cfg).await.unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn python_lockstep_fleet_matches_the_closed_form() {
+    let server = mixed_server("py-lock").await;
+    let (ep, w) = (server.endpoint.clone(), server.world.clone());
+    let out = tokio::task::spawn_blocking(move || run_example("lockstep_fleet.py", &ep, &w, &[]))
+        .await
+        .unwrap();
+    for kind in ["differential", "diff_dynamics", "synchronous", "tricycle", "ackermann", "omni3", "mecanum"] {
+        assert!(out.contains(&format!("py-{kind}")), "{out}");
+    }
+    assert!(out.contains("differential vs closed form"), "{out}");
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn python_square_returns_to_its_start() {
+    let server = mixed_server("py-square").await;
+    let (ep, w) = (server.endpoint.clone(), server.world.clone());
+    let out = tokio::task::spawn_blocking(move || run_example("square.py", &ep, &w, &["--side", "0.5"]))
+        .await
+        .unwrap();
+    let gap: f64 = out
+        .lines()
+        .find_map(|l| l.strip_prefix("square done: back within "))
+        .and_then(|l| l.split(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("{out}"));
+    assert!(gap < 0.1, "{out}");
+    assert_eq!(out.matches("corner").count(), 4);
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn python_prints_frames() {
+    let server = mixed_server("py-frames").await;
+    let (ep, w) = (server.endpoint.clone(), server.world.clone());
+    let out = tokio::task::spawn_blocking(move || run_example("frames.py", &ep, &w, &["--count", "3"]))
+        .await
+        .unwrap();
+    assert_eq!(out.lines().filter(|l| l.starts_with("frame server=s0")).count(), 3, "{out}");
+    assert!(out.contains("robots=7"), "{out}");
+    server.stop().await.unwrap();
+}
