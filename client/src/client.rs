@@ -228,15 +228,15 @@ impl World {
     }
 
     pub async fn pause(&self) -> Result<Vec<ClockStatus>, ClientError> {
-        self.control(&ControlRequest::Pause).await
+        self.control(&ControlRequest::Pause {}).await
     }
 
     pub async fn resume(&self) -> Result<Vec<ClockStatus>, ClientError> {
-        self.control(&ControlRequest::Resume).await
+        self.control(&ControlRequest::Resume {}).await
     }
 
     pub async fn reset(&self) -> Result<Vec<ClockStatus>, ClientError> {
-        self.control(&ControlRequest::Reset).await
+        self.control(&ControlRequest::Reset {}).await
     }
 
     pub async fn set_mode(&self, mode: ClockMode) -> Result<Vec<ClockStatus>, ClientError> {

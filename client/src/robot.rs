@@ -54,7 +54,7 @@ impl Robot {
 
     /// Every drive: stop.
     pub async fn stop(&self) -> Result<(), ClientError> {
-        self.send(&Command::Stop).await
+        self.send(&Command::Stop {}).await
     }
 
     /// `differential`: wheel rim speeds (m/s).

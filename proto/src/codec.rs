@@ -170,7 +170,7 @@ mod tests {
     #[test]
     fn commands_round_trip() {
         let cmds = [
-            Command::Stop,
+            Command::Stop {},
             Command::Twist {
                 vx: 0.5,
                 vy: 0.0,
@@ -252,5 +252,18 @@ mod tests {
                 commands: Default::default()
             }
         );
+    }
+}
+
+#[cfg(test)]
+mod unit_variant_tests {
+    use super::*;
+
+    #[test]
+    fn unit_variants_reject_unknown_fields() {
+        let e = decode::<Command>(br#"{"type":"stop","x":1}"#).expect_err("extra field");
+        assert_eq!(e.code, ErrorCode::UnknownField);
+        let e = decode::<ControlRequest>(br#"{"op":"pause","now":true}"#).expect_err("extra field");
+        assert_eq!(e.code, ErrorCode::UnknownField);
     }
 }

@@ -43,8 +43,9 @@ impl Twist {
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Command {
     /// Every drive: all actuators to rest (zero speeds; torques to zero for
-    /// `diff_dynamics`; steering angles hold).
-    Stop,
+    /// `diff_dynamics`; steering angles hold). An empty struct variant so that extra
+    /// fields are rejected as everywhere else.
+    Stop {},
     /// Every drive: the wanted body twist, turned into native inputs by the drive's
     /// inverse kinematics and clamped to its limits (see the state's `saturated`).
     Twist {
@@ -87,7 +88,7 @@ impl Command {
     /// The drive type a native command is for; `None` for `stop` and `twist`.
     pub fn drive_kind(&self) -> Option<DriveKind> {
         Some(match self {
-            Command::Stop | Command::Twist { .. } => return None,
+            Command::Stop {} | Command::Twist { .. } => return None,
             Command::Wheels { .. } => DriveKind::Differential,
             Command::Torques { .. } => DriveKind::DiffDynamics,
             Command::Synchronous { .. } => DriveKind::Synchronous,
@@ -101,7 +102,7 @@ impl Command {
     /// The `type` tag as sent on the wire.
     pub fn type_name(&self) -> &'static str {
         match self {
-            Command::Stop => "stop",
+            Command::Stop {} => "stop",
             Command::Twist { .. } => "twist",
             Command::Wheels { .. } => "wheels",
             Command::Torques { .. } => "torques",
@@ -117,7 +118,7 @@ impl Command {
     /// Finite numbers only. Limits depend on the robot and are checked by its model.
     pub fn validate(&self) -> Result<(), ProtoError> {
         match *self {
-            Command::Stop => Ok(()),
+            Command::Stop {} => Ok(()),
             Command::Twist { vx, vy, omega } => Twist { vx, vy, omega }.validate(),
             Command::Wheels { left, right } | Command::Torques { left, right } => {
                 finite("left", left)?;

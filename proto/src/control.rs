@@ -75,11 +75,11 @@ pub struct RobotsReply {
 #[serde(tag = "op", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ControlRequest {
     /// Stop advancing time (commands are still accepted).
-    Pause,
+    Pause {},
     /// Advance time again.
-    Resume,
+    Resume {},
     /// Every robot back to its spawn pose and rest state; time and step count to 0.
-    Reset,
+    Reset {},
     /// Change any of the rates; absent fields keep their value.
     SetRate {
         #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -144,6 +144,7 @@ impl ControlRequest {
                     ));
                 }
                 for (id, c) in commands {
+                    crate::spec::validate_id(id).map_err(|e| e.at("commands"))?;
                     c.validate().map_err(|e| e.at(format!("commands.{id}")))?;
                 }
                 Ok(())

@@ -32,7 +32,7 @@ pub enum ErrorCode {
     UnknownServer,
     /// The request is not valid in the current clock mode (e.g. `step` outside lockstep).
     WrongMode,
-    /// A key expression that does not belong to the protocol (e.g. `robot/a/b/cmd`).
+    /// A put on a command key whose robot chunk is not a valid id (e.g. `robot/r+1/cmd`).
     BadKey,
     /// The server failed internally; the request may be retried.
     Internal,

@@ -13,7 +13,7 @@ pub struct RobotState {
     pub time: f64,
     /// `world_from_robot`, θ in (−π, π].
     pub pose: Pose,
-    /// Body twist over the last step (robot frame).
+    /// Body twist (robot frame) the current inputs produce in the current drive state.
     pub twist: Twist,
     /// True when the last command asked for more than the robot can do (a twist with
     /// lateral speed for a non-holonomic robot, or beyond a limit) and was clamped.

@@ -367,7 +367,7 @@ impl Server {
             .unwrap_or_default();
         let result = match verb {
             Verb::Spawn => self.spawn(&payload, &query).await,
-            Verb::Despawn => self.despawn(&payload).await,
+            Verb::Despawn => self.despawn(&payload, &query).await,
             Verb::Robots => self.robots(&query).map(Some).map_err(Refusal::from),
             Verb::Control => self
                 .control(&payload)
@@ -394,6 +394,12 @@ impl Server {
         let specs = codec::decode_specs(payload)?;
         let explicit = self.net.addressed_to_me(Verb::Spawn, query);
         let takes_unassigned = explicit || self.is_default();
+        if specs.is_empty() && takes_unassigned {
+            return Ok(Some(codec::encode(&SpawnReply {
+                server: self.cfg.server.clone(),
+                spawned: Vec::new(),
+            })));
+        }
         let mut mine = Vec::new();
         for s in specs {
             match s.server.as_deref() {
@@ -454,8 +460,16 @@ impl Server {
         })))
     }
 
-    async fn despawn(&mut self, payload: &[u8]) -> Handled {
+    async fn despawn(&mut self, payload: &[u8], query: &Query) -> Handled {
         let req: DespawnRequest = codec::decode(payload)?;
+        if req.ids.is_empty()
+            && (self.net.addressed_to_me(Verb::Despawn, query) || self.is_default())
+        {
+            return Ok(Some(codec::encode(&DespawnReply {
+                server: self.cfg.server.clone(),
+                despawned: Vec::new(),
+            })));
+        }
         self.check_known(req.ids.iter())?;
         let mine: Vec<String> = req
             .ids
@@ -552,12 +566,15 @@ impl Server {
     async fn control(&mut self, payload: &[u8]) -> Result<Vec<u8>, ProtoError> {
         let req: ControlRequest = codec::decode(payload)?;
         match req {
-            ControlRequest::Pause => self.clock.paused = true,
-            ControlRequest::Resume => {
+            ControlRequest::Pause {} => self.clock.paused = true,
+            ControlRequest::Resume {} => {
                 self.clock.paused = false;
                 self.clock.reanchor();
+                // A pause is not a silent client: command timeouts start afresh.
+                let stamp = self.stamp();
+                self.world.restamp(stamp);
             }
-            ControlRequest::Reset => {
+            ControlRequest::Reset {} => {
                 let stamp = self.stamp();
                 self.world.reset(stamp);
                 self.clock.world_reset();

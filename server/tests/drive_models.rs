@@ -673,7 +673,7 @@ fn ackermann_tracks_the_set_point_at_the_rate_limit() {
             assert_close(a, expected, 1e-12, "α on the way back");
         }
         // Stop holds the steering angle.
-        m.command(&Command::Stop).unwrap();
+        m.command(&Command::Stop {}).unwrap();
         m.step(&mut pose, DT);
         let (a, tgt, _) = ack_state(&m);
         assert_eq!((a, tgt), (back, back));
@@ -1596,7 +1596,7 @@ fn native_commands_of_another_drive_are_wrong_drive() {
             }
         }
         let mut m = model(spec);
-        assert_eq!(m.command(&Command::Stop), Ok(false));
+        assert_eq!(m.command(&Command::Stop {}), Ok(false));
         assert_eq!(m.kind(), spec.kind());
         assert_eq!(m.spec(), spec);
     }
@@ -1792,7 +1792,7 @@ fn native_commands_beyond_the_limits_are_out_of_range() {
         ErrorCode::OutOfRange
     );
     assert_eq!(
-        w.command("b", &Command::Stop, 0.0).unwrap_err().code,
+        w.command("b", &Command::Stop {}, 0.0).unwrap_err().code,
         ErrorCode::UnknownRobot
     );
 }
@@ -1941,7 +1941,7 @@ fn despawn_invalidates_the_handle_and_keeps_the_others() {
     assert!(w.spec(hs[0]).is_none());
     assert!(w.handle("a").is_none() && w.state("a").is_none());
     assert_eq!(
-        w.command("a", &Command::Stop, 0.0).unwrap_err().code,
+        w.command("a", &Command::Stop {}, 0.0).unwrap_err().code,
         ErrorCode::UnknownRobot
     );
     assert!(!w.stop("a"));
@@ -1997,13 +1997,13 @@ fn fleet() -> Vec<(RobotSpec, Command, Command)> {
         Command::twist(Twist::new(0.2, 0.0, 1.5)),
         Command::twist(Twist::new(-0.3, 0.0, 0.2)),
         Command::twist(Twist::new(0.5, 0.1, 3.0)),
-        Command::Stop,
+        Command::Stop {},
         Command::AckermannRate {
             v: -0.9,
             steer_rate: 0.8,
         },
         Command::twist(Twist::new(0.1, 0.2, -0.7)),
-        Command::Stop,
+        Command::Stop {},
     ];
     for copy in 0..3 {
         for (i, spec) in all_specs().into_iter().enumerate() {

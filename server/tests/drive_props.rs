@@ -48,7 +48,7 @@ fn id() -> impl Strategy<Value = String> {
 fn command() -> impl Strategy<Value = Command> {
     let f = finite;
     prop_oneof![
-        Just(Command::Stop),
+        Just(Command::Stop {}),
         (f(), f(), f()).prop_map(|(vx, vy, omega)| Command::Twist { vx, vy, omega }),
         (f(), f()).prop_map(|(left, right)| Command::Wheels { left, right }),
         (f(), f()).prop_map(|(left, right)| Command::Torques { left, right }),
@@ -224,7 +224,7 @@ fn ulp_eq(a: f64, b: f64) -> bool {
 /// A command's tag and numbers.
 fn command_numbers(c: &Command) -> (&'static str, Vec<f64>) {
     let v = match *c {
-        Command::Stop => vec![],
+        Command::Stop {} => vec![],
         Command::Twist { vx, vy, omega } => vec![vx, vy, omega],
         Command::Wheels { left, right } | Command::Torques { left, right } => vec![left, right],
         Command::Synchronous { v, omega } => vec![v, omega],

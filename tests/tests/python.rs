@@ -31,7 +31,12 @@ fn python() -> PathBuf {
                 .is_ok_and(|s| s.success())
         };
         if !ok(&py) {
-            let made = Command::new("python3").arg("-m").arg("venv").arg(&venv).status().unwrap();
+            let made = Command::new("python3")
+                .arg("-m")
+                .arg("venv")
+                .arg(&venv)
+                .status()
+                .unwrap();
             assert!(made.success(), "python3 -m venv failed");
             let pip = Command::new(venv.join("bin/pip"))
                 .args(["install", "--quiet", "eclipse-zenoh==1.10.2"])
@@ -86,7 +91,15 @@ async fn python_lockstep_fleet_matches_the_closed_form() {
     let out = tokio::task::spawn_blocking(move || run_example("lockstep_fleet.py", &ep, &w, &[]))
         .await
         .unwrap();
-    for kind in ["differential", "diff_dynamics", "synchronous", "tricycle", "ackermann", "omni3", "mecanum"] {
+    for kind in [
+        "differential",
+        "diff_dynamics",
+        "synchronous",
+        "tricycle",
+        "ackermann",
+        "omni3",
+        "mecanum",
+    ] {
         assert!(out.contains(&format!("py-{kind}")), "{out}");
     }
     assert!(out.contains("differential vs closed form"), "{out}");
@@ -97,9 +110,10 @@ async fn python_lockstep_fleet_matches_the_closed_form() {
 async fn python_square_returns_to_its_start() {
     let server = mixed_server("py-square").await;
     let (ep, w) = (server.endpoint.clone(), server.world.clone());
-    let out = tokio::task::spawn_blocking(move || run_example("square.py", &ep, &w, &["--side", "0.5"]))
-        .await
-        .unwrap();
+    let out =
+        tokio::task::spawn_blocking(move || run_example("square.py", &ep, &w, &["--side", "0.5"]))
+            .await
+            .unwrap();
     let gap: f64 = out
         .lines()
         .find_map(|l| l.strip_prefix("square done: back within "))
@@ -115,10 +129,17 @@ async fn python_square_returns_to_its_start() {
 async fn python_prints_frames() {
     let server = mixed_server("py-frames").await;
     let (ep, w) = (server.endpoint.clone(), server.world.clone());
-    let out = tokio::task::spawn_blocking(move || run_example("frames.py", &ep, &w, &["--count", "3"]))
-        .await
-        .unwrap();
-    assert_eq!(out.lines().filter(|l| l.starts_with("frame server=s0")).count(), 3, "{out}");
+    let out =
+        tokio::task::spawn_blocking(move || run_example("frames.py", &ep, &w, &["--count", "3"]))
+            .await
+            .unwrap();
+    assert_eq!(
+        out.lines()
+            .filter(|l| l.starts_with("frame server=s0"))
+            .count(),
+        3,
+        "{out}"
+    );
     assert!(out.contains("robots=7"), "{out}");
     server.stop().await.unwrap();
 }

@@ -416,7 +416,7 @@ async fn bad_input_gets_an_error_and_the_server_keeps_serving() {
     let gone = world.despawn(&["ghost"]).await.unwrap_err();
     assert_eq!(gone.code(), Some(ErrorCode::UnknownRobot));
     let step = world
-        .step(1, cmds(&[("ghost", Command::Stop)]))
+        .step(1, cmds(&[("ghost", Command::Stop {})]))
         .await
         .unwrap_err();
     assert_eq!(step.code(), Some(ErrorCode::UnknownRobot));

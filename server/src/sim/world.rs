@@ -38,7 +38,8 @@ impl Robot {
             pose: spec.pose.to_isometry(),
             model: Model::new(&spec.drive)?,
             saturated: false,
-            expired: false,
+            // Nothing to expire until a first command arrives.
+            expired: true,
             timeout,
             cmd_stamp: stamp,
         })
@@ -221,7 +222,7 @@ impl World {
         };
         let r = &mut self.robots[i];
         // `stop` is accepted by every model.
-        let _ = r.model.command(&Command::Stop);
+        let _ = r.model.command(&Command::Stop {});
         r.saturated = false;
         r.expired = true;
         true
@@ -233,7 +234,7 @@ impl World {
         let mut stopped = Vec::new();
         for (i, r) in self.robots.iter_mut().enumerate() {
             if r.timeout > 0.0 && !r.expired && now - r.cmd_stamp > r.timeout {
-                let _ = r.model.command(&Command::Stop);
+                let _ = r.model.command(&Command::Stop {});
                 r.saturated = false;
                 r.expired = true;
                 stopped.push(self.specs[i].id.clone());

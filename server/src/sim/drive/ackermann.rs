@@ -82,11 +82,6 @@ impl Ackermann {
         self.wheelbase * (FRAC_PI_2 - steer).tan()
     }
 
-    /// The smallest turning radius, d·cot α_max.
-    pub fn min_turning_radius(&self) -> f64 {
-        self.turning_radius(self.max_steer_angle)
-    }
-
     /// The set-point α is heading to under this input.
     pub fn steer_target(&self, s: &State, i: &Input) -> f64 {
         match i.steer {
@@ -211,6 +206,18 @@ impl DriveModel for Ackermann {
         let half = self.track / 2.0 * turn;
         s.wheel_angles[0] += (path - half) / self.wheel_radius;
         s.wheel_angles[1] += (path + half) / self.wheel_radius;
+    }
+
+    fn command(&self, _: &State, i: &Input) -> Command {
+        match i.steer {
+            Steer::Target(steer) => Command::Ackermann { v: i.v, steer },
+            Steer::Rate(steer_rate) => Command::AckermannRate { v: i.v, steer_rate },
+        }
+    }
+
+    /// The smallest turning radius, d·cot α_max.
+    fn min_turning_radius(&self) -> f64 {
+        self.turning_radius(self.max_steer_angle)
     }
 
     fn report(&self, s: &State, i: &Input) -> DriveState {

@@ -202,6 +202,13 @@ impl DriveModel for DiffDynamics {
         s.wheel_angles[1] += (s_int + d_int) / 2.0;
     }
 
+    fn command(&self, _: &State, t: &Torques) -> Command {
+        Command::Torques {
+            left: t.left,
+            right: t.right,
+        }
+    }
+
     fn report(&self, s: &State, tq: &Torques) -> DriveState {
         DriveState::DiffDynamics {
             wheel_rates: s.wheel_rates,

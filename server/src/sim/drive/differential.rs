@@ -95,6 +95,13 @@ impl DriveModel for Differential {
         s.wheel_angles[1] += w.right * dt / self.wheel_radius;
     }
 
+    fn command(&self, _: &State, w: &Wheels) -> Command {
+        Command::Wheels {
+            left: w.left,
+            right: w.right,
+        }
+    }
+
     fn report(&self, s: &State, w: &Wheels) -> DriveState {
         DriveState::Differential {
             wheel_speeds: [w.left, w.right],

@@ -98,6 +98,10 @@ impl DriveModel for Mecanum {
         }
     }
 
+    fn command(&self, _: &State, v: &Wheels) -> Command {
+        Command::Mecanum { wheels: *v }
+    }
+
     fn report(&self, s: &State, v: &Wheels) -> DriveState {
         DriveState::Mecanum {
             wheel_speeds: *v,

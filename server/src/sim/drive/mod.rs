@@ -110,6 +110,14 @@ pub trait DriveModel: Copy {
         dt: f64,
     );
 
+    /// The native command that sets these inputs (inverse of [`DriveModel::native`]).
+    fn command(&self, state: &Self::State, input: &Self::Input) -> Command;
+
+    /// The smallest turning radius of the reference point (0: turns in place).
+    fn min_turning_radius(&self) -> f64 {
+        0.0
+    }
+
     /// The drive-specific part of the published state.
     fn report(&self, state: &Self::State, input: &Self::Input) -> DriveState;
 
@@ -137,7 +145,7 @@ impl<M: DriveModel> Slot<M> {
 
     fn command(&mut self, cmd: &Command) -> Result<bool, ProtoError> {
         match *cmd {
-            Command::Stop => {
+            Command::Stop {} => {
                 self.input = self.params.stop(&self.state, &self.input);
                 Ok(false)
             }
@@ -225,6 +233,20 @@ impl Model {
     /// The body twist the current inputs produce now.
     pub fn twist(&self) -> Twist {
         each!(self, s => s.params.forward(&s.state, &s.input))
+    }
+
+    /// Inverse kinematics to a native command, as the server would apply a `twist`:
+    /// the command, the twist it produces, and whether that differs from `twist`.
+    pub fn inverse_command(&self, twist: Twist) -> (Command, Twist, bool) {
+        each!(self, s => {
+            let ik = s.params.inverse(&s.state, twist);
+            (s.params.command(&s.state, &ik.input), ik.achieved, ik.saturated)
+        })
+    }
+
+    /// The smallest turning radius (0 for drives that turn in place).
+    pub fn min_turning_radius(&self) -> f64 {
+        each!(self, s => s.params.min_turning_radius())
     }
 
     pub fn report(&self) -> DriveState {

@@ -89,6 +89,10 @@ impl DriveModel for Omni3 {
         }
     }
 
+    fn command(&self, _: &State, v: &Wheels) -> Command {
+        Command::Omni3 { wheels: *v }
+    }
+
     fn report(&self, s: &State, v: &Wheels) -> DriveState {
         DriveState::Omni3 {
             wheel_speeds: *v,

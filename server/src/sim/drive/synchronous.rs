@@ -80,6 +80,13 @@ impl DriveModel for Synchronous {
         s.wheel_angle += i.v * dt / self.wheel_radius;
     }
 
+    fn command(&self, _: &State, i: &Input) -> Command {
+        Command::Synchronous {
+            v: i.v,
+            omega: i.omega,
+        }
+    }
+
     fn report(&self, s: &State, i: &Input) -> DriveState {
         DriveState::Synchronous {
             speed: i.v,

@@ -69,11 +69,6 @@ impl Tricycle {
     pub fn turning_radius(&self, steer: f64) -> f64 {
         self.wheelbase * (FRAC_PI_2 - steer).tan()
     }
-
-    /// The smallest |R| the steering limit allows (0 when α may reach ±90°).
-    pub fn min_turning_radius(&self) -> f64 {
-        self.turning_radius(self.max_steer_angle).abs()
-    }
 }
 
 impl DriveModel for Tricycle {
@@ -134,6 +129,18 @@ impl DriveModel for Tricycle {
             &se2::exp(steered_twist(self.wheelbase, i.v, i.steer), dt),
         );
         s.wheel_angle += i.v * dt / self.wheel_radius;
+    }
+
+    fn command(&self, _: &State, i: &Input) -> Command {
+        Command::Tricycle {
+            v: i.v,
+            steer: i.steer,
+        }
+    }
+
+    /// The smallest |R| the steering limit allows (0 when α may reach ±90°).
+    fn min_turning_radius(&self) -> f64 {
+        self.turning_radius(self.max_steer_angle).abs()
     }
 
     fn report(&self, s: &State, i: &Input) -> DriveState {
