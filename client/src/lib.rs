@@ -13,6 +13,7 @@
 //! - [`goto`]: inverse-kinematics helpers and go-to-pose controllers for every drive,
 //!   built on the server's pure kinematics (`fleetsim_server::sim`).
 //! - [`ClientError`]: every failure, carrying the server's stable error codes.
+//! - [`cli`]: the `fleetsim` command-line tool (`src/bin/fleetsim.rs` only calls it).
 //!
 //! ```no_run
 //! # async fn demo() -> Result<(), fleetsim_client::ClientError> {
@@ -26,6 +27,7 @@
 //! # Ok(()) }
 //! ```
 
+pub mod cli;
 mod client;
 mod error;
 pub mod goto;

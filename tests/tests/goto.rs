@@ -56,7 +56,11 @@ async fn every_drive_type_reaches_its_goals() {
                 "{}: {p:?} vs {goal:?}",
                 spec.id
             );
-            assert!(wrap(p.theta - goal.theta).abs() <= tol.heading, "{}: {p:?}", spec.id);
+            assert!(
+                wrap(p.theta - goal.theta).abs() <= tol.heading,
+                "{}: {p:?}",
+                spec.id
+            );
             start = Pose::new(spec.pose.x, 0.0, 0.0);
             // back to the start for the next goal
             goto_lockstep(&world, &spec.id, start, tol, 5, 60_000)

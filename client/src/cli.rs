@@ -1,0 +1,404 @@
+//! The `fleetsim` command-line tool. [`run`] writes to any `Write`, so tests drive it
+//! in-process; the binary is [`main`].
+
+use crate::goto::{self, Tolerance};
+use crate::{Client, ClientError, World, ZenohArgs, ZenohSettings};
+use clap::{Parser, Subcommand};
+use fleetsim_proto::control::{ClockMode, RobotInfo};
+use fleetsim_proto::{Command, DriveSpec, Pose, RobotSpec, RobotState};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Drive fleetsim robots from the command line.
+#[derive(Debug, Parser)]
+#[command(name = "fleetsim", version)]
+pub struct Args {
+    /// World name.
+    #[arg(long, default_value = "demo", global = true)]
+    pub world: String,
+    /// Seconds to wait for servers to answer.
+    #[arg(long, default_value_t = 5.0, global = true)]
+    pub timeout: f64,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+    #[command(subcommand)]
+    pub command: Cmd,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Cmd {
+    /// List robots (all servers), optionally filtered: `--filter drive=ackermann`.
+    List {
+        #[arg(long, default_value = "")]
+        filter: String,
+    },
+    /// Spawn robots from a TOML file of `[[robot]]` tables, or one robot from flags.
+    Spawn {
+        /// A TOML file with `[[robot]]` tables (as in a fleet config).
+        #[arg(long, conflicts_with_all = ["id", "drive"])]
+        toml: Option<PathBuf>,
+        #[arg(long, requires = "drive")]
+        id: Option<String>,
+        /// Drive type, e.g. `differential`.
+        #[arg(long, requires = "id")]
+        drive: Option<String>,
+        /// Drive parameters, `name=value` (repeatable).
+        #[arg(long = "param", value_name = "NAME=VALUE")]
+        params: Vec<String>,
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        x: f64,
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        y: f64,
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        theta: f64,
+        /// Target server (default: the world's default server).
+        #[arg(long)]
+        server: Option<String>,
+    },
+    /// Despawn robots.
+    Despawn { ids: Vec<String> },
+    /// Drive a robot for a while with a twist or a native command (JSON), then stop.
+    Drive {
+        id: String,
+        /// Body twist `VX VY OMEGA`.
+        #[arg(long, num_args = 3, value_names = ["VX", "VY", "OMEGA"], allow_negative_numbers = true, conflicts_with = "cmd")]
+        twist: Option<Vec<f64>>,
+        /// A command as JSON, e.g. '{"type":"wheels","left":0.2,"right":0.3}'.
+        #[arg(long)]
+        cmd: Option<String>,
+        /// Seconds (wall clock; in lockstep, sim seconds stepped by this tool).
+        #[arg(long, default_value_t = 2.0)]
+        duration: f64,
+        /// Re-send rate (Hz), keeping the command timeout from firing.
+        #[arg(long, default_value_t = 20.0)]
+        hz: f64,
+    },
+    /// Drive a robot to a pose with the go-to-pose controller of its drive type.
+    Goto {
+        id: String,
+        #[arg(allow_negative_numbers = true)]
+        x: f64,
+        #[arg(allow_negative_numbers = true)]
+        y: f64,
+        #[arg(allow_negative_numbers = true)]
+        theta: f64,
+        #[arg(long, default_value_t = 0.05)]
+        tol_position: f64,
+        #[arg(long, default_value_t = 0.05)]
+        tol_heading: f64,
+        /// Give up after this many seconds (wall clock in realtime, sim time in lockstep).
+        #[arg(long, default_value_t = 120.0)]
+        limit: f64,
+    },
+    /// A live table of robot states, refreshing in place.
+    Watch {
+        /// Robot id pattern (a Zenoh key chunk, e.g. `car-*`).
+        #[arg(long, default_value = "*")]
+        pattern: String,
+        /// Stop after this many refreshes (0: until interrupted).
+        #[arg(long, default_value_t = 0)]
+        count: u32,
+        /// Refreshes per second.
+        #[arg(long, default_value_t = 5.0)]
+        hz: f64,
+    },
+    /// Lockstep: take steps, optionally applying commands `ID=JSON` first.
+    Step {
+        #[arg(default_value_t = 1)]
+        steps: u32,
+        #[arg(long = "cmd", value_name = "ID=JSON")]
+        commands: Vec<String>,
+    },
+    /// Pause every server's clock.
+    Pause,
+    /// Resume every server's clock.
+    Resume,
+    /// Reset every robot to its spawn pose, time to 0.
+    Reset,
+    /// Switch the clock mode: realtime, fast or lockstep.
+    Mode { mode: String },
+    /// Stats of every server.
+    Stats,
+}
+
+fn mode(s: &str) -> anyhow::Result<ClockMode> {
+    Ok(match s {
+        "realtime" => ClockMode::Realtime,
+        "fast" => ClockMode::Fast,
+        "lockstep" => ClockMode::Lockstep,
+        _ => anyhow::bail!("unknown mode {s:?}: use realtime, fast or lockstep"),
+    })
+}
+
+fn parse_command(json: &str) -> anyhow::Result<Command> {
+    fleetsim_proto::codec::decode(json.as_bytes())
+        .map_err(|e| anyhow::anyhow!("bad command {json}: {e}"))
+}
+
+fn spec_from_flags(
+    id: String,
+    drive: String,
+    params: &[String],
+    pose: Pose,
+    server: Option<String>,
+) -> anyhow::Result<RobotSpec> {
+    let mut obj = serde_json::Map::new();
+    obj.insert("type".into(), drive.into());
+    for p in params {
+        let (k, v) = p
+            .split_once('=')
+            .ok_or_else(|| anyhow::anyhow!("--param {p:?}: expected NAME=VALUE"))?;
+        let v: f64 = v
+            .parse()
+            .map_err(|_| anyhow::anyhow!("--param {p:?}: not a number"))?;
+        obj.insert(k.into(), v.into());
+    }
+    let drive: DriveSpec = serde_json::from_value(obj.into())?;
+    Ok(RobotSpec {
+        id,
+        drive,
+        pose,
+        command_timeout: None,
+        server,
+    })
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SpawnFile {
+    #[serde(rename = "robot")]
+    robots: Vec<RobotSpec>,
+}
+
+fn table(out: &mut dyn Write, states: &[RobotState]) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "{:<16} {:<14} {:>9} {:>9} {:>8} {:>7} {:>7} {:>7} {:>8}",
+        "id", "drive", "x", "y", "θ", "vx", "vy", "ω", "t"
+    )?;
+    for s in states {
+        writeln!(
+            out,
+            "{:<16} {:<14} {:>9.3} {:>9.3} {:>8.3} {:>7.3} {:>7.3} {:>7.3} {:>8.2}{}",
+            s.id,
+            s.drive.kind().as_str(),
+            s.pose.x,
+            s.pose.y,
+            s.pose.theta,
+            s.twist.vx,
+            s.twist.vy,
+            s.twist.omega,
+            s.time,
+            if s.saturated { "  saturated" } else { "" }
+        )?;
+    }
+    Ok(())
+}
+
+async fn lockstep(world: &World) -> Result<bool, ClientError> {
+    Ok(world
+        .stats()
+        .await?
+        .iter()
+        .all(|s| s.clock.mode == ClockMode::Lockstep))
+}
+
+/// Run one command, writing its output to `out`.
+pub async fn run(args: Args, out: &mut (dyn Write + Send)) -> anyhow::Result<()> {
+    let settings = args.zenoh.apply(ZenohSettings::client_default());
+    let client = Client::connect(settings)
+        .await?
+        .with_timeout(Duration::from_secs_f64(args.timeout));
+    let world = client.world(&args.world)?;
+    let result = command(&world, args.command, out).await;
+    let _ = client.close().await;
+    result
+}
+
+async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyhow::Result<()> {
+    match cmd {
+        Cmd::List { filter } => {
+            let infos: Vec<RobotInfo> = world.robots(&filter).await?;
+            let states: Vec<RobotState> = infos.into_iter().map(|i| i.state).collect();
+            table(out, &states)?;
+        }
+        Cmd::Spawn {
+            toml,
+            id,
+            drive,
+            params,
+            x,
+            y,
+            theta,
+            server,
+        } => {
+            let specs = match (toml, id, drive) {
+                (Some(path), _, _) => {
+                    let text = std::fs::read_to_string(&path)?;
+                    let file: SpawnFile = ::toml::from_str(&text)
+                        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+                    file.robots
+                }
+                (None, Some(id), Some(drive)) => {
+                    vec![spec_from_flags(
+                        id,
+                        drive,
+                        &params,
+                        Pose::new(x, y, theta),
+                        server,
+                    )?]
+                }
+                _ => anyhow::bail!("give --toml FILE, or --id and --drive"),
+            };
+            let ids = world.spawn(&specs).await?;
+            writeln!(out, "spawned {}", ids.join(", "))?;
+        }
+        Cmd::Despawn { ids } => {
+            let ids: Vec<&str> = ids.iter().map(String::as_str).collect();
+            let gone = world.despawn(&ids).await?;
+            writeln!(out, "despawned {}", gone.join(", "))?;
+        }
+        Cmd::Drive {
+            id,
+            twist,
+            cmd,
+            duration,
+            hz,
+        } => {
+            let c = match (twist, cmd) {
+                (Some(t), _) => Command::Twist {
+                    vx: t[0],
+                    vy: t[1],
+                    omega: t[2],
+                },
+                (None, Some(json)) => parse_command(&json)?,
+                (None, None) => anyhow::bail!("give --twist VX VY OMEGA or --cmd JSON"),
+            };
+            let robot = world.robot(&id)?;
+            if lockstep(world).await? {
+                let dt = 1.0 / world.stats().await?[0].clock.step_hz;
+                let steps = (duration / dt).round().max(1.0) as u32;
+                world.step(steps, BTreeMap::from([(id.clone(), c)])).await?;
+                world
+                    .step(1, BTreeMap::from([(id.clone(), Command::Stop {})]))
+                    .await?;
+            } else {
+                let ctl = robot.control().await?;
+                let period = Duration::from_secs_f64(1.0 / hz.max(0.1));
+                let end = tokio::time::Instant::now() + Duration::from_secs_f64(duration);
+                while tokio::time::Instant::now() < end {
+                    ctl.send(&c).await?;
+                    tokio::time::sleep(period).await;
+                }
+                ctl.stop().await?;
+                ctl.release().await?;
+            }
+            table(out, &[robot.state().await?])?;
+        }
+        Cmd::Goto {
+            id,
+            x,
+            y,
+            theta,
+            tol_position,
+            tol_heading,
+            limit,
+        } => {
+            let tol = Tolerance {
+                position: tol_position,
+                heading: tol_heading,
+            };
+            let goal = Pose::new(x, y, theta);
+            let state = if lockstep(world).await? {
+                let dt = 1.0 / world.stats().await?[0].clock.step_hz;
+                goto::goto_lockstep(world, &id, goal, tol, 5, (limit / dt) as u32).await?
+            } else {
+                goto::goto_realtime(world, &id, goal, tol, Duration::from_secs_f64(limit)).await?
+            };
+            writeln!(out, "arrived")?;
+            table(out, &[state])?;
+        }
+        Cmd::Watch { pattern, count, hz } => {
+            let mut sub = world.states_of(&pattern).await?;
+            let mut latest: BTreeMap<String, RobotState> = BTreeMap::new();
+            let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz.max(0.1)));
+            let mut shown = 0;
+            loop {
+                tokio::select! {
+                    msg = sub.next() => match msg {
+                        Some(Ok(s)) => { latest.insert(s.id.clone(), s); }
+                        Some(Err(e)) => tracing::warn!("{e}"),
+                        None => break,
+                    },
+                    _ = tick.tick() => {
+                        // Clear the screen and home the cursor: the table refreshes in place.
+                        write!(out, "\x1b[H\x1b[2J")?;
+                        let states: Vec<RobotState> = latest.values().cloned().collect();
+                        table(out, &states)?;
+                        out.flush()?;
+                        shown += 1;
+                        if count > 0 && shown >= count { break; }
+                    }
+                }
+            }
+        }
+        Cmd::Step { steps, commands } => {
+            let mut map = BTreeMap::new();
+            for c in commands {
+                let (id, json) = c
+                    .split_once('=')
+                    .ok_or_else(|| anyhow::anyhow!("--cmd {c:?}: expected ID=JSON"))?;
+                map.insert(id.to_string(), parse_command(json)?);
+            }
+            let states = world.step_states(steps, map).await?;
+            table(out, &states)?;
+        }
+        Cmd::Pause => status(out, world.pause().await?)?,
+        Cmd::Resume => status(out, world.resume().await?)?,
+        Cmd::Reset => status(out, world.reset().await?)?,
+        Cmd::Mode { mode: m } => status(out, world.set_mode(mode(&m)?).await?)?,
+        Cmd::Stats => {
+            for s in world.stats().await? {
+                writeln!(out, "{}", serde_json::to_string_pretty(&s)?)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn status(
+    out: &mut dyn Write,
+    st: Vec<fleetsim_proto::control::ClockStatus>,
+) -> std::io::Result<()> {
+    for s in st {
+        writeln!(
+            out,
+            "server {}: {} {}, step {} at {:.3} s, {} Hz",
+            s.server,
+            s.mode.as_str(),
+            if s.paused { "paused" } else { "running" },
+            s.step,
+            s.time,
+            s.step_hz
+        )?;
+    }
+    Ok(())
+}
+
+/// The `fleetsim` binary.
+pub fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let mut stdout = std::io::stdout();
+    rt.block_on(run(args, &mut stdout))
+}

@@ -1,0 +1,135 @@
+//! The `fleetsim` CLI, run in-process against a real server.
+
+#![allow(clippy::unwrap_used)]
+
+use clap::Parser;
+use fleetsim_client::cli::{run, Args};
+use fleetsim_proto::control::ClockMode;
+use fleetsim_tests::*;
+
+async fn cli(endpoint: &str, world: &str, args: &[&str]) -> anyhow::Result<String> {
+    let mut argv = vec!["fleetsim", "--world", world, "-e", endpoint];
+    argv.extend_from_slice(args);
+    let mut out = Vec::new();
+    run(Args::try_parse_from(argv)?, &mut out).await?;
+    Ok(String::from_utf8(out)?)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cli_commands_against_a_server() {
+    let mut cfg = config("cli", ClockMode::Lockstep);
+    cfg.robots = mixed_specs("");
+    let server = TestServer::start(cfg).await.unwrap();
+    let (ep, w) = (server.endpoint.clone(), server.world.clone());
+
+    let list = cli(&ep, &w, &["list"]).await.unwrap();
+    assert_eq!(list.lines().count(), 8, "{list}");
+    assert!(list.contains("ackermann"));
+    let only = cli(&ep, &w, &["list", "--filter", "drive=omni3"])
+        .await
+        .unwrap();
+    assert_eq!(only.lines().count(), 2, "{only}");
+
+    let out = cli(
+        &ep,
+        &w,
+        &[
+            "spawn",
+            "--id",
+            "c1",
+            "--drive",
+            "differential",
+            "--param",
+            "wheel_separation=0.5",
+            "--param",
+            "wheel_radius=0.05",
+            "--x",
+            "-2",
+            "--y",
+            "1",
+        ],
+    )
+    .await
+    .unwrap();
+    assert_eq!(out.trim(), "spawned c1");
+    let dir = std::env::temp_dir().join(format!("fleetsim-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("robots.toml");
+    std::fs::write(
+        &file,
+        "[[robot]]\nid = \"t1\"\ndrive = { type = \"omni3\", wheel_radius = 0.03, base_radius = 0.15 }\n",
+    )
+    .unwrap();
+    let out = cli(&ep, &w, &["spawn", "--toml", file.to_str().unwrap()])
+        .await
+        .unwrap();
+    assert_eq!(out.trim(), "spawned t1");
+
+    let out = cli(
+        &ep,
+        &w,
+        &[
+            "step",
+            "100",
+            "--cmd",
+            r#"c1={"type":"wheels","left":0.5,"right":0.5}"#,
+        ],
+    )
+    .await
+    .unwrap();
+    let row = out.lines().find(|l| l.starts_with("c1 ")).unwrap();
+    let x: f64 = row.split_whitespace().nth(2).unwrap().parse().unwrap();
+    assert!((x - (-1.5)).abs() < 1e-3, "{row}");
+
+    let out = cli(
+        &ep,
+        &w,
+        &["drive", "t1", "--twist", "0.1", "0", "0", "--duration", "1"],
+    )
+    .await
+    .unwrap();
+    let row = out.lines().find(|l| l.starts_with("t1 ")).unwrap();
+    let x: f64 = row.split_whitespace().nth(2).unwrap().parse().unwrap();
+    assert!((x - 0.1).abs() < 2e-3, "{row}");
+
+    let out = cli(&ep, &w, &["goto", "differential", "1", "1", "1.5"])
+        .await
+        .unwrap();
+    assert!(out.starts_with("arrived"), "{out}");
+
+    let out = cli(&ep, &w, &["stats"]).await.unwrap();
+    assert!(out.contains("\"robots\": 9"), "{out}");
+    let out = cli(&ep, &w, &["despawn", "c1", "t1"]).await.unwrap();
+    assert_eq!(out.trim(), "despawned c1, t1");
+    let out = cli(&ep, &w, &["mode", "realtime"]).await.unwrap();
+    assert!(out.contains("realtime running"), "{out}");
+    let out = cli(&ep, &w, &["pause"]).await.unwrap();
+    assert!(out.contains("paused"), "{out}");
+    let out = cli(&ep, &w, &["resume"]).await.unwrap();
+    assert!(out.contains("running"), "{out}");
+    let out = cli(&ep, &w, &["watch", "--count", "3", "--hz", "10"])
+        .await
+        .unwrap();
+    assert_eq!(
+        out.matches("\x1b[H\x1b[2J").count(),
+        3,
+        "refreshes in place"
+    );
+    assert!(out.contains("mecanum"), "{out}");
+
+    // Server errors come back with their code; no server gives a clear message.
+    let err = cli(&ep, &w, &["despawn", "ghost"]).await.unwrap_err();
+    assert!(err.to_string().contains("unknown_robot"), "{err}");
+    let err = cli(
+        &endpoint(free_port()),
+        "nobody",
+        &["--timeout", "0.5", "list"],
+    )
+    .await
+    .unwrap_err();
+    assert!(
+        err.to_string().contains("no fleetsim server answered"),
+        "{err}"
+    );
+    server.stop().await.unwrap();
+}
