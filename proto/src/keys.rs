@@ -156,9 +156,41 @@ pub enum Key<'k> {
     Query { verb: Verb, server: &'k str },
 }
 
+/// Match an id against a pattern where `*` matches any run of characters (as in the
+/// `robots` selector's `id=` filter and a key chunk wildcard).
+pub fn glob(pattern: &str, text: &str) -> bool {
+    let parts: Vec<&str> = pattern.split('*').collect();
+    if parts.len() == 1 {
+        return pattern == text;
+    }
+    let (first, last) = (parts[0], parts[parts.len() - 1]);
+    if !text.starts_with(first) || !text[first.len()..].ends_with(last) {
+        return false;
+    }
+    let mut rest = &text[first.len()..text.len() - last.len()];
+    for mid in &parts[1..parts.len() - 1] {
+        match rest.find(mid) {
+            Some(i) => rest = &rest[i + mid.len()..],
+            None => return false,
+        }
+    }
+    true
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn globs() {
+        assert!(glob("car-*", "car-01"));
+        assert!(glob("*", "x"));
+        assert!(glob("a*b*c", "aXbYc"));
+        assert!(!glob("a*b*c", "aXcYb"));
+        assert!(!glob("car", "car-01"));
+        assert!(glob("ab*ab", "abab"));
+        assert!(!glob("ab*ab", "aba"));
+    }
 
     #[test]
     fn build_and_parse_round_trip() {

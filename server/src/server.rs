@@ -12,7 +12,7 @@ use fleetsim_proto::control::{
     ClockMode, ClockStatus, ControlRequest, DespawnReply, DespawnRequest, Event, EventKind,
     RobotInfo, RobotsReply, SpawnReply, Stats,
 };
-use fleetsim_proto::keys::{RobotTopic, Verb, WorldKeys};
+use fleetsim_proto::keys::{glob, RobotTopic, Verb, WorldKeys};
 use fleetsim_proto::{Command, DriveKind, ErrorCode, Frame, ProtoError, RobotSpec};
 use std::collections::{BTreeMap, BTreeSet, HashSet};
 use std::future::Future;
@@ -715,41 +715,5 @@ impl Filter {
     fn matches(&self, s: &RobotSpec) -> bool {
         (self.ids.is_empty() || self.ids.iter().any(|p| glob(p, &s.id)))
             && (self.drives.is_empty() || self.drives.contains(&s.drive.kind()))
-    }
-}
-
-/// `*` matches any run of characters; everything else matches itself.
-fn glob(pattern: &str, text: &str) -> bool {
-    let parts: Vec<&str> = pattern.split('*').collect();
-    if parts.len() == 1 {
-        return pattern == text;
-    }
-    let (first, last) = (parts[0], parts[parts.len() - 1]);
-    if !text.starts_with(first) || !text[first.len()..].ends_with(last) {
-        return false;
-    }
-    let mut rest = &text[first.len()..text.len() - last.len()];
-    for mid in &parts[1..parts.len() - 1] {
-        match rest.find(mid) {
-            Some(i) => rest = &rest[i + mid.len()..],
-            None => return false,
-        }
-    }
-    true
-}
-
-#[cfg(test)]
-mod tests {
-    use super::glob;
-
-    #[test]
-    fn globs() {
-        assert!(glob("car-*", "car-01"));
-        assert!(glob("*", "x"));
-        assert!(glob("a*b*c", "aXbYc"));
-        assert!(!glob("a*b*c", "aXcYb"));
-        assert!(!glob("car", "car-01"));
-        assert!(glob("ab*ab", "abab"));
-        assert!(!glob("ab*ab", "aba"));
     }
 }

@@ -7,6 +7,9 @@ use fleetsim_proto::control::ClockMode;
 use fleetsim_proto::spec::*;
 use fleetsim_proto::{DriveSpec, Pose, RobotSpec};
 use fleetsim_server::Config;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
 use std::time::Duration;
 use tokio::sync::oneshot;
 
@@ -204,4 +207,50 @@ pub fn differential(id: &str) -> RobotSpec {
             s
         })
         .expect("mixed_specs has a differential robot")
+}
+
+/// The repository root.
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The Python packages the tests use (the versions named by DEVELOPERS.md).
+pub const PYTHON_PACKAGES: [&str; 2] = ["eclipse-zenoh==1.10.2", "rerun-sdk==0.36.3"];
+
+/// A Python interpreter with `zenoh` and `rerun` importable: `$FLEETSIM_PYTHON` (CI sets
+/// it to a virtual environment with [`PYTHON_PACKAGES`]), else a virtual environment made
+/// once under `target/py-venv`.
+pub fn python() -> PathBuf {
+    static PY: OnceLock<PathBuf> = OnceLock::new();
+    PY.get_or_init(|| {
+        if let Some(p) = std::env::var_os("FLEETSIM_PYTHON") {
+            return PathBuf::from(p);
+        }
+        let venv = repo().join("target/py-venv");
+        let py = venv.join("bin/python");
+        let ok = |py: &Path| {
+            Command::new(py)
+                .args(["-c", "import zenoh, rerun"])
+                .status()
+                .is_ok_and(|s| s.success())
+        };
+        if !ok(&py) {
+            let made = Command::new("python3")
+                .arg("-m")
+                .arg("venv")
+                .arg(&venv)
+                .status()
+                .expect("python3 runs");
+            assert!(made.success(), "python3 -m venv failed");
+            let pip = Command::new(venv.join("bin/pip"))
+                .args(["install", "--quiet"])
+                .args(PYTHON_PACKAGES)
+                .status()
+                .expect("pip runs");
+            assert!(pip.success(), "pip install {PYTHON_PACKAGES:?} failed");
+        }
+        assert!(ok(&py), "{} cannot import zenoh and rerun", py.display());
+        py
+    })
+    .clone()
 }

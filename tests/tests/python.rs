@@ -1,54 +1,12 @@
 //! The Python examples (only `eclipse-zenoh` and the standard library) against a real
-//! server. The interpreter is `$FLEETSIM_PYTHON` (CI sets it to a virtual environment
-//! with `eclipse-zenoh==1.10.2`), else a virtual environment made once under `target/`.
+//! server, with the interpreter of [`python`].
 
 #![allow(clippy::unwrap_used)]
 
 use fleetsim_proto::control::ClockMode;
 use fleetsim_tests::*;
-use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::OnceLock;
 use std::time::{Duration, Instant};
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// A Python with `zenoh` importable.
-fn python() -> PathBuf {
-    static PY: OnceLock<PathBuf> = OnceLock::new();
-    PY.get_or_init(|| {
-        if let Some(p) = std::env::var_os("FLEETSIM_PYTHON") {
-            return PathBuf::from(p);
-        }
-        let venv = repo().join("target/py-venv");
-        let py = venv.join("bin/python");
-        let ok = |py: &Path| {
-            Command::new(py)
-                .args(["-c", "import zenoh"])
-                .status()
-                .is_ok_and(|s| s.success())
-        };
-        if !ok(&py) {
-            let made = Command::new("python3")
-                .arg("-m")
-                .arg("venv")
-                .arg(&venv)
-                .status()
-                .unwrap();
-            assert!(made.success(), "python3 -m venv failed");
-            let pip = Command::new(venv.join("bin/pip"))
-                .args(["install", "--quiet", "eclipse-zenoh==1.10.2"])
-                .status()
-                .unwrap();
-            assert!(pip.success(), "pip install eclipse-zenoh failed");
-        }
-        assert!(ok(&py), "{} cannot import zenoh", py.display());
-        py
-    })
-    .clone()
-}
 
 /// Run an example to completion (bounded); returns its stdout.
 fn run_example(script: &str, endpoint: &str, world: &str, extra: &[&str]) -> String {

@@ -121,7 +121,14 @@ pub struct ZenohArgs {
     #[arg(short, long, value_enum)]
     pub mode: Option<Mode>,
     /// Endpoints to connect to, e.g. `tcp/127.0.0.1:7447` (repeatable).
-    #[arg(short = 'e', long = "connect", value_name = "ENDPOINT")]
+    // The id differs from the long name so that a binary that also flattens rerun's
+    // `--connect` can rename this one (`fleetsim-rerun` calls it `--zenoh-connect`).
+    #[arg(
+        id = "zenoh_connect",
+        short = 'e',
+        long = "connect",
+        value_name = "ENDPOINT"
+    )]
     pub connect: Vec<String>,
     /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7448` (repeatable).
     #[arg(short = 'l', long = "listen", value_name = "ENDPOINT")]

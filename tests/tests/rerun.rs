@@ -1,0 +1,121 @@
+//! The rerun logger: a scripted lockstep run recorded to `.rrd`, read back with rerun's own
+//! Python reader, and compared with the server's states.
+
+#![allow(clippy::unwrap_used)]
+
+use fleetsim_proto::control::ClockMode;
+use fleetsim_proto::{Command, Frame, Twist};
+use fleetsim_tests::*;
+use std::collections::{BTreeMap, BTreeSet};
+use std::process::Command as Process;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recorded_run_holds_the_servers_poses() {
+    let mut cfg = config("rec", ClockMode::Lockstep);
+    cfg.robots = fleetsim_server::Config::embedded().unwrap().robots;
+    let n_robots = cfg.robots.len();
+    let server = TestServer::start(cfg).await.unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+
+    let dir = std::env::temp_dir().join(format!("fleetsim-rrd-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("run.rrd");
+    let argv: Vec<std::ffi::OsString> = [
+        "fleetsim-rerun",
+        "--world",
+        "rec",
+        "--zenoh-connect",
+        &server.endpoint,
+        "--hz",
+        "0",
+        "--frames",
+        "40",
+        "--save",
+        rrd.to_str().unwrap(),
+    ]
+    .iter()
+    .map(Into::into)
+    .collect();
+    let args = fleetsim_rerun::app::parse(argv).unwrap();
+    let logger = tokio::spawn(fleetsim_rerun::app::run(args, std::future::pending()));
+
+    // Step (each step publishes a frame) until the logger has logged its 40 frames.
+    let mut frames: BTreeMap<u64, Frame> = BTreeMap::new();
+    let mut k = 0u32;
+    while !logger.is_finished() {
+        assert!(k < 5000, "the logger never logged 40 frames");
+        let t = f64::from(k) * 0.05;
+        let cmds: BTreeMap<String, Command> = world
+            .robots("")
+            .await
+            .unwrap()
+            .into_iter()
+            .map(|i| {
+                (
+                    i.spec.id,
+                    Command::twist(Twist::new(0.3, 0.1 * t.cos(), 0.4 * t.sin())),
+                )
+            })
+            .collect();
+        for f in world.step(1, cmds).await.unwrap() {
+            frames.insert(f.step, f);
+        }
+        k += 1;
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    logger.await.unwrap().unwrap();
+
+    let out = Process::new(python())
+        .arg(repo().join("tests/python/read_rrd.py"))
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let ticks: BTreeSet<u64> = rows.iter().map(|r| r["tick"].as_u64().unwrap()).collect();
+    assert_eq!(ticks.len(), 40, "40 logged frames");
+    let entities: BTreeSet<&str> = rows.iter().map(|r| r["entity"].as_str().unwrap()).collect();
+    assert_eq!(entities.len(), 7, "one entity per drive type: {entities:?}");
+    for kind in fleetsim_proto::DriveKind::ALL {
+        assert!(entities.contains(format!("/world/robots/{kind}/position").as_str()));
+    }
+    for tick in &ticks {
+        let frame = &frames[tick];
+        let logged: Vec<&serde_json::Value> = rows
+            .iter()
+            .filter(|r| r["tick"].as_u64() == Some(*tick))
+            .collect();
+        assert_eq!(logged.len(), n_robots, "tick {tick}: every robot");
+        for r in logged {
+            let s = frame
+                .robots
+                .iter()
+                .find(|s| s.id == r["id"].as_str().unwrap())
+                .unwrap();
+            let (x, y) = (r["x"].as_f64().unwrap(), r["y"].as_f64().unwrap());
+            // Logged as f32.
+            assert!(
+                (x - s.pose.x).abs() < 1e-5 && (y - s.pose.y).abs() < 1e-5,
+                "tick {tick} {}: ({x}, {y}) vs {:?}",
+                s.id,
+                s.pose
+            );
+        }
+    }
+    assert!(frames
+        .values()
+        .last()
+        .unwrap()
+        .robots
+        .iter()
+        .any(|s| s.pose.x.abs() > 0.01));
+    server.stop().await.unwrap();
+}

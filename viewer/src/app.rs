@@ -1,0 +1,255 @@
+//! The `fleetsim-rerun` binary: arguments, the optional demo, the logging loop.
+
+use crate::demo;
+use crate::logger::{Logger, Options};
+use anyhow::Context;
+use clap::{CommandFactory, FromArgMatches, Parser};
+use fleetsim_client::{Client, World, ZenohArgs, ZenohSettings};
+use fleetsim_proto::control::EventKind;
+use fleetsim_proto::keys::glob;
+use fleetsim_proto::RobotSpec;
+use std::collections::BTreeMap;
+use std::ffi::OsString;
+use std::future::Future;
+use std::time::Duration;
+
+/// Log a fleetsim world to rerun: a live viewer (default: spawn one), an .rrd file
+/// (`--save`), the web viewer (`--serve`), or standard output (`--stdout`).
+///
+/// With `--demo`, first start a server with the embedded mixed fleet and drive every
+/// robot with a demo motion.
+#[derive(Debug, Parser)]
+#[command(name = "fleetsim-rerun", version)]
+pub struct Args {
+    /// World to log.
+    #[arg(long, default_value = "demo")]
+    pub world: String,
+    /// Only robots whose ids match this pattern (`*` wildcards).
+    #[arg(long, default_value = "*")]
+    pub robots: String,
+    /// Log at most this many frames per second of sim time (decimation); 0: every frame.
+    #[arg(long, default_value_t = 20.0)]
+    pub hz: f64,
+    /// Points kept per trajectory.
+    #[arg(long, default_value_t = 200)]
+    pub trail: usize,
+    /// Robots (first by id) that get velocity and steering time series.
+    #[arg(long, default_value_t = 8)]
+    pub plot_robots: usize,
+    /// Start the embedded mixed fleet and drive it with demo motions.
+    #[arg(long)]
+    pub demo: bool,
+    /// Stop after this many wall seconds (default: 20 with --demo, else until Ctrl-C).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Stop after logging this many frames.
+    #[arg(long)]
+    pub frames: Option<u64>,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+    #[command(flatten)]
+    pub rerun: rerun::clap::RerunArgs,
+}
+
+const OUTPUT_FLAGS: [&str; 6] = [
+    "--save",
+    "--connect",
+    "--serve",
+    "--stdout",
+    "-o",
+    "--spawn",
+];
+
+/// Whether a `rerun` viewer executable is on `PATH` (`pip install rerun-sdk` ships one).
+pub fn viewer_installed() -> bool {
+    std::env::var_os("PATH")
+        .is_some_and(|paths| std::env::split_paths(&paths).any(|dir| dir.join("rerun").is_file()))
+}
+
+/// Parse arguments: rerun's `--connect` keeps its name, Zenoh's becomes
+/// `--zenoh-connect` (short `-e`); rerun's server binds loopback unless told otherwise.
+/// The demo without an output flag and without a viewer saves `demo.rrd`.
+pub fn parse(mut argv: Vec<OsString>) -> anyhow::Result<Args> {
+    let has = |flag: &str| {
+        argv.iter()
+            .filter_map(|a| a.to_str())
+            .any(|a| a == flag || a.starts_with(&format!("{flag}=")))
+    };
+    if has("--demo") && !OUTPUT_FLAGS.iter().any(|f| has(f)) && !viewer_installed() {
+        eprintln!("no `rerun` viewer on PATH: saving the demo to demo.rrd");
+        argv.extend(["--save".into(), "demo.rrd".into()]);
+    }
+    let cmd = Args::command()
+        .mut_arg("zenoh_connect", |a| a.long("zenoh-connect"))
+        .mut_arg("bind", |a| a.default_value("127.0.0.1"));
+    let matches = cmd.try_get_matches_from(argv)?;
+    Ok(Args::from_arg_matches(&matches)?)
+}
+
+/// Drive every robot of `specs` with its demo motion, under controller tokens.
+async fn drive_demo(world: World, specs: Vec<RobotSpec>) -> anyhow::Result<()> {
+    let mut controllers = Vec::new();
+    for s in &specs {
+        controllers.push((s.clone(), world.robot(&s.id)?.control().await?));
+    }
+    let start = tokio::time::Instant::now();
+    let mut tick = tokio::time::interval(Duration::from_millis(100));
+    loop {
+        tick.tick().await;
+        let t = start.elapsed().as_secs_f64();
+        for (spec, ctl) in &controllers {
+            ctl.send(&demo::command(spec, t)).await?;
+        }
+    }
+}
+
+/// Log until `shutdown`, the duration or the frame limit; then flush the recording.
+pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+    let (rec, guard) = args
+        .rerun
+        .init_with_blueprint("fleetsim", Logger::blueprint())
+        .context("starting the rerun recording")?;
+    let mut logger = Logger::new(
+        rec,
+        Options {
+            trail: args.trail,
+            ..Options::default()
+        },
+    );
+    logger.add_specs(std::iter::empty());
+
+    // The demo server, in this process.
+    let (stop_server, server) = if args.demo {
+        let mut config = fleetsim_server::Config::embedded()?;
+        config.world.name = args.world.clone();
+        config.zenoh = args.zenoh.apply(config.zenoh);
+        config.zenoh.connect.clear();
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let endpoints = config.zenoh.listen.clone();
+        let task = tokio::spawn(fleetsim_server::run(config, async move {
+            let _ = rx.await;
+        }));
+        (Some((tx, endpoints)), Some(task))
+    } else {
+        (None, None)
+    };
+    let settings = match &stop_server {
+        Some((_, endpoints)) => ZenohSettings {
+            connect: endpoints.clone(),
+            ..ZenohSettings::default()
+        },
+        None => args.zenoh.apply(ZenohSettings::client_default()),
+    };
+    let client = Client::connect(settings).await?;
+    let world = client.world(&args.world)?;
+    let specs = wait_for_robots(&world).await?;
+    let specs: Vec<RobotSpec> = specs
+        .into_iter()
+        .filter(|s| glob(&args.robots, &s.id))
+        .collect();
+    logger.add_specs(specs.clone());
+    let mut frames = world.frames().await?;
+    let mut events = world.events().await?;
+    let demo_task = args
+        .demo
+        .then(|| tokio::spawn(drive_demo(world.clone(), specs.clone())));
+    println!(
+        "fleetsim-rerun: logging world {:?} ({} robots){}",
+        args.world,
+        specs.len(),
+        if args.demo { " with demo motions" } else { "" }
+    );
+
+    let duration = args
+        .duration
+        .or(args.demo.then_some(20.0))
+        .filter(|d| *d > 0.0);
+    let deadline = async move {
+        match duration {
+            Some(d) => tokio::time::sleep(Duration::from_secs_f64(d)).await,
+            None => std::future::pending().await,
+        }
+    };
+    tokio::pin!(shutdown, deadline);
+    let mut last_logged: BTreeMap<String, f64> = BTreeMap::new();
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => break,
+            _ = &mut deadline => break,
+            frame = frames.next() => {
+                let Some(frame) = frame else { break };
+                let Ok(mut frame) = frame else { continue };
+                frame.robots.retain(|r| glob(&args.robots, &r.id));
+                let last = last_logged.get(&frame.server).copied();
+                if args.hz > 0.0 && last.is_some_and(|t| frame.time - t < 1.0 / args.hz - 1e-9) {
+                    continue;
+                }
+                if !logger.unknown(&frame).is_empty() {
+                    let fresh = world.robots("").await.unwrap_or_default();
+                    logger.add_specs(fresh.into_iter().map(|i| i.spec));
+                }
+                last_logged.insert(frame.server.clone(), frame.time);
+                logger.log_frame(&frame)?;
+                if args.frames.is_some_and(|n| logger.frames() >= n) {
+                    break;
+                }
+            }
+            ev = events.next() => {
+                if let Some(Ok(ev)) = ev {
+                    if ev.kind == EventKind::Despawned {
+                        for id in ev.message.trim_start_matches("despawned ").split(", ") {
+                            logger.forget(id);
+                        }
+                    }
+                    logger.log_event(&ev)?;
+                }
+            }
+        }
+    }
+    if let Some(t) = demo_task {
+        t.abort();
+    }
+    logger
+        .recording()
+        .flush_blocking()
+        .context("flushing the recording")?;
+    println!("fleetsim-rerun: logged {} frames", logger.frames());
+    if let Some((tx, _)) = stop_server {
+        let _ = tx.send(());
+    }
+    if let Some(task) = server {
+        task.await??;
+    }
+    let _ = client.close().await;
+    drop(logger);
+    // The serve guard sleeps for ever on drop (to keep the web viewer up); past a
+    // shutdown there is nothing left to serve.
+    std::mem::forget(guard);
+    Ok(())
+}
+
+async fn wait_for_robots(world: &World) -> anyhow::Result<Vec<RobotSpec>> {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        match world.robots("").await {
+            Ok(infos) => return Ok(infos.into_iter().map(|i| i.spec).collect()),
+            Err(e) if tokio::time::Instant::now() >= deadline => {
+                return Err(e).context(format!(
+                    "no server of world {:?} answered",
+                    world.keys().prefix()
+                ))
+            }
+            Err(_) => tokio::time::sleep(Duration::from_millis(100)).await,
+        }
+    }
+}
+
+/// The whole binary.
+pub fn main() -> anyhow::Result<()> {
+    let args = parse(std::env::args_os().collect())?;
+    fleetsim_server::cli::init_tracing();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    rt.block_on(run(args, fleetsim_server::cli::shutdown_signal()))
+}

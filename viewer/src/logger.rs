@@ -1,0 +1,253 @@
+//! Frames into rerun: batched archetypes per drive type and tick.
+//!
+//! Entity layout (all under `world/` use the world frame, metres):
+//! - `world/robots/<drive>/position`: `Points2D`, one point per robot, labelled by id;
+//! - `world/robots/<drive>/body`, `.../wheels`: `LineStrips2D` (outlines, wheels);
+//! - `world/robots/<drive>/heading`: `Arrows2D`;
+//! - `world/trails/<drive>`: `LineStrips2D`, the last positions of every robot;
+//! - `plots/<id>/{vx,vy,omega,steer}`: `Scalars` for the first robots (bounded);
+//! - `events`: `TextLog` of spawns, despawns, stops and errors.
+//!
+//! Timelines: `sim_time` (the frame's sim time) and `tick` (its step count).
+
+use crate::draw;
+use fleetsim_proto::control::{Event, EventKind};
+use fleetsim_proto::{DriveKind, DriveState, Frame, RobotSpec};
+use rerun::RecordingStream;
+use std::collections::{BTreeMap, HashMap, VecDeque};
+
+/// How much to log.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// Points kept per trail.
+    pub trail: usize,
+    /// Log trails every this many logged frames.
+    pub trail_every: u64,
+    /// Robots (first by id) that get time series.
+    pub plot_robots: usize,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            trail: 200,
+            trail_every: 2,
+            plot_robots: 8,
+        }
+    }
+}
+
+/// Turns frames into rerun logs.
+pub struct Logger {
+    rec: RecordingStream,
+    opts: Options,
+    specs: HashMap<String, RobotSpec>,
+    trails: HashMap<String, VecDeque<[f32; 2]>>,
+    plotted: Vec<String>,
+    frames: u64,
+}
+
+impl std::fmt::Debug for Logger {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Logger")
+            .field("frames", &self.frames)
+            .finish()
+    }
+}
+
+impl Logger {
+    pub fn new(rec: RecordingStream, opts: Options) -> Self {
+        Logger {
+            rec,
+            opts,
+            specs: HashMap::new(),
+            trails: HashMap::new(),
+            plotted: Vec::new(),
+            frames: 0,
+        }
+    }
+
+    pub fn recording(&self) -> &RecordingStream {
+        &self.rec
+    }
+
+    /// Frames logged so far.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// Remember robot specs (for footprints); returns whether any was new.
+    pub fn add_specs(&mut self, specs: impl IntoIterator<Item = RobotSpec>) {
+        for s in specs {
+            self.specs.insert(s.id.clone(), s);
+        }
+        let mut ids: Vec<&String> = self.specs.keys().collect();
+        ids.sort();
+        self.plotted = ids
+            .into_iter()
+            .take(self.opts.plot_robots)
+            .cloned()
+            .collect();
+    }
+
+    /// Ids in the frame without a known spec.
+    pub fn unknown(&self, frame: &Frame) -> Vec<String> {
+        frame
+            .robots
+            .iter()
+            .filter(|r| !self.specs.contains_key(&r.id))
+            .map(|r| r.id.clone())
+            .collect()
+    }
+
+    pub fn forget(&mut self, id: &str) {
+        self.specs.remove(id);
+        self.trails.remove(id);
+    }
+
+    fn time(&self, frame: &Frame) {
+        self.rec.set_duration_secs("sim_time", frame.time);
+        self.rec
+            .set_time_sequence("tick", i64::try_from(frame.step).unwrap_or(i64::MAX));
+    }
+
+    /// Log one frame.
+    pub fn log_frame(&mut self, frame: &Frame) -> anyhow::Result<()> {
+        self.time(frame);
+        let mut by_kind: BTreeMap<DriveKind, Vec<&fleetsim_proto::RobotState>> = BTreeMap::new();
+        for r in &frame.robots {
+            by_kind.entry(r.drive.kind()).or_default().push(r);
+        }
+        let log_trails = self.frames % self.opts.trail_every.max(1) == 0;
+        for (kind, robots) in &by_kind {
+            let c = draw::color(*kind);
+            let color = rerun::Color::from_rgb(c[0], c[1], c[2]);
+            let base = format!("world/robots/{}", kind.as_str());
+            let positions: Vec<[f32; 2]> = robots
+                .iter()
+                .map(|r| [r.pose.x as f32, r.pose.y as f32])
+                .collect();
+            let labels: Vec<&str> = robots.iter().map(|r| r.id.as_str()).collect();
+            self.rec.log(
+                format!("{base}/position"),
+                &rerun::Points2D::new(positions.clone())
+                    .with_labels(labels)
+                    .with_colors([color])
+                    .with_radii([0.03]),
+            )?;
+            let mut outlines = Vec::with_capacity(robots.len());
+            let mut wheels = Vec::new();
+            let mut origins = Vec::with_capacity(robots.len());
+            let mut vectors = Vec::with_capacity(robots.len());
+            for r in robots {
+                let Some(spec) = self.specs.get(&r.id) else {
+                    continue;
+                };
+                let s = draw::shape(&spec.drive, r);
+                outlines.push(s.outline);
+                wheels.extend(s.wheels.into_iter().map(|w| w.to_vec()));
+                origins.push(s.arrow.0);
+                vectors.push(s.arrow.1);
+            }
+            self.rec.log(
+                format!("{base}/body"),
+                &rerun::LineStrips2D::new(outlines).with_colors([color]),
+            )?;
+            self.rec.log(
+                format!("{base}/wheels"),
+                &rerun::LineStrips2D::new(wheels)
+                    .with_colors([rerun::Color::from_rgb(40, 40, 40)])
+                    .with_radii([0.015]),
+            )?;
+            self.rec.log(
+                format!("{base}/heading"),
+                &rerun::Arrows2D::from_vectors(vectors)
+                    .with_origins(origins)
+                    .with_colors([color]),
+            )?;
+            for (r, p) in robots.iter().zip(&positions) {
+                let t = self.trails.entry(r.id.clone()).or_default();
+                t.push_back(*p);
+                while t.len() > self.opts.trail {
+                    t.pop_front();
+                }
+            }
+            if log_trails {
+                let strips: Vec<Vec<[f32; 2]>> = robots
+                    .iter()
+                    .filter_map(|r| self.trails.get(&r.id))
+                    .map(|t| t.iter().copied().collect())
+                    .collect();
+                self.rec.log(
+                    format!("world/trails/{}", kind.as_str()),
+                    &rerun::LineStrips2D::new(strips)
+                        .with_colors([color])
+                        .with_radii([0.008]),
+                )?;
+            }
+        }
+        for r in &frame.robots {
+            if !self.plotted.contains(&r.id) {
+                continue;
+            }
+            let base = format!("plots/{}", r.id);
+            self.rec
+                .log(format!("{base}/vx"), &rerun::Scalars::single(r.twist.vx))?;
+            self.rec
+                .log(format!("{base}/vy"), &rerun::Scalars::single(r.twist.vy))?;
+            self.rec.log(
+                format!("{base}/omega"),
+                &rerun::Scalars::single(r.twist.omega),
+            )?;
+            let steer = match r.drive {
+                DriveState::Tricycle { steer, .. } | DriveState::Ackermann { steer, .. } => {
+                    Some(steer)
+                }
+                _ => None,
+            };
+            if let Some(steer) = steer {
+                self.rec
+                    .log(format!("{base}/steer"), &rerun::Scalars::single(steer))?;
+            }
+        }
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// Log a server event as text.
+    pub fn log_event(&self, ev: &Event) -> anyhow::Result<()> {
+        self.rec.set_duration_secs("sim_time", ev.time);
+        let level = match ev.kind {
+            EventKind::Error => rerun::TextLogLevel::WARN,
+            _ => rerun::TextLogLevel::INFO,
+        };
+        let mut text = format!("[{}] {:?}", ev.server, ev.kind);
+        if let Some(code) = ev.code {
+            text.push_str(&format!(" {code}"));
+        }
+        if let Some(robot) = &ev.robot {
+            text.push_str(&format!(" {robot}"));
+        }
+        text.push_str(&format!(": {}", ev.message));
+        self.rec
+            .log("events", &rerun::TextLog::new(text).with_level(level))?;
+        Ok(())
+    }
+
+    /// The default layout: the 2D map beside the time series and the event log.
+    pub fn blueprint() -> rerun::blueprint::Blueprint {
+        use rerun::blueprint::{
+            Blueprint, Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical,
+        };
+        Blueprint::new(Horizontal::new([
+            Spatial2DView::new("map").with_origin("world").into(),
+            Vertical::new([
+                TimeSeriesView::new("velocities and steering")
+                    .with_origin("plots")
+                    .into(),
+                TextLogView::new("events").with_origin("events").into(),
+            ])
+            .into(),
+        ]))
+    }
+}
