@@ -45,10 +45,58 @@ pub struct Args {
     /// Stop after logging this many frames.
     #[arg(long)]
     pub frames: Option<u64>,
+    /// With `--serve`: the web viewer's HTTP port (on 127.0.0.1).
+    #[arg(long, default_value_t = 9090)]
+    pub web_port: u16,
+    /// With `--serve`: the port of the gRPC server the web viewer reads from (127.0.0.1).
+    #[arg(long, default_value_t = 9876)]
+    pub grpc_port: u16,
+    /// `--serve` (taken from rerun's options): serve the web viewer on loopback.
+    #[arg(skip)]
+    pub serve: bool,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
     #[command(flatten)]
     pub rerun: rerun::clap::RerunArgs,
+}
+
+impl Args {
+    /// The viewer page to open after `--serve`.
+    pub fn web_url(&self) -> String {
+        format!(
+            "http://127.0.0.1:{}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{}%2Fproxy",
+            self.web_port, self.grpc_port
+        )
+    }
+
+    /// The recording: rerun's own behaviour for `--spawn`, `--connect`, `--save`,
+    /// `--stdout`; `--serve` is handled here so that both servers bind 127.0.0.1 on
+    /// known ports and no browser is opened.
+    fn recording(&self) -> anyhow::Result<rerun::RecordingStream> {
+        if !self.serve {
+            let (rec, guard) = self
+                .rerun
+                .init_with_blueprint("fleetsim", Logger::blueprint())
+                .context("starting the rerun recording")?;
+            // rerun's guard sleeps for ever when dropped; nothing here needs it.
+            std::mem::forget(guard);
+            return Ok(rec);
+        }
+        let rec = rerun::RecordingStreamBuilder::new("fleetsim")
+            .with_blueprint(Logger::blueprint())
+            .serve_grpc_opts("127.0.0.1", self.grpc_port, rerun::ServerOptions::default())
+            .context("serving rerun's gRPC proxy")?;
+        rerun::serve_web_viewer(rerun::web_viewer::WebViewerConfig {
+            bind_ip: "127.0.0.1".into(),
+            web_port: re_web_viewer_server::WebViewerServerPort(self.web_port),
+            open_browser: false,
+            ..Default::default()
+        })
+        .context("serving the web viewer")?
+        .detach();
+        println!("fleetsim-rerun: web viewer at {}", self.web_url());
+        Ok(rec)
+    }
 }
 
 const OUTPUT_FLAGS: [&str; 6] = [
@@ -70,20 +118,24 @@ pub fn viewer_installed() -> bool {
 /// `--zenoh-connect` (short `-e`); rerun's server binds loopback unless told otherwise.
 /// The demo without an output flag and without a viewer saves `demo.rrd`.
 pub fn parse(mut argv: Vec<OsString>) -> anyhow::Result<Args> {
-    let has = |flag: &str| {
+    let has = |argv: &[OsString], flag: &str| {
         argv.iter()
             .filter_map(|a| a.to_str())
             .any(|a| a == flag || a.starts_with(&format!("{flag}=")))
     };
-    if has("--demo") && !OUTPUT_FLAGS.iter().any(|f| has(f)) && !viewer_installed() {
+    if has(&argv, "--demo") && !OUTPUT_FLAGS.iter().any(|f| has(&argv, f)) && !viewer_installed() {
         eprintln!("no `rerun` viewer on PATH: saving the demo to demo.rrd");
         argv.extend(["--save".into(), "demo.rrd".into()]);
     }
+    let serve = has(&argv, "--serve");
+    argv.retain(|a| a != "--serve");
     let cmd = Args::command()
         .mut_arg("zenoh_connect", |a| a.long("zenoh-connect"))
         .mut_arg("bind", |a| a.default_value("127.0.0.1"));
     let matches = cmd.try_get_matches_from(argv)?;
-    Ok(Args::from_arg_matches(&matches)?)
+    let mut args = Args::from_arg_matches(&matches)?;
+    args.serve = serve;
+    Ok(args)
 }
 
 /// Drive every robot of `specs` with its demo motion, under controller tokens.
@@ -105,10 +157,7 @@ async fn drive_demo(world: World, specs: Vec<RobotSpec>) -> anyhow::Result<()> {
 
 /// Log until `shutdown`, the duration or the frame limit; then flush the recording.
 pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
-    let (rec, guard) = args
-        .rerun
-        .init_with_blueprint("fleetsim", Logger::blueprint())
-        .context("starting the rerun recording")?;
+    let rec = args.recording()?;
     let mut logger = Logger::new(
         rec,
         Options {
@@ -222,9 +271,6 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     }
     let _ = client.close().await;
     drop(logger);
-    // The serve guard sleeps for ever on drop (to keep the web viewer up); past a
-    // shutdown there is nothing left to serve.
-    std::mem::forget(guard);
     Ok(())
 }
 

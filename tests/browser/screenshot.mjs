@@ -1,0 +1,37 @@
+// Open a page in headless Chromium (Debian's /usr/bin/chromium, software WebGL), wait
+// until the rerun viewer has rendered, and save a screenshot.
+//   node screenshot.mjs URL OUT.png [TIMEOUT_S]
+// Waits for a <canvas> and then for the page's console to stay quiet for QUIET_MS;
+// every wait is bounded by TIMEOUT_S. Exits non-zero on failure.
+import { chromium } from 'playwright-core';
+
+const [url, out, timeoutArg] = process.argv.slice(2);
+const timeout = 1000 * Number(timeoutArg ?? 150);
+const QUIET_MS = 8000;
+const deadline = Date.now() + timeout;
+
+const browser = await chromium.launch({
+  executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium',
+  args: [
+    '--no-sandbox', '--disable-quic', '--no-first-run', '--disable-background-networking',
+    '--disable-component-update', '--disable-sync', '--enable-unsafe-swiftshader',
+    '--use-angle=swiftshader', '--ignore-gpu-blocklist',
+  ],
+});
+try {
+  const page = await browser.newPage({ viewport: { width: 1400, height: 850 } });
+  let last = Date.now();
+  let lines = 0;
+  page.on('console', () => { last = Date.now(); lines += 1; });
+  await page.goto(url, { timeout });
+  await page.waitForSelector('canvas', { timeout: Math.max(1000, deadline - Date.now()) });
+  // The viewer's Wasm is large: wait for it to start talking, then to settle.
+  while (Date.now() < deadline && (lines === 0 || Date.now() - last < QUIET_MS)) {
+    await page.waitForTimeout(500);
+  }
+  if (Date.now() >= deadline) throw new Error(`viewer did not settle within ${timeout / 1000} s`);
+  await page.screenshot({ path: out });
+  console.log(`screenshot ${out} after ${lines} console lines`);
+} finally {
+  await browser.close();
+}
