@@ -29,7 +29,12 @@ pub struct Shape {
     pub arrow: ([f32; 2], [f32; 2]),
 }
 
-fn rect(hx: f64, hy: f64, cx: f64) -> Vec<(f64, f64)> {
+/// A body-frame polyline.
+type Polyline = Vec<(f64, f64)>;
+/// A body-frame wheel segment.
+type Segment = [(f64, f64); 2];
+
+fn rect(hx: f64, hy: f64, cx: f64) -> Polyline {
     vec![
         (cx - hx, -hy),
         (cx + hx, -hy),
@@ -39,7 +44,7 @@ fn rect(hx: f64, hy: f64, cx: f64) -> Vec<(f64, f64)> {
     ]
 }
 
-fn circle(r: f64) -> Vec<(f64, f64)> {
+fn circle(r: f64) -> Polyline {
     (0..=24)
         .map(|i| {
             let a = TAU * f64::from(i) / 24.0;
@@ -49,104 +54,103 @@ fn circle(r: f64) -> Vec<(f64, f64)> {
 }
 
 /// A wheel of radius `r` at (x, y) in the body frame, turned by `angle`.
-fn wheel(x: f64, y: f64, r: f64, angle: f64) -> [(f64, f64); 2] {
+fn wheel(x: f64, y: f64, r: f64, angle: f64) -> Segment {
     let (s, c) = angle.sin_cos();
     [(x - r * c, y - r * s), (x + r * c, y + r * s)]
 }
 
 /// The shape of robot `state` of drive `spec`.
 pub fn shape(spec: &DriveSpec, state: &RobotState) -> Shape {
-    let (outline, wheels, length): (Vec<(f64, f64)>, Vec<[(f64, f64); 2]>, f64) =
-        match (spec, &state.drive) {
-            (DriveSpec::Differential(p), _) => {
-                let (d, r) = (p.wheel_separation, p.wheel_radius);
-                (
-                    rect(0.4 * d, 0.5 * d, 0.0),
-                    vec![wheel(0.0, d / 2.0, r, 0.0), wheel(0.0, -d / 2.0, r, 0.0)],
-                    0.5 * d,
-                )
-            }
-            (DriveSpec::DiffDynamics(p), _) => {
-                let (d, r) = (p.wheel_separation, p.wheel_radius);
-                (
-                    rect(0.4 * d, 0.5 * d, 0.0),
-                    vec![wheel(0.0, d / 2.0, r, 0.0), wheel(0.0, -d / 2.0, r, 0.0)],
-                    0.5 * d,
-                )
-            }
-            (DriveSpec::Synchronous(p), _) => {
-                let r = (4.0 * p.wheel_radius).max(0.15);
-                let w = (0..3)
-                    .map(|i| {
-                        let a = TAU * f64::from(i) / 3.0;
-                        wheel(0.6 * r * a.cos(), 0.6 * r * a.sin(), p.wheel_radius, 0.0)
-                    })
-                    .collect();
-                (circle(r), w, r)
-            }
-            (DriveSpec::Tricycle(p), DriveState::Tricycle { steer, .. }) => {
-                let (d, r) = (p.wheelbase, p.wheel_radius);
-                let hw = 0.35 * d;
-                (
-                    vec![
-                        (-0.1 * d, -hw),
-                        (-0.1 * d, hw),
-                        (1.1 * d, 0.0),
-                        (-0.1 * d, -hw),
-                    ],
-                    vec![
-                        wheel(0.0, hw, r, 0.0),
-                        wheel(0.0, -hw, r, 0.0),
-                        wheel(d, 0.0, r, *steer),
-                    ],
-                    1.1 * d,
-                )
-            }
-            (DriveSpec::Ackermann(p), DriveState::Ackermann { wheel_steer, .. }) => {
-                let (d, t, r) = (p.wheelbase, p.track, p.wheel_radius);
-                (
-                    rect(0.6 * d, 0.6 * t, 0.5 * d),
-                    vec![
-                        wheel(0.0, t / 2.0, r, 0.0),
-                        wheel(0.0, -t / 2.0, r, 0.0),
-                        wheel(d, t / 2.0, r, wheel_steer[0]),
-                        wheel(d, -t / 2.0, r, wheel_steer[1]),
-                    ],
-                    1.1 * d,
-                )
-            }
-            (DriveSpec::Omni3(p), _) => {
-                let big = p.base_radius;
-                let w = (0..3)
-                    .map(|i| {
-                        // wheel i at angle 2πi/3, rolling tangentially (Holland's layout)
-                        let a = TAU * f64::from(i) / 3.0;
-                        wheel(
-                            big * a.cos(),
-                            big * a.sin(),
-                            p.wheel_radius.max(0.02),
-                            a + TAU / 4.0,
-                        )
-                    })
-                    .collect();
-                (circle(1.1 * big), w, 1.1 * big)
-            }
-            (DriveSpec::Mecanum(p), _) => {
-                let (lx, ly, r) = (p.half_length, p.half_width, p.wheel_radius);
-                (
-                    rect(lx + r, ly, 0.0),
-                    vec![
-                        wheel(lx, ly, r, 0.0),
-                        wheel(lx, -ly, r, 0.0),
-                        wheel(-lx, ly, r, 0.0),
-                        wheel(-lx, -ly, r, 0.0),
-                    ],
-                    lx + r,
-                )
-            }
-            // A state of another drive type than its spec: draw a plain marker.
-            _ => (circle(0.1), Vec::new(), 0.1),
-        };
+    let (outline, wheels, length): (Polyline, Vec<Segment>, f64) = match (spec, &state.drive) {
+        (DriveSpec::Differential(p), _) => {
+            let (d, r) = (p.wheel_separation, p.wheel_radius);
+            (
+                rect(0.4 * d, 0.5 * d, 0.0),
+                vec![wheel(0.0, d / 2.0, r, 0.0), wheel(0.0, -d / 2.0, r, 0.0)],
+                0.5 * d,
+            )
+        }
+        (DriveSpec::DiffDynamics(p), _) => {
+            let (d, r) = (p.wheel_separation, p.wheel_radius);
+            (
+                rect(0.4 * d, 0.5 * d, 0.0),
+                vec![wheel(0.0, d / 2.0, r, 0.0), wheel(0.0, -d / 2.0, r, 0.0)],
+                0.5 * d,
+            )
+        }
+        (DriveSpec::Synchronous(p), _) => {
+            let r = (4.0 * p.wheel_radius).max(0.15);
+            let w = (0..3)
+                .map(|i| {
+                    let a = TAU * f64::from(i) / 3.0;
+                    wheel(0.6 * r * a.cos(), 0.6 * r * a.sin(), p.wheel_radius, 0.0)
+                })
+                .collect();
+            (circle(r), w, r)
+        }
+        (DriveSpec::Tricycle(p), DriveState::Tricycle { steer, .. }) => {
+            let (d, r) = (p.wheelbase, p.wheel_radius);
+            let hw = 0.35 * d;
+            (
+                vec![
+                    (-0.1 * d, -hw),
+                    (-0.1 * d, hw),
+                    (1.1 * d, 0.0),
+                    (-0.1 * d, -hw),
+                ],
+                vec![
+                    wheel(0.0, hw, r, 0.0),
+                    wheel(0.0, -hw, r, 0.0),
+                    wheel(d, 0.0, r, *steer),
+                ],
+                1.1 * d,
+            )
+        }
+        (DriveSpec::Ackermann(p), DriveState::Ackermann { wheel_steer, .. }) => {
+            let (d, t, r) = (p.wheelbase, p.track, p.wheel_radius);
+            (
+                rect(0.6 * d, 0.6 * t, 0.5 * d),
+                vec![
+                    wheel(0.0, t / 2.0, r, 0.0),
+                    wheel(0.0, -t / 2.0, r, 0.0),
+                    wheel(d, t / 2.0, r, wheel_steer[0]),
+                    wheel(d, -t / 2.0, r, wheel_steer[1]),
+                ],
+                1.1 * d,
+            )
+        }
+        (DriveSpec::Omni3(p), _) => {
+            let big = p.base_radius;
+            let w = (0..3)
+                .map(|i| {
+                    // wheel i at angle 2πi/3, rolling tangentially (Holland's layout)
+                    let a = TAU * f64::from(i) / 3.0;
+                    wheel(
+                        big * a.cos(),
+                        big * a.sin(),
+                        p.wheel_radius.max(0.02),
+                        a + TAU / 4.0,
+                    )
+                })
+                .collect();
+            (circle(1.1 * big), w, 1.1 * big)
+        }
+        (DriveSpec::Mecanum(p), _) => {
+            let (lx, ly, r) = (p.half_length, p.half_width, p.wheel_radius);
+            (
+                rect(lx + r, ly, 0.0),
+                vec![
+                    wheel(lx, ly, r, 0.0),
+                    wheel(lx, -ly, r, 0.0),
+                    wheel(-lx, ly, r, 0.0),
+                    wheel(-lx, -ly, r, 0.0),
+                ],
+                lx + r,
+            )
+        }
+        // A state of another drive type than its spec: draw a plain marker.
+        _ => (circle(0.1), Vec::new(), 0.1),
+    };
     let iso: Isometry2<f64> = state.pose.to_isometry();
     let world = |(x, y): (f64, f64)| {
         let p = iso * Point2::new(x, y);
