@@ -4,8 +4,7 @@
 
 use fleetsim_client::{Client, World, ZenohSettings};
 use fleetsim_proto::control::ClockMode;
-use fleetsim_proto::spec::*;
-use fleetsim_proto::{DriveSpec, Pose, RobotSpec};
+use fleetsim_proto::{Pose, RobotSpec};
 use fleetsim_server::Config;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -135,61 +134,17 @@ where
     }
 }
 
-/// One robot of every drive type, at distinct poses.
+/// One robot of every drive type (the embedded default fleet's drives), at distinct
+/// poses, with ids `<prefix><drive type>`.
 pub fn mixed_specs(prefix: &str) -> Vec<RobotSpec> {
-    let drives = [
-        DriveSpec::Differential(DifferentialParams {
-            wheel_separation: 0.4,
-            wheel_radius: 0.05,
-            max_wheel_speed: 1.0,
-        }),
-        DriveSpec::DiffDynamics(DiffDynamicsParams {
-            wheel_separation: 0.4,
-            wheel_radius: 0.05,
-            mass: 10.0,
-            com_offset: 0.05,
-            inertia: 0.2,
-            wheel_inertia: 0.002,
-            friction: 0.05,
-            max_torque: 0.5,
-        }),
-        DriveSpec::Synchronous(SynchronousParams {
-            wheel_radius: 0.05,
-            max_speed: 1.0,
-            max_steer_rate: 2.0,
-        }),
-        DriveSpec::Tricycle(TricycleParams {
-            wheelbase: 0.5,
-            wheel_radius: 0.1,
-            max_speed: 1.0,
-            max_steer_angle: std::f64::consts::FRAC_PI_2,
-        }),
-        DriveSpec::Ackermann(AckermannParams {
-            wheelbase: 0.6,
-            track: 0.4,
-            wheel_radius: 0.08,
-            max_speed: 2.0,
-            max_steer_angle: 0.6,
-            max_steer_rate: 1.0,
-        }),
-        DriveSpec::Omni3(Omni3Params {
-            wheel_radius: 0.03,
-            base_radius: 0.15,
-            max_wheel_speed: 1.0,
-        }),
-        DriveSpec::Mecanum(MecanumParams {
-            wheel_radius: 0.05,
-            half_length: 0.2,
-            half_width: 0.15,
-            max_wheel_speed: 1.0,
-        }),
-    ];
-    drives
+    Config::embedded()
+        .expect("the embedded config is valid")
+        .robots
         .into_iter()
         .enumerate()
-        .map(|(i, drive)| RobotSpec {
-            id: format!("{prefix}{}", drive.kind()),
-            drive,
+        .map(|(i, s)| RobotSpec {
+            id: format!("{prefix}{}", s.drive.kind()),
+            drive: s.drive,
             pose: Pose::new(i as f64, -(i as f64), 0.1 * i as f64),
             command_timeout: None,
             server: None,

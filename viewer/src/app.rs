@@ -39,7 +39,7 @@ pub struct Args {
     /// Start the embedded mixed fleet and drive it with demo motions.
     #[arg(long)]
     pub demo: bool,
-    /// Stop after this many wall seconds (default: 20 with --demo, else until Ctrl-C).
+    /// Stop after this many wall seconds (default: until Ctrl-C or SIGTERM).
     #[arg(long)]
     pub duration: Option<f64>,
     /// Stop after logging this many frames.
@@ -203,7 +203,7 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
         .demo
         .then(|| tokio::spawn(drive_demo(world.clone(), specs.clone())));
     println!(
-        "fleetsim-rerun: logging world {:?} ({} robots){}",
+        "fleetsim-rerun: logging world {:?} ({} robots){}; Ctrl-C to stop",
         args.world,
         specs.len(),
         if args.demo { " with demo motions" } else { "" }

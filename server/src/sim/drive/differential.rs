@@ -5,7 +5,7 @@
 //! ([`se2::exp`]); constant inputs from the origin give the lecture's closed form (**).
 //! Inverse kinematics: v_R = v + ωD/2, v_L = v − ωD/2.
 
-use super::{check_limit, scale_to_limit, wrong_drive, DriveModel, Ik};
+use super::{check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
 use crate::sim::se2;
 use fleetsim_proto::error::positive;
 use fleetsim_proto::spec::DifferentialParams;
@@ -91,8 +91,12 @@ impl DriveModel for Differential {
     #[inline]
     fn step(&self, pose: &mut Isometry2<f64>, s: &mut State, w: &Wheels, dt: f64) {
         se2::compose(pose, &se2::exp(self.body_twist(w), dt));
-        s.wheel_angles[0] += w.left * dt / self.wheel_radius;
-        s.wheel_angles[1] += w.right * dt / self.wheel_radius;
+        roll(
+            &mut s.wheel_angles,
+            &[w.left, w.right],
+            dt,
+            self.wheel_radius,
+        );
     }
 
     fn command(&self, _: &State, w: &Wheels) -> Command {

@@ -12,7 +12,7 @@
 //! ω = (−v_FL+v_FR−v_RL+v_RR)/(4(l_x+l_y)). A constant body twist integrates exactly
 //! ([`se2::exp`]).
 
-use super::{check_limit, scale_to_limit, wrong_drive, DriveModel, Ik};
+use super::{check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
 use crate::sim::se2;
 use fleetsim_proto::error::positive;
 use fleetsim_proto::spec::MecanumParams;
@@ -93,9 +93,7 @@ impl DriveModel for Mecanum {
     #[inline]
     fn step(&self, pose: &mut Isometry2<f64>, s: &mut State, v: &Wheels, dt: f64) {
         se2::compose(pose, &se2::exp(self.body_twist(v), dt));
-        for (a, vi) in s.wheel_angles.iter_mut().zip(v) {
-            *a += vi * dt / self.wheel_radius;
-        }
+        roll(&mut s.wheel_angles, v, dt, self.wheel_radius);
     }
 
     fn command(&self, _: &State, v: &Wheels) -> Command {

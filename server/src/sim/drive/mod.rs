@@ -279,6 +279,14 @@ pub(crate) fn scale_to_limit<const N: usize>(mut v: [f64; N], limit: f64) -> [f6
     v
 }
 
+/// Wheels rolling at rim speeds `speeds` for `dt`: their angles advance by v·dt/r.
+#[inline]
+pub(crate) fn roll<const N: usize>(angles: &mut [f64; N], speeds: &[f64; N], dt: f64, radius: f64) {
+    for (a, v) in angles.iter_mut().zip(speeds) {
+        *a += v * dt / radius;
+    }
+}
+
 /// Check every value of a native command against a symmetric limit.
 pub(crate) fn check_limit(field: &str, values: &[f64], limit: f64) -> Result<(), ProtoError> {
     values

@@ -7,7 +7,7 @@
 //! (the lecture's 1.734 is a typo for √3). (v_x, v_y) are in the robot frame; a constant
 //! body twist integrates exactly ([`se2::exp`]).
 
-use super::{check_limit, scale_to_limit, wrong_drive, DriveModel, Ik};
+use super::{check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
 use crate::sim::se2;
 use fleetsim_proto::error::positive;
 use fleetsim_proto::spec::Omni3Params;
@@ -84,9 +84,7 @@ impl DriveModel for Omni3 {
     #[inline]
     fn step(&self, pose: &mut Isometry2<f64>, s: &mut State, v: &Wheels, dt: f64) {
         se2::compose(pose, &se2::exp(self.body_twist(v), dt));
-        for (a, vi) in s.wheel_angles.iter_mut().zip(v) {
-            *a += vi * dt / self.wheel_radius;
-        }
+        roll(&mut s.wheel_angles, v, dt, self.wheel_radius);
     }
 
     fn command(&self, _: &State, v: &Wheels) -> Command {
