@@ -136,11 +136,14 @@ impl Server {
     }
 
     fn banner(&self, robots: usize) {
+        use std::fmt::Write as _;
         let k = self.keys();
         let drives: BTreeSet<DriveKind> =
             self.world.specs().iter().map(|s| s.drive.kind()).collect();
         let drives: Vec<&str> = drives.iter().map(|d| d.as_str()).collect();
-        println!(
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
             "fleetsim server {:?} serving world {:?}: {robots} robots ({}), clock {}, {} Hz step, {} Hz publish",
             self.cfg.server,
             self.cfg.name,
@@ -149,20 +152,24 @@ impl Server {
             self.cfg.step_hz,
             self.cfg.publish_hz
         );
-        println!(
+        let _ = writeln!(
+            out,
             "  command a robot:   put   {}",
             k.robot("<id>", RobotTopic::Cmd)
         );
-        println!(
+        let _ = writeln!(
+            out,
             "  robot states:      sub   {}",
             k.all_robots(RobotTopic::State)
         );
-        println!("  whole-fleet frames sub   {}", k.frame("*"));
-        println!("  errors and events: sub   {}", k.events("*"));
+        let _ = writeln!(out, "  whole-fleet frames sub   {}", k.frame("*"));
+        let _ = writeln!(out, "  errors and events: sub   {}", k.events("*"));
         for verb in Verb::ALL {
-            println!("  {:<18} get   {}", verb.as_str(), k.query(verb, "*"));
+            let _ = writeln!(out, "  {:<18} get   {}", verb.as_str(), k.query(verb, "*"));
         }
-        println!("  (protocol: PROTOCOL.md)");
+        let _ = writeln!(out, "  (protocol: PROTOCOL.md)");
+        // A closed standard output is not a reason to stop serving.
+        let _ = std::io::Write::write_all(&mut std::io::stdout(), out.as_bytes());
     }
 
     async fn serve(

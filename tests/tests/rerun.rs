@@ -119,3 +119,90 @@ async fn a_recorded_run_holds_the_servers_poses() {
         .any(|s| s.pose.x.abs() > 0.01));
     server.stop().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_flushes_and_closes_the_recording() {
+    let mut cfg = config("sig", ClockMode::Realtime);
+    cfg.world.publish_hz = 50.0;
+    cfg.robots = fleetsim_server::Config::embedded().unwrap().robots;
+    let server = TestServer::start(cfg).await.unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    let dir = std::env::temp_dir().join(format!("fleetsim-sig-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("sig.rrd");
+    let mut child = Process::new(env!("CARGO_BIN_EXE_fleetsim-test-rerun"))
+        .args([
+            "--world",
+            "sig",
+            "--zenoh-connect",
+            &server.endpoint,
+            "--hz",
+            "0",
+            "--save",
+        ])
+        .arg(&rrd)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until the logger is logging (it prints a line), with the robots moving.
+    let stdout = child.stdout.take().unwrap();
+    let ready = tokio::task::spawn_blocking(move || {
+        use std::io::BufRead;
+        std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+            .any(|l| l.starts_with("fleetsim-rerun: logging"))
+    });
+    assert!(
+        tokio::time::timeout(WAIT, ready).await.unwrap().unwrap(),
+        "the logger never started"
+    );
+    world
+        .robot("omni3")
+        .unwrap()
+        .twist(0.2, 0.0, 0.0)
+        .await
+        .unwrap();
+    tokio::time::sleep(std::time::Duration::from_secs(2)).await;
+    let pid = child.id().to_string();
+    assert!(Process::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let deadline = std::time::Instant::now() + WAIT;
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the logger did not exit on SIGTERM"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    };
+    assert_eq!(status.code(), Some(0));
+    // The whole recording reads back: frames of every robot, to the end.
+    let out = Process::new(python())
+        .arg(repo().join("tests/python/read_rrd.py"))
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "truncated? {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let ticks: BTreeSet<u64> = text
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["tick"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    assert!(ticks.len() >= 20, "{} frames in 2 s at 50 Hz", ticks.len());
+    server.stop().await.unwrap();
+}

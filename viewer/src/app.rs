@@ -94,7 +94,10 @@ impl Args {
         })
         .context("serving the web viewer")?
         .detach();
-        println!("fleetsim-rerun: web viewer at {}", self.web_url());
+        say(format_args!(
+            "fleetsim-rerun: web viewer at {}",
+            self.web_url()
+        ));
         Ok(rec)
     }
 }
@@ -107,6 +110,12 @@ const OUTPUT_FLAGS: [&str; 6] = [
     "-o",
     "--spawn",
 ];
+
+/// Print a status line; a closed standard output (`| head`) is not an error.
+fn say(line: std::fmt::Arguments<'_>) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stdout(), "{line}");
+}
 
 /// Whether a `rerun` viewer executable is on `PATH` (`pip install rerun-sdk` ships one).
 pub fn viewer_installed() -> bool {
@@ -202,12 +211,12 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     let demo_task = args
         .demo
         .then(|| tokio::spawn(drive_demo(world.clone(), specs.clone())));
-    println!(
+    say(format_args!(
         "fleetsim-rerun: logging world {:?} ({} robots){}; Ctrl-C to stop",
         args.world,
         specs.len(),
         if args.demo { " with demo motions" } else { "" }
-    );
+    ));
 
     let duration = args
         .duration
@@ -262,7 +271,10 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
         .recording()
         .flush_blocking()
         .context("flushing the recording")?;
-    println!("fleetsim-rerun: logged {} frames", logger.frames());
+    say(format_args!(
+        "fleetsim-rerun: logged {} frames",
+        logger.frames()
+    ));
     if let Some((tx, _)) = stop_server {
         let _ = tx.send(());
     }
