@@ -9,6 +9,27 @@ use fleetsim_tests::*;
 use std::collections::{BTreeMap, BTreeSet};
 use std::process::Command as Process;
 
+/// Every robot position in a recording, read back with rerun-sdk's reader
+/// (`tests/python/read_rrd.py`): `{"entity", "tick", "id", "x", "y"}` rows. A truncated
+/// recording fails to read.
+fn read_rrd(rrd: &std::path::Path) -> Vec<serde_json::Value> {
+    let out = Process::new(python())
+        .arg(repo().join("tests/python/read_rrd.py"))
+        .arg(rrd)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "unreadable recording: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_recorded_run_holds_the_servers_poses() {
     let mut cfg = config("rec", ClockMode::Lockstep);
@@ -65,21 +86,7 @@ async fn a_recorded_run_holds_the_servers_poses() {
     }
     logger.await.unwrap().unwrap();
 
-    let out = Process::new(python())
-        .arg(repo().join("tests/python/read_rrd.py"))
-        .arg(&rrd)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let rows: Vec<serde_json::Value> = String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let rows = read_rrd(&rrd);
     let ticks: BTreeSet<u64> = rows.iter().map(|r| r["tick"].as_u64().unwrap()).collect();
     assert_eq!(ticks.len(), 40, "40 logged frames");
     let entities: BTreeSet<&str> = rows.iter().map(|r| r["entity"].as_str().unwrap()).collect();
@@ -184,24 +191,9 @@ async fn sigterm_flushes_and_closes_the_recording() {
     };
     assert_eq!(status.code(), Some(0));
     // The whole recording reads back: frames of every robot, to the end.
-    let out = Process::new(python())
-        .arg(repo().join("tests/python/read_rrd.py"))
-        .arg(&rrd)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "truncated? {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8(out.stdout).unwrap();
-    let ticks: BTreeSet<u64> = text
-        .lines()
-        .map(|l| {
-            serde_json::from_str::<serde_json::Value>(l).unwrap()["tick"]
-                .as_u64()
-                .unwrap()
-        })
+    let ticks: BTreeSet<u64> = read_rrd(&rrd)
+        .iter()
+        .map(|r| r["tick"].as_u64().unwrap())
         .collect();
     assert!(ticks.len() >= 20, "{} frames in 2 s at 50 Hz", ticks.len());
     server.stop().await.unwrap();
