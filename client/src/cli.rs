@@ -162,6 +162,7 @@ fn spec_from_flags(
         pose,
         command_timeout: None,
         server,
+        odometry: None,
     })
 }
 

@@ -9,7 +9,8 @@ use fleetsim_proto::control::{
     RobotsReply, SpawnReply, Stats,
 };
 use fleetsim_proto::keys::{Key, RobotTopic, Verb, WorldKeys};
-use fleetsim_proto::{Command, Frame, ProtoError, RobotSpec, RobotState};
+use fleetsim_proto::odometry::OdometryReset;
+use fleetsim_proto::{Command, Frame, OdomState, Pose, ProtoError, RobotSpec, RobotState};
 use fleetsim_zenoh_args::ZenohSettings;
 use serde::de::DeserializeOwned;
 use std::collections::BTreeMap;
@@ -271,6 +272,25 @@ impl World {
         Ok(states)
     }
 
+    /// Set the odometry estimate of `ids` (empty: every robot with odometry) to `pose`
+    /// (`None`: each robot's ground truth), on every server. Returns the ids reset.
+    pub async fn reset_odometry(
+        &self,
+        ids: &[&str],
+        pose: Option<Pose>,
+    ) -> Result<Vec<String>, ClientError> {
+        let req = ControlRequest::ResetOdometry {
+            ids: ids.iter().map(|s| s.to_string()).collect(),
+            pose,
+        };
+        let replies: Vec<OdometryReset> = self
+            .query(Verb::Control, "*", "", Some(codec::encode(&req)))
+            .await?;
+        let mut out: Vec<String> = replies.into_iter().flat_map(|r| r.reset).collect();
+        out.sort();
+        Ok(out)
+    }
+
     /// Stats of every server.
     pub async fn stats(&self) -> Result<Vec<Stats>, ClientError> {
         self.query(Verb::Stats, "*", "", None).await
@@ -299,6 +319,13 @@ impl World {
     /// The states of the robots whose ids match a Zenoh key chunk pattern (e.g. `car-*`).
     pub async fn states_of(&self, pattern: &str) -> Result<Subscription<RobotState>, ClientError> {
         self.subscribe(self.keys.robot(pattern, RobotTopic::State))
+            .await
+    }
+
+    /// The odometry of the robots whose ids match a key chunk pattern (`*`: all), from
+    /// `robot/<id>/odom`.
+    pub async fn odometry_of(&self, pattern: &str) -> Result<Subscription<OdomState>, ClientError> {
+        self.subscribe(self.keys.robot(pattern, RobotTopic::Odom))
             .await
     }
 

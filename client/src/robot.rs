@@ -118,6 +118,11 @@ impl Robot {
         self.world.states_of(&self.id).await
     }
 
+    /// A stream of this robot's odometry (its spec must ask for `odometry`).
+    pub async fn odometry(&self) -> Result<Subscription<fleetsim_proto::OdomState>, ClientError> {
+        self.world.odometry_of(&self.id).await
+    }
+
     /// Declare this client the robot's controller: while the returned [`Controller`]
     /// lives, a liveliness token says so; when it is dropped, or this process dies or
     /// loses its link, the server stops the robot at once.

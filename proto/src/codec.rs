@@ -48,6 +48,8 @@ impl Validate for crate::control::RobotsReply {}
 impl Validate for crate::control::ClockStatus {}
 impl Validate for crate::control::Stats {}
 impl Validate for crate::control::Event {}
+impl Validate for crate::odometry::OdomState {}
+impl Validate for crate::odometry::OdometryReset {}
 impl Validate for ProtoError {}
 
 /// Encode a message as JSON bytes.

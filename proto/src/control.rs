@@ -99,6 +99,15 @@ pub enum ControlRequest {
         #[serde(default)]
         commands: BTreeMap<String, Command>,
     },
+    /// Set the odometry estimate of `ids` (empty: every robot of this server that has
+    /// odometry) to `pose` (absent: each robot's ground truth now). Encoder counts keep
+    /// counting. Replies with [`crate::odometry::OdometryReset`].
+    ResetOdometry {
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        ids: Vec<String>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pose: Option<crate::Pose>,
+    },
 }
 
 fn one_step() -> u32 {
@@ -146,6 +155,15 @@ impl ControlRequest {
                 for (id, c) in commands {
                     crate::spec::validate_id(id).map_err(|e| e.at("commands"))?;
                     c.validate().map_err(|e| e.at(format!("commands.{id}")))?;
+                }
+                Ok(())
+            }
+            ControlRequest::ResetOdometry { ids, pose } => {
+                for id in ids {
+                    crate::spec::validate_id(id).map_err(|e| e.at("ids"))?;
+                }
+                if let Some(p) = pose {
+                    p.validate().map_err(|e| e.at("pose"))?;
                 }
                 Ok(())
             }

@@ -34,13 +34,15 @@ pub enum ErrorCode {
     WrongMode,
     /// A put on a command key whose robot chunk is not a valid id (e.g. `robot/r+1/cmd`).
     BadKey,
+    /// The robot has no odometry (its spec has no `odometry`).
+    NoOdometry,
     /// The server failed internally; the request may be retried.
     Internal,
 }
 
 impl ErrorCode {
     /// Every code, for counting and documentation.
-    pub const ALL: [ErrorCode; 13] = [
+    pub const ALL: [ErrorCode; 14] = [
         ErrorCode::Malformed,
         ErrorCode::Schema,
         ErrorCode::UnknownField,
@@ -53,6 +55,7 @@ impl ErrorCode {
         ErrorCode::UnknownServer,
         ErrorCode::WrongMode,
         ErrorCode::BadKey,
+        ErrorCode::NoOdometry,
         ErrorCode::Internal,
     ];
 
@@ -71,6 +74,7 @@ impl ErrorCode {
             ErrorCode::UnknownServer => "unknown_server",
             ErrorCode::WrongMode => "wrong_mode",
             ErrorCode::BadKey => "bad_key",
+            ErrorCode::NoOdometry => "no_odometry",
             ErrorCode::Internal => "internal",
         }
     }

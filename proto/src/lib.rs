@@ -8,6 +8,8 @@
 //!   whole-fleet [`state::Frame`].
 //! - [`control`]: spawn, despawn, list, control (pause, resume, reset, rates, lockstep
 //!   step) and stats requests and replies, plus the events published on bad input.
+//! - [`odometry`]: simulated wheel encoders with their error model, and the odometry
+//!   estimate published beside the ground truth.
 //! - [`keys`]: every Zenoh key expression, built and parsed in one place.
 //! - [`codec`]: the one place that turns messages into bytes and back (JSON).
 //! - [`error`]: the error type and its stable codes.
@@ -20,10 +22,12 @@ pub mod command;
 pub mod control;
 pub mod error;
 pub mod keys;
+pub mod odometry;
 pub mod spec;
 pub mod state;
 
 pub use command::{Command, Twist};
 pub use error::{ErrorCode, ProtoError};
+pub use odometry::{EncoderCounts, OdomState, OdometrySpec};
 pub use spec::{DriveKind, DriveSpec, Pose, RobotSpec};
 pub use state::{DriveState, Frame, RobotState};

@@ -58,6 +58,9 @@ pub struct RobotSpec {
     /// The server that should host the robot; absent: the world's default server.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub server: Option<String>,
+    /// Simulated wheel encoders and a dead-reckoning estimate; absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub odometry: Option<crate::OdometrySpec>,
 }
 
 impl RobotSpec {
@@ -71,6 +74,9 @@ impl RobotSpec {
         }
         if let Some(s) = &self.server {
             validate_id(s).map_err(|e| e.at("server"))?;
+        }
+        if let Some(o) = &self.odometry {
+            o.validate(self.drive.kind())?;
         }
         Ok(())
     }
@@ -246,6 +252,10 @@ pub struct TricycleParams {
     /// Largest |α| (rad), at most π/2; π/2 (the default) lets the robot turn in place.
     #[serde(default = "half_pi")]
     pub max_steer_angle: f64,
+    /// Distance between the passive rear wheels (m), which carry the odometry's
+    /// encoders (their radius is `wheel_radius`); absent: equal to `wheelbase`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rear_track: Option<f64>,
 }
 
 /// Ackermann, car-like drive (lecture 2.2.4): state (x, y, θ, α).

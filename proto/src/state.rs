@@ -103,4 +103,8 @@ pub struct Frame {
     /// Sim time (s).
     pub time: f64,
     pub robots: Vec<RobotState>,
+    /// Odometry of the robots that have it, when the server is configured to carry it
+    /// in frames (`world.frame_odometry`); absent otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub odometry: Vec<crate::OdomState>,
 }

@@ -40,6 +40,7 @@ fn encoding(c: &mut Criterion) {
             step: 1,
             time: 0.01,
             robots: world.states(),
+            odometry: Vec::new(),
         };
         group.throughput(Throughput::Elements(n as u64));
         group.bench_with_input(BenchmarkId::from_parameter(n), &frame, |b, f| {

@@ -45,7 +45,7 @@ pub struct WorldConfig {
     pub clock: ClockMode,
     /// Sim seconds per wall second in `realtime`.
     pub realtime_factor: f64,
-    /// Seed of every random draw (layouts; later odometry noise).
+    /// Seed of every random draw (layouts, and each robot's odometry stream).
     pub seed: u64,
     /// Default command timeout (s); 0 disables.
     pub command_timeout: f64,
@@ -60,6 +60,10 @@ pub struct WorldConfig {
     /// robot fleet takes tens of seconds in a debug build), so very large single-server
     /// fleets may turn it off.
     pub robot_liveliness: bool,
+    /// Publish `robot/<id>/odom` for every robot with odometry each publish tick.
+    pub publish_odometry: bool,
+    /// Carry the odometry of every robot that has it in each frame (`odometry`).
+    pub frame_odometry: bool,
 }
 
 impl Default for WorldConfig {
@@ -76,6 +80,8 @@ impl Default for WorldConfig {
             publish_states: true,
             threads: 0,
             robot_liveliness: true,
+            publish_odometry: true,
+            frame_odometry: false,
         }
     }
 }
@@ -108,6 +114,10 @@ pub struct FleetConfig {
     pub layout: Layout,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub command_timeout: Option<f64>,
+    /// Encoders and odometry errors of every robot of the fleet (each robot draws its
+    /// own random stream).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub odometry: Option<fleetsim_proto::OdometrySpec>,
 }
 
 /// Where a fleet's robots start.
@@ -284,6 +294,7 @@ impl FleetConfig {
                 pose: self.pose(i, &mut rng),
                 command_timeout: self.command_timeout,
                 server: None,
+                odometry: self.odometry.clone(),
             })
             .collect()
     }

@@ -13,6 +13,7 @@ use fleetsim_proto::control::{
     RobotInfo, RobotsReply, SpawnReply, Stats,
 };
 use fleetsim_proto::keys::{glob, RobotTopic, Verb, WorldKeys};
+use fleetsim_proto::odometry::OdometryReset;
 use fleetsim_proto::{Command, DriveKind, ErrorCode, Frame, ProtoError, RobotSpec};
 use std::collections::{BTreeMap, BTreeSet, HashSet};
 use std::future::Future;
@@ -71,9 +72,10 @@ impl Server {
             .context("building the stepping thread pool")?;
         let clock = Clock::new(cfg.clock, cfg.step_hz, cfg.publish_hz, cfg.realtime_factor);
         let servers = BTreeSet::from([cfg.server.clone()]);
+        let world = World::with_seed(cfg.seed);
         Ok(Server {
             cfg,
-            world: World::new(),
+            world,
             clock,
             net,
             pool: Some(pool),
@@ -259,11 +261,27 @@ impl Server {
                 self.net.put(key, codec::encode(s)).await;
             }
         }
+        let odometry = if self.cfg.publish_odometry || self.cfg.frame_odometry {
+            self.world.odom_states()
+        } else {
+            Vec::new()
+        };
+        if self.cfg.publish_odometry {
+            for o in &odometry {
+                let key = self.keys().robot(&o.id, RobotTopic::Odom);
+                self.net.put(key, codec::encode(o)).await;
+            }
+        }
         let frame = Frame {
             server: self.cfg.server.clone(),
             step: self.world.steps(),
             time: self.world.time(),
             robots,
+            odometry: if self.cfg.frame_odometry {
+                odometry
+            } else {
+                Vec::new()
+            },
         };
         let bytes = codec::encode(&frame);
         self.net
@@ -612,6 +630,24 @@ impl Server {
             }
             ControlRequest::Step { steps, commands } => {
                 return self.lockstep(steps, commands).await;
+            }
+            ControlRequest::ResetOdometry { ids, pose } => {
+                // Robots of other servers (a wildcard request) are theirs to reset.
+                let named = !ids.is_empty();
+                let mine: Vec<String> = ids
+                    .into_iter()
+                    .filter(|id| self.world.contains(id) || !self.roster.contains(id))
+                    .collect();
+                let reset = if named && mine.is_empty() {
+                    Vec::new()
+                } else {
+                    self.world.reset_odometry(&mine, pose)?
+                };
+                self.publish().await;
+                return Ok(codec::encode(&OdometryReset {
+                    server: self.cfg.server.clone(),
+                    reset,
+                }));
             }
         }
         Ok(codec::encode(&self.status()))

@@ -61,6 +61,7 @@ fn tri_p() -> TricycleParams {
         wheel_radius: 0.1,
         max_speed: 1.0,
         max_steer_angle: FRAC_PI_2,
+        rear_track: None,
     }
 }
 
@@ -220,6 +221,7 @@ fn robot(id: &str, drive: DriveSpec, pose: Pose) -> RobotSpec {
         pose,
         command_timeout: None,
         server: None,
+        odometry: None,
     }
 }
 

@@ -91,7 +91,8 @@ fn any_drive() -> impl Strategy<Value = DriveSpec> {
             wheelbase: a,
             wheel_radius: b,
             max_speed: c,
-            max_steer_angle: d
+            max_steer_angle: d,
+            rear_track: None,
         })),
         (f(), f(), f(), f(), f(), f()).prop_map(|(a, b, c, d, e, g)| {
             DriveSpec::Ackermann(AckermannParams {
@@ -132,6 +133,7 @@ fn robot_spec() -> impl Strategy<Value = RobotSpec> {
                 pose: Pose::new(x, y, theta),
                 command_timeout,
                 server,
+                odometry: None,
             },
         )
 }
@@ -181,7 +183,8 @@ fn valid_drive() -> impl Strategy<Value = DriveSpec> {
                 wheelbase: a,
                 wheel_radius: b,
                 max_speed: c,
-                max_steer_angle: k * FRAC_PI_2
+                max_steer_angle: k * FRAC_PI_2,
+                rear_track: None,
             }
         )),
         (0.05..5.0f64, 0.05..3.0f64, g(), g(), 0.01..0.99f64, g()).prop_map(
@@ -580,6 +583,7 @@ fn spawn_one(drive: DriveSpec) -> (Result<(), ErrorCode>, usize) {
         pose: Pose::default(),
         command_timeout: None,
         server: None,
+        odometry: None,
     };
     let res = w
         .spawn(vec![spec], 0.0, 0.0)
@@ -664,6 +668,7 @@ fn every_drive_field_is_covered() {
             wheel_radius: 1.0,
             max_speed: 1.0,
             max_steer_angle: 1.0,
+            rear_track: None,
         }),
         DriveSpec::Ackermann(AckermannParams {
             wheelbase: 1.0,
@@ -701,6 +706,7 @@ fn validation_of_the_consistency_rules() {
         wheel_radius: 0.1,
         max_speed: 1.0,
         max_steer_angle: FRAC_PI_2,
+        rear_track: None,
     };
     assert_eq!(code(DriveSpec::Tricycle(tri)), Ok(()));
     assert_eq!(

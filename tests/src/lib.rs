@@ -148,6 +148,7 @@ pub fn mixed_specs(prefix: &str) -> Vec<RobotSpec> {
             pose: Pose::new(i as f64, -(i as f64), 0.1 * i as f64),
             command_timeout: None,
             server: None,
+            odometry: None,
         })
         .collect()
 }

@@ -35,6 +35,7 @@ pub fn drives() -> [DriveSpec; 7] {
             wheel_radius: 0.1,
             max_speed: 1.0,
             max_steer_angle: 1.5,
+            rear_track: None,
         }),
         DriveSpec::Ackermann(AckermannParams {
             wheelbase: 0.6,
@@ -67,6 +68,7 @@ pub fn specs(n: usize) -> Vec<RobotSpec> {
             pose: Pose::new(i as f64 * 0.01, 0.0, 0.0),
             command_timeout: Some(0.0),
             server: None,
+            odometry: None,
         })
         .collect()
 }

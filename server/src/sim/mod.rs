@@ -6,10 +6,13 @@
 //!   integrator used where no closed form exists.
 //! - [`drive`]: one file per drive model of the lecture, tied together by
 //!   [`drive::DriveModel`] and [`drive::Model`].
+//! - [`odometry`]: simulated wheel encoders with the lecture's error sources and a
+//!   dead-reckoning estimator per drive type.
 //! - [`world`]: robots in contiguous storage addressed by handles; a stateless,
 //!   deterministic, optionally parallel step.
 
 pub mod drive;
+pub mod odometry;
 pub mod se2;
 pub mod world;
 

@@ -24,7 +24,19 @@ const SERIES_BELOW: f64 = 1e-4;
 pub fn exp(twist: Twist, dt: f64) -> Isometry2<f64> {
     let phi = twist.omega * dt;
     let (s, c) = phi.sin_cos();
-    let (a, b) = if phi.abs() < SERIES_BELOW {
+    let (a, b) = ratios(phi, s, c);
+    let dx = (a * twist.vx - b * twist.vy) * dt;
+    let dy = (b * twist.vx + a * twist.vy) * dt;
+    Isometry2::from_parts(
+        Translation2::new(dx, dy),
+        UnitComplex::from_cos_sin_unchecked(c, s),
+    )
+}
+
+/// sin φ/φ and (1 − cos φ)/φ, given s = sin φ and c = cos φ.
+#[inline]
+fn ratios(phi: f64, s: f64, c: f64) -> (f64, f64) {
+    if phi.abs() < SERIES_BELOW {
         let p2 = phi * phi;
         // sin φ/φ = 1 − φ²/6 + φ⁴/120 …,  (1 − cos φ)/φ = φ/2 − φ³/24 + φ⁵/720 …
         (
@@ -39,13 +51,20 @@ pub fn exp(twist: Twist, dt: f64) -> Isometry2<f64> {
             (1.0 - c) / phi
         };
         (a, b)
-    };
-    let dx = (a * twist.vx - b * twist.vy) * dt;
-    let dy = (b * twist.vx + a * twist.vy) * dt;
-    Isometry2::from_parts(
-        Translation2::new(dx, dy),
-        UnitComplex::from_cos_sin_unchecked(c, s),
-    )
+    }
+}
+
+/// The inverse of [`exp`] for dt = 1: the constant body twist that moves the robot by
+/// the body-frame displacement `delta` in unit time (|Δθ| < π). Odometry uses it to find
+/// the arc a step of the ground truth followed.
+pub fn log(delta: &Isometry2<f64>) -> Twist {
+    let (c, s) = (delta.rotation.re, delta.rotation.im);
+    let phi = s.atan2(c);
+    let (a, b) = ratios(phi, s, c);
+    // (Δx, Δy) = [a −b; b a]·(v_x, v_y), and [a −b; b a]⁻¹ = [a b; −b a]/(a² + b²).
+    let (dx, dy) = (delta.translation.x, delta.translation.y);
+    let k = a * a + b * b;
+    Twist::new((a * dx + b * dy) / k, (a * dy - b * dx) / k, phi)
 }
 
 /// Apply a body-frame displacement to `world_from_robot`, keeping the rotation unit.
@@ -119,6 +138,21 @@ mod tests {
             // y = (1 − cos ω)/ω ≈ ω/2, x = sin ω/ω ≈ 1 − ω²/6
             assert!((a.translation.y - w / 2.0).abs() <= w * w * w);
             assert!((a.translation.x - (1.0 - w * w / 6.0)).abs() <= w.powi(4));
+        }
+    }
+
+    #[test]
+    fn log_inverts_exp() {
+        for t in [
+            Twist::new(0.7, 0.0, 1.3),
+            Twist::new(-0.4, 0.25, -2.9),
+            Twist::new(1.0, -0.5, 3e-6),
+            Twist::new(0.0, 0.0, 0.0),
+        ] {
+            let l = log(&exp(t, 1.0));
+            assert!((l.vx - t.vx).abs() < 1e-14, "{t:?} {l:?}");
+            assert!((l.vy - t.vy).abs() < 1e-14, "{t:?} {l:?}");
+            assert!((l.omega - t.omega).abs() < 1e-14, "{t:?} {l:?}");
         }
     }
 

@@ -4,7 +4,8 @@
 //! parallel (feature `parallel`, rayon) with results bit-identical for any thread count.
 
 use super::drive::Model;
-use fleetsim_proto::{Command, ErrorCode, Pose, ProtoError, RobotSpec, RobotState};
+use super::odometry::{robot_seed, Odometry};
+use fleetsim_proto::{Command, ErrorCode, OdomState, Pose, ProtoError, RobotSpec, RobotState};
 use nalgebra::Isometry2;
 use std::collections::HashMap;
 
@@ -59,6 +60,8 @@ const FREE: u32 = u32::MAX;
 #[derive(Debug, Default)]
 pub struct World {
     robots: Vec<Robot>,
+    /// Encoders and estimate of each robot whose spec asks for odometry.
+    odometry: Vec<Option<Box<Odometry>>>,
     specs: Vec<RobotSpec>,
     handles: Vec<Handle>,
     slots: Vec<SlotEntry>,
@@ -66,11 +69,25 @@ pub struct World {
     by_id: HashMap<String, Handle>,
     time: f64,
     steps: u64,
+    /// Seeds every robot's odometry stream (with the robot's id).
+    seed: u64,
 }
 
 impl World {
     pub fn new() -> Self {
         World::default()
+    }
+
+    /// A world whose random draws (odometry errors) derive from `seed`.
+    pub fn with_seed(seed: u64) -> Self {
+        World {
+            seed,
+            ..World::default()
+        }
+    }
+
+    pub fn seed(&self) -> u64 {
+        self.seed
     }
 
     pub fn len(&self) -> usize {
@@ -149,6 +166,7 @@ impl World {
     ) -> Result<Vec<Handle>, ProtoError> {
         self.check_spawn(&specs)?;
         self.robots.reserve(specs.len());
+        self.odometry.reserve(specs.len());
         self.specs.reserve(specs.len());
         self.handles.reserve(specs.len());
         let mut out = Vec::with_capacity(specs.len());
@@ -177,6 +195,7 @@ impl World {
                 }
             };
             self.by_id.insert(spec.id.clone(), handle);
+            self.odometry.push(self.odometry_for(&spec, &robot));
             self.robots.push(robot);
             self.specs.push(spec);
             self.handles.push(handle);
@@ -185,11 +204,18 @@ impl World {
         Ok(out)
     }
 
+    fn odometry_for(&self, spec: &RobotSpec, robot: &Robot) -> Option<Box<Odometry>> {
+        let o = spec.odometry.as_ref()?;
+        let seed = robot_seed(self.seed, &spec.id);
+        Some(Box::new(Odometry::new(o, &robot.model, robot.pose, seed)))
+    }
+
     /// Remove a robot; returns its spec.
     pub fn despawn(&mut self, id: &str) -> Option<RobotSpec> {
         let h = self.by_id.remove(id)?;
         let i = self.dense(h)?;
         self.robots.swap_remove(i);
+        self.odometry.swap_remove(i);
         let spec = self.specs.swap_remove(i);
         self.handles.swap_remove(i);
         if let Some(moved) = self.handles.get(i) {
@@ -250,16 +276,17 @@ impl World {
 
     /// Advance every robot by `dt` seconds with its inputs held.
     pub fn step(&mut self, dt: f64) {
-        step_all(&mut self.robots, dt);
+        step_all(&mut self.robots, &mut self.odometry, dt);
         self.steps += 1;
         self.time += dt;
     }
 
     /// Every robot back to its spawn pose and rest; time and steps to zero.
     pub fn reset(&mut self, stamp: f64) {
-        for (r, s) in self.robots.iter_mut().zip(&self.specs) {
-            if let Ok(fresh) = Robot::new(s, r.timeout, stamp) {
-                *r = fresh;
+        for i in 0..self.robots.len() {
+            if let Ok(fresh) = Robot::new(&self.specs[i], self.robots[i].timeout, stamp) {
+                self.odometry[i] = self.odometry_for(&self.specs[i], &fresh);
+                self.robots[i] = fresh;
             }
         }
         self.time = 0.0;
@@ -288,6 +315,67 @@ impl World {
     pub fn states(&self) -> Vec<RobotState> {
         (0..self.robots.len()).map(|i| self.state_at(i)).collect()
     }
+
+    /// The odometry of robot `id` (`None`: no such robot, or it has no odometry).
+    pub fn odometry(&self, id: &str) -> Option<&Odometry> {
+        let i = self.handle(id).and_then(|h| self.dense(h))?;
+        self.odometry[i].as_deref()
+    }
+
+    fn odom_at(&self, i: usize) -> Option<OdomState> {
+        let o = self.odometry[i].as_ref()?;
+        Some(o.state(&self.specs[i].id, self.time, &self.robots[i].pose))
+    }
+
+    /// The odometry message of robot `id`.
+    pub fn odom_state(&self, id: &str) -> Option<OdomState> {
+        self.odom_at(self.handle(id).and_then(|h| self.dense(h))?)
+    }
+
+    /// The odometry of every robot that has it, in storage order.
+    pub fn odom_states(&self) -> Vec<OdomState> {
+        (0..self.robots.len())
+            .filter_map(|i| self.odom_at(i))
+            .collect()
+    }
+
+    /// Set the odometry estimate of `ids` (empty: every robot with odometry) to `pose`,
+    /// or to each robot's ground truth. All or nothing: an unknown id, or a robot without
+    /// odometry, changes nothing. Returns the ids reset.
+    pub fn reset_odometry(
+        &mut self,
+        ids: &[String],
+        pose: Option<Pose>,
+    ) -> Result<Vec<String>, ProtoError> {
+        let targets: Vec<usize> = if ids.is_empty() {
+            (0..self.robots.len())
+                .filter(|i| self.odometry[*i].is_some())
+                .collect()
+        } else {
+            ids.iter()
+                .map(|id| {
+                    let i = self
+                        .handle(id)
+                        .and_then(|h| self.dense(h))
+                        .ok_or_else(|| unknown_robot(id))?;
+                    match self.odometry[i] {
+                        Some(_) => Ok(i),
+                        None => Err(ProtoError::new(
+                            ErrorCode::NoOdometry,
+                            format!("robot {id:?} has no odometry (its spec has no `odometry`)"),
+                        )),
+                    }
+                })
+                .collect::<Result<_, _>>()?
+        };
+        for &i in &targets {
+            let to = pose.map_or(self.robots[i].pose, Pose::to_isometry);
+            if let Some(o) = &mut self.odometry[i] {
+                o.reset(to);
+            }
+        }
+        Ok(targets.iter().map(|&i| self.specs[i].id.clone()).collect())
+    }
 }
 
 pub(crate) fn unknown_robot(id: &str) -> ProtoError {
@@ -301,17 +389,32 @@ pub(crate) fn unknown_robot(id: &str) -> ProtoError {
 #[cfg(feature = "parallel")]
 const CHUNK: usize = 4096;
 
+/// Step one robot, and its encoders if it has them.
+#[inline]
+fn step_one(r: &mut Robot, odometry: &mut Option<Box<Odometry>>, dt: f64) {
+    match odometry {
+        None => r.model.step(&mut r.pose, dt),
+        Some(o) => {
+            let before = r.pose;
+            r.model.step(&mut r.pose, dt);
+            o.observe(&r.model, &before, &mut r.pose, dt);
+        }
+    }
+}
+
 #[cfg(feature = "parallel")]
-fn step_all(robots: &mut [Robot], dt: f64) {
+fn step_all(robots: &mut [Robot], odometry: &mut [Option<Box<Odometry>>], dt: f64) {
     use rayon::prelude::*;
     robots
         .par_chunks_mut(CHUNK)
-        .for_each(|chunk| chunk.iter_mut().for_each(|r| r.model.step(&mut r.pose, dt)));
+        .zip(odometry.par_chunks_mut(CHUNK))
+        .for_each(|(rs, os)| rs.iter_mut().zip(os).for_each(|(r, o)| step_one(r, o, dt)));
 }
 
 #[cfg(not(feature = "parallel"))]
-fn step_all(robots: &mut [Robot], dt: f64) {
+fn step_all(robots: &mut [Robot], odometry: &mut [Option<Box<Odometry>>], dt: f64) {
     robots
         .iter_mut()
-        .for_each(|r| r.model.step(&mut r.pose, dt));
+        .zip(odometry)
+        .for_each(|(r, o)| step_one(r, o, dt));
 }

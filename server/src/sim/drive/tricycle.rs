@@ -81,6 +81,9 @@ impl DriveModel for Tricycle {
         positive("wheel_radius", self.wheel_radius)?;
         positive("max_speed", self.max_speed)?;
         positive("max_steer_angle", self.max_steer_angle)?;
+        if let Some(t) = self.rear_track {
+            positive("rear_track", t)?;
+        }
         if self.max_steer_angle > FRAC_PI_2 {
             return Err(ProtoError::new(
                 ErrorCode::OutOfRange,

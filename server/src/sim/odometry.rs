@@ -1,0 +1,349 @@
+//! Simulated wheel encoders with the lecture's odometry error sources (2.2) and a
+//! dead-reckoning estimator per drive type.
+//!
+//! Each step, for a robot with odometry:
+//! 1. The ground truth's motion over the step is the arc ξ = [`se2::log`] of the model's
+//!    body displacement (exactly the held twist × dt for a kinematic drive).
+//! 2. Each encoded wheel's true rim travel s_i follows from ξ by the drive's own inverse
+//!    kinematics (the same function the model uses; see [`Wheels::travel`]).
+//! 3. The error model turns it into the wheel's rotation: longitudinal slip
+//!    s_i·(1 + λ_i) with λ_i = `slip_accel`·a_i·sign(v_i) (more rotation than ground
+//!    while speeding up, less while braking), plus noise of deviation `noise`·√|s_i|.
+//!    The encoder counts N_i = ⌊φ_i·C_e/2π⌋ of the accumulated rotation φ_i.
+//! 4. Dead reckoning: each wheel's new counts give the travel
+//!    d_i = 2π·ΔN_i·R_e/C_e (lecture 2.2.2) with the radius the odometry assumes,
+//!    R_e = r·(1 + ε_i); the drive's forward kinematics turns the d_i into a body
+//!    displacement, which moves the estimate by the same exact arc ([`se2::exp`]) the
+//!    models step with.
+//! 5. Lateral slip moves the ground truth sideways, unseen by the wheels: outward in a
+//!    turn by `slip_lateral`·(ω × v)·dt, plus noise of deviation `lateral_noise`·√|s|.
+//!
+//! Random draws come from a per-robot stream (SplitMix64 seeded from the world seed and
+//! the robot id), so runs repeat bit for bit for any thread count.
+
+use super::drive::{Differential, Mecanum, Model, Omni3};
+use super::se2;
+use fleetsim_proto::spec::DifferentialParams;
+use fleetsim_proto::{EncoderCounts, OdomState, OdometrySpec, Pose, Twist};
+use nalgebra::{Isometry2, Translation2};
+use std::f64::consts::TAU;
+
+/// The most encoded wheels of any drive (mecanum).
+const MAX_WHEELS: usize = 4;
+
+/// The encoded wheels of a drive and the kinematics that relate them to the body.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Wheels {
+    /// Two wheels on one axle: a differential drive's own, or the passive rear wheels of
+    /// a tricycle or Ackermann robot (lecture 2.2.3: its odometers are on the rear axle).
+    Pair(Differential),
+    /// The synchronous drive's one rolling encoder; its steering encoder counts the
+    /// wheels' common rotation, which is the robot's (lecture 2.2.2).
+    Synchronous,
+    Omni3(Omni3),
+    Mecanum(Mecanum),
+}
+
+/// How the steering of a drive is sensed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Steer {
+    None,
+    /// An incremental encoder on the steering axis (synchronous drive).
+    Incremental,
+    /// An absolute steering-angle sensor (tricycle, Ackermann).
+    Absolute,
+}
+
+fn pair(track: f64, wheel_radius: f64) -> Wheels {
+    Wheels::Pair(Differential(DifferentialParams {
+        wheel_separation: track,
+        wheel_radius,
+        max_wheel_speed: f64::INFINITY,
+    }))
+}
+
+impl Wheels {
+    /// The encoded wheels of `model`, their radius, and its steering sensor.
+    fn of(model: &Model) -> (Wheels, f64, Steer) {
+        match model {
+            Model::Differential(s) => (Wheels::Pair(s.params), s.params.wheel_radius, Steer::None),
+            Model::DiffDynamics(s) => (
+                pair(s.params.wheel_separation, s.params.wheel_radius),
+                s.params.wheel_radius,
+                Steer::None,
+            ),
+            Model::Synchronous(s) => (
+                Wheels::Synchronous,
+                s.params.wheel_radius,
+                Steer::Incremental,
+            ),
+            Model::Tricycle(s) => (
+                pair(
+                    s.params.rear_track.unwrap_or(s.params.wheelbase),
+                    s.params.wheel_radius,
+                ),
+                s.params.wheel_radius,
+                Steer::Absolute,
+            ),
+            Model::Ackermann(s) => (
+                pair(s.params.track, s.params.wheel_radius),
+                s.params.wheel_radius,
+                Steer::Absolute,
+            ),
+            Model::Omni3(s) => (Wheels::Omni3(s.params), s.params.wheel_radius, Steer::None),
+            Model::Mecanum(s) => (
+                Wheels::Mecanum(s.params),
+                s.params.wheel_radius,
+                Steer::None,
+            ),
+        }
+    }
+
+    /// Number of encoded wheels.
+    pub fn count(&self) -> usize {
+        match self {
+            Wheels::Pair(_) => 2,
+            Wheels::Synchronous => 1,
+            Wheels::Omni3(_) => 3,
+            Wheels::Mecanum(_) => 4,
+        }
+    }
+
+    /// Rim travel of each encoded wheel for the body displacement `xi` (a twist over unit
+    /// time): the drive's inverse kinematics, unclamped (differential: lecture 2.2.1
+    /// v_R,L = v ± ωD/2; omni3: Holland's equations, 2.2.5; mecanum: its wheel equations;
+    /// synchronous: the rolling distance v).
+    pub fn travel(&self, xi: Twist) -> [f64; MAX_WHEELS] {
+        let mut out = [0.0; MAX_WHEELS];
+        match self {
+            Wheels::Pair(d) => {
+                let w = d.wheel_speeds(xi.vx, xi.omega);
+                out[..2].copy_from_slice(&[w.left, w.right]);
+            }
+            Wheels::Synchronous => out[0] = xi.vx,
+            Wheels::Omni3(m) => out[..3].copy_from_slice(&m.wheel_speeds(xi)),
+            Wheels::Mecanum(m) => out = m.wheel_speeds(xi),
+        }
+        out
+    }
+
+    /// The body displacement (a twist over unit time) of measured wheel travels `d` and
+    /// a measured steering rotation `steer`: the drive's forward kinematics
+    /// (differential: lecture 2.2.1 v = (v_R + v_L)/2, ω = (v_R − v_L)/D; synchronous:
+    /// v = d, ω = Δ steering, 2.2.2; omni3 and mecanum: their inverses, 2.2.5).
+    pub fn reckon(&self, d: &[f64; MAX_WHEELS], steer: f64) -> Twist {
+        match self {
+            Wheels::Pair(p) => p.body_twist(&super::drive::differential::Wheels {
+                left: d[0],
+                right: d[1],
+            }),
+            Wheels::Synchronous => Twist::new(d[0], 0.0, steer),
+            Wheels::Omni3(m) => m.body_twist(&[d[0], d[1], d[2]]),
+            Wheels::Mecanum(m) => m.body_twist(d),
+        }
+    }
+}
+
+/// The steering angle an absolute sensor reads (tricycle α, Ackermann central α).
+fn steer_angle(model: &Model) -> f64 {
+    match model {
+        Model::Tricycle(s) => s.input.steer,
+        Model::Ackermann(s) => s.state.steer,
+        _ => 0.0,
+    }
+}
+
+/// SplitMix64: a small, fast, well-mixed stream; one per robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in (0, 1].
+    fn uniform(&mut self) -> f64 {
+        ((self.next() >> 11) + 1) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Standard normal (Box–Muller).
+    fn normal(&mut self) -> f64 {
+        let (u1, u2) = (self.uniform(), self.uniform());
+        (-2.0 * u1.ln()).sqrt() * (TAU * u2).cos()
+    }
+}
+
+/// The seed of robot `id`'s stream in a world seeded `world_seed`.
+pub fn robot_seed(world_seed: u64, id: &str) -> u64 {
+    // FNV-1a of the id, mixed with the world seed.
+    let h = id.bytes().fold(0xCBF2_9CE4_8422_2325u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01B3)
+    });
+    Rng(world_seed ^ h.rotate_left(17)).next()
+}
+
+/// One robot's encoders, error model and dead-reckoning estimate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Odometry {
+    spec: OdometrySpec,
+    wheels: Wheels,
+    steer: Steer,
+    /// True wheel radius r (the model's).
+    radius: f64,
+    /// The radius the odometry assumes per wheel, r·(1 + ε_i).
+    assumed: [f64; MAX_WHEELS],
+    rng: Rng,
+    /// Accumulated measured wheel rotations φ_i (rad), slip and noise included.
+    rotation: [f64; MAX_WHEELS],
+    counts: [i64; MAX_WHEELS],
+    /// True rim speeds of the last step, for the acceleration.
+    speed: [f64; MAX_WHEELS],
+    /// Synchronous: accumulated steering rotation (rad).
+    steer_rotation: f64,
+    steer_count: i64,
+    /// The estimate of `world_from_robot`.
+    estimate: Isometry2<f64>,
+}
+
+impl Odometry {
+    /// Encoders on `model`, at rest at `pose` (the estimate starts there), drawing from
+    /// the stream `seed` unless the spec names its own.
+    pub fn new(spec: &OdometrySpec, model: &Model, pose: Isometry2<f64>, seed: u64) -> Self {
+        let (wheels, radius, steer) = Wheels::of(model);
+        let mut assumed = [radius; MAX_WHEELS];
+        for (i, a) in assumed.iter_mut().enumerate() {
+            *a *= 1.0 + spec.radius_error_of(i);
+        }
+        let mut o = Odometry {
+            spec: spec.clone(),
+            wheels,
+            steer,
+            radius,
+            assumed,
+            rng: Rng(spec.seed.unwrap_or(seed)),
+            rotation: [0.0; MAX_WHEELS],
+            counts: [0; MAX_WHEELS],
+            speed: [0.0; MAX_WHEELS],
+            steer_rotation: 0.0,
+            steer_count: 0,
+            estimate: pose,
+        };
+        if o.steer == Steer::Absolute {
+            o.steer_count = o.quantise_steer(steer_angle(model));
+        }
+        o
+    }
+
+    pub fn spec(&self) -> &OdometrySpec {
+        &self.spec
+    }
+
+    pub fn estimate(&self) -> &Isometry2<f64> {
+        &self.estimate
+    }
+
+    /// Set the estimate (encoder counts keep counting).
+    pub fn reset(&mut self, pose: Isometry2<f64>) {
+        self.estimate = pose;
+    }
+
+    fn quantise_steer(&self, angle: f64) -> i64 {
+        (angle * f64::from(self.spec.steer_counts_per_rev) / TAU).round() as i64
+    }
+
+    /// Sense one step: the model has moved the ground truth from `before` to `pose` in
+    /// `dt`; update the encoders and the estimate, and add the lateral slip to `pose`.
+    pub fn observe(
+        &mut self,
+        model: &Model,
+        before: &Isometry2<f64>,
+        pose: &mut Isometry2<f64>,
+        dt: f64,
+    ) {
+        let xi = se2::log(&(before.inverse() * *pose));
+        let travel = self.wheels.travel(xi);
+        let per_count = TAU / f64::from(self.spec.counts_per_rev);
+        let mut measured = [0.0; MAX_WHEELS];
+        for i in 0..self.wheels.count() {
+            let s = travel[i];
+            let v = s / dt;
+            let a = (v - self.speed[i]) / dt;
+            self.speed[i] = v;
+            let mut rolled = s;
+            if self.spec.slip_accel > 0.0 {
+                rolled += s * (self.spec.slip_accel * a * v.signum()).clamp(-1.0, 1.0);
+            }
+            if self.spec.noise > 0.0 {
+                rolled += self.spec.noise * s.abs().sqrt() * self.rng.normal();
+            }
+            self.rotation[i] += rolled / self.radius;
+            let n = (self.rotation[i] / per_count).floor() as i64;
+            measured[i] = (n - self.counts[i]) as f64 * per_count * self.assumed[i];
+            self.counts[i] = n;
+        }
+        let steer = match self.steer {
+            Steer::Incremental => {
+                let per = TAU / f64::from(self.spec.steer_counts_per_rev);
+                self.steer_rotation += xi.omega;
+                let n = (self.steer_rotation / per).floor() as i64;
+                let d = (n - self.steer_count) as f64 * per;
+                self.steer_count = n;
+                d
+            }
+            Steer::Absolute => {
+                self.steer_count = self.quantise_steer(steer_angle(model));
+                0.0
+            }
+            Steer::None => 0.0,
+        };
+        se2::compose(
+            &mut self.estimate,
+            &se2::exp(self.wheels.reckon(&measured, steer), 1.0),
+        );
+        self.slide(xi, dt, pose);
+    }
+
+    /// Lateral slip: move the ground truth sideways, outward in a turn.
+    fn slide(&mut self, xi: Twist, dt: f64, pose: &mut Isometry2<f64>) {
+        let (k, sigma) = (self.spec.slip_lateral, self.spec.lateral_noise);
+        if k == 0.0 && sigma == 0.0 {
+            return;
+        }
+        // −k·(ω ẑ × v)·dt, the centripetal acceleration ω ẑ × v, with v·dt = (ξx, ξy)
+        // and ω·dt = ξθ.
+        let kw = k * xi.omega / dt;
+        let (mut dx, mut dy) = (kw * xi.vy, -kw * xi.vx);
+        let dist = xi.vx.hypot(xi.vy);
+        if sigma > 0.0 && dist > 0.0 {
+            let n = sigma * dist.sqrt() * self.rng.normal();
+            dx += -xi.vy / dist * n;
+            dy += xi.vx / dist * n;
+        }
+        *pose *= Translation2::new(dx, dy);
+    }
+
+    /// The message for `robot/<id>/odom`, beside the ground truth `truth`.
+    pub fn state(&self, id: &str, time: f64, truth: &Isometry2<f64>) -> OdomState {
+        let e = truth.translation.vector - self.estimate.translation.vector;
+        let encoders = self.spec.encoders.then(|| EncoderCounts {
+            wheels: self.counts[..self.wheels.count()].to_vec(),
+            steer: (self.steer != Steer::None).then_some(self.steer_count),
+            counts_per_rev: self.spec.counts_per_rev,
+            steer_counts_per_rev: self.spec.steer_counts_per_rev,
+        });
+        OdomState {
+            id: id.to_owned(),
+            time,
+            pose: Pose::from_isometry(&self.estimate),
+            truth: Pose::from_isometry(truth),
+            position_error: e.norm(),
+            heading_error: (self.estimate.rotation.inverse() * truth.rotation).angle(),
+            encoders,
+        }
+    }
+}
