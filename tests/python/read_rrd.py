@@ -1,5 +1,6 @@
-"""Print every robot position logged in an .rrd recording as JSON lines
-{"entity", "tick", "id", "x", "y"}, read back with rerun-sdk's own reader."""
+"""Print what an .rrd recording holds as JSON lines, read back with rerun-sdk's own
+reader: every robot position logged, {"entity", "tick", "id", "x", "y"}, and every
+odometry drift value logged with a tick, {"entity", "tick", "value"}."""
 
 import json
 import sys
@@ -8,10 +9,14 @@ from rerun.experimental import RrdReader
 
 for chunk in RrdReader(sys.argv[1]).stream():
     path = str(chunk.entity_path)
-    if not (path.startswith("/world/robots/") and path.endswith("/position")):
-        continue
     batch = chunk.to_record_batch()
     column = lambda name: batch.column(name).to_pylist()
+    if path.startswith("/odometry/") and "tick" in batch.schema.names:
+        for tick, values in zip(column("tick"), column("Scalars:scalars")):
+            print(json.dumps({"entity": path, "tick": tick, "value": values[0]}))
+        continue
+    if not (path.startswith("/world/robots/") and path.endswith("/position")):
+        continue
     for tick, labels, positions in zip(column("tick"), column("Points2D:labels"),
                                        column("Points2D:positions")):
         for rid, (x, y) in zip(labels, positions):

@@ -34,7 +34,18 @@ fn read_rrd(rrd: &std::path::Path) -> Vec<serde_json::Value> {
 async fn a_recorded_run_holds_the_servers_poses() {
     let mut cfg = config("rec", ClockMode::Lockstep);
     cfg.robots = fleetsim_server::Config::embedded().unwrap().robots;
+    cfg.world.frame_odometry = true;
     let n_robots = cfg.robots.len();
+    let with_odometry: BTreeSet<String> = cfg
+        .robots
+        .iter()
+        .filter(|s| s.odometry.is_some())
+        .map(|s| s.id.clone())
+        .collect();
+    assert!(
+        with_odometry.len() >= 2,
+        "the embedded fleet shows odometry"
+    );
     let server = TestServer::start(cfg).await.unwrap();
     let (_c, world) = server.connect().await.unwrap();
 
@@ -86,7 +97,10 @@ async fn a_recorded_run_holds_the_servers_poses() {
     }
     logger.await.unwrap().unwrap();
 
-    let rows = read_rrd(&rrd);
+    let all_rows = read_rrd(&rrd);
+    let (odom_rows, rows): (Vec<_>, Vec<_>) = all_rows
+        .into_iter()
+        .partition(|r| r["entity"].as_str().unwrap().starts_with("/odometry/"));
     let ticks: BTreeSet<u64> = rows.iter().map(|r| r["tick"].as_u64().unwrap()).collect();
     assert_eq!(ticks.len(), 40, "40 logged frames");
     let entities: BTreeSet<&str> = rows.iter().map(|r| r["entity"].as_str().unwrap()).collect();
@@ -116,6 +130,31 @@ async fn a_recorded_run_holds_the_servers_poses() {
                 s.pose
             );
         }
+    }
+    // The drift of every robot with odometry, as the server computed it, each tick.
+    for tick in &ticks {
+        let frame = &frames[tick];
+        let logged: BTreeMap<String, f64> = odom_rows
+            .iter()
+            .filter(|r| r["tick"].as_u64() == Some(*tick))
+            .filter_map(|r| {
+                let e = r["entity"].as_str()?;
+                let id = e
+                    .strip_prefix("/odometry/")?
+                    .strip_suffix("/position_error")?;
+                Some((id.to_string(), r["value"].as_f64()?))
+            })
+            .collect();
+        let served: BTreeMap<String, f64> = frame
+            .odometry
+            .iter()
+            .map(|o| (o.id.clone(), o.position_error))
+            .collect();
+        assert_eq!(logged, served, "tick {tick}");
+        assert_eq!(
+            served.keys().cloned().collect::<BTreeSet<_>>(),
+            with_odometry
+        );
     }
     assert!(frames
         .values()

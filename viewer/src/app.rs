@@ -8,7 +8,7 @@ use fleetsim_client::{Client, World, ZenohArgs, ZenohSettings};
 use fleetsim_proto::control::EventKind;
 use fleetsim_proto::keys::glob;
 use fleetsim_proto::RobotSpec;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::ffi::OsString;
 use std::future::Future;
 use std::time::Duration;
@@ -208,6 +208,10 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     logger.add_specs(specs.clone());
     let mut frames = world.frames().await?;
     let mut events = world.events().await?;
+    let mut odometry = world.odometry_of("*").await?;
+    let mut odom_logged: BTreeMap<String, f64> = BTreeMap::new();
+    // Robots whose odometry comes in frames (logged with the frame, not again).
+    let mut odom_in_frames: BTreeSet<String> = BTreeSet::new();
     let demo_task = args
         .demo
         .then(|| tokio::spawn(drive_demo(world.clone(), specs.clone())));
@@ -247,10 +251,24 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
                     logger.add_specs(fresh.into_iter().map(|i| i.spec));
                 }
                 last_logged.insert(frame.server.clone(), frame.time);
+                frame.odometry.retain(|o| glob(&args.robots, &o.id));
+                odom_in_frames.extend(frame.odometry.iter().map(|o| o.id.clone()));
                 logger.log_frame(&frame)?;
                 if args.frames.is_some_and(|n| logger.frames() >= n) {
                     break;
                 }
+            }
+            odom = odometry.next() => {
+                let Some(Ok(o)) = odom else { continue };
+                if !glob(&args.robots, &o.id) || odom_in_frames.contains(&o.id) {
+                    continue;
+                }
+                let last = odom_logged.get(&o.id).copied();
+                if args.hz > 0.0 && last.is_some_and(|t| o.time - t < 1.0 / args.hz - 1e-9) {
+                    continue;
+                }
+                odom_logged.insert(o.id.clone(), o.time);
+                logger.log_odometry(&o)?;
             }
             ev = events.next() => {
                 if let Some(Ok(ev)) = ev {

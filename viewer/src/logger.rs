@@ -5,14 +5,17 @@
 //! - `world/robots/<drive>/body`, `.../wheels`: `LineStrips2D` (outlines, wheels);
 //! - `world/robots/<drive>/heading`: `Arrows2D`;
 //! - `world/trails/<drive>`: `LineStrips2D`, the last positions of every robot;
+//! - `world/odometry/<id>/{estimate,trail}`: the dead-reckoning estimate (a hollow
+//!   point with a heading arrow, and its own trail) beside the ground truth;
 //! - `plots/<id>/{vx,vy,omega,steer}`: `Scalars` for the first robots (bounded);
+//! - `odometry/<id>/{position_error,heading_error}`: `Scalars`, the estimate's drift;
 //! - `events`: `TextLog` of spawns, despawns, stops and errors.
 //!
 //! Timelines: `sim_time` (the frame's sim time) and `tick` (its step count).
 
 use crate::draw;
 use fleetsim_proto::control::{Event, EventKind};
-use fleetsim_proto::{DriveKind, DriveState, Frame, RobotSpec};
+use fleetsim_proto::{DriveKind, DriveState, Frame, OdomState, RobotSpec};
 use rerun::RecordingStream;
 use std::collections::{BTreeMap, HashMap, VecDeque};
 
@@ -43,6 +46,7 @@ pub struct Logger {
     opts: Options,
     specs: HashMap<String, RobotSpec>,
     trails: HashMap<String, VecDeque<[f32; 2]>>,
+    odom_trails: HashMap<String, VecDeque<[f32; 2]>>,
     plotted: Vec<String>,
     frames: u64,
 }
@@ -62,6 +66,7 @@ impl Logger {
             opts,
             specs: HashMap::new(),
             trails: HashMap::new(),
+            odom_trails: HashMap::new(),
             plotted: Vec::new(),
             frames: 0,
         }
@@ -103,6 +108,7 @@ impl Logger {
     pub fn forget(&mut self, id: &str) {
         self.specs.remove(id);
         self.trails.remove(id);
+        self.odom_trails.remove(id);
     }
 
     fn time(&self, frame: &Frame) {
@@ -186,6 +192,9 @@ impl Logger {
                 )?;
             }
         }
+        for o in &frame.odometry {
+            self.log_odom(o)?;
+        }
         for r in &frame.robots {
             if !self.plotted.contains(&r.id) {
                 continue;
@@ -211,6 +220,55 @@ impl Logger {
             }
         }
         self.frames += 1;
+        Ok(())
+    }
+
+    /// Log one robot's odometry estimate (from `robot/<id>/odom` or a frame) at its
+    /// sim time: the estimated pose and its trail in the map, the drift as time series.
+    pub fn log_odometry(&mut self, o: &OdomState) -> anyhow::Result<()> {
+        self.rec.set_duration_secs("sim_time", o.time);
+        // The message carries no step count: leave it off the `tick` timeline.
+        self.rec.disable_timeline("tick");
+        self.log_odom(o)
+    }
+
+    fn log_odom(&mut self, o: &OdomState) -> anyhow::Result<()> {
+        let kind = self.specs.get(&o.id).map(|s| s.drive.kind());
+        let c = kind.map_or([128, 128, 128], draw::color);
+        // the estimate is drawn lighter than the robot's ground truth
+        let light = |v: u8| v / 2 + 128;
+        let color = rerun::Color::from_rgb(light(c[0]), light(c[1]), light(c[2]));
+        let base = format!("world/odometry/{}", o.id);
+        let p = [o.pose.x as f32, o.pose.y as f32];
+        let (s, co) = o.pose.theta.sin_cos();
+        self.rec.log(
+            format!("{base}/estimate"),
+            &rerun::Arrows2D::from_vectors([[0.2 * co as f32, 0.2 * s as f32]])
+                .with_origins([p])
+                .with_labels([format!("{} (odom)", o.id)])
+                .with_colors([color]),
+        )?;
+        let t = self.odom_trails.entry(o.id.clone()).or_default();
+        t.push_back(p);
+        while t.len() > self.opts.trail {
+            t.pop_front();
+        }
+        let strip: Vec<[f32; 2]> = t.iter().copied().collect();
+        self.rec.log(
+            format!("{base}/trail"),
+            &rerun::LineStrips2D::new([strip])
+                .with_colors([color])
+                .with_radii([0.006]),
+        )?;
+        let plots = format!("odometry/{}", o.id);
+        self.rec.log(
+            format!("{plots}/position_error"),
+            &rerun::Scalars::single(o.position_error),
+        )?;
+        self.rec.log(
+            format!("{plots}/heading_error"),
+            &rerun::Scalars::single(o.heading_error),
+        )?;
         Ok(())
     }
 
@@ -244,6 +302,9 @@ impl Logger {
             Vertical::new([
                 TimeSeriesView::new("velocities and steering")
                     .with_origin("plots")
+                    .into(),
+                TimeSeriesView::new("odometry drift (m, rad)")
+                    .with_origin("odometry")
                     .into(),
                 TextLogView::new("events").with_origin("events").into(),
             ])
