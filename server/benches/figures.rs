@@ -1,19 +1,19 @@
-//! Figures for `docs/bench.md`: stepping throughput of a mixed fleet (every drive type in
-//! equal shares) at 1k–1M robots on 1 and 2 threads, resident memory per robot at 1M,
-//! and the time to spawn 100k robots. Medians of repeated runs in one process.
+//! Stepping figures for `docs/bench.md`: a mixed fleet (every drive type in equal shares,
+//! every robot driven by a held `twist`) at 1k–1M robots on 1 and 2 threads; the same
+//! fleet right after every robot got a new command (the transient, uncached path);
+//! resident memory per robot at 1M; spawning 100k robots. Medians of repeated runs in one
+//! process. Writes `target/bench/figures.json`.
 //!
 //! `cargo bench -p fleetsim-server --no-default-features --features parallel --bench figures`
 
 mod common;
 
-use common::{fleet, specs};
+use common::record::{stats, Record};
+use common::{fleet, recommand, specs};
 use fleetsim_server::sim::World;
 use std::time::Instant;
 
-fn median(mut v: Vec<f64>) -> (f64, f64, f64) {
-    v.sort_by(f64::total_cmp);
-    (v[v.len() / 2], v[0], v[v.len() - 1])
-}
+const DT: f64 = 0.01;
 
 /// Resident set size in bytes (Linux).
 fn rss() -> f64 {
@@ -27,49 +27,104 @@ fn rss() -> f64 {
         .map_or(f64::NAN, |pages| pages * 4096.0)
 }
 
+fn pool(threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool")
+}
+
+/// Robot-steps per second of `reps` steps, `runs` times.
+fn rate(world: &mut World, pool: &rayon::ThreadPool, reps: usize, runs: usize) -> (f64, f64, f64) {
+    let n = world.len();
+    let mut rates = Vec::new();
+    for _ in 0..runs {
+        let t = Instant::now();
+        pool.install(|| {
+            for _ in 0..reps {
+                world.step(DT);
+            }
+        });
+        rates.push((n * reps) as f64 / t.elapsed().as_secs_f64());
+    }
+    stats(rates)
+}
+
 fn main() {
     // `cargo bench` passes `--bench`; nothing else is read.
-    println!("| figure | median | min – max |");
-    println!("|---|---|---|");
+    let mut rec = Record::new();
+    let pools = [pool(1), pool(2)];
+    let mut at_100k = [0.0; 2];
     for n in [1_000usize, 10_000, 100_000, 1_000_000] {
         let mut world = fleet(n);
-        let mut per = Vec::new();
-        for threads in [1usize, 2] {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .expect("pool");
-            let reps = (20_000_000 / n).clamp(5, 2000);
-            let mut rates = Vec::new();
-            for _ in 0..9 {
-                let t = Instant::now();
-                pool.install(|| {
-                    for _ in 0..reps {
-                        world.step(0.01);
-                    }
-                });
-                rates.push((n * reps) as f64 / t.elapsed().as_secs_f64());
-            }
-            let (m, lo, hi) = median(rates);
-            per.push(m);
-            println!(
-                "| step, {n} robots, {threads} thread(s) | {:.3e} robot-steps/s | {:.3e} – {:.3e} |",
-                m, lo, hi
+        // Cruise: held commands, after 15 s of sim time, when even the torque-driven
+        // robots' wheel rates have settled.
+        pools[1].install(|| (0..1500).for_each(|_| world.step(DT)));
+        let reps = (50_000_000 / n).clamp(20, 5000);
+        for (t, pool) in pools.iter().enumerate() {
+            let threads = t + 1;
+            let r = rate(&mut world, pool, reps, 9);
+            rec.point(n, threads, r);
+            let (target, pass) = if n == 1_000_000 && threads == 2 {
+                (Some("≥ 2e8"), Some(r.0 >= 2e8))
+            } else {
+                (None, None)
+            };
+            rec.figure(
+                &format!("step, {n} robots, {threads} thread(s), held commands"),
+                target,
+                r,
+                "robot-steps/s",
+                pass,
             );
+            if n == 100_000 {
+                at_100k[t] = r.0;
+            }
         }
-        println!(
-            "| step, {n} robots, 2 threads / 1 thread | {:.2} | |",
-            per[1] / per[0]
+    }
+    let ratio = at_100k[1] / at_100k[0];
+    rec.single(
+        "step, 100000 robots, 2 threads / 1 thread",
+        Some("≥ 1.8"),
+        ratio,
+        "×",
+        Some(ratio >= 1.8),
+    );
+
+    // The transient: the 10 steps after every robot got a new command, where no step is
+    // cached and torque-driven wheels accelerate (commands applied outside the timing).
+    for threads in [1usize, 2] {
+        let n = 100_000;
+        let mut world = fleet(n);
+        let mut rates = Vec::new();
+        for k in 0..9 {
+            recommand(&mut world, k);
+            let t = Instant::now();
+            pools[threads - 1].install(|| (0..10).for_each(|_| world.step(DT)));
+            rates.push((n * 10) as f64 / t.elapsed().as_secs_f64());
+        }
+        rec.figure(
+            &format!("step, {n} robots, {threads} thread(s), first 10 steps after new commands"),
+            None,
+            stats(rates),
+            "robot-steps/s",
+            None,
         );
     }
+
     let before = rss();
     let world = fleet(1_000_000);
     let after = rss();
-    println!(
-        "| resident memory per robot, 1M robots | {:.0} B | |",
-        (after - before) / world.len() as f64
+    let per = (after - before) / world.len() as f64;
+    rec.single(
+        "resident memory per robot, 1M robots (world only)",
+        Some("≤ 200"),
+        per,
+        "B",
+        Some(per <= 200.0),
     );
     drop(world);
+
     let mut times = Vec::new();
     for _ in 0..5 {
         let s = specs(100_000);
@@ -78,9 +133,12 @@ fn main() {
         w.spawn(s, 0.5, 0.0).expect("valid");
         times.push(t.elapsed().as_secs_f64());
     }
-    let (m, lo, hi) = median(times);
-    println!(
-        "| spawn 100k robots into a world (specs built) | {:.3} s | {:.3} – {:.3} s |",
-        m, lo, hi
+    rec.figure(
+        "spawn 100k robots into a world (specs built)",
+        None,
+        stats(times),
+        "s",
+        None,
     );
+    rec.write("figures");
 }

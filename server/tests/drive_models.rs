@@ -325,7 +325,7 @@ fn differential_closed_form_through_world_step() {
     let t = N as f64 * DT;
     assert_close(w.time(), t, 1e-9, "world time");
     let h = w.handle("d").unwrap();
-    let pose = w.robot(h).unwrap().pose;
+    let pose = *w.pose(h).unwrap();
     assert_pose(
         &pose,
         star_star(p.wheel_separation, vl, vr, t),
@@ -1950,7 +1950,7 @@ fn despawn_invalidates_the_handle_and_keeps_the_others() {
     // The others keep their handles, specs and poses (storage was compacted).
     for (i, h) in hs.iter().enumerate().skip(1) {
         assert_eq!(w.spec(*h).unwrap(), &specs[i]);
-        assert_eq!(w.robot(*h).unwrap().pose, specs[i].pose.to_isometry());
+        assert_eq!(*w.pose(*h).unwrap(), specs[i].pose.to_isometry());
         assert_eq!(w.handle(&specs[i].id), Some(*h));
     }
     assert_eq!(w.len(), 3);
@@ -2099,22 +2099,33 @@ fn stepping_is_bit_identical_however_the_fleet_is_split() {
             continue;
         };
         let (r1, r2) = (one.robot(h).unwrap(), other.robot(h2).unwrap());
+        let (p1, p2) = (one.pose(h).unwrap(), other.pose(h2).unwrap());
         assert_eq!(
-            pose_bits(&r1.pose),
-            pose_bits(&r2.pose),
+            pose_bits(p1),
+            pose_bits(p2),
             "{} differs between worlds",
             spec.id
         );
+        // Poses match the lone model bit for bit, also where the world composed a cached
+        // steady displacement instead of calling the model.
         assert_eq!(
-            pose_bits(&r1.pose),
+            pose_bits(p1),
             pose_bits(&solo[i].1),
             "{} differs from the lone model",
             spec.id
         );
         assert_eq!(r1.model, r2.model);
-        assert_eq!(r1.model, solo[i].0);
         assert_eq!(one.state(&spec.id), other.state(&spec.id));
-        assert!(r1.pose.translation.vector.iter().all(|x| x.is_finite()));
+        // The world rolls a steady robot's wheel angles once, by rate × elapsed time,
+        // where the lone model adds them step by step: equal to rounding.
+        let (world_state, solo_twist) = (one.state(&spec.id).unwrap(), solo[i].0.twist());
+        assert_eq!(world_state.twist, solo_twist, "{}", spec.id);
+        let (a, b) = (
+            serde_json::to_value(world_state.drive).unwrap(),
+            serde_json::to_value(solo[i].0.report()).unwrap(),
+        );
+        assert_close_json(&a, &b, &spec.id);
+        assert!(p1.translation.vector.iter().all(|x| x.is_finite()));
         compared += 1;
     }
     assert_eq!(compared, fleet.len() - 2);
@@ -2123,6 +2134,37 @@ fn stepping_is_bit_identical_however_the_fleet_is_split() {
         .iter()
         .filter_map(|f| one.state(&f.0.id))
         .all(|s| s.pose != f_pose(&fleet, &s.id)));
+}
+
+/// Equal JSON structure, numbers within 1e-9 (relative to their size).
+fn assert_close_json(a: &serde_json::Value, b: &serde_json::Value, what: &str) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            assert!(
+                (x - y).abs() <= 1e-9 * (1.0 + x.abs()),
+                "{what}: {x} vs {y}"
+            );
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            assert_eq!(x.len(), y.len(), "{what}");
+            x.iter()
+                .zip(y)
+                .for_each(|(x, y)| assert_close_json(x, y, what));
+        }
+        (Value::Object(x), Value::Object(y)) => {
+            assert_eq!(
+                x.keys().collect::<Vec<_>>(),
+                y.keys().collect::<Vec<_>>(),
+                "{what}"
+            );
+            x.iter()
+                .zip(y)
+                .for_each(|((_, x), (_, y))| assert_close_json(x, y, what));
+        }
+        _ => assert_eq!(a, b, "{what}"),
+    }
 }
 
 fn f_pose(fleet: &[(RobotSpec, Command, Command)], id: &str) -> Pose {
@@ -2146,8 +2188,9 @@ fn reset_restores_spawn_poses_and_rest() {
     assert_eq!(w.time(), 0.0);
     assert_eq!(w.steps(), 0);
     for (spec, _, _) in &fleet {
-        let r = w.robot(w.handle(&spec.id).unwrap()).unwrap();
-        assert_eq!(r.pose, spec.pose.to_isometry(), "{}", spec.id);
+        let h = w.handle(&spec.id).unwrap();
+        let r = w.robot(h).unwrap();
+        assert_eq!(*w.pose(h).unwrap(), spec.pose.to_isometry(), "{}", spec.id);
         assert_eq!(r.model, model(spec.drive), "{} not at rest", spec.id);
         assert_eq!(r.model.twist(), Twist::ZERO);
         assert!(!r.saturated);
@@ -2167,8 +2210,40 @@ fn reset_restores_spawn_poses_and_rest() {
         fresh.step(DT);
     }
     for (spec, _, _) in &fleet {
-        let a = w.robot(w.handle(&spec.id).unwrap()).unwrap().pose;
-        let b = fresh.robot(fresh.handle(&spec.id).unwrap()).unwrap().pose;
+        let a = *w.pose(w.handle(&spec.id).unwrap()).unwrap();
+        let b = *fresh.pose(fresh.handle(&spec.id).unwrap()).unwrap();
         assert_eq!(pose_bits(&a), pose_bits(&b));
+    }
+}
+
+#[test]
+fn held_inputs_make_every_drive_steady_and_the_cached_step_is_the_models() {
+    // Kinematic drives are steady from their first step; Ackermann once α reaches its
+    // set-point; the torque-driven drive once its wheel rates reach their fixed point in
+    // floating point (≈ 30 time constants). From then on the world composes a cached
+    // displacement, which must be exactly the model's own step.
+    let fleet = fleet();
+    for (spec, a, _) in &fleet {
+        let mut m = model(spec.drive);
+        m.command(a).unwrap();
+        let mut pose = spec.pose.to_isometry();
+        let mut steps = 0;
+        while m.steady_delta(DT).is_none() {
+            m.step(&mut pose, DT);
+            steps += 1;
+            assert!(steps < 20_000, "{} never settles", spec.id);
+        }
+        let delta = m.steady_delta(DT).unwrap();
+        for _ in 0..100 {
+            let mut cached = pose;
+            fleetsim_server::sim::se2::compose(&mut cached, &delta);
+            m.step(&mut pose, DT);
+            assert_eq!(pose_bits(&cached), pose_bits(&pose), "{}", spec.id);
+            assert!(
+                m.steady_delta(DT).is_some(),
+                "{} left its steady state",
+                spec.id
+            );
+        }
     }
 }

@@ -8,6 +8,8 @@ use fleetsim_proto::spec::*;
 use fleetsim_proto::{Command, DriveSpec, Pose, RobotSpec, Twist};
 use fleetsim_server::sim::World;
 
+pub mod record;
+
 pub fn drives() -> [DriveSpec; 7] {
     [
         DriveSpec::Differential(DifferentialParams {
@@ -73,16 +75,27 @@ pub fn specs(n: usize) -> Vec<RobotSpec> {
         .collect()
 }
 
+/// A mixed fleet of `n` robots, each driven by its own `twist`.
 pub fn fleet(n: usize) -> World {
     let mut w = World::new();
     w.spawn(specs(n), 0.0, 0.0).expect("valid fleet");
-    for i in 0..n {
-        let k = i as f64 * 1e-3;
+    recommand(&mut w, 0);
+    w
+}
+
+/// Give every robot of a [`fleet`] a new `twist`, different for each `round`.
+pub fn recommand(w: &mut World, round: usize) {
+    let ids: Vec<String> = w.specs().iter().map(|s| s.id.clone()).collect();
+    for (i, id) in ids.iter().enumerate() {
+        let k = i as f64 * 1e-3 + round as f64;
         let _ = w.command(
-            &format!("r{i}"),
-            &Command::twist(Twist::new(0.3, 0.1, 0.2 + k.sin() * 0.1)),
+            id,
+            &Command::twist(Twist::new(
+                0.3 - 0.02 * round as f64,
+                0.1,
+                0.2 + k.sin() * 0.1,
+            )),
             0.0,
         );
     }
-    w
 }

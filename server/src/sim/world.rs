@@ -2,6 +2,12 @@
 //!
 //! The step is a pure function of each robot's own pose, model and inputs, so it runs in
 //! parallel (feature `parallel`, rayon) with results bit-identical for any thread count.
+//!
+//! Poses live in their own array, beside the per-step displacement of every *steady*
+//! robot (one whose state changes only by rolling its wheels, see
+//! [`Model::steady_delta`]): stepping a steady robot composes that cached displacement,
+//! exactly what its model's step would compute, with no trigonometry and without touching
+//! the rest of the robot. Its wheel angles are rolled forward when they are read.
 
 use super::drive::Model;
 use super::odometry::{robot_seed, Odometry};
@@ -16,11 +22,11 @@ pub struct Handle {
     generation: u32,
 }
 
-/// What the world stores per robot, contiguously.
+/// What the world stores per robot besides its pose, contiguously.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Robot {
-    /// `world_from_robot`.
-    pub pose: Isometry2<f64>,
+    /// The drive model; while the robot is steady its wheel angles are as of step
+    /// `rolled` (read them through [`World::state`]).
     pub model: Model,
     /// The last command was clamped by inverse kinematics.
     pub saturated: bool,
@@ -31,12 +37,14 @@ pub struct Robot {
     /// When the last command arrived, on the clock the caller passes to
     /// [`World::stop_stale`].
     pub cmd_stamp: f64,
+    /// The world step up to which the model's wheel angles are current.
+    rolled: u64,
 }
 
 impl Robot {
     fn new(spec: &RobotSpec, timeout: f64, stamp: f64) -> Result<Robot, ProtoError> {
         Ok(Robot {
-            pose: spec.pose.to_isometry(),
+            rolled: 0,
             model: Model::new(&spec.drive)?,
             saturated: false,
             // Nothing to expire until a first command arrives.
@@ -59,6 +67,12 @@ const FREE: u32 = u32::MAX;
 /// A world of robots.
 #[derive(Debug, Default)]
 pub struct World {
+    /// `world_from_robot` of each robot.
+    poses: Vec<Isometry2<f64>>,
+    /// The per-step displacement of each steady robot (for dt = `delta_dt`).
+    deltas: Vec<Isometry2<f64>>,
+    /// Whether `deltas[i]` holds.
+    steady: Vec<bool>,
     robots: Vec<Robot>,
     /// Encoders and estimate of each robot whose spec asks for odometry.
     odometry: Vec<Option<Box<Odometry>>>,
@@ -71,6 +85,8 @@ pub struct World {
     steps: u64,
     /// Seeds every robot's odometry stream (with the robot's id).
     seed: u64,
+    /// The dt of the cached displacements.
+    delta_dt: f64,
 }
 
 impl World {
@@ -121,8 +137,20 @@ impl World {
         (e.generation == h.generation && e.dense != FREE).then_some(e.dense as usize)
     }
 
+    /// The robot's model and flags (wheel angles of a steady robot may lag: read the
+    /// state for current ones).
     pub fn robot(&self, h: Handle) -> Option<&Robot> {
         self.dense(h).map(|i| &self.robots[i])
+    }
+
+    /// The robot's `world_from_robot`.
+    pub fn pose(&self, h: Handle) -> Option<&Isometry2<f64>> {
+        self.dense(h).map(|i| &self.poses[i])
+    }
+
+    /// Every pose, in storage order.
+    pub fn poses(&self) -> &[Isometry2<f64>] {
+        &self.poses
     }
 
     pub fn spec(&self, h: Handle) -> Option<&RobotSpec> {
@@ -166,13 +194,18 @@ impl World {
     ) -> Result<Vec<Handle>, ProtoError> {
         self.check_spawn(&specs)?;
         self.robots.reserve(specs.len());
+        self.poses.reserve(specs.len());
+        self.deltas.reserve(specs.len());
+        self.steady.reserve(specs.len());
         self.odometry.reserve(specs.len());
         self.specs.reserve(specs.len());
         self.handles.reserve(specs.len());
         let mut out = Vec::with_capacity(specs.len());
         for spec in specs {
             let timeout = spec.command_timeout.unwrap_or(default_timeout);
-            let robot = Robot::new(&spec, timeout, stamp)?;
+            let mut robot = Robot::new(&spec, timeout, stamp)?;
+            robot.rolled = self.steps;
+            let pose = spec.pose.to_isometry();
             let dense = self.robots.len() as u32;
             let handle = match self.free.pop() {
                 Some(index) => {
@@ -195,8 +228,11 @@ impl World {
                 }
             };
             self.by_id.insert(spec.id.clone(), handle);
-            self.odometry.push(self.odometry_for(&spec, &robot));
+            self.odometry.push(self.odometry_for(&spec, &robot, pose));
             self.robots.push(robot);
+            self.poses.push(pose);
+            self.deltas.push(Isometry2::identity());
+            self.steady.push(false);
             self.specs.push(spec);
             self.handles.push(handle);
             out.push(handle);
@@ -204,10 +240,31 @@ impl World {
         Ok(out)
     }
 
-    fn odometry_for(&self, spec: &RobotSpec, robot: &Robot) -> Option<Box<Odometry>> {
+    fn odometry_for(
+        &self,
+        spec: &RobotSpec,
+        robot: &Robot,
+        pose: Isometry2<f64>,
+    ) -> Option<Box<Odometry>> {
         let o = spec.odometry.as_ref()?;
         let seed = robot_seed(self.seed, &spec.id);
-        Some(Box::new(Odometry::new(o, &robot.model, robot.pose, seed)))
+        Some(Box::new(Odometry::new(o, &robot.model, pose, seed)))
+    }
+
+    /// Roll a steady robot's wheel angles up to the current step.
+    fn settle(&mut self, i: usize) {
+        let r = &mut self.robots[i];
+        if self.steady[i] && r.rolled < self.steps {
+            r.model
+                .roll_steady((self.steps - r.rolled) as f64 * self.delta_dt);
+        }
+        r.rolled = self.steps;
+    }
+
+    /// Settle robot `i` and drop its cached displacement (its inputs are about to change).
+    fn unsteady(&mut self, i: usize) {
+        self.settle(i);
+        self.steady[i] = false;
     }
 
     /// Remove a robot; returns its spec.
@@ -215,6 +272,9 @@ impl World {
         let h = self.by_id.remove(id)?;
         let i = self.dense(h)?;
         self.robots.swap_remove(i);
+        self.poses.swap_remove(i);
+        self.deltas.swap_remove(i);
+        self.steady.swap_remove(i);
         self.odometry.swap_remove(i);
         let spec = self.specs.swap_remove(i);
         self.handles.swap_remove(i);
@@ -234,6 +294,8 @@ impl World {
             .handle(id)
             .and_then(|h| self.dense(h))
             .ok_or_else(|| unknown_robot(id))?;
+        // A refused command leaves the inputs as they were (and only the cache dropped).
+        self.unsteady(i);
         let r = &mut self.robots[i];
         r.saturated = r.model.command(cmd)?;
         r.cmd_stamp = stamp;
@@ -246,6 +308,7 @@ impl World {
         let Some(i) = self.handle(id).and_then(|h| self.dense(h)) else {
             return false;
         };
+        self.unsteady(i);
         let r = &mut self.robots[i];
         // `stop` is accepted by every model.
         let _ = r.model.command(&Command::Stop {});
@@ -258,8 +321,11 @@ impl World {
     /// as the stamps). Returns the ids stopped by this call.
     pub fn stop_stale(&mut self, now: f64) -> Vec<String> {
         let mut stopped = Vec::new();
-        for (i, r) in self.robots.iter_mut().enumerate() {
+        for i in 0..self.robots.len() {
+            let r = &self.robots[i];
             if r.timeout > 0.0 && !r.expired && now - r.cmd_stamp > r.timeout {
+                self.unsteady(i);
+                let r = &mut self.robots[i];
                 let _ = r.model.command(&Command::Stop {});
                 r.saturated = false;
                 r.expired = true;
@@ -276,8 +342,26 @@ impl World {
 
     /// Advance every robot by `dt` seconds with its inputs held.
     pub fn step(&mut self, dt: f64) {
-        step_all(&mut self.robots, &mut self.odometry, dt);
-        self.steps += 1;
+        if dt != self.delta_dt {
+            // The cached displacements were made for another dt.
+            for i in 0..self.robots.len() {
+                self.unsteady(i);
+            }
+            self.delta_dt = dt;
+        }
+        let next = self.steps + 1;
+        step_all(
+            Parts {
+                poses: &mut self.poses,
+                deltas: &mut self.deltas,
+                steady: &mut self.steady,
+                robots: &mut self.robots,
+                odometry: &mut self.odometry,
+            },
+            dt,
+            next,
+        );
+        self.steps = next;
         self.time += dt;
     }
 
@@ -285,8 +369,11 @@ impl World {
     pub fn reset(&mut self, stamp: f64) {
         for i in 0..self.robots.len() {
             if let Ok(fresh) = Robot::new(&self.specs[i], self.robots[i].timeout, stamp) {
-                self.odometry[i] = self.odometry_for(&self.specs[i], &fresh);
+                let pose = self.specs[i].pose.to_isometry();
+                self.odometry[i] = self.odometry_for(&self.specs[i], &fresh, pose);
                 self.robots[i] = fresh;
+                self.poses[i] = pose;
+                self.steady[i] = false;
             }
         }
         self.time = 0.0;
@@ -296,13 +383,17 @@ impl World {
     /// The wire state of the robot at dense index `i`.
     fn state_at(&self, i: usize) -> RobotState {
         let r = &self.robots[i];
+        let mut model = r.model;
+        if self.steady[i] && r.rolled < self.steps {
+            model.roll_steady((self.steps - r.rolled) as f64 * self.delta_dt);
+        }
         RobotState {
             id: self.specs[i].id.clone(),
             time: self.time,
-            pose: Pose::from_isometry(&r.pose),
-            twist: r.model.twist(),
+            pose: Pose::from_isometry(&self.poses[i]),
+            twist: model.twist(),
             saturated: r.saturated,
-            drive: r.model.report(),
+            drive: model.report(),
         }
     }
 
@@ -324,7 +415,7 @@ impl World {
 
     fn odom_at(&self, i: usize) -> Option<OdomState> {
         let o = self.odometry[i].as_ref()?;
-        Some(o.state(&self.specs[i].id, self.time, &self.robots[i].pose))
+        Some(o.state(&self.specs[i].id, self.time, &self.poses[i]))
     }
 
     /// The odometry message of robot `id`.
@@ -369,7 +460,7 @@ impl World {
                 .collect::<Result<_, _>>()?
         };
         for &i in &targets {
-            let to = pose.map_or(self.robots[i].pose, Pose::to_isometry);
+            let to = pose.map_or(self.poses[i], Pose::to_isometry);
             if let Some(o) = &mut self.odometry[i] {
                 o.reset(to);
             }
@@ -389,32 +480,70 @@ pub(crate) fn unknown_robot(id: &str) -> ProtoError {
 #[cfg(feature = "parallel")]
 const CHUNK: usize = 4096;
 
-/// Step one robot, and its encoders if it has them.
-#[inline]
-fn step_one(r: &mut Robot, odometry: &mut Option<Box<Odometry>>, dt: f64) {
-    match odometry {
-        None => r.model.step(&mut r.pose, dt),
-        Some(o) => {
-            let before = r.pose;
-            r.model.step(&mut r.pose, dt);
-            o.observe(&r.model, &before, &mut r.pose, dt);
+/// The per-robot arrays a step writes, split so that steady robots touch only the first
+/// three.
+struct Parts<'a> {
+    poses: &'a mut [Isometry2<f64>],
+    deltas: &'a mut [Isometry2<f64>],
+    steady: &'a mut [bool],
+    robots: &'a mut [Robot],
+    odometry: &'a mut [Option<Box<Odometry>>],
+}
+
+impl Parts<'_> {
+    /// Step every robot of these arrays; `next` is the world step being taken.
+    #[inline]
+    fn step(self, dt: f64, next: u64) {
+        for k in 0..self.poses.len() {
+            let pose = &mut self.poses[k];
+            if self.steady[k] {
+                super::se2::compose(pose, &self.deltas[k]);
+                continue;
+            }
+            let r = &mut self.robots[k];
+            match &mut self.odometry[k] {
+                None => {
+                    r.model.step(pose, dt);
+                    // From the next step on, compose the displacement while steady.
+                    if let Some(d) = r.model.steady_delta(dt) {
+                        self.deltas[k] = d;
+                        self.steady[k] = true;
+                    }
+                }
+                // Encoders see every step (and lateral slip moves the truth).
+                Some(o) => {
+                    let before = *pose;
+                    r.model.step(pose, dt);
+                    o.observe(&r.model, &before, pose, dt);
+                }
+            }
+            r.rolled = next;
         }
     }
 }
 
 #[cfg(feature = "parallel")]
-fn step_all(robots: &mut [Robot], odometry: &mut [Option<Box<Odometry>>], dt: f64) {
+fn step_all(p: Parts<'_>, dt: f64, next: u64) {
     use rayon::prelude::*;
-    robots
+    p.poses
         .par_chunks_mut(CHUNK)
-        .zip(odometry.par_chunks_mut(CHUNK))
-        .for_each(|(rs, os)| rs.iter_mut().zip(os).for_each(|(r, o)| step_one(r, o, dt)));
+        .zip(p.deltas.par_chunks_mut(CHUNK))
+        .zip(p.steady.par_chunks_mut(CHUNK))
+        .zip(p.robots.par_chunks_mut(CHUNK))
+        .zip(p.odometry.par_chunks_mut(CHUNK))
+        .for_each(|((((poses, deltas), steady), robots), odometry)| {
+            Parts {
+                poses,
+                deltas,
+                steady,
+                robots,
+                odometry,
+            }
+            .step(dt, next)
+        });
 }
 
 #[cfg(not(feature = "parallel"))]
-fn step_all(robots: &mut [Robot], odometry: &mut [Option<Box<Odometry>>], dt: f64) {
-    robots
-        .iter_mut()
-        .zip(odometry)
-        .for_each(|(r, o)| step_one(r, o, dt));
+fn step_all(p: Parts<'_>, dt: f64, next: u64) {
+    p.step(dt, next);
 }

@@ -208,6 +208,19 @@ impl DriveModel for Ackermann {
         s.wheel_angles[1] += (path + half) / self.wheel_radius;
     }
 
+    /// Steady once α has reached the set-point (or the limit its rate drives it to).
+    fn steady(&self, s: &State, i: &Input, _dt: f64) -> bool {
+        self.steer_target(s, i) == s.steer
+    }
+
+    fn roll_steady(&self, s: &mut State, i: &Input, t: f64) {
+        let tw = steered_twist(self.wheelbase, i.v, s.steer);
+        let half = self.track / 2.0 * (tw.omega * t);
+        let path = tw.vx * t;
+        s.wheel_angles[0] += (path - half) / self.wheel_radius;
+        s.wheel_angles[1] += (path + half) / self.wheel_radius;
+    }
+
     fn command(&self, _: &State, i: &Input) -> Command {
         match i.steer {
             Steer::Target(steer) => Command::Ackermann { v: i.v, steer },

@@ -10,9 +10,11 @@
 //! (A+B)·ṡ = τ_R + τ_L − K_tr·s,  (A−B)·δ̇ = τ_R − τ_L − K_tr·δ — linear, so for torques
 //! held over a step the wheel rates are integrated *exactly* (exponentials, steady state
 //! (τ_R ± τ_L)/K_tr, time constants (A ± B)/K_tr), and so are the wheel angles. The pose
-//! follows the kinematics v = r·s/2, ω = r·δ/D, whose integral has no simple closed form:
-//! it is integrated by classical RK4 on [`SUBSTEPS`] substeps of each step with the exact
-//! v(t), ω(t) ([`se2::rk4`]).
+//! follows the kinematics v = r·s/2, ω = r·δ/D. Its heading θ(t) = θ₀ + (r/D)∫δ is exact
+//! too, but x, y = ∫v cos θ, ∫v sin θ have no simple closed form: they are integrated by
+//! 3-point Gauss–Legendre quadrature over the step with the exact v(t) and θ(t) (order 6,
+//! exact for polynomials of degree 5). Once the wheel rates have settled (a fixed point of
+//! their exponential solution), a step is an exact arc.
 
 use super::{check_limit, scale_to_limit, wrong_drive, DriveModel, Ik};
 use crate::sim::se2;
@@ -21,8 +23,12 @@ use fleetsim_proto::spec::DiffDynamicsParams;
 use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ErrorCode, ProtoError, Twist};
 use nalgebra::Isometry2;
 
-/// RK4 substeps per step for the pose.
-pub const SUBSTEPS: u32 = 4;
+/// 3-point Gauss–Legendre nodes on [0, 1] ((1 ∓ √(3/5))/2, 1/2) and their weights.
+const GAUSS_LEGENDRE_3: [(f64, f64); 3] = [
+    (0.112_701_665_379_258_31, 5.0 / 18.0),
+    (0.5, 8.0 / 18.0),
+    (0.887_298_334_620_741_7, 5.0 / 18.0),
+];
 
 model_newtype!(
     /// The torque-driven differential drive's equations over its parameters.
@@ -66,10 +72,20 @@ impl Mode {
         (g, h)
     }
 
-    /// x(t) = x₀ e^(−at) + b·g(t).
-    fn value(&self, x0: f64, t: f64) -> f64 {
-        let (g, _) = self.g_h(t);
-        x0 * (-self.a * t).exp() + self.b * g
+    /// Whether x₀ is the steady state b/a to within 1e-13 (relative, or absolute near
+    /// zero): the exponential has settled, and freezing it changes nothing measurable.
+    fn settled(&self, x0: f64) -> bool {
+        if self.a == 0.0 {
+            return self.b == 0.0;
+        }
+        let steady = self.b / self.a;
+        (x0 - steady).abs() <= 1e-13 * (1.0 + steady.abs())
+    }
+
+    /// (x(t), ∫₀ᵗ x) from one g: x = x₀ + (b − a x₀)·g, ∫ = x₀ g + b h.
+    fn at(&self, x0: f64, t: f64) -> (f64, f64) {
+        let (g, h) = self.g_h(t);
+        (x0 + (self.b - self.a * x0) * g, x0 * g + self.b * h)
     }
 
     /// (x(t), ∫₀ᵗ x) = (x₀ e^(−at) + b g, x₀ g + b h).
@@ -191,15 +207,46 @@ impl DriveModel for DiffDynamics {
         let [l, r] = s.wheel_rates;
         let (s0, d0) = (r + l, r - l);
         let (rad, sep) = (self.wheel_radius, self.wheel_separation);
-        let (delta, _) = se2::rk4(dt, SUBSTEPS, |t| {
-            (rad * ms.value(s0, t) / 2.0, rad * md.value(d0, t) / sep)
-        });
-        se2::compose(pose, &delta);
+        if ms.settled(s0) && md.settled(d0) {
+            // Settled: constant wheel rates, an exact arc (see `steady`).
+            se2::compose(pose, &se2::exp(self.body_twist(s.wheel_rates), dt));
+            self.roll_steady(s, tq, dt);
+            return;
+        }
         let (s1, s_int) = ms.advance(s0, dt);
         let (d1, d_int) = md.advance(d0, dt);
+        // x = ∫ v cos θ, y = ∫ v sin θ in the step's start frame, v = r·s(t)/2 and
+        // θ(t) = (r/D)·∫δ exact, by Gauss–Legendre quadrature.
+        let (mut x, mut y) = (0.0, 0.0);
+        for (node, weight) in GAUSS_LEGENDRE_3 {
+            let t = node * dt;
+            let (st, _) = ms.at(s0, t);
+            let (_, turned) = md.at(d0, t);
+            let (sn, c) = (rad * turned / sep).sin_cos();
+            let v = rad * st / 2.0;
+            x += weight * v * c;
+            y += weight * v * sn;
+        }
+        let delta = Isometry2::new(nalgebra::Vector2::new(x * dt, y * dt), rad * d_int / sep);
+        se2::compose(pose, &delta);
         s.wheel_rates = [(s1 - d1) / 2.0, (s1 + d1) / 2.0];
         s.wheel_angles[0] += (s_int - d_int) / 2.0;
         s.wheel_angles[1] += (s_int + d_int) / 2.0;
+    }
+
+    /// Steady once both wheel-rate modes have settled to s∞ = (τ_R + τ_L)/K_tr,
+    /// δ∞ = (τ_R − τ_L)/K_tr (to 1e-13); the rates then hold and the pose follows an
+    /// exact arc.
+    fn steady(&self, s: &State, tq: &Torques, _dt: f64) -> bool {
+        let (ms, md) = self.modes(tq);
+        let [l, r] = s.wheel_rates;
+        ms.settled(r + l) && md.settled(r - l)
+    }
+
+    fn roll_steady(&self, s: &mut State, _: &Torques, t: f64) {
+        for (a, w) in s.wheel_angles.iter_mut().zip(s.wheel_rates) {
+            *a += w * t;
+        }
     }
 
     fn command(&self, _: &State, t: &Torques) -> Command {

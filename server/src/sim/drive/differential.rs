@@ -99,6 +99,15 @@ impl DriveModel for Differential {
         );
     }
 
+    fn roll_steady(&self, s: &mut State, w: &Wheels, t: f64) {
+        roll(
+            &mut s.wheel_angles,
+            &[w.left, w.right],
+            t,
+            self.wheel_radius,
+        );
+    }
+
     fn command(&self, _: &State, w: &Wheels) -> Command {
         Command::Wheels {
             left: w.left,

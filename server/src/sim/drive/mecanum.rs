@@ -96,6 +96,10 @@ impl DriveModel for Mecanum {
         roll(&mut s.wheel_angles, v, dt, self.wheel_radius);
     }
 
+    fn roll_steady(&self, s: &mut State, v: &Wheels, t: f64) {
+        roll(&mut s.wheel_angles, v, t, self.wheel_radius);
+    }
+
     fn command(&self, _: &State, v: &Wheels) -> Command {
         Command::Mecanum { wheels: *v }
     }

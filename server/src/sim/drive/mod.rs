@@ -110,6 +110,20 @@ pub trait DriveModel: Copy {
         dt: f64,
     );
 
+    /// Whether a step with these inputs changes the state only by rolling the wheels at
+    /// constant speeds: then it is exactly `se2::exp(forward(state, input), dt)` for the
+    /// pose, and [`DriveModel::roll_steady`] for the state, step after step. False while
+    /// the state itself changes (Ackermann steering on its way to its set-point,
+    /// torque-driven wheels accelerating). The world then caches the per-step
+    /// displacement and composes it, with no trigonometry per step.
+    fn steady(&self, _state: &Self::State, _input: &Self::Input, _dt: f64) -> bool {
+        true
+    }
+
+    /// The state after `t` seconds of steady motion: wheel angles advanced at their
+    /// constant rates (the part of [`DriveModel::step`] besides the pose).
+    fn roll_steady(&self, state: &mut Self::State, input: &Self::Input, t: f64);
+
     /// The native command that sets these inputs (inverse of [`DriveModel::native`]).
     fn command(&self, state: &Self::State, input: &Self::Input) -> Command;
 
@@ -167,6 +181,13 @@ impl<M: DriveModel> Slot<M> {
     #[inline]
     fn step(&mut self, pose: &mut Isometry2<f64>, dt: f64) {
         self.params.step(pose, &mut self.state, &self.input, dt);
+    }
+
+    /// The per-step displacement while steady (see [`DriveModel::steady`]).
+    fn steady_delta(&self, dt: f64) -> Option<Isometry2<f64>> {
+        self.params
+            .steady(&self.state, &self.input, dt)
+            .then(|| crate::sim::se2::exp(self.params.forward(&self.state, &self.input), dt))
     }
 }
 
@@ -228,6 +249,18 @@ impl Model {
     #[inline]
     pub fn step(&mut self, pose: &mut Isometry2<f64>, dt: f64) {
         each!(self, s => s.step(pose, dt))
+    }
+
+    /// The constant per-step displacement `robot_t_from_robot_t+dt` while the model is
+    /// steady (see [`DriveModel::steady`]); `None` while its state changes.
+    #[inline]
+    pub fn steady_delta(&self, dt: f64) -> Option<Isometry2<f64>> {
+        each!(self, s => s.steady_delta(dt))
+    }
+
+    /// Advance the state (wheel angles) by `t` seconds of steady motion.
+    pub fn roll_steady(&mut self, t: f64) {
+        each!(self, s => s.params.roll_steady(&mut s.state, &s.input, t))
     }
 
     /// The body twist the current inputs produce now.

@@ -134,6 +134,10 @@ impl DriveModel for Tricycle {
         s.wheel_angle += i.v * dt / self.wheel_radius;
     }
 
+    fn roll_steady(&self, s: &mut State, i: &Input, t: f64) {
+        s.wheel_angle += i.v * t / self.wheel_radius;
+    }
+
     fn command(&self, _: &State, i: &Input) -> Command {
         Command::Tricycle {
             v: i.v,
