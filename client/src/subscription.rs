@@ -58,7 +58,8 @@ impl<T: DeserializeOwned + Validate> Subscription<T> {
 }
 
 pub(crate) fn decode<T: DeserializeOwned + Validate>(sample: &Sample) -> Result<T, ClientError> {
-    codec::decode(&sample.payload().to_bytes()).map_err(|error| ClientError::Decode {
+    let encoding = sample.encoding().to_string();
+    codec::decode_as(&sample.payload().to_bytes(), &encoding).map_err(|error| ClientError::Decode {
         key: sample.key_expr().as_str().to_string(),
         error,
     })

@@ -18,6 +18,46 @@ pub trait Validate {
     fn validate(&self) -> Result<(), ProtoError> {
         Ok(())
     }
+
+    /// Decode the binary form of the message ([`crate::binary`]); only frames have one.
+    fn decode_binary(_bytes: &[u8]) -> Result<Self, ProtoError>
+    where
+        Self: Sized,
+    {
+        Err(ProtoError::new(
+            ErrorCode::Schema,
+            "this message has no binary encoding",
+        ))
+    }
+}
+
+/// How a server encodes the frames it publishes (`world.frame_encoding`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FrameEncoding {
+    /// JSON, Zenoh encoding `application/json` (the default).
+    #[default]
+    Json,
+    /// [`crate::binary`], Zenoh encoding [`crate::binary::FRAME_BINARY_ENCODING`].
+    Binary,
+}
+
+impl FrameEncoding {
+    /// The Zenoh encoding string frames carry.
+    pub fn zenoh_encoding(self) -> &'static str {
+        match self {
+            FrameEncoding::Json => JSON_ENCODING,
+            FrameEncoding::Binary => crate::binary::FRAME_BINARY_ENCODING,
+        }
+    }
+
+    /// Encode a frame.
+    pub fn encode(self, frame: &crate::state::Frame) -> Vec<u8> {
+        match self {
+            FrameEncoding::Json => encode(frame),
+            FrameEncoding::Binary => crate::binary::encode_frame(frame),
+        }
+    }
 }
 
 impl Validate for Command {
@@ -40,7 +80,11 @@ impl Validate for DespawnRequest {
         self.ids.iter().try_for_each(|id| validate_id(id))
     }
 }
-impl Validate for crate::state::Frame {}
+impl Validate for crate::state::Frame {
+    fn decode_binary(bytes: &[u8]) -> Result<Self, ProtoError> {
+        crate::binary::decode_frame(bytes)
+    }
+}
 impl Validate for crate::state::RobotState {}
 impl Validate for crate::control::SpawnReply {}
 impl Validate for crate::control::DespawnReply {}
@@ -71,6 +115,19 @@ pub fn decode<T: DeserializeOwned + Validate>(bytes: &[u8]) -> Result<T, ProtoEr
     let msg: T = serde_json::from_slice(bytes).map_err(|e| json_error(bytes, &e))?;
     msg.validate()?;
     Ok(msg)
+}
+
+/// Decode a payload that arrived with the Zenoh encoding `encoding`: a binary frame
+/// ([`crate::binary::FRAME_BINARY_ENCODING`]) or, for anything else, JSON.
+pub fn decode_as<T: DeserializeOwned + Validate>(
+    bytes: &[u8],
+    encoding: &str,
+) -> Result<T, ProtoError> {
+    if encoding == crate::binary::FRAME_BINARY_ENCODING {
+        T::decode_binary(bytes)
+    } else {
+        decode(bytes)
+    }
 }
 
 /// Decode a spawn payload: one spec (a JSON object) or many (a JSON array).

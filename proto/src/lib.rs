@@ -11,12 +11,14 @@
 //! - [`odometry`]: simulated wheel encoders with their error model, and the odometry
 //!   estimate published beside the ground truth.
 //! - [`keys`]: every Zenoh key expression, built and parsed in one place.
-//! - [`codec`]: the one place that turns messages into bytes and back (JSON).
+//! - [`codec`]: the one place that turns messages into bytes and back (JSON), with
+//!   [`binary`], the compact encoding of frames for large fleets.
 //! - [`error`]: the error type and its stable codes.
 //!
 //! This crate has no Zenoh and no async dependency: any transport can carry these
 //! messages, and `PROTOCOL.md` at the repository root documents them for other languages.
 
+pub mod binary;
 pub mod codec;
 pub mod command;
 pub mod control;

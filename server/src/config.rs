@@ -64,6 +64,9 @@ pub struct WorldConfig {
     pub publish_odometry: bool,
     /// Carry the odometry of every robot that has it in each frame (`odometry`).
     pub frame_odometry: bool,
+    /// How frames are encoded: `json` (the default) or `binary`, the compact form for
+    /// large fleets at high rates (PROTOCOL.md, "Binary frames").
+    pub frame_encoding: fleetsim_proto::codec::FrameEncoding,
 }
 
 impl Default for WorldConfig {
@@ -82,6 +85,7 @@ impl Default for WorldConfig {
             robot_liveliness: true,
             publish_odometry: true,
             frame_odometry: false,
+            frame_encoding: fleetsim_proto::codec::FrameEncoding::Json,
         }
     }
 }

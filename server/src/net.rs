@@ -220,16 +220,31 @@ impl Net {
         self.put_with(key, bytes, CongestionControl::Drop).await;
     }
 
-    /// Put that waits for room rather than being dropped (the last frame).
-    pub async fn put_blocking(&self, key: String, bytes: Vec<u8>) {
-        self.put_with(key, bytes, CongestionControl::Block).await;
+    /// Put a payload of Zenoh encoding `encoding` (a frame); `block`: wait for room
+    /// rather than drop under congestion (the last frame).
+    pub async fn put_as(&self, key: String, bytes: Vec<u8>, encoding: &str, block: bool) {
+        let cc = if block {
+            CongestionControl::Block
+        } else {
+            CongestionControl::Drop
+        };
+        let encoding = if encoding == JSON_ENCODING {
+            self.json.clone()
+        } else {
+            Encoding::from(encoding)
+        };
+        self.send(key, bytes, encoding, cc).await;
     }
 
     async fn put_with(&self, key: String, bytes: Vec<u8>, cc: CongestionControl) {
+        self.send(key, bytes, self.json.clone(), cc).await;
+    }
+
+    async fn send(&self, key: String, bytes: Vec<u8>, encoding: Encoding, cc: CongestionControl) {
         if let Err(e) = self
             .session
             .put(key, bytes)
-            .encoding(self.json.clone())
+            .encoding(encoding)
             .congestion_control(cc)
             .await
         {

@@ -124,7 +124,7 @@ impl Server {
         self.world
             .spawn(specs, self.cfg.command_timeout, stamp)
             .map_err(|e| anyhow::anyhow!("spawning the config's robots: {e}"))?;
-        let ids: Vec<String> = self.world.specs().iter().map(|s| s.id.clone()).collect();
+        let ids: Vec<String> = self.world.ids().map(String::from).collect();
         self.add_tokens(&ids).await;
         self.banner(n);
         self.publish().await;
@@ -141,7 +141,7 @@ impl Server {
         use std::fmt::Write as _;
         let k = self.keys();
         let drives: BTreeSet<DriveKind> =
-            self.world.specs().iter().map(|s| s.drive.kind()).collect();
+            self.world.robots().iter().map(|r| r.model.kind()).collect();
         let drives: Vec<&str> = drives.iter().map(|d| d.as_str()).collect();
         let mut out = String::new();
         let _ = writeln!(
@@ -201,11 +201,16 @@ impl Server {
     }
 
     async fn stop(mut self) {
-        let last = self.publish().await;
+        let (_, last) = self.publish().await;
         // Again, blocking: the frame above may be dropped under congestion; this one
         // waits for room so that subscribers see the final state.
         self.net
-            .put_blocking(self.keys().frame(&self.cfg.server), last)
+            .put_as(
+                self.keys().frame(&self.cfg.server),
+                last,
+                self.cfg.frame_encoding.zenoh_encoding(),
+                true,
+            )
             .await;
         tracing::info!(server = %self.cfg.server, "shutting down");
         self.pool = None;
@@ -251,9 +256,9 @@ impl Server {
         }
     }
 
-    /// Publish the frame (and, if configured, every robot's state); returns the frame's
-    /// encoding for a lockstep reply.
-    async fn publish(&mut self) -> Vec<u8> {
+    /// Publish the frame (and, if configured, every robot's state and odometry); returns
+    /// the frame (the lockstep reply, always JSON) and its published bytes.
+    async fn publish(&mut self) -> (Frame, Vec<u8>) {
         let robots = self.world.states();
         if self.cfg.publish_states {
             for s in &robots {
@@ -283,13 +288,19 @@ impl Server {
                 Vec::new()
             },
         };
-        let bytes = codec::encode(&frame);
+        let encoding = self.cfg.frame_encoding;
+        let bytes = encoding.encode(&frame);
         self.net
-            .put(self.keys().frame(&self.cfg.server), bytes.clone())
+            .put_as(
+                self.keys().frame(&self.cfg.server),
+                bytes.clone(),
+                encoding.zenoh_encoding(),
+                false,
+            )
             .await;
         self.counters.frames += 1;
         self.clock.published();
-        bytes
+        (frame, bytes)
     }
 
     async fn event(
@@ -468,7 +479,7 @@ impl Server {
             .map_err(Refusal::owned)?;
         let ids: Vec<String> = handles
             .iter()
-            .filter_map(|h| self.world.spec(*h).map(|s| s.id.clone()))
+            .filter_map(|h| self.world.id(*h).map(String::from))
             .collect();
         self.add_tokens(&ids).await;
         self.event(
@@ -543,13 +554,11 @@ impl Server {
         let robots = self
             .world
             .specs()
-            .iter()
+            .into_iter()
             .filter(|s| filter.matches(s))
             .filter_map(|s| {
-                Some(RobotInfo {
-                    spec: s.clone(),
-                    state: self.world.state(&s.id)?,
-                })
+                let state = self.world.state(&s.id)?;
+                Some(RobotInfo { spec: s, state })
             })
             .collect();
         Ok(codec::encode(&RobotsReply {
@@ -688,7 +697,7 @@ impl Server {
         for _ in 0..steps {
             self.step_once().await;
         }
-        Ok(self.publish().await)
+        Ok(codec::encode(&self.publish().await.0))
     }
 }
 

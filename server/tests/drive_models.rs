@@ -1949,7 +1949,7 @@ fn despawn_invalidates_the_handle_and_keeps_the_others() {
     assert!(!w.stop("a"));
     // The others keep their handles, specs and poses (storage was compacted).
     for (i, h) in hs.iter().enumerate().skip(1) {
-        assert_eq!(w.spec(*h).unwrap(), &specs[i]);
+        assert_eq!(w.spec(*h).unwrap(), specs[i]);
         assert_eq!(*w.pose(*h).unwrap(), specs[i].pose.to_isometry());
         assert_eq!(w.handle(&specs[i].id), Some(*h));
     }
@@ -1958,11 +1958,11 @@ fn despawn_invalidates_the_handle_and_keeps_the_others() {
     let h2 = w.spawn(vec![specs[0].clone()], 0.0, 0.0).unwrap()[0];
     assert_ne!(h2, hs[0]);
     assert!(w.robot(hs[0]).is_none());
-    assert_eq!(w.spec(h2).unwrap(), &specs[0]);
+    assert_eq!(w.spec(h2).unwrap(), specs[0]);
     // Despawn from the middle, then check again.
     w.despawn("c");
     for (h, s) in [(hs[1], &specs[1]), (hs[3], &specs[3]), (h2, &specs[0])] {
-        assert_eq!(w.spec(h).unwrap(), s);
+        assert_eq!(&w.spec(h).unwrap(), s);
         assert_eq!(w.robot(h).unwrap().model, model(s.drive));
     }
     assert!(w.robot(hs[2]).is_none());

@@ -554,3 +554,44 @@ async fn shutdown_publishes_a_last_frame_and_undeclares_liveliness() {
     let err = world.stats().await.unwrap_err();
     assert!(matches!(err, ClientError::NoReply { .. }), "{err}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn binary_frames_carry_the_same_states_as_the_json_reply() {
+    let mut cfg = config("bin", ClockMode::Lockstep);
+    cfg.world.frame_encoding = fleetsim_proto::codec::FrameEncoding::Binary;
+    cfg.robots = mixed_specs("b-");
+    let server = TestServer::start(cfg).await.unwrap();
+    let (c, world) = server.connect().await.unwrap();
+    let mut frames = world.frames().await.unwrap();
+    // The raw sample is marked binary.
+    let raw = c
+        .session()
+        .declare_subscriber(world.keys().frame("*"))
+        .await
+        .unwrap();
+    let all: BTreeMap<String, Command> = mixed_specs("b-")
+        .iter()
+        .map(|s| {
+            (
+                s.id.clone(),
+                Command::twist(fleetsim_proto::Twist::new(0.2, 0.1, 0.3)),
+            )
+        })
+        .collect();
+    let reply = world.step(25, all).await.unwrap().remove(0);
+    let published = frames
+        .next_where(WAIT, |f| f.step == reply.step)
+        .await
+        .expect("the binary frame decodes");
+    assert_eq!(published, reply);
+    let sample = tokio::time::timeout(WAIT, raw.recv_async())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        sample.encoding().to_string(),
+        fleetsim_proto::binary::FRAME_BINARY_ENCODING
+    );
+    assert!(fleetsim_proto::binary::decode_frame(&sample.payload().to_bytes()).is_ok());
+    server.stop().await.unwrap();
+}

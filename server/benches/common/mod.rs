@@ -85,7 +85,7 @@ pub fn fleet(n: usize) -> World {
 
 /// Give every robot of a [`fleet`] a new `twist`, different for each `round`.
 pub fn recommand(w: &mut World, round: usize) {
-    let ids: Vec<String> = w.specs().iter().map(|s| s.id.clone()).collect();
+    let ids: Vec<String> = w.ids().map(String::from).collect();
     for (i, id) in ids.iter().enumerate() {
         let k = i as f64 * 1e-3 + round as f64;
         let _ = w.command(

@@ -25,7 +25,6 @@ impl Record {
     }
 
     /// One figure; `pass` is judged by the caller against `target` (None: no target).
-    #[allow(clippy::too_many_arguments)]
     pub fn figure(
         &mut self,
         name: &str,
@@ -61,6 +60,7 @@ impl Record {
     }
 
     /// A point of the stepping plot.
+    #[allow(dead_code)]
     pub fn point(&mut self, robots: usize, threads: usize, (median, min, max): (f64, f64, f64)) {
         self.series.push(json!({
             "robots": robots, "threads": threads, "median": median, "min": min, "max": max,

@@ -14,6 +14,7 @@ use super::odometry::{robot_seed, Odometry};
 use fleetsim_proto::{Command, ErrorCode, OdomState, Pose, ProtoError, RobotSpec, RobotState};
 use nalgebra::Isometry2;
 use std::collections::HashMap;
+use std::sync::Arc;
 
 /// A robot's address in a [`World`]; stale once the robot is despawned.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -39,12 +40,15 @@ pub struct Robot {
     pub cmd_stamp: f64,
     /// The world step up to which the model's wheel angles are current.
     rolled: u64,
+    /// The spec named `timeout` (rather than taking the world's default).
+    timeout_given: bool,
 }
 
 impl Robot {
     fn new(spec: &RobotSpec, timeout: f64, stamp: f64) -> Result<Robot, ProtoError> {
         Ok(Robot {
             rolled: 0,
+            timeout_given: spec.command_timeout.is_some(),
             model: Model::new(&spec.drive)?,
             saturated: false,
             // Nothing to expire until a first command arrives.
@@ -76,11 +80,16 @@ pub struct World {
     robots: Vec<Robot>,
     /// Encoders and estimate of each robot whose spec asks for odometry.
     odometry: Vec<Option<Box<Odometry>>>,
-    specs: Vec<RobotSpec>,
+    /// Each robot's id (shared with `by_id`), spawn pose and, rarely, requested server:
+    /// with the model's parameters and the odometry's spec they are the robot's spec,
+    /// which is not stored whole.
+    ids: Vec<Arc<str>>,
+    spawn_poses: Vec<Pose>,
+    servers: Vec<Option<Box<str>>>,
     handles: Vec<Handle>,
     slots: Vec<SlotEntry>,
     free: Vec<u32>,
-    by_id: HashMap<String, Handle>,
+    by_id: HashMap<Arc<str>, Handle>,
     time: f64,
     steps: u64,
     /// Seeds every robot's odometry stream (with the robot's id).
@@ -153,8 +162,31 @@ impl World {
         &self.poses
     }
 
-    pub fn spec(&self, h: Handle) -> Option<&RobotSpec> {
-        self.dense(h).map(|i| &self.specs[i])
+    /// The robot's spec, rebuilt from what the world keeps.
+    pub fn spec(&self, h: Handle) -> Option<RobotSpec> {
+        self.dense(h).map(|i| self.spec_at(i))
+    }
+
+    fn spec_at(&self, i: usize) -> RobotSpec {
+        let r = &self.robots[i];
+        RobotSpec {
+            id: self.ids[i].to_string(),
+            drive: r.model.spec(),
+            pose: self.spawn_poses[i],
+            command_timeout: r.timeout_given.then_some(r.timeout),
+            server: self.servers[i].as_deref().map(String::from),
+            odometry: self.odometry[i].as_ref().map(|o| o.spec().clone()),
+        }
+    }
+
+    /// The robot's id.
+    pub fn id(&self, h: Handle) -> Option<&str> {
+        self.dense(h).map(|i| &*self.ids[i])
+    }
+
+    /// Every id, in storage order.
+    pub fn ids(&self) -> impl Iterator<Item = &str> {
+        self.ids.iter().map(|s| &**s)
     }
 
     /// Every robot, in storage order.
@@ -162,9 +194,9 @@ impl World {
         &self.robots
     }
 
-    /// Every spec, in storage order.
-    pub fn specs(&self) -> &[RobotSpec] {
-        &self.specs
+    /// Every spec, in storage order (rebuilt).
+    pub fn specs(&self) -> Vec<RobotSpec> {
+        (0..self.robots.len()).map(|i| self.spec_at(i)).collect()
     }
 
     /// Check a batch of specs against the world and each other, without spawning.
@@ -174,7 +206,7 @@ impl World {
             let place = format!("robot {i} ({:?})", s.id);
             s.validate().map_err(|e| e.clone().at(&place))?;
             Model::new(&s.drive).map_err(|e| e.at(&place))?;
-            if self.by_id.contains_key(&s.id) || !seen.insert(s.id.as_str()) {
+            if self.by_id.contains_key(s.id.as_str()) || !seen.insert(s.id.as_str()) {
                 return Err(ProtoError::new(
                     ErrorCode::DuplicateId,
                     format!("{place}: a robot with id {:?} already exists", s.id),
@@ -198,7 +230,9 @@ impl World {
         self.deltas.reserve(specs.len());
         self.steady.reserve(specs.len());
         self.odometry.reserve(specs.len());
-        self.specs.reserve(specs.len());
+        self.ids.reserve(specs.len());
+        self.spawn_poses.reserve(specs.len());
+        self.servers.reserve(specs.len());
         self.handles.reserve(specs.len());
         let mut out = Vec::with_capacity(specs.len());
         for spec in specs {
@@ -227,13 +261,16 @@ impl World {
                     }
                 }
             };
-            self.by_id.insert(spec.id.clone(), handle);
+            let id: Arc<str> = Arc::from(spec.id.as_str());
+            self.by_id.insert(id.clone(), handle);
+            self.ids.push(id);
             self.odometry.push(self.odometry_for(&spec, &robot, pose));
             self.robots.push(robot);
             self.poses.push(pose);
             self.deltas.push(Isometry2::identity());
             self.steady.push(false);
-            self.specs.push(spec);
+            self.spawn_poses.push(spec.pose);
+            self.servers.push(spec.server.map(String::into_boxed_str));
             self.handles.push(handle);
             out.push(handle);
         }
@@ -271,12 +308,15 @@ impl World {
     pub fn despawn(&mut self, id: &str) -> Option<RobotSpec> {
         let h = self.by_id.remove(id)?;
         let i = self.dense(h)?;
+        let spec = self.spec_at(i);
         self.robots.swap_remove(i);
         self.poses.swap_remove(i);
         self.deltas.swap_remove(i);
         self.steady.swap_remove(i);
         self.odometry.swap_remove(i);
-        let spec = self.specs.swap_remove(i);
+        self.ids.swap_remove(i);
+        self.spawn_poses.swap_remove(i);
+        self.servers.swap_remove(i);
         self.handles.swap_remove(i);
         if let Some(moved) = self.handles.get(i) {
             self.slots[moved.index as usize].dense = i as u32;
@@ -329,7 +369,7 @@ impl World {
                 let _ = r.model.command(&Command::Stop {});
                 r.saturated = false;
                 r.expired = true;
-                stopped.push(self.specs[i].id.clone());
+                stopped.push(self.ids[i].to_string());
             }
         }
         stopped
@@ -368,9 +408,10 @@ impl World {
     /// Every robot back to its spawn pose and rest; time and steps to zero.
     pub fn reset(&mut self, stamp: f64) {
         for i in 0..self.robots.len() {
-            if let Ok(fresh) = Robot::new(&self.specs[i], self.robots[i].timeout, stamp) {
-                let pose = self.specs[i].pose.to_isometry();
-                self.odometry[i] = self.odometry_for(&self.specs[i], &fresh, pose);
+            let spec = self.spec_at(i);
+            if let Ok(fresh) = Robot::new(&spec, self.robots[i].timeout, stamp) {
+                let pose = spec.pose.to_isometry();
+                self.odometry[i] = self.odometry_for(&spec, &fresh, pose);
                 self.robots[i] = fresh;
                 self.poses[i] = pose;
                 self.steady[i] = false;
@@ -388,7 +429,7 @@ impl World {
             model.roll_steady((self.steps - r.rolled) as f64 * self.delta_dt);
         }
         RobotState {
-            id: self.specs[i].id.clone(),
+            id: self.ids[i].to_string(),
             time: self.time,
             pose: Pose::from_isometry(&self.poses[i]),
             twist: model.twist(),
@@ -415,7 +456,7 @@ impl World {
 
     fn odom_at(&self, i: usize) -> Option<OdomState> {
         let o = self.odometry[i].as_ref()?;
-        Some(o.state(&self.specs[i].id, self.time, &self.poses[i]))
+        Some(o.state(&self.ids[i], self.time, &self.poses[i]))
     }
 
     /// The odometry message of robot `id`.
@@ -465,7 +506,7 @@ impl World {
                 o.reset(to);
             }
         }
-        Ok(targets.iter().map(|&i| self.specs[i].id.clone()).collect())
+        Ok(targets.iter().map(|&i| self.ids[i].to_string()).collect())
     }
 }
 

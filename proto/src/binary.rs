@@ -1,0 +1,373 @@
+//! The compact binary encoding of frames (`frame_encoding = "binary"`), for fleets too
+//! large for JSON at high rates. Marked with the Zenoh encoding [`FRAME_BINARY_ENCODING`];
+//! every other message, and the lockstep `step` reply, stays JSON.
+//!
+//! Layout, little-endian, no padding (PROTOCOL.md, "Binary frames"):
+//!
+//! ```text
+//! "FSF1"                      4 bytes, magic and version
+//! step                        u64
+//! time                        f64
+//! server                      u8 length, UTF-8 bytes
+//! robots                      u32 count, then per robot:
+//!   id                        u8 length, UTF-8 bytes
+//!   x, y, theta, vx, vy, omega  6 × f64
+//!   flags                     u8, bit 0: saturated
+//!   drive                     u8, index in DriveKind::ALL
+//!   drive state               the drive's numbers in DriveState field order, f64 each
+//! ```
+
+use crate::command::Twist;
+use crate::error::{ErrorCode, ProtoError};
+use crate::spec::{DriveKind, Pose};
+use crate::state::{DriveState, Frame, RobotState};
+
+/// The Zenoh encoding of a binary frame.
+pub const FRAME_BINARY_ENCODING: &str = "application/octet-stream;fleetsim-frame/1";
+
+const MAGIC: &[u8; 4] = b"FSF1";
+
+impl DriveState {
+    /// How many numbers the binary encoding carries for a drive of this kind.
+    pub fn value_count(kind: DriveKind) -> usize {
+        match kind {
+            DriveKind::Differential => 4,
+            DriveKind::DiffDynamics => 6,
+            DriveKind::Synchronous | DriveKind::Tricycle => 3,
+            DriveKind::Ackermann => 7,
+            DriveKind::Omni3 => 6,
+            DriveKind::Mecanum => 8,
+        }
+    }
+
+    /// The numbers of this state in field order (arrays flattened).
+    pub fn values(&self) -> Vec<f64> {
+        match *self {
+            DriveState::Differential {
+                wheel_speeds: a,
+                wheel_angles: b,
+            } => [a, b].concat(),
+            DriveState::DiffDynamics {
+                wheel_rates: a,
+                wheel_angles: b,
+                torques: c,
+            } => [a, b, c].concat(),
+            DriveState::Synchronous {
+                speed,
+                steer_rate,
+                wheel_angle,
+            } => vec![speed, steer_rate, wheel_angle],
+            DriveState::Tricycle {
+                speed,
+                steer,
+                wheel_angle,
+            } => vec![speed, steer, wheel_angle],
+            DriveState::Ackermann {
+                speed,
+                steer,
+                steer_target,
+                wheel_steer,
+                wheel_angles,
+            } => [
+                &[speed, steer, steer_target][..],
+                &wheel_steer[..],
+                &wheel_angles[..],
+            ]
+            .concat(),
+            DriveState::Omni3 {
+                wheel_speeds: a,
+                wheel_angles: b,
+            } => [a, b].concat(),
+            DriveState::Mecanum {
+                wheel_speeds: a,
+                wheel_angles: b,
+            } => [a, b].concat(),
+        }
+    }
+
+    /// The inverse of [`DriveState::values`]; `v` has [`DriveState::value_count`] numbers.
+    fn from_values(kind: DriveKind, v: &[f64]) -> DriveState {
+        let two = |i: usize| [v[i], v[i + 1]];
+        match kind {
+            DriveKind::Differential => DriveState::Differential {
+                wheel_speeds: two(0),
+                wheel_angles: two(2),
+            },
+            DriveKind::DiffDynamics => DriveState::DiffDynamics {
+                wheel_rates: two(0),
+                wheel_angles: two(2),
+                torques: two(4),
+            },
+            DriveKind::Synchronous => DriveState::Synchronous {
+                speed: v[0],
+                steer_rate: v[1],
+                wheel_angle: v[2],
+            },
+            DriveKind::Tricycle => DriveState::Tricycle {
+                speed: v[0],
+                steer: v[1],
+                wheel_angle: v[2],
+            },
+            DriveKind::Ackermann => DriveState::Ackermann {
+                speed: v[0],
+                steer: v[1],
+                steer_target: v[2],
+                wheel_steer: two(3),
+                wheel_angles: two(5),
+            },
+            DriveKind::Omni3 => DriveState::Omni3 {
+                wheel_speeds: [v[0], v[1], v[2]],
+                wheel_angles: [v[3], v[4], v[5]],
+            },
+            DriveKind::Mecanum => DriveState::Mecanum {
+                wheel_speeds: [v[0], v[1], v[2], v[3]],
+                wheel_angles: [v[4], v[5], v[6], v[7]],
+            },
+        }
+    }
+}
+
+fn put_str(out: &mut Vec<u8>, s: &str) {
+    // Ids and server ids are at most 64 bytes (`validate_id`).
+    let b = &s.as_bytes()[..s.len().min(255)];
+    out.push(b.len() as u8);
+    out.extend_from_slice(b);
+}
+
+/// Encode a frame (its `odometry` is not carried: subscribe to `robot/*/odom`).
+pub fn encode_frame(frame: &Frame) -> Vec<u8> {
+    let mut out = Vec::with_capacity(32 + frame.robots.len() * 128);
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&frame.step.to_le_bytes());
+    out.extend_from_slice(&frame.time.to_le_bytes());
+    put_str(&mut out, &frame.server);
+    out.extend_from_slice(&(frame.robots.len() as u32).to_le_bytes());
+    for r in &frame.robots {
+        put_str(&mut out, &r.id);
+        for v in [
+            r.pose.x,
+            r.pose.y,
+            r.pose.theta,
+            r.twist.vx,
+            r.twist.vy,
+            r.twist.omega,
+        ] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out.push(u8::from(r.saturated));
+        let kind = r.drive.kind();
+        let index = DriveKind::ALL.iter().position(|k| *k == kind).unwrap_or(0);
+        out.push(index as u8);
+        for v in r.drive.values() {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    out
+}
+
+/// A cursor over a binary frame that fails with `malformed` when it runs out.
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl<'a> Reader<'a> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8], ProtoError> {
+        let end = self.at.checked_add(n).filter(|e| *e <= self.bytes.len());
+        let end = end.ok_or_else(|| {
+            ProtoError::new(
+                ErrorCode::Malformed,
+                format!("binary frame truncated at byte {}", self.at),
+            )
+        })?;
+        let s = &self.bytes[self.at..end];
+        self.at = end;
+        Ok(s)
+    }
+
+    fn array<const N: usize>(&mut self) -> Result<[u8; N], ProtoError> {
+        let mut a = [0u8; N];
+        a.copy_from_slice(self.take(N)?);
+        Ok(a)
+    }
+
+    fn u8(&mut self) -> Result<u8, ProtoError> {
+        Ok(self.take(1)?[0])
+    }
+
+    fn f64(&mut self) -> Result<f64, ProtoError> {
+        let v = f64::from_le_bytes(self.array()?);
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(ProtoError::new(
+                ErrorCode::NonFinite,
+                format!("non-finite number before byte {}", self.at),
+            ))
+        }
+    }
+
+    fn str(&mut self) -> Result<String, ProtoError> {
+        let n = usize::from(self.u8()?);
+        let b = self.take(n)?;
+        String::from_utf8(b.to_vec())
+            .map_err(|_| ProtoError::new(ErrorCode::Malformed, "a string is not UTF-8"))
+    }
+}
+
+/// Decode a binary frame.
+pub fn decode_frame(bytes: &[u8]) -> Result<Frame, ProtoError> {
+    let mut r = Reader { bytes, at: 0 };
+    if r.take(4)? != MAGIC {
+        return Err(ProtoError::new(
+            ErrorCode::Malformed,
+            "not a binary fleetsim frame (magic \"FSF1\")",
+        ));
+    }
+    let step = u64::from_le_bytes(r.array()?);
+    let time = r.f64()?;
+    let server = r.str()?;
+    let n = u32::from_le_bytes(r.array()?) as usize;
+    // Each robot takes at least 51 bytes: do not trust a count the payload cannot hold.
+    let mut robots = Vec::with_capacity(n.min(bytes.len() / 51));
+    for _ in 0..n {
+        let id = r.str()?;
+        let mut v = [0.0; 6];
+        for x in &mut v {
+            *x = r.f64()?;
+        }
+        let saturated = r.u8()? & 1 == 1;
+        let kind = *DriveKind::ALL.get(usize::from(r.u8()?)).ok_or_else(|| {
+            ProtoError::new(ErrorCode::Schema, "unknown drive index in a binary frame")
+        })?;
+        let mut values = Vec::with_capacity(8);
+        for _ in 0..DriveState::value_count(kind) {
+            values.push(r.f64()?);
+        }
+        robots.push(RobotState {
+            id,
+            time,
+            pose: Pose {
+                x: v[0],
+                y: v[1],
+                theta: v[2],
+            },
+            twist: Twist::new(v[3], v[4], v[5]),
+            saturated,
+            drive: DriveState::from_values(kind, &values),
+        });
+    }
+    if r.at != bytes.len() {
+        return Err(ProtoError::new(
+            ErrorCode::Malformed,
+            format!("{} bytes after the binary frame", bytes.len() - r.at),
+        ));
+    }
+    Ok(Frame {
+        server,
+        step,
+        time,
+        robots,
+        odometry: Vec::new(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame() -> Frame {
+        let states = [
+            DriveState::Differential {
+                wheel_speeds: [0.1, 0.2],
+                wheel_angles: [1.0, -2.0],
+            },
+            DriveState::DiffDynamics {
+                wheel_rates: [1.0, 2.0],
+                wheel_angles: [3.0, 4.0],
+                torques: [0.1, -0.1],
+            },
+            DriveState::Synchronous {
+                speed: 0.3,
+                steer_rate: 0.1,
+                wheel_angle: 9.0,
+            },
+            DriveState::Tricycle {
+                speed: 0.3,
+                steer: 0.2,
+                wheel_angle: 1.5,
+            },
+            DriveState::Ackermann {
+                speed: 1.0,
+                steer: 0.1,
+                steer_target: 0.3,
+                wheel_steer: [0.11, 0.09],
+                wheel_angles: [5.0, 5.1],
+            },
+            DriveState::Omni3 {
+                wheel_speeds: [0.1, 0.2, 0.3],
+                wheel_angles: [1.0, 2.0, 3.0],
+            },
+            DriveState::Mecanum {
+                wheel_speeds: [0.1, 0.2, 0.3, 0.4],
+                wheel_angles: [1.0, 2.0, 3.0, 4.0],
+            },
+        ];
+        Frame {
+            server: "s0".into(),
+            step: 42,
+            time: 0.42,
+            robots: states
+                .iter()
+                .enumerate()
+                .map(|(i, d)| RobotState {
+                    id: format!("r{i}"),
+                    time: 0.42,
+                    pose: Pose {
+                        x: i as f64 / 3.0,
+                        y: -1.0 / 7.0,
+                        theta: 0.5,
+                    },
+                    twist: Twist::new(0.1, -0.2, 1.0 / 3.0),
+                    saturated: i % 2 == 0,
+                    drive: *d,
+                })
+                .collect(),
+            odometry: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn frames_round_trip_exactly_for_every_drive() {
+        let f = frame();
+        let bytes = encode_frame(&f);
+        assert_eq!(decode_frame(&bytes), Ok(f.clone()));
+        // smaller than JSON
+        assert!(bytes.len() * 2 < crate::codec::encode(&f).len());
+    }
+
+    #[test]
+    fn bad_binary_frames_are_errors() {
+        let bytes = encode_frame(&frame());
+        for cut in [0, 3, 10, 30, bytes.len() - 1] {
+            assert_eq!(
+                decode_frame(&bytes[..cut]).map_err(|e| e.code),
+                Err(ErrorCode::Malformed),
+                "cut at {cut}"
+            );
+        }
+        let mut extra = bytes.clone();
+        extra.push(0);
+        assert!(decode_frame(&extra).is_err());
+        let mut nan = bytes.clone();
+        nan[12..20].copy_from_slice(&f64::NAN.to_le_bytes());
+        assert_eq!(
+            decode_frame(&nan).map_err(|e| e.code),
+            Err(ErrorCode::NonFinite)
+        );
+        let mut huge = bytes;
+        let at = 4 + 8 + 8 + 1 + 2;
+        huge[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(decode_frame(&huge).is_err());
+    }
+}
