@@ -112,6 +112,57 @@ fn main() {
         );
     }
 
+    // Frames of 10k robots: gathering the states, then encoding time and size, JSON
+    // against binary.
+    let world = fleet(10_000);
+    let mut times = Vec::new();
+    for _ in 0..21 {
+        let t = Instant::now();
+        std::hint::black_box(world.states());
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    rec.figure(
+        "gather the states of 10k robots",
+        None,
+        stats(times),
+        "ms",
+        None,
+    );
+    let frame = fleetsim_proto::Frame {
+        server: "s0".into(),
+        step: world.steps(),
+        time: world.time(),
+        robots: world.states(),
+        odometry: Vec::new(),
+    };
+    for (name, encode) in [
+        ("json", fleetsim_proto::codec::FrameEncoding::Json),
+        ("binary", fleetsim_proto::codec::FrameEncoding::Binary),
+    ] {
+        let mut times = Vec::new();
+        let mut size = 0;
+        for _ in 0..21 {
+            let t = Instant::now();
+            size = encode.encode(&frame).len();
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        rec.figure(
+            &format!("encode a 10k-robot frame, {name}"),
+            None,
+            stats(times),
+            "ms",
+            None,
+        );
+        rec.single(
+            &format!("frame size per robot, {name}"),
+            None,
+            size as f64 / 1e4,
+            "B",
+            None,
+        );
+    }
+    drop(world);
+
     let before = rss();
     let world = fleet(1_000_000);
     let after = rss();

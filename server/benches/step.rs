@@ -1,5 +1,6 @@
 //! Stepping and encoding benchmarks: a mixed fleet (every drive type in equal shares),
-//! stepped in-process on 1 and 2 threads, and its frame encoded as JSON.
+//! stepped in-process on 1 and 2 threads, and its frame encoded as JSON and as a binary
+//! frame.
 //!
 //! `cargo bench -p fleetsim-server --features parallel --bench step`
 //! Throughput is reported in robot-steps (elements) per second.
@@ -31,7 +32,7 @@ fn stepping(c: &mut Criterion) {
 }
 
 fn encoding(c: &mut Criterion) {
-    let mut group = c.benchmark_group("encode_frame_json");
+    let mut group = c.benchmark_group("encode_frame");
     group.sample_size(10);
     for n in [1_000usize, 10_000] {
         let world = fleet(n);
@@ -43,8 +44,11 @@ fn encoding(c: &mut Criterion) {
             odometry: Vec::new(),
         };
         group.throughput(Throughput::Elements(n as u64));
-        group.bench_with_input(BenchmarkId::from_parameter(n), &frame, |b, f| {
+        group.bench_with_input(BenchmarkId::new("json", n), &frame, |b, f| {
             b.iter(|| fleetsim_proto::codec::encode(f))
+        });
+        group.bench_with_input(BenchmarkId::new("binary", n), &frame, |b, f| {
+            b.iter(|| fleetsim_proto::binary::encode_frame(f))
         });
     }
     group.finish();

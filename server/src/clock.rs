@@ -20,7 +20,8 @@ pub struct Clock {
     started: Instant,
     anchor: Instant,
     anchor_steps: u64,
-    last_publish: Option<Instant>,
+    /// When the next publish tick is due (None: now).
+    next_publish: Option<Instant>,
     step_times: VecDeque<f64>,
     step_time_sum: f64,
     step_time_max: f64,
@@ -41,7 +42,7 @@ impl Clock {
             started: now,
             anchor: now,
             anchor_steps: 0,
-            last_publish: None,
+            next_publish: None,
             step_times: VecDeque::with_capacity(WINDOW),
             step_time_sum: 0.0,
             step_time_max: 0.0,
@@ -112,14 +113,26 @@ impl Clock {
         self.rtf_mark = (Instant::now(), 0.0);
     }
 
-    /// Whether a publish tick is due now (wall-clock `publish_hz`).
+    /// Whether a publish tick is due now (wall-clock `publish_hz`), give or take half a
+    /// step period of real time, so that steps landing a little early on their own
+    /// schedule do not skip a tick.
     pub fn publish_due(&self) -> bool {
-        self.last_publish
-            .is_none_or(|t| t.elapsed().as_secs_f64() >= 1.0 / self.publish_hz)
+        let slack = Duration::from_secs_f64(0.5 / (self.step_hz * self.realtime_factor));
+        self.next_publish
+            .is_none_or(|t| Instant::now() + slack >= t)
     }
 
+    /// A frame went out: the next tick is due one period after this one was (not after
+    /// now), so publishing at the step rate publishes every step; ticks missed by more
+    /// than a period are skipped, not caught up.
     pub fn published(&mut self) {
-        self.last_publish = Some(Instant::now());
+        let now = Instant::now();
+        let period = Duration::from_secs_f64(1.0 / self.publish_hz);
+        let mut next = self.next_publish.unwrap_or(now) + period;
+        if next <= now {
+            next = now + period;
+        }
+        self.next_publish = Some(next);
     }
 
     /// The clock command timeouts are measured on: wall seconds since start. (They

@@ -101,3 +101,31 @@ async fn python_prints_frames() {
     assert!(out.contains("robots=7"), "{out}");
     server.stop().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn python_dead_reckoning_from_encoder_counts_matches_the_server() {
+    let server = mixed_server("py-odom").await;
+    let (ep, w) = (server.endpoint.clone(), server.world.clone());
+    let out = tokio::task::spawn_blocking(move || run_example("odometry.py", &ep, &w, &[]))
+        .await
+        .unwrap();
+    let number = |prefix: &str| -> f64 {
+        let line = out
+            .lines()
+            .find(|l| l.starts_with(prefix))
+            .unwrap_or_else(|| panic!("no {prefix:?} in:\n{out}"));
+        line[prefix.len()..]
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .trim_end_matches(',')
+            .parse()
+            .unwrap()
+    };
+    // The same counts, the same equations: the same estimate.
+    assert!(number("own estimate vs server estimate: ") < 1e-9, "{out}");
+    // Radius errors of ∓1 % drift the estimate by centimetres over a metre.
+    let drift = number("server estimate vs truth: ");
+    assert!(drift > 0.005 && drift < 0.2, "{out}");
+    server.stop().await.unwrap();
+}
