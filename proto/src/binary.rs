@@ -240,9 +240,10 @@ pub fn decode_frame(bytes: &[u8]) -> Result<Frame, ProtoError> {
         let kind = *DriveKind::ALL.get(usize::from(r.u8()?)).ok_or_else(|| {
             ProtoError::new(ErrorCode::Schema, "unknown drive index in a binary frame")
         })?;
-        let mut values = Vec::with_capacity(8);
-        for _ in 0..DriveState::value_count(kind) {
-            values.push(r.f64()?);
+        let mut values = [0.0; 8];
+        let count = DriveState::value_count(kind);
+        for x in &mut values[..count] {
+            *x = r.f64()?;
         }
         robots.push(RobotState {
             id,
@@ -254,7 +255,7 @@ pub fn decode_frame(bytes: &[u8]) -> Result<Frame, ProtoError> {
             },
             twist: Twist::new(v[3], v[4], v[5]),
             saturated,
-            drive: DriveState::from_values(kind, &values),
+            drive: DriveState::from_values(kind, &values[..count]),
         });
     }
     if r.at != bytes.len() {

@@ -9,7 +9,7 @@
 mod common;
 
 use common::record::{stats, Record};
-use common::{fleet, recommand, specs};
+use common::{fleet, recommand, specs, specs_from};
 use fleetsim_server::sim::World;
 use std::time::Instant;
 
@@ -54,16 +54,24 @@ fn main() {
     // `cargo bench` passes `--bench`; nothing else is read.
     let mut rec = Record::new();
     let pools = [pool(1), pool(2)];
-    let mut at_100k = [0.0; 2];
     for n in [1_000usize, 10_000, 100_000, 1_000_000] {
         let mut world = fleet(n);
         // Cruise: held commands, after 15 s of sim time, when even the torque-driven
         // robots' wheel rates have settled.
         pools[1].install(|| (0..1500).for_each(|_| world.step(DT)));
         let reps = (50_000_000 / n).clamp(20, 5000);
-        for (t, pool) in pools.iter().enumerate() {
-            let threads = t + 1;
-            let r = rate(&mut world, pool, reps, 9);
+        // 1 and 2 threads alternate, so that the machine's noise hits both alike and
+        // each pair gives a ratio.
+        let (mut one, mut two, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..9 {
+            let a = rate(&mut world, &pools[0], reps, 1).0;
+            let b = rate(&mut world, &pools[1], reps, 1).0;
+            one.push(a);
+            two.push(b);
+            ratios.push(b / a);
+        }
+        for (threads, rates) in [(1usize, one), (2, two)] {
+            let r = stats(rates);
             rec.point(n, threads, r);
             let (target, pass) = if n == 1_000_000 && threads == 2 {
                 (Some("≥ 2e8"), Some(r.0 >= 2e8))
@@ -77,19 +85,21 @@ fn main() {
                 "robot-steps/s",
                 pass,
             );
-            if n == 100_000 {
-                at_100k[t] = r.0;
-            }
         }
+        let r = stats(ratios);
+        let (target, pass) = if n == 100_000 {
+            (Some("≥ 1.8"), Some(r.0 >= 1.8))
+        } else {
+            (None, None)
+        };
+        rec.figure(
+            &format!("step, {n} robots, 2 threads / 1 thread (paired runs)"),
+            target,
+            r,
+            "×",
+            pass,
+        );
     }
-    let ratio = at_100k[1] / at_100k[0];
-    rec.single(
-        "step, 100000 robots, 2 threads / 1 thread",
-        Some("≥ 1.8"),
-        ratio,
-        "×",
-        Some(ratio >= 1.8),
-    );
 
     // The transient: the 10 steps after every robot got a new command, where no step is
     // cached and torque-driven wheels accelerate (commands applied outside the timing).
@@ -163,8 +173,15 @@ fn main() {
     }
     drop(world);
 
+    // Spawned in batches, so that no large temporaries (a million specs at once) inflate
+    // the growth of the resident set.
     let before = rss();
-    let world = fleet(1_000_000);
+    let mut world = World::new();
+    for start in (0..1_000_000).step_by(10_000) {
+        world
+            .spawn(specs_from(start, 10_000), 0.0, 0.0)
+            .expect("valid");
+    }
     let after = rss();
     let per = (after - before) / world.len() as f64;
     rec.single(

@@ -29,6 +29,9 @@ pub struct Clock {
     rtf_measured: f64,
 }
 
+/// Periods of lateness the realtime schedule catches up; beyond that it restarts.
+const CATCH_UP: u32 = 10;
+
 impl Clock {
     pub fn new(mode: ClockMode, step_hz: f64, publish_hz: f64, realtime_factor: f64) -> Self {
         let now = Instant::now();
@@ -94,10 +97,14 @@ impl Clock {
         if self.mode == ClockMode::Realtime && !self.paused {
             let due = self.next_due().unwrap_or(began);
             self.anchor_steps += 1;
-            // Behind by more than a period: count it and do not try to catch up.
+            // Behind by more than a period: count it. Catch up (steps back to back, each
+            // with its publish tick) while behind by at most CATCH_UP periods, so that
+            // jitter does not slow sim time; beyond that, drop the backlog.
             if began > due + self.period() {
                 self.overruns += 1;
-                self.reanchor();
+                if began > due + self.period() * CATCH_UP {
+                    self.reanchor();
+                }
             }
         }
         let (mark, mark_sim) = self.rtf_mark;
@@ -123,13 +130,13 @@ impl Clock {
     }
 
     /// A frame went out: the next tick is due one period after this one was (not after
-    /// now), so publishing at the step rate publishes every step; ticks missed by more
-    /// than a period are skipped, not caught up.
+    /// now), so publishing at the step rate publishes every step, also while late steps
+    /// catch up; ticks missed by more than [`CATCH_UP`] periods are skipped.
     pub fn published(&mut self) {
         let now = Instant::now();
         let period = Duration::from_secs_f64(1.0 / self.publish_hz);
         let mut next = self.next_publish.unwrap_or(now) + period;
-        if next <= now {
+        if next + period * CATCH_UP <= now {
             next = now + period;
         }
         self.next_publish = Some(next);

@@ -36,9 +36,11 @@ const DRIVES: [&str; 7] = [
 
 /// A config with `n` robots in seven fleets, one per drive type.
 fn config(world: &str, port: u16, n: usize, extra: &str) -> String {
+    // One stepping thread: stepping 10k steady robots takes tens of microseconds, less
+    // than waking a second thread on a core the subscriber and Zenoh share.
     let mut s = format!(
         "[world]\nname = \"{world}\"\nstep_hz = 100\nclock = \"realtime\"\ncommand_timeout = 0\n\
-         robot_liveliness = false\n{extra}\n\
+         robot_liveliness = false\nthreads = 1\n{extra}\n\
          [zenoh]\nlisten = [\"{}\"]\nmulticast_scouting = false\n",
         endpoint(port)
     );
@@ -102,9 +104,10 @@ async fn throughput(rec: &mut Record, encoding: &str) -> anyhow::Result<()> {
     let _server = ServerProcess::start(&config("netbench", port, n, &extra), "net")?;
     let (client, world) = connect(port, "netbench").await?;
     let frames = Arc::new(AtomicU64::new(0));
-    let states = Arc::new(AtomicU64::new(0));
     let bad = Arc::new(AtomicU64::new(0));
-    let (f, s, b) = (frames.clone(), states.clone(), bad.clone());
+    // When each frame arrived, and how many states it carried.
+    let arrivals = Arc::new(std::sync::Mutex::new(Vec::<(Instant, u64)>::new()));
+    let (f, a, b) = (frames.clone(), arrivals.clone(), bad.clone());
     // Decode every frame in the subscriber's callback, as a client would.
     let _sub = client
         .session()
@@ -114,7 +117,9 @@ async fn throughput(rec: &mut Record, encoding: &str) -> anyhow::Result<()> {
             match codec::decode_as::<Frame>(&sample.payload().to_bytes(), &encoding) {
                 Ok(frame) => {
                     f.fetch_add(1, Ordering::Relaxed);
-                    s.fetch_add(frame.robots.len() as u64, Ordering::Relaxed);
+                    if let Ok(mut a) = a.lock() {
+                        a.push((Instant::now(), frame.robots.len() as u64));
+                    }
                 }
                 Err(_) => {
                     b.fetch_add(1, Ordering::Relaxed);
@@ -133,19 +138,22 @@ async fn throughput(rec: &mut Record, encoding: &str) -> anyhow::Result<()> {
     let mut shares = Vec::new();
     for _ in 0..5 {
         let p0 = frames_published(&world.stats().await?);
-        let (f0, s0) = (
-            frames.load(Ordering::Relaxed),
-            states.load(Ordering::Relaxed),
-        );
-        let t = Instant::now();
+        let f0 = frames.load(Ordering::Relaxed);
+        if let Ok(mut a) = arrivals.lock() {
+            a.clear();
+        }
         tokio::time::sleep(Duration::from_secs(4)).await;
         let p1 = frames_published(&world.stats().await?);
-        let (f1, s1) = (
-            frames.load(Ordering::Relaxed),
-            states.load(Ordering::Relaxed),
-        );
-        let secs = t.elapsed().as_secs_f64();
-        rates.push((s1 - s0) as f64 / secs);
+        let f1 = frames.load(Ordering::Relaxed);
+        // States per second between the window's first and last frames, timed by their
+        // arrival (not by the stats queries around the window).
+        let window = arrivals.lock().map(|a| a.clone()).unwrap_or_default();
+        let (Some(first), Some(last)) = (window.first(), window.last()) else {
+            anyhow::bail!("no frames in a window");
+        };
+        let secs = last.0.duration_since(first.0).as_secs_f64().max(1e-9);
+        let carried: u64 = window[1..].iter().map(|(_, n)| n).sum();
+        rates.push(carried as f64 / secs);
         // Frames in flight at either end of the window even out over 4 s.
         shares.push(100.0 * (f1 - f0) as f64 / (p1 - p0).max(1) as f64);
         let per_s = (p1 - p0) as f64 / secs;

@@ -62,8 +62,13 @@ pub fn drives() -> [DriveSpec; 7] {
 }
 
 pub fn specs(n: usize) -> Vec<RobotSpec> {
+    specs_from(0, n)
+}
+
+/// Robots `start..start + n` of the benchmark fleet.
+pub fn specs_from(start: usize, n: usize) -> Vec<RobotSpec> {
     let drives = drives();
-    (0..n)
+    (start..start + n)
         .map(|i| RobotSpec {
             id: format!("r{i}"),
             drive: drives[i % drives.len()],
