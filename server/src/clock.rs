@@ -136,7 +136,9 @@ impl Clock {
         let now = Instant::now();
         let period = Duration::from_secs_f64(1.0 / self.publish_hz);
         let mut next = self.next_publish.unwrap_or(now) + period;
-        if next + period * CATCH_UP <= now {
+        // Far behind: skip. Ahead of now by more than a period (frames published off the
+        // schedule, by lockstep steps or a reset): the schedule starts from now.
+        if next + period * CATCH_UP <= now || next > now + period {
             next = now + period;
         }
         self.next_publish = Some(next);
@@ -163,5 +165,34 @@ impl Clock {
 
     pub fn realtime_factor_measured(&self) -> f64 {
         self.rtf_measured
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_published_off_schedule_do_not_push_the_next_tick_away() {
+        // A thousand lockstep steps publish a thousand frames in no time; a switch to
+        // realtime must still publish within a period.
+        let mut c = Clock::new(ClockMode::Lockstep, 100.0, 20.0, 1.0);
+        for _ in 0..1000 {
+            c.published();
+        }
+        let next = c.next_publish.expect("scheduled");
+        assert!(next <= Instant::now() + Duration::from_millis(50));
+    }
+
+    #[test]
+    fn on_schedule_the_next_tick_is_one_period_after_the_last_due() {
+        let mut c = Clock::new(ClockMode::Realtime, 100.0, 100.0, 1.0);
+        c.published();
+        let first = c.next_publish.expect("scheduled");
+        // published a little late: the next tick keeps the schedule
+        std::thread::sleep(Duration::from_millis(12));
+        c.published();
+        let second = c.next_publish.expect("scheduled");
+        assert_eq!(second - first, Duration::from_millis(10));
     }
 }
