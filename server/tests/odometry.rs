@@ -6,6 +6,9 @@ use fleetsim_proto::{Command, DriveSpec, OdomState, OdometrySpec, Pose, RobotSpe
 use fleetsim_server::sim::World;
 use std::f64::consts::TAU;
 
+#[path = "../benches/common/mod.rs"]
+mod common;
+
 const DT: f64 = 0.01;
 
 fn differential() -> DifferentialParams {
@@ -16,82 +19,35 @@ fn differential() -> DifferentialParams {
     }
 }
 
-/// Every drive type, with the radius of its encoded wheels and the heading error one
-/// count per wheel can cause (the quantisation's heading bound).
+/// Every drive type (the benchmark fleet's), with the radius of its encoded wheels and
+/// the heading error one count per wheel can cause (the quantisation's heading bound).
 fn drives() -> Vec<(DriveSpec, f64, f64)> {
     let q = |r: f64| TAU * r / 4096.0;
-    vec![
-        (
-            DriveSpec::Differential(differential()),
-            0.05,
-            2.0 * q(0.05) / 0.4,
-        ),
-        (
-            DriveSpec::DiffDynamics(DiffDynamicsParams {
-                wheel_separation: 0.4,
-                wheel_radius: 0.05,
-                mass: 10.0,
-                com_offset: 0.05,
-                inertia: 0.2,
-                wheel_inertia: 0.002,
-                friction: 0.05,
-                max_torque: 0.5,
-            }),
-            0.05,
-            2.0 * q(0.05) / 0.4,
-        ),
-        (
-            DriveSpec::Synchronous(SynchronousParams {
-                wheel_radius: 0.05,
-                max_speed: 1.0,
-                max_steer_rate: 2.0,
-            }),
-            0.05,
-            2.0 * TAU / 4096.0,
-        ),
-        (
-            DriveSpec::Tricycle(TricycleParams {
-                wheelbase: 0.5,
-                wheel_radius: 0.1,
-                max_speed: 1.0,
-                max_steer_angle: 1.5,
-                rear_track: Some(0.4),
-            }),
-            0.1,
-            2.0 * q(0.1) / 0.4,
-        ),
-        (
-            DriveSpec::Ackermann(AckermannParams {
-                wheelbase: 0.6,
-                track: 0.4,
-                wheel_radius: 0.08,
-                max_speed: 2.0,
-                max_steer_angle: 0.6,
-                max_steer_rate: 1.0,
-            }),
-            0.08,
-            2.0 * q(0.08) / 0.4,
-        ),
-        (
-            DriveSpec::Omni3(Omni3Params {
-                wheel_radius: 0.03,
-                base_radius: 0.15,
-                max_wheel_speed: 1.0,
-            }),
-            0.03,
-            2.0 * q(0.03) / 0.15,
-        ),
-        (
-            DriveSpec::Mecanum(MecanumParams {
-                wheel_radius: 0.05,
-                half_length: 0.2,
-                half_width: 0.15,
-                max_wheel_speed: 1.5,
-            }),
-            0.05,
-            2.0 * q(0.05) / 0.35,
-        ),
-    ]
+    common::drives()
+        .into_iter()
+        .map(|d| {
+            let (r, heading) = match d {
+                DriveSpec::Differential(p) => {
+                    (p.wheel_radius, 2.0 * q(p.wheel_radius) / p.wheel_separation)
+                }
+                DriveSpec::DiffDynamics(p) => {
+                    (p.wheel_radius, 2.0 * q(p.wheel_radius) / p.wheel_separation)
+                }
+                DriveSpec::Synchronous(p) => (p.wheel_radius, 2.0 * TAU / 4096.0),
+                DriveSpec::Tricycle(p) => (
+                    p.wheel_radius,
+                    2.0 * q(p.wheel_radius) / p.rear_track.unwrap_or(p.wheelbase),
+                ),
+                DriveSpec::Ackermann(p) => (p.wheel_radius, 2.0 * q(p.wheel_radius) / p.track),
+                DriveSpec::Omni3(p) => (p.wheel_radius, 2.0 * q(p.wheel_radius) / p.base_radius),
+                DriveSpec::Mecanum(p) => (
+                    p.wheel_radius,
+                    2.0 * q(p.wheel_radius) / (p.half_length + p.half_width),
+                ),
+            };
+            (d, r, heading)
+        })
+        .collect()
 }
 
 fn spec(id: &str, drive: DriveSpec, odometry: OdometrySpec) -> RobotSpec {
