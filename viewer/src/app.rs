@@ -282,6 +282,10 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
             }
         }
     }
+    // Stop subscribing before anything that may take a while: a subscription nobody
+    // reads fills its queue, which then holds up this session's link, and with it the
+    // embedded server's blocking last frame.
+    drop((frames, events, odometry));
     if let Some(t) = demo_task {
         t.abort();
     }
