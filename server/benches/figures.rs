@@ -51,10 +51,22 @@ fn rate(world: &mut World, pool: &rayon::ThreadPool, reps: usize, runs: usize) -
 }
 
 fn main() {
-    // `cargo bench` passes `--bench`; nothing else is read.
+    // `cargo bench` passes `--bench`. Words after `--` pick sections (`step`,
+    // `transient`, `frames`, `memory`, `spawn`); a partial run prints its figures and
+    // leaves `figures.json` alone.
+    let only: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    let run = |section: &str| only.is_empty() || only.iter().any(|o| o == section);
     let mut rec = Record::new();
     let pools = [pool(1), pool(2)];
-    for n in [1_000usize, 10_000, 100_000, 1_000_000] {
+    let sizes: &[usize] = if run("step") {
+        &[1_000, 10_000, 100_000, 1_000_000]
+    } else {
+        &[]
+    };
+    for &n in sizes {
         let mut world = fleet(n);
         // Cruise: held commands, after 15 s of sim time, when even the torque-driven
         // robots' wheel rates have settled.
@@ -101,9 +113,31 @@ fn main() {
         );
     }
 
+    // The fixed cost of a step, what splitting it across threads adds: 7 robots, one in
+    // each drive type's store.
+    if run("step") {
+        let mut world = fleet(7);
+        for (threads, pool) in [1usize, 2].into_iter().zip(&pools) {
+            let mut times = Vec::new();
+            for _ in 0..9 {
+                let reps = 20_000;
+                let t = Instant::now();
+                pool.install(|| (0..reps).for_each(|_| world.step(DT)));
+                times.push(t.elapsed().as_secs_f64() / reps as f64 * 1e6);
+            }
+            rec.figure(
+                &format!("one step of 7 robots (fixed cost), {threads} thread(s)"),
+                None,
+                stats(times),
+                "µs",
+                None,
+            );
+        }
+    }
+
     // The transient: the 10 steps after every robot got a new command, where no step is
     // cached and torque-driven wheels accelerate (commands applied outside the timing).
-    for threads in [1usize, 2] {
+    for threads in [1usize, 2].into_iter().filter(|_| run("transient")) {
         let n = 100_000;
         let mut world = fleet(n);
         let mut rates = Vec::new();
@@ -124,6 +158,21 @@ fn main() {
 
     // Frames of 10k robots: gathering the states, then encoding time and size, JSON
     // against binary.
+    if run("frames") {
+        frames(&mut rec);
+    }
+    if run("memory") {
+        memory(&mut rec, &pools[1]);
+    }
+    if run("spawn") {
+        spawn(&mut rec);
+    }
+    if only.is_empty() {
+        rec.write("figures");
+    }
+}
+
+fn frames(rec: &mut Record) {
     let world = fleet(10_000);
     let mut times = Vec::new();
     for _ in 0..21 {
@@ -171,28 +220,60 @@ fn main() {
             None,
         );
     }
-    drop(world);
+}
 
-    // Spawned in batches, so that no large temporaries (a million specs at once) inflate
-    // the growth of the resident set.
-    let before = rss();
-    let mut world = World::new();
-    for start in (0..1_000_000).step_by(10_000) {
-        world
-            .spawn(specs_from(start, 10_000), 0.0, 0.0)
-            .expect("valid");
+/// Resident memory of a 1M-robot world, driven by held commands (every robot steady) as
+/// the stepping figures run it: spawned in one batch, as from a config file, and spawned
+/// in 100 batches of 10k, as by spawn requests.
+///
+/// The specs a spawn consumes are temporaries of the caller (a million `String` ids), and
+/// the allocator keeps what they freed resident for reuse. So that the figure is the
+/// world's and not theirs, a batch of the same specs is built and dropped before the
+/// baseline: the spawn's own specs then reuse that memory, as they would in a server that
+/// has read a config before.
+fn memory(rec: &mut Record, pool: &rayon::ThreadPool) {
+    for batch in [1_000_000usize, 10_000] {
+        drop(std::hint::black_box(specs_from(0, batch)));
+        let before = rss();
+        let mut world = World::new();
+        for start in (0..1_000_000).step_by(batch) {
+            world
+                .spawn(specs_from(start, batch), 0.0, 0.0)
+                .expect("valid");
+        }
+        recommand(&mut world, 0);
+        pool.install(|| (0..1500).for_each(|_| world.step(DT)));
+        let per = (rss() - before) / world.len() as f64;
+        let m = world.memory();
+        eprintln!("memory: {m:?}");
+        if batch == 1_000_000 {
+            rec.single(
+                "resident memory per robot, 1M robots spawned at once (as from a config)",
+                Some("≤ 200"),
+                per,
+                "B",
+                Some(per <= 200.0),
+            );
+            rec.single(
+                "allocated by the world per robot, 1M robots",
+                None,
+                m.total() as f64 / world.len() as f64,
+                "B",
+                None,
+            );
+        } else {
+            rec.single(
+                "resident memory per robot, 1M robots spawned in batches of 10k",
+                None,
+                per,
+                "B",
+                None,
+            );
+        }
     }
-    let after = rss();
-    let per = (after - before) / world.len() as f64;
-    rec.single(
-        "resident memory per robot, 1M robots (world only)",
-        Some("≤ 200"),
-        per,
-        "B",
-        Some(per <= 200.0),
-    );
-    drop(world);
+}
 
+fn spawn(rec: &mut Record) {
     let mut times = Vec::new();
     for _ in 0..5 {
         let s = specs(100_000);
@@ -208,5 +289,4 @@ fn main() {
         "s",
         None,
     );
-    rec.write("figures");
 }

@@ -140,8 +140,7 @@ impl Server {
     fn banner(&self, robots: usize) {
         use std::fmt::Write as _;
         let k = self.keys();
-        let drives: BTreeSet<DriveKind> =
-            self.world.robots().iter().map(|r| r.model.kind()).collect();
+        let drives: BTreeSet<DriveKind> = self.world.kinds().collect();
         let drives: Vec<&str> = drives.iter().map(|d| d.as_str()).collect();
         let mut out = String::new();
         let _ = writeln!(

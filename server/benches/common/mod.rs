@@ -88,13 +88,13 @@ pub fn fleet(n: usize) -> World {
     w
 }
 
-/// Give every robot of a [`fleet`] a new `twist`, different for each `round`.
+/// Give every robot of a [`fleet`] (ids `r0`, `r1`, …) a new `twist`, different for each
+/// `round` (and without collecting the ids, so that memory figures see only the world).
 pub fn recommand(w: &mut World, round: usize) {
-    let ids: Vec<String> = w.ids().map(String::from).collect();
-    for (i, id) in ids.iter().enumerate() {
+    for i in 0..w.len() {
         let k = i as f64 * 1e-3 + round as f64;
         let _ = w.command(
-            id,
+            &format!("r{i}"),
             &Command::twist(Twist::new(
                 0.3 - 0.02 * round as f64,
                 0.1,

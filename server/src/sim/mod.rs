@@ -17,4 +17,4 @@ pub mod se2;
 pub mod world;
 
 pub use drive::{DriveModel, Ik, Model};
-pub use world::{Handle, Robot, World};
+pub use world::{Handle, Memory, Robot, World};

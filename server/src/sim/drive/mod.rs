@@ -77,9 +77,9 @@ impl<I> Ik<I> {
 /// One drive model: its equations over its parameter struct.
 pub trait DriveModel: Copy {
     /// Native inputs, held until replaced.
-    type Input: Copy + Default + PartialEq + std::fmt::Debug;
+    type Input: Copy + Default + PartialEq + std::fmt::Debug + Send + Sync;
     /// State besides the pose: steering angle, wheel rates and angles.
-    type State: Copy + Default + PartialEq + std::fmt::Debug;
+    type State: Copy + Default + PartialEq + std::fmt::Debug + Send + Sync;
 
     const KIND: DriveKind;
 
@@ -148,7 +148,7 @@ pub struct Slot<M: DriveModel> {
 }
 
 impl<M: DriveModel> Slot<M> {
-    fn new(params: M) -> Result<Self, ProtoError> {
+    pub(crate) fn new(params: M) -> Result<Self, ProtoError> {
         params.validate()?;
         Ok(Slot {
             params,
@@ -157,7 +157,7 @@ impl<M: DriveModel> Slot<M> {
         })
     }
 
-    fn command(&mut self, cmd: &Command) -> Result<bool, ProtoError> {
+    pub(crate) fn command(&mut self, cmd: &Command) -> Result<bool, ProtoError> {
         match *cmd {
             Command::Stop {} => {
                 self.input = self.params.stop(&self.state, &self.input);
@@ -185,11 +185,56 @@ impl<M: DriveModel> Slot<M> {
 
     /// The per-step displacement while steady (see [`DriveModel::steady`]).
     fn steady_delta(&self, dt: f64) -> Option<Isometry2<f64>> {
-        self.params
-            .steady(&self.state, &self.input, dt)
-            .then(|| crate::sim::se2::exp(self.params.forward(&self.state, &self.input), dt))
+        steady_delta(&self.params, &self.state, &self.input, dt)
     }
 }
+
+/// The per-step displacement `se2::exp(forward, dt)` of a model while it is steady
+/// (see [`DriveModel::steady`]); `None` while its state changes.
+#[inline]
+pub(crate) fn steady_delta<M: DriveModel>(
+    params: &M,
+    state: &M::State,
+    input: &M::Input,
+    dt: f64,
+) -> Option<Isometry2<f64>> {
+    params
+        .steady(state, input, dt)
+        .then(|| crate::sim::se2::exp(params.forward(state, input), dt))
+}
+
+/// A drive model the world keeps in a store of its own, apart from its parameters: the
+/// conversions between its [`Slot`] and [`Model`].
+pub trait Stored: DriveModel + PartialEq + Send + Sync + std::fmt::Debug + 'static {
+    fn wrap(slot: Slot<Self>) -> Model;
+    fn unwrap(model: Model) -> Option<Slot<Self>>;
+}
+
+macro_rules! stored {
+    ($($drive:ident),*) => {$(
+        impl Stored for $drive {
+            fn wrap(slot: Slot<Self>) -> Model {
+                Model::$drive(slot)
+            }
+            fn unwrap(model: Model) -> Option<Slot<Self>> {
+                match model {
+                    Model::$drive(slot) => Some(slot),
+                    _ => None,
+                }
+            }
+        }
+    )*};
+}
+
+stored!(
+    Differential,
+    DiffDynamics,
+    Synchronous,
+    Tricycle,
+    Ackermann,
+    Omni3,
+    Mecanum
+);
 
 /// Any drive model with its state and inputs: what the world stores per robot.
 #[derive(Debug, Clone, Copy, PartialEq)]

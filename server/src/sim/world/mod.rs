@@ -1,0 +1,701 @@
+//! Robots in one store per drive type, addressed by generational handles, and the world step.
+//!
+//! The step is a pure function of each robot's own pose, model and inputs, so it runs in
+//! parallel (feature `parallel`, rayon) with results bit-identical for any thread count.
+//!
+//! # Layout
+//!
+//! - A *store* holds the robots of one drive type, with or without odometry, as columns
+//!   (structure of arrays): poses, the per-step displacement of every *steady* robot (one
+//!   whose state changes only by rolling its wheels, see [`Model::steady_delta`]), flags,
+//!   the model's state and inputs, the command stamp, the spawn pose, the id's place.
+//!   Each drive type's columns are as wide as its own state, not as the widest model.
+//! - The drive parameters and the command timeout are kept once per *class*, shared by
+//!   the robots that have them alike (a fleet's).
+//! - Ids live in one arena, found through a hash table of arena offsets; each arena entry
+//!   also names the robot's slot, which gives its handle and its place in its store.
+//!
+//! Stepping a steady robot composes its cached displacement, exactly what its model's
+//! step would compute, with no trigonometry and without touching the rest of the robot.
+//! Its wheel angles are rolled forward when they are read.
+
+mod ids;
+mod store;
+
+use super::drive::Model;
+use super::odometry::{robot_seed, Odometry};
+use fleetsim_proto::{
+    Command, DriveKind, ErrorCode, OdomState, Pose, ProtoError, RobotSpec, RobotState,
+};
+use ids::Ids;
+use nalgebra::Isometry2;
+use std::collections::HashMap;
+use store::{store_of, stores, AnyStore, Clock, Entry, Parts};
+
+/// A robot's address in a [`World`]; stale once the robot is despawned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Handle {
+    index: u32,
+    generation: u32,
+}
+
+/// A robot as the world holds it, read out by value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Robot {
+    /// The drive model with its state (wheel angles current) and inputs.
+    pub model: Model,
+    /// The last command was clamped by inverse kinematics.
+    pub saturated: bool,
+    /// Whether the current inputs came from a command that has since expired.
+    pub expired: bool,
+    /// Seconds a command holds; 0 for ever.
+    pub timeout: f64,
+    /// When the last command arrived, on the clock the caller passes to
+    /// [`World::stop_stale`].
+    pub cmd_stamp: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct SlotEntry {
+    generation: u32,
+    /// Store and dense index (see [`join`]), or `FREE`.
+    at: u32,
+}
+
+const FREE: u32 = u32::MAX;
+/// Bits of a slot's `at` that hold the dense index; the store is above them.
+const DENSE_BITS: u32 = 28;
+const DENSE_MASK: u32 = (1 << DENSE_BITS) - 1;
+
+fn join(store: usize, dense: usize) -> u32 {
+    ((store as u32) << DENSE_BITS) | dense as u32
+}
+
+fn split(at: u32) -> (usize, usize) {
+    ((at >> DENSE_BITS) as usize, (at & DENSE_MASK) as usize)
+}
+
+/// Bytes allocated by a [`World`] (capacities, not lengths), by part.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Memory {
+    /// Poses, cached displacements and flags: what a steady step reads and writes.
+    pub pose: usize,
+    /// The models' state and inputs.
+    pub motion: usize,
+    /// Class index, command stamp, roll mark, spawn pose and id offset.
+    pub robot: usize,
+    /// Encoders and estimates.
+    pub odometry: usize,
+    /// Drive parameters and timeouts, shared by the robots of a class.
+    pub classes: usize,
+    /// The id arena and its hash table.
+    pub ids: usize,
+    /// Handle slots and their free list, and requested servers.
+    pub slots: usize,
+}
+
+impl Memory {
+    pub fn total(&self) -> usize {
+        self.pose + self.motion + self.robot + self.odometry + self.classes + self.ids + self.slots
+    }
+}
+
+fn bytes<T>(v: &Vec<T>) -> usize {
+    v.capacity() * std::mem::size_of::<T>()
+}
+
+/// A world of robots.
+#[derive(Debug)]
+pub struct World {
+    /// One store per drive type, with and without odometry (see [`store_of`]).
+    stores: Vec<Box<dyn AnyStore>>,
+    slots: Vec<SlotEntry>,
+    free: Vec<u32>,
+    ids: Ids,
+    /// The server a robot's spec asked for, by slot (rare).
+    servers: HashMap<u32, Box<str>>,
+    len: usize,
+    time: f64,
+    steps: u64,
+    /// Seeds every robot's odometry stream (with the robot's id).
+    seed: u64,
+    /// The dt of the cached displacements.
+    delta_dt: f64,
+}
+
+impl Default for World {
+    fn default() -> Self {
+        World {
+            stores: stores(),
+            slots: Vec::new(),
+            free: Vec::new(),
+            ids: Ids::default(),
+            servers: HashMap::new(),
+            len: 0,
+            time: 0.0,
+            steps: 0,
+            seed: 0,
+            delta_dt: 0.0,
+        }
+    }
+}
+
+impl World {
+    pub fn new() -> Self {
+        World::default()
+    }
+
+    /// A world whose random draws (odometry errors) derive from `seed`.
+    pub fn with_seed(seed: u64) -> Self {
+        World {
+            seed,
+            ..World::default()
+        }
+    }
+
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Sim time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    fn clock(&self) -> Clock {
+        Clock {
+            steps: self.steps,
+            delta_dt: self.delta_dt,
+        }
+    }
+
+    pub fn handle(&self, id: &str) -> Option<Handle> {
+        let index = self.ids.slot(self.ids.find(id)?);
+        Some(Handle {
+            index,
+            generation: self.slots[index as usize].generation,
+        })
+    }
+
+    pub fn contains(&self, id: &str) -> bool {
+        self.ids.find(id).is_some()
+    }
+
+    /// Store and dense index of a live handle.
+    fn locate(&self, h: Handle) -> Option<(usize, usize)> {
+        let e = self.slots.get(h.index as usize)?;
+        (e.generation == h.generation && e.at != FREE).then(|| split(e.at))
+    }
+
+    /// Store and dense index of robot `id`.
+    fn find(&self, id: &str) -> Option<(usize, usize)> {
+        let slot = self.ids.slot(self.ids.find(id)?);
+        Some(split(self.slots[slot as usize].at))
+    }
+
+    fn find_or_unknown(&self, id: &str) -> Result<(usize, usize), ProtoError> {
+        self.find(id).ok_or_else(|| unknown_robot(id))
+    }
+
+    /// Every robot as (store, dense index), in storage order: by store, then dense.
+    fn each(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        self.stores
+            .iter()
+            .enumerate()
+            .flat_map(|(s, st)| (0..st.len()).map(move |i| (s, i)))
+    }
+
+    fn id_of(&self, s: usize, i: usize) -> &str {
+        self.ids.get(self.stores[s].id_at(i))
+    }
+
+    /// The robot's model (wheel angles current), flags, timeout and command stamp.
+    pub fn robot(&self, h: Handle) -> Option<Robot> {
+        let (s, i) = self.locate(h)?;
+        Some(self.stores[s].robot(i, self.clock()))
+    }
+
+    /// The robot's `world_from_robot`.
+    pub fn pose(&self, h: Handle) -> Option<&Isometry2<f64>> {
+        let (s, i) = self.locate(h)?;
+        Some(self.stores[s].pose(i))
+    }
+
+    /// The robot's spec, rebuilt from what the world keeps.
+    pub fn spec(&self, h: Handle) -> Option<RobotSpec> {
+        let (s, i) = self.locate(h)?;
+        Some(self.spec_at(s, i))
+    }
+
+    fn spec_at(&self, s: usize, i: usize) -> RobotSpec {
+        let at = self.stores[s].id_at(i);
+        self.assemble(at, self.stores[s].parts(i))
+    }
+
+    fn assemble(&self, at: u32, p: Parts) -> RobotSpec {
+        RobotSpec {
+            id: self.ids.get(at).to_string(),
+            drive: p.drive,
+            pose: p.pose,
+            command_timeout: p.command_timeout,
+            server: self
+                .servers
+                .get(&self.ids.slot(at))
+                .map(|s| String::from(&**s)),
+            odometry: p.odometry,
+        }
+    }
+
+    /// The robot's id.
+    pub fn id(&self, h: Handle) -> Option<&str> {
+        let (s, i) = self.locate(h)?;
+        Some(self.id_of(s, i))
+    }
+
+    /// Every id, in storage order.
+    pub fn ids(&self) -> impl Iterator<Item = &str> {
+        self.each().map(|(s, i)| self.id_of(s, i))
+    }
+
+    /// Bytes the world has allocated, by part (heap blocks' own overhead aside).
+    pub fn memory(&self) -> Memory {
+        let mut m = Memory::default();
+        for st in &self.stores {
+            st.memory(&mut m);
+        }
+        // hashbrown: a u32 and a control byte per bucket, 7/8 of them usable.
+        let buckets = (self.ids.table.capacity() * 8 / 7).next_power_of_two();
+        m.ids = self.ids.bytes.capacity() + buckets * (std::mem::size_of::<u32>() + 1);
+        m.slots = bytes(&self.slots)
+            + bytes(&self.free)
+            + self.servers.capacity() * std::mem::size_of::<(u32, Box<str>)>();
+        m
+    }
+
+    /// Every robot's drive type, in storage order.
+    pub fn kinds(&self) -> impl Iterator<Item = DriveKind> + '_ {
+        self.each().map(|(s, _)| self.stores[s].kind())
+    }
+
+    /// Every spec, in storage order (rebuilt).
+    pub fn specs(&self) -> Vec<RobotSpec> {
+        self.each().map(|(s, i)| self.spec_at(s, i)).collect()
+    }
+
+    /// Check a batch of specs against the world and each other, without spawning.
+    pub fn check_spawn(&self, specs: &[RobotSpec]) -> Result<(), ProtoError> {
+        self.check(specs).map(|_| ())
+    }
+
+    /// [`World::check_spawn`], returning each spec's model.
+    fn check(&self, specs: &[RobotSpec]) -> Result<Vec<Model>, ProtoError> {
+        let mut seen = std::collections::HashSet::with_capacity(specs.len());
+        let mut adding = vec![0usize; self.stores.len()];
+        let mut models = Vec::with_capacity(specs.len());
+        for (i, s) in specs.iter().enumerate() {
+            let place = || format!("robot {i} ({:?})", s.id);
+            s.validate().map_err(|e| e.clone().at(place()))?;
+            let model = Model::new(&s.drive).map_err(|e| e.at(place()))?;
+            if self.contains(&s.id) || !seen.insert(s.id.as_str()) {
+                return Err(ProtoError::new(
+                    ErrorCode::DuplicateId,
+                    format!("{}: a robot with id {:?} already exists", place(), s.id),
+                ));
+            }
+            let st = store_of(model.kind(), s.odometry.is_some());
+            adding[st] += 1;
+            if self.stores[st].len() + adding[st] > DENSE_MASK as usize {
+                return Err(ProtoError::new(
+                    ErrorCode::OutOfRange,
+                    format!(
+                        "{}: a world holds at most {DENSE_MASK} {} robots",
+                        place(),
+                        model.kind()
+                    ),
+                ));
+            }
+            models.push(model);
+        }
+        Ok(models)
+    }
+
+    /// Spawn a batch atomically: either every spec is valid and new, or nothing changes.
+    /// `default_timeout` applies where a spec names none; `stamp` starts the command clock.
+    pub fn spawn(
+        &mut self,
+        specs: Vec<RobotSpec>,
+        default_timeout: f64,
+        stamp: f64,
+    ) -> Result<Vec<Handle>, ProtoError> {
+        let models = self.check(&specs)?;
+        let mut adding = vec![0usize; self.stores.len()];
+        for (m, s) in models.iter().zip(&specs) {
+            adding[store_of(m.kind(), s.odometry.is_some())] += 1;
+        }
+        for (st, n) in self.stores.iter_mut().zip(adding) {
+            st.reserve(n);
+        }
+        self.slots
+            .reserve(specs.len().saturating_sub(self.free.len()));
+        self.ids.reserve(&specs);
+        let clock = self.clock();
+        let mut out = Vec::with_capacity(specs.len());
+        for (spec, model) in specs.into_iter().zip(models) {
+            let s = store_of(model.kind(), spec.odometry.is_some());
+            let odometry = spec.odometry.as_ref().map(|o| {
+                let seed = robot_seed(self.seed, &spec.id);
+                Odometry::new(o, &model, spec.pose.to_isometry(), seed)
+            });
+            let store = &mut self.stores[s];
+            let dense = store.len();
+            store.push(
+                Entry {
+                    model,
+                    pose: spec.pose,
+                    timeout: spec.command_timeout.unwrap_or(default_timeout),
+                    timeout_given: spec.command_timeout.is_some(),
+                    stamp,
+                    odometry,
+                },
+                clock,
+            )?;
+            let at = join(s, dense);
+            let handle = match self.free.pop() {
+                Some(index) => {
+                    let e = &mut self.slots[index as usize];
+                    e.at = at;
+                    Handle {
+                        index,
+                        generation: e.generation,
+                    }
+                }
+                None => {
+                    self.slots.push(SlotEntry { generation: 0, at });
+                    Handle {
+                        index: self.slots.len() as u32 - 1,
+                        generation: 0,
+                    }
+                }
+            };
+            let id_at = self.ids.insert(&spec.id, handle.index);
+            self.stores[s].id_ats_mut()[dense] = id_at;
+            if let Some(server) = spec.server {
+                self.servers.insert(handle.index, server.into_boxed_str());
+            }
+            self.len += 1;
+            out.push(handle);
+        }
+        Ok(out)
+    }
+
+    /// Remove a robot; returns its spec.
+    pub fn despawn(&mut self, id: &str) -> Option<RobotSpec> {
+        let at = self.ids.find(id)?;
+        let index = self.ids.slot(at);
+        let (s, i) = split(self.slots[index as usize].at);
+        let (parts, moved) = self.stores[s].swap_remove(i);
+        let spec = self.assemble(at, parts);
+        if let Some(m) = moved {
+            self.slots[self.ids.slot(m) as usize].at = join(s, i);
+        }
+        self.ids.remove(id);
+        self.servers.remove(&index);
+        let e = &mut self.slots[index as usize];
+        e.at = FREE;
+        e.generation = e.generation.wrapping_add(1);
+        self.free.push(index);
+        self.len -= 1;
+        if self.ids.wasteful() {
+            let World {
+                ids, stores, slots, ..
+            } = self;
+            ids.compact(|slot, to| {
+                let (s, i) = split(slots[slot as usize].at);
+                stores[s].id_ats_mut()[i] = to;
+            });
+        }
+        Some(spec)
+    }
+
+    /// Apply a command to a robot; `stamp` restarts its command timeout.
+    pub fn command(&mut self, id: &str, cmd: &Command, stamp: f64) -> Result<(), ProtoError> {
+        let (s, i) = self.find_or_unknown(id)?;
+        let clock = self.clock();
+        self.stores[s].command(i, cmd, stamp, clock)
+    }
+
+    /// Stop a robot now (its controller went away); false if it does not exist.
+    pub fn stop(&mut self, id: &str) -> bool {
+        let Some((s, i)) = self.find(id) else {
+            return false;
+        };
+        let clock = self.clock();
+        self.stores[s].stop(i, clock);
+        true
+    }
+
+    /// Stop every robot whose last command is older than its timeout at `now` (same clock
+    /// as the stamps). Returns the ids stopped by this call.
+    pub fn stop_stale(&mut self, now: f64) -> Vec<String> {
+        let clock = self.clock();
+        let mut stopped = Vec::new();
+        for st in &mut self.stores {
+            st.stop_stale(now, clock, &mut stopped);
+        }
+        stopped
+            .into_iter()
+            .map(|at| self.ids.get(at).to_string())
+            .collect()
+    }
+
+    /// Restart every robot's command clock at `stamp` (after a pause, or a mode change).
+    pub fn restamp(&mut self, stamp: f64) {
+        self.stores.iter_mut().for_each(|st| st.restamp(stamp));
+    }
+
+    /// Advance every robot by `dt` seconds with its inputs held.
+    pub fn step(&mut self, dt: f64) {
+        let clock = self.clock();
+        if dt != self.delta_dt {
+            // The cached displacements were made for another dt.
+            self.stores
+                .iter_mut()
+                .for_each(|st| st.settle_all(clock, true));
+            self.delta_dt = dt;
+        } else if self.steps > 0 && self.steps % (1 << 31) == 0 {
+            // Keep every roll mark within 2³¹ steps of now.
+            self.stores
+                .iter_mut()
+                .for_each(|st| st.settle_all(clock, false));
+        }
+        let next = self.steps + 1;
+        step_all(&mut self.stores, dt, next as u32);
+        self.steps = next;
+        self.time += dt;
+    }
+
+    /// Every robot back to its spawn pose and rest; time and steps to zero.
+    pub fn reset(&mut self, stamp: f64) {
+        let World {
+            stores, ids, seed, ..
+        } = self;
+        let seed_of = |at: u32| robot_seed(*seed, ids.get(at));
+        for st in stores.iter_mut() {
+            st.reset(stamp, &seed_of);
+        }
+        self.time = 0.0;
+        self.steps = 0;
+    }
+
+    fn state_at(&self, s: usize, i: usize) -> RobotState {
+        self.stores[s].state(i, self.id_of(s, i), self.time, self.clock())
+    }
+
+    pub fn state(&self, id: &str) -> Option<RobotState> {
+        let (s, i) = self.find(id)?;
+        Some(self.state_at(s, i))
+    }
+
+    /// Every robot's state, in storage order.
+    pub fn states(&self) -> Vec<RobotState> {
+        let mut out = Vec::with_capacity(self.len);
+        out.extend(self.each().map(|(s, i)| self.state_at(s, i)));
+        out
+    }
+
+    /// The odometry of robot `id` (`None`: no such robot, or it has no odometry).
+    pub fn odometry(&self, id: &str) -> Option<&Odometry> {
+        let (s, i) = self.find(id)?;
+        self.stores[s].odometry(i)
+    }
+
+    fn odom_at(&self, s: usize, i: usize) -> Option<OdomState> {
+        let st = &self.stores[s];
+        let o = st.odometry(i)?;
+        Some(o.state(self.id_of(s, i), self.time, st.pose(i)))
+    }
+
+    /// The odometry message of robot `id`.
+    pub fn odom_state(&self, id: &str) -> Option<OdomState> {
+        let (s, i) = self.find(id)?;
+        self.odom_at(s, i)
+    }
+
+    /// The odometry of every robot that has it, in storage order.
+    pub fn odom_states(&self) -> Vec<OdomState> {
+        self.each()
+            .filter_map(|(s, i)| self.odom_at(s, i))
+            .collect()
+    }
+
+    /// Set the odometry estimate of `ids` (empty: every robot with odometry) to `pose`,
+    /// or to each robot's ground truth. All or nothing: an unknown id, or a robot without
+    /// odometry, changes nothing. Returns the ids reset.
+    pub fn reset_odometry(
+        &mut self,
+        ids: &[String],
+        pose: Option<Pose>,
+    ) -> Result<Vec<String>, ProtoError> {
+        let targets: Vec<(usize, usize)> = if ids.is_empty() {
+            self.each()
+                .filter(|&(s, i)| self.stores[s].odometry(i).is_some())
+                .collect()
+        } else {
+            ids.iter()
+                .map(|id| {
+                    let (s, i) = self.find_or_unknown(id)?;
+                    match self.stores[s].odometry(i) {
+                        Some(_) => Ok((s, i)),
+                        None => Err(ProtoError::new(
+                            ErrorCode::NoOdometry,
+                            format!("robot {id:?} has no odometry (its spec has no `odometry`)"),
+                        )),
+                    }
+                })
+                .collect::<Result<_, _>>()?
+        };
+        let to = pose.map(Pose::to_isometry);
+        for &(s, i) in &targets {
+            self.stores[s].reset_odometry(i, to);
+        }
+        Ok(targets
+            .iter()
+            .map(|&(s, i)| self.id_of(s, i).to_string())
+            .collect())
+    }
+}
+
+pub(crate) fn unknown_robot(id: &str) -> ProtoError {
+    ProtoError::new(
+        ErrorCode::UnknownRobot,
+        format!("no robot {id:?} in this world"),
+    )
+}
+
+/// Step every store: the runs of all stores split across the pool, by halves (rayon's
+/// adaptive splitting, so that a thread steals large shares rather than run by run).
+#[cfg(feature = "parallel")]
+fn step_all(stores: &mut [Box<dyn AnyStore>], dt: f64, next: u32) {
+    use rayon::prelude::*;
+    let mut tasks = Vec::new();
+    for st in stores.iter_mut() {
+        st.step_tasks(dt, next, &mut tasks);
+    }
+    tasks.into_par_iter().for_each(|t| t());
+}
+
+#[cfg(not(feature = "parallel"))]
+fn step_all(stores: &mut [Box<dyn AnyStore>], dt: f64, next: u32) {
+    for st in stores.iter_mut() {
+        st.step(dt, next);
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::store::Class;
+    use super::*;
+    use crate::sim::drive::Differential;
+    use fleetsim_proto::spec::DifferentialParams;
+    use fleetsim_proto::DriveSpec;
+
+    fn diff(id: String, radius: f64, timeout: Option<f64>) -> RobotSpec {
+        RobotSpec {
+            id,
+            drive: DriveSpec::Differential(DifferentialParams {
+                wheel_separation: 0.4,
+                wheel_radius: radius,
+                max_wheel_speed: 1.0,
+            }),
+            pose: Pose::new(radius, 0.0, 0.0),
+            command_timeout: timeout,
+            server: None,
+            odometry: None,
+        }
+    }
+
+    #[test]
+    fn ids_and_handles_survive_the_compaction_of_the_id_arena() {
+        let mut w = World::new();
+        let id = |i: usize| format!("{i:0>60}");
+        let specs: Vec<RobotSpec> = (0..20_000).map(|i| diff(id(i), 0.05, None)).collect();
+        let handles = w.spawn(specs.clone(), 0.0, 0.0).unwrap();
+        let full = w.ids.bytes.len();
+        // Despawn three in four: the dead entries then outweigh the live ones.
+        for i in (0..20_000).filter(|i| i % 4 != 0) {
+            assert_eq!(w.despawn(&id(i)).as_ref(), Some(&specs[i]));
+        }
+        assert!(
+            w.ids.bytes.len() < full / 2,
+            "the arena was not compacted: {} of {full} bytes",
+            w.ids.bytes.len()
+        );
+        assert_eq!(w.len(), 5_000);
+        for (i, h) in handles.iter().enumerate() {
+            if i % 4 == 0 {
+                assert_eq!(w.handle(&id(i)), Some(*h));
+                assert_eq!(w.id(*h), Some(id(i).as_str()));
+                assert_eq!(w.spec(*h).as_ref(), Some(&specs[i]));
+                assert_eq!(w.state(&id(i)).map(|s| s.id), Some(id(i)));
+            } else {
+                assert!(!w.contains(&id(i)) && w.spec(*h).is_none());
+            }
+        }
+        assert_eq!(w.ids().count(), 5_000);
+        // The despawned ids can be spawned again, and are found.
+        w.spawn(vec![diff(id(1), 0.05, None)], 0.0, 0.0).unwrap();
+        assert!(w.contains(&id(1)) && w.len() == 5_001);
+    }
+
+    #[test]
+    fn robots_with_the_same_parameters_share_a_class_and_keep_their_own_spec() {
+        let mut w = World::new();
+        // Two fleets interleaved, and a timeout that only some specs name.
+        let specs: Vec<RobotSpec> = (0..1000)
+            .map(|i| {
+                let timeout = (i % 3 == 0).then_some(0.25);
+                diff(format!("r{i}"), [0.05, 0.07][i % 2], timeout)
+            })
+            .collect();
+        w.spawn(specs.clone(), 0.5, 0.0).unwrap();
+        let class_bytes = std::mem::size_of::<Class<Differential>>();
+        assert!(
+            w.memory().classes <= 8 * class_bytes,
+            "{} bytes of classes for 4 distinct ones",
+            w.memory().classes
+        );
+        for s in &specs {
+            let h = w.handle(&s.id).unwrap();
+            assert_eq!(w.spec(h).as_ref(), Some(s));
+            let timeout = s.command_timeout.unwrap_or(0.5);
+            assert_eq!(w.robot(h).unwrap().timeout, timeout);
+        }
+        // Free one fleet's classes, then give new parameters: the other fleet keeps its own.
+        for s in specs.iter().filter(|s| s.drive != specs[1].drive) {
+            w.despawn(&s.id);
+        }
+        let fresh: Vec<RobotSpec> = (0..10).map(|i| diff(format!("n{i}"), 0.09, None)).collect();
+        w.spawn(fresh.clone(), 0.5, 0.0).unwrap();
+        for s in fresh
+            .iter()
+            .chain(specs.iter().filter(|s| s.drive == specs[1].drive))
+        {
+            let h = w.handle(&s.id).unwrap();
+            assert_eq!(w.spec(h).as_ref(), Some(s));
+        }
+    }
+}

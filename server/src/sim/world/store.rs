@@ -1,0 +1,661 @@
+//! One store per drive type: its robots' columns, and the step over a run of them.
+
+use super::{bytes, Memory, Robot};
+use crate::sim::drive::{self, DriveModel, Model, Slot, Stored};
+use crate::sim::drive::{
+    Ackermann, DiffDynamics, Differential, Mecanum, Omni3, Synchronous, Tricycle,
+};
+use crate::sim::odometry::Odometry;
+use fleetsim_proto::{
+    Command, DriveKind, DriveSpec, ErrorCode, OdometrySpec, Pose, ProtoError, RobotState,
+};
+use nalgebra::Isometry2;
+
+/// Flag bits: the cached displacement holds; the last command was clamped; the inputs
+/// came from a command that has since expired (or none came yet).
+const STEADY: u8 = 1;
+const SATURATED: u8 = 2;
+const EXPIRED: u8 = 4;
+
+/// The parameters and command timeout shared by robots of one store.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Class<M> {
+    params: M,
+    timeout: f64,
+    /// The spec named `timeout` (rather than taking the world's default).
+    timeout_given: bool,
+    /// Robots of this class; 0: free for reuse.
+    users: u32,
+}
+
+/// A model's state and inputs, without its parameters.
+#[derive(Debug, Clone, Copy)]
+struct Motion<M: DriveModel> {
+    state: M::State,
+    input: M::Input,
+}
+
+impl<M: DriveModel> Motion<M> {
+    fn rest() -> Self {
+        Motion {
+            state: M::State::default(),
+            input: M::Input::default(),
+        }
+    }
+}
+
+/// The world's step count and the dt of the cached displacements, which a store needs to
+/// roll a steady robot's wheel angles.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Clock {
+    pub(super) steps: u64,
+    pub(super) delta_dt: f64,
+}
+
+impl Clock {
+    /// The step count as kept in a store's roll marks: modulo 2³², and the world settles
+    /// every steady robot each 2³¹ steps, so that a mark is never further behind.
+    fn now(self) -> u32 {
+        self.steps as u32
+    }
+
+    /// Seconds of steady motion since roll mark `rolled`.
+    fn since(self, rolled: u32) -> f64 {
+        f64::from(self.now().wrapping_sub(rolled)) * self.delta_dt
+    }
+}
+
+/// Everything a store keeps of a new robot.
+pub(super) struct Entry {
+    pub(super) model: Model,
+    pub(super) pose: Pose,
+    pub(super) timeout: f64,
+    pub(super) timeout_given: bool,
+    pub(super) stamp: f64,
+    pub(super) odometry: Option<Odometry>,
+}
+
+/// The parts of a robot's spec a store keeps (the world adds the id and server).
+pub(super) struct Parts {
+    pub(super) drive: DriveSpec,
+    pub(super) pose: Pose,
+    pub(super) command_timeout: Option<f64>,
+    pub(super) odometry: Option<OdometrySpec>,
+}
+
+/// One store, whatever its drive type: what the world asks of it. Robots are addressed
+/// by their dense index `i` in the store.
+pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
+    fn len(&self) -> usize;
+    fn kind(&self) -> DriveKind;
+    fn reserve(&mut self, n: usize);
+    /// Add a robot at index `len()`; `model` is of this store's drive type.
+    fn push(&mut self, e: Entry, clock: Clock) -> Result<(), ProtoError>;
+    /// Remove robot `i`, moving the last robot into its place; returns the removed
+    /// robot's spec parts and the arena offset of the moved robot's id.
+    fn swap_remove(&mut self, i: usize) -> (Parts, Option<u32>);
+    fn parts(&self, i: usize) -> Parts;
+    fn id_at(&self, i: usize) -> u32;
+    fn id_ats_mut(&mut self) -> &mut [u32];
+    fn pose(&self, i: usize) -> &Isometry2<f64>;
+    fn robot(&self, i: usize, clock: Clock) -> Robot;
+    fn state(&self, i: usize, id: &str, time: f64, clock: Clock) -> RobotState;
+    fn command(
+        &mut self,
+        i: usize,
+        cmd: &Command,
+        stamp: f64,
+        clock: Clock,
+    ) -> Result<(), ProtoError>;
+    fn stop(&mut self, i: usize, clock: Clock);
+    /// Stop the robots whose command is older than their timeout; push their id offsets.
+    fn stop_stale(&mut self, now: f64, clock: Clock, out: &mut Vec<u32>);
+    fn restamp(&mut self, stamp: f64);
+    /// Every robot back to its spawn pose and rest; `seed` gives the odometry stream of
+    /// the robot whose id is at an arena offset.
+    fn reset(&mut self, stamp: f64, seed: &dyn Fn(u32) -> u64);
+    /// Roll every steady robot's wheel angles to now; `unsteady`: drop the caches too.
+    fn settle_all(&mut self, clock: Clock, unsteady: bool);
+    fn odometry(&self, i: usize) -> Option<&Odometry>;
+    /// Add the bytes of each column's allocation to `out` (see [`World::memory`]).
+    fn memory(&self, out: &mut Memory);
+    fn reset_odometry(&mut self, i: usize, pose: Option<Isometry2<f64>>);
+    /// Step every robot by `dt`; `next` is the roll mark of the step being taken.
+    #[cfg(not(feature = "parallel"))]
+    fn step(&mut self, dt: f64, next: u32);
+    /// The same, as tasks of at most [`CHUNK`] robots each, pushed to `out`.
+    #[cfg(feature = "parallel")]
+    fn step_tasks<'s>(&'s mut self, dt: f64, next: u32, out: &mut Vec<Task<'s>>);
+}
+
+/// A store's columns.
+#[derive(Debug)]
+struct Store<M: Stored> {
+    /// Whether these robots have odometry (then `odometry` runs beside the other columns).
+    odometric: bool,
+    /// `world_from_robot` of each robot.
+    poses: Vec<Isometry2<f64>>,
+    /// The per-step displacement of each steady robot (for dt = `Clock::delta_dt`).
+    deltas: Vec<Isometry2<f64>>,
+    flags: Vec<u8>,
+    /// While a robot is steady its wheel angles are as of its roll mark.
+    motion: Vec<Motion<M>>,
+    /// Index into `classes`.
+    class: Vec<u32>,
+    /// When the last command arrived.
+    stamps: Vec<f64>,
+    /// The step (modulo 2³²) up to which the wheel angles are current.
+    rolled: Vec<u32>,
+    spawn: Vec<Pose>,
+    /// Offset of the robot's id in the world's id arena.
+    id_at: Vec<u32>,
+    odometry: Vec<Odometry>,
+    classes: Vec<Class<M>>,
+    free_classes: Vec<u32>,
+    /// The class given last (a fleet's robots arrive together).
+    last_class: u32,
+}
+
+/// How many of the classes made last a new robot is compared with.
+const RECENT_CLASSES: usize = 8;
+
+impl<M: Stored> Store<M> {
+    fn new(odometric: bool) -> Self {
+        Store {
+            odometric,
+            poses: Vec::new(),
+            deltas: Vec::new(),
+            flags: Vec::new(),
+            motion: Vec::new(),
+            class: Vec::new(),
+            stamps: Vec::new(),
+            rolled: Vec::new(),
+            spawn: Vec::new(),
+            id_at: Vec::new(),
+            odometry: Vec::new(),
+            classes: Vec::new(),
+            free_classes: Vec::new(),
+            last_class: 0,
+        }
+    }
+
+    fn class_of(&self, i: usize) -> &Class<M> {
+        &self.classes[self.class[i] as usize]
+    }
+
+    /// The class for these parameters: a live one that has them alike, or a new one.
+    /// (Parameters compare as numbers: −0.0 and 0.0 share a class.)
+    fn class_for(&mut self, params: M, timeout: f64, timeout_given: bool) -> u32 {
+        let same = |c: &Class<M>| {
+            c.users > 0
+                && c.params == params
+                && c.timeout.to_bits() == timeout.to_bits()
+                && c.timeout_given == timeout_given
+        };
+        let n = self.classes.len();
+        let found = std::iter::once(self.last_class as usize)
+            .chain((n.saturating_sub(RECENT_CLASSES)..n).rev())
+            .find(|&k| self.classes.get(k).is_some_and(same));
+        let k = match found {
+            Some(k) => {
+                self.classes[k].users += 1;
+                k as u32
+            }
+            None => {
+                let c = Class {
+                    params,
+                    timeout,
+                    timeout_given,
+                    users: 1,
+                };
+                match self.free_classes.pop() {
+                    Some(k) => {
+                        self.classes[k as usize] = c;
+                        k
+                    }
+                    None => {
+                        self.classes.push(c);
+                        n as u32
+                    }
+                }
+            }
+        };
+        self.last_class = k;
+        k
+    }
+
+    fn release(&mut self, k: u32) {
+        let c = &mut self.classes[k as usize];
+        c.users -= 1;
+        if c.users == 0 {
+            self.free_classes.push(k);
+        }
+    }
+
+    fn slot(&self, i: usize, m: Motion<M>) -> Slot<M> {
+        Slot {
+            params: self.class_of(i).params,
+            state: m.state,
+            input: m.input,
+        }
+    }
+
+    /// Robot `i`'s state and inputs with its wheel angles rolled up to now.
+    fn current(&self, i: usize, clock: Clock) -> Motion<M> {
+        let mut m = self.motion[i];
+        if self.flags[i] & STEADY != 0 && self.rolled[i] != clock.now() {
+            self.class_of(i).params.roll_steady(
+                &mut m.state,
+                &m.input,
+                clock.since(self.rolled[i]),
+            );
+        }
+        m
+    }
+
+    /// Roll a steady robot's wheel angles up to now.
+    fn settle(&mut self, i: usize, clock: Clock) {
+        self.motion[i] = self.current(i, clock);
+        self.rolled[i] = clock.now();
+    }
+
+    /// Settle robot `i` and drop its cached displacement (its inputs are about to change).
+    fn unsteady(&mut self, i: usize, clock: Clock) {
+        self.settle(i, clock);
+        self.flags[i] &= !STEADY;
+    }
+
+    /// The columns a step writes, and the classes it reads.
+    fn cols(&mut self) -> (Cols<'_, M>, &[Class<M>]) {
+        let Store {
+            poses,
+            deltas,
+            flags,
+            motion,
+            class,
+            rolled,
+            odometry,
+            classes,
+            ..
+        } = self;
+        let cols = Cols {
+            poses,
+            deltas,
+            flags,
+            motion,
+            class,
+            rolled,
+            odometry,
+        };
+        (cols, classes)
+    }
+}
+
+impl<M: Stored> AnyStore for Store<M> {
+    fn len(&self) -> usize {
+        self.poses.len()
+    }
+
+    fn kind(&self) -> DriveKind {
+        M::KIND
+    }
+
+    fn reserve(&mut self, n: usize) {
+        self.poses.reserve(n);
+        self.deltas.reserve(n);
+        self.flags.reserve(n);
+        self.motion.reserve(n);
+        self.class.reserve(n);
+        self.stamps.reserve(n);
+        self.rolled.reserve(n);
+        self.spawn.reserve(n);
+        self.id_at.reserve(n);
+        if self.odometric {
+            self.odometry.reserve(n);
+        }
+    }
+
+    fn push(&mut self, e: Entry, clock: Clock) -> Result<(), ProtoError> {
+        let internal = || {
+            ProtoError::new(
+                ErrorCode::Internal,
+                format!("a {} robot filed in the wrong store", e.model.kind()),
+            )
+        };
+        let slot = M::unwrap(e.model).ok_or_else(internal)?;
+        if e.odometry.is_some() != self.odometric {
+            return Err(internal());
+        }
+        let k = self.class_for(slot.params, e.timeout, e.timeout_given);
+        self.poses.push(e.pose.to_isometry());
+        self.deltas.push(Isometry2::identity());
+        self.flags.push(EXPIRED);
+        self.motion.push(Motion {
+            state: slot.state,
+            input: slot.input,
+        });
+        self.class.push(k);
+        self.stamps.push(e.stamp);
+        self.rolled.push(clock.now());
+        self.spawn.push(e.pose);
+        self.id_at.push(u32::MAX);
+        self.odometry.extend(e.odometry);
+        Ok(())
+    }
+
+    fn swap_remove(&mut self, i: usize) -> (Parts, Option<u32>) {
+        let parts = self.parts(i);
+        let k = self.class[i];
+        self.poses.swap_remove(i);
+        self.deltas.swap_remove(i);
+        self.flags.swap_remove(i);
+        self.motion.swap_remove(i);
+        self.class.swap_remove(i);
+        self.stamps.swap_remove(i);
+        self.rolled.swap_remove(i);
+        self.spawn.swap_remove(i);
+        self.id_at.swap_remove(i);
+        if self.odometric {
+            self.odometry.swap_remove(i);
+        }
+        self.release(k);
+        (parts, self.id_at.get(i).copied())
+    }
+
+    fn parts(&self, i: usize) -> Parts {
+        let c = self.class_of(i);
+        Parts {
+            drive: c.params.spec(),
+            pose: self.spawn[i],
+            command_timeout: c.timeout_given.then_some(c.timeout),
+            odometry: self.odometry.get(i).map(|o| o.spec().clone()),
+        }
+    }
+
+    fn id_at(&self, i: usize) -> u32 {
+        self.id_at[i]
+    }
+
+    fn id_ats_mut(&mut self) -> &mut [u32] {
+        &mut self.id_at
+    }
+
+    fn pose(&self, i: usize) -> &Isometry2<f64> {
+        &self.poses[i]
+    }
+
+    fn robot(&self, i: usize, clock: Clock) -> Robot {
+        let c = self.class_of(i);
+        Robot {
+            model: M::wrap(self.slot(i, self.current(i, clock))),
+            saturated: self.flags[i] & SATURATED != 0,
+            expired: self.flags[i] & EXPIRED != 0,
+            timeout: c.timeout,
+            cmd_stamp: self.stamps[i],
+        }
+    }
+
+    fn state(&self, i: usize, id: &str, time: f64, clock: Clock) -> RobotState {
+        let m = self.current(i, clock);
+        let p = &self.class_of(i).params;
+        RobotState {
+            id: id.to_string(),
+            time,
+            pose: Pose::from_isometry(&self.poses[i]),
+            twist: p.forward(&m.state, &m.input),
+            saturated: self.flags[i] & SATURATED != 0,
+            drive: p.report(&m.state, &m.input),
+        }
+    }
+
+    fn command(
+        &mut self,
+        i: usize,
+        cmd: &Command,
+        stamp: f64,
+        clock: Clock,
+    ) -> Result<(), ProtoError> {
+        // A refused command leaves the inputs as they were (and only the cache dropped).
+        self.unsteady(i, clock);
+        let mut s = self.slot(i, self.motion[i]);
+        let saturated = s.command(cmd)?;
+        self.motion[i] = Motion {
+            state: s.state,
+            input: s.input,
+        };
+        let f = &mut self.flags[i];
+        *f &= !(EXPIRED | SATURATED);
+        if saturated {
+            *f |= SATURATED;
+        }
+        self.stamps[i] = stamp;
+        Ok(())
+    }
+
+    fn stop(&mut self, i: usize, clock: Clock) {
+        self.unsteady(i, clock);
+        let p = self.class_of(i).params;
+        let m = &mut self.motion[i];
+        m.input = p.stop(&m.state, &m.input);
+        self.flags[i] = (self.flags[i] & !SATURATED) | EXPIRED;
+    }
+
+    fn stop_stale(&mut self, now: f64, clock: Clock, out: &mut Vec<u32>) {
+        for i in 0..self.len() {
+            if self.flags[i] & EXPIRED != 0 {
+                continue;
+            }
+            let timeout = self.class_of(i).timeout;
+            if timeout > 0.0 && now - self.stamps[i] > timeout {
+                self.stop(i, clock);
+                out.push(self.id_at[i]);
+            }
+        }
+    }
+
+    fn restamp(&mut self, stamp: f64) {
+        self.stamps.fill(stamp);
+    }
+
+    fn reset(&mut self, stamp: f64, seed: &dyn Fn(u32) -> u64) {
+        for i in 0..self.len() {
+            let pose = self.spawn[i].to_isometry();
+            self.motion[i] = Motion::rest();
+            self.poses[i] = pose;
+            self.flags[i] = EXPIRED;
+            self.stamps[i] = stamp;
+            self.rolled[i] = 0;
+            if self.odometric {
+                let model = M::wrap(self.slot(i, Motion::rest()));
+                let spec = self.odometry[i].spec().clone();
+                self.odometry[i] = Odometry::new(&spec, &model, pose, seed(self.id_at[i]));
+            }
+        }
+    }
+
+    fn settle_all(&mut self, clock: Clock, unsteady: bool) {
+        for i in 0..self.len() {
+            self.settle(i, clock);
+            if unsteady {
+                self.flags[i] &= !STEADY;
+            }
+        }
+    }
+
+    fn odometry(&self, i: usize) -> Option<&Odometry> {
+        self.odometry.get(i)
+    }
+
+    fn memory(&self, out: &mut Memory) {
+        out.pose += bytes(&self.poses) + bytes(&self.deltas) + bytes(&self.flags);
+        out.motion += bytes(&self.motion);
+        out.robot += bytes(&self.class)
+            + bytes(&self.stamps)
+            + bytes(&self.rolled)
+            + bytes(&self.spawn)
+            + bytes(&self.id_at);
+        out.odometry += bytes(&self.odometry);
+        out.classes += bytes(&self.classes) + bytes(&self.free_classes);
+    }
+
+    fn reset_odometry(&mut self, i: usize, pose: Option<Isometry2<f64>>) {
+        let to = pose.unwrap_or(self.poses[i]);
+        if let Some(o) = self.odometry.get_mut(i) {
+            o.reset(to);
+        }
+    }
+
+    #[cfg(not(feature = "parallel"))]
+    fn step(&mut self, dt: f64, next: u32) {
+        let (cols, classes) = self.cols();
+        cols.step(classes, dt, next);
+    }
+
+    #[cfg(feature = "parallel")]
+    fn step_tasks<'s>(&'s mut self, dt: f64, next: u32, out: &mut Vec<Task<'s>>) {
+        let (mut rest, classes) = self.cols();
+        while !rest.poses.is_empty() {
+            let at = CHUNK.min(rest.poses.len());
+            let (chunk, tail) = rest.split(at);
+            out.push(Box::new(move || chunk.step(classes, dt, next)));
+            rest = tail;
+        }
+    }
+}
+
+/// Robots per rayon task: large enough to amortise scheduling, small enough to balance.
+#[cfg(feature = "parallel")]
+const CHUNK: usize = 4096;
+
+/// One run of robots to step.
+#[cfg(feature = "parallel")]
+pub(super) type Task<'s> = Box<dyn FnOnce() + Send + 's>;
+
+/// The columns a step writes (and reads), for a run of robots of one store.
+struct Cols<'a, M: Stored> {
+    poses: &'a mut [Isometry2<f64>],
+    deltas: &'a mut [Isometry2<f64>],
+    flags: &'a mut [u8],
+    motion: &'a mut [Motion<M>],
+    class: &'a [u32],
+    rolled: &'a mut [u32],
+    /// Empty, or one per robot.
+    odometry: &'a mut [Odometry],
+}
+
+impl<'a, M: Stored> Cols<'a, M> {
+    /// The first `at` robots and the rest.
+    #[cfg(feature = "parallel")]
+    fn split(self, at: usize) -> (Cols<'a, M>, Cols<'a, M>) {
+        let (p0, p1) = self.poses.split_at_mut(at);
+        let (d0, d1) = self.deltas.split_at_mut(at);
+        let (f0, f1) = self.flags.split_at_mut(at);
+        let (m0, m1) = self.motion.split_at_mut(at);
+        let (c0, c1) = self.class.split_at(at);
+        let (r0, r1) = self.rolled.split_at_mut(at);
+        let (o0, o1) = if self.odometry.is_empty() {
+            (Default::default(), Default::default())
+        } else {
+            self.odometry.split_at_mut(at)
+        };
+        (
+            Cols {
+                poses: p0,
+                deltas: d0,
+                flags: f0,
+                motion: m0,
+                class: c0,
+                rolled: r0,
+                odometry: o0,
+            },
+            Cols {
+                poses: p1,
+                deltas: d1,
+                flags: f1,
+                motion: m1,
+                class: c1,
+                rolled: r1,
+                odometry: o1,
+            },
+        )
+    }
+
+    /// Step every robot of these columns; `next` is the roll mark of the step being taken.
+    #[inline]
+    fn step(self, classes: &[Class<M>], dt: f64, next: u32) {
+        for k in 0..self.poses.len() {
+            let pose = &mut self.poses[k];
+            if self.flags[k] & STEADY != 0 {
+                crate::sim::se2::compose(pose, &self.deltas[k]);
+                continue;
+            }
+            let p = &classes[self.class[k] as usize].params;
+            let m = &mut self.motion[k];
+            match self.odometry.get_mut(k) {
+                None => {
+                    p.step(pose, &mut m.state, &m.input, dt);
+                    // From the next step on, compose the displacement while steady.
+                    if let Some(d) = drive::steady_delta(p, &m.state, &m.input, dt) {
+                        self.deltas[k] = d;
+                        self.flags[k] |= STEADY;
+                    }
+                }
+                // Encoders see every step (and lateral slip moves the truth).
+                Some(o) => {
+                    let before = *pose;
+                    p.step(pose, &mut m.state, &m.input, dt);
+                    let model = M::wrap(Slot {
+                        params: *p,
+                        state: m.state,
+                        input: m.input,
+                    });
+                    o.observe(&model, &before, pose, dt);
+                }
+            }
+            self.rolled[k] = next;
+        }
+    }
+}
+
+/// The store of robots of `kind`, with or without odometry.
+pub(super) fn store_of(kind: DriveKind, odometric: bool) -> usize {
+    2 * kind as usize + usize::from(odometric)
+}
+
+pub(super) fn stores() -> Vec<Box<dyn AnyStore>> {
+    fn of<M: Stored>(odometric: bool) -> Box<dyn AnyStore> {
+        Box::new(Store::<M>::new(odometric))
+    }
+    let mut out = Vec::with_capacity(2 * DriveKind::ALL.len());
+    for kind in DriveKind::ALL {
+        for odometric in [false, true] {
+            out.push(match kind {
+                DriveKind::Differential => of::<Differential>(odometric),
+                DriveKind::DiffDynamics => of::<DiffDynamics>(odometric),
+                DriveKind::Synchronous => of::<Synchronous>(odometric),
+                DriveKind::Tricycle => of::<Tricycle>(odometric),
+                DriveKind::Ackermann => of::<Ackermann>(odometric),
+                DriveKind::Omni3 => of::<Omni3>(odometric),
+                DriveKind::Mecanum => of::<Mecanum>(odometric),
+            });
+            debug_assert_eq!(out.len() - 1, store_of(kind, odometric));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn roll_marks_count_across_the_wrap_of_the_step_counter() {
+        let clock = Clock {
+            steps: (1 << 32) + 5,
+            delta_dt: 0.5,
+        };
+        assert_eq!(clock.now(), 5);
+        assert_eq!(clock.since(u32::MAX - 2), 8.0 * 0.5);
+        assert_eq!(clock.since(5), 0.0);
+    }
+}
