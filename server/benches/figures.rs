@@ -34,20 +34,22 @@ fn pool(threads: usize) -> rayon::ThreadPool {
         .expect("a thread pool")
 }
 
-/// Robot-steps per second of `reps` steps, `runs` times.
-fn rate(world: &mut World, pool: &rayon::ThreadPool, reps: usize, runs: usize) -> (f64, f64, f64) {
-    let n = world.len();
-    let mut rates = Vec::new();
-    for _ in 0..runs {
-        let t = Instant::now();
-        pool.install(|| {
-            for _ in 0..reps {
-                world.step(DT);
-            }
-        });
-        rates.push((n * reps) as f64 / t.elapsed().as_secs_f64());
-    }
-    stats(rates)
+/// `reps` steps on `pool`: robot-steps per second over the run, and over its fastest
+/// tenth of steps (each step timed on its own).
+fn rate(world: &mut World, pool: &rayon::ThreadPool, reps: usize) -> (f64, f64) {
+    let n = world.len() as f64;
+    let mut times = Vec::with_capacity(reps);
+    let t = Instant::now();
+    pool.install(|| {
+        for _ in 0..reps {
+            let s = Instant::now();
+            world.step(DT);
+            times.push(s.elapsed().as_secs_f64());
+        }
+    });
+    let run = n * reps as f64 / t.elapsed().as_secs_f64();
+    times.sort_by(f64::total_cmp);
+    (run, n / times[reps / 10])
 }
 
 fn main() {
@@ -61,6 +63,12 @@ fn main() {
     let run = |section: &str| only.is_empty() || only.iter().any(|o| o == section);
     let mut rec = Record::new();
     let pools = [pool(1), pool(2)];
+    // Memory first, while the process is fresh: after the other sections the allocator's
+    // state (freed blocks kept for reuse, glibc's raised mmap threshold) moves the figure
+    // by several bytes per robot, from run to run.
+    if run("memory") {
+        memory(&mut rec, &pools[1]);
+    }
     let sizes: &[usize] = if run("step") {
         &[1_000, 10_000, 100_000, 1_000_000]
     } else {
@@ -71,16 +79,18 @@ fn main() {
         // Cruise: held commands, after 15 s of sim time, when even the torque-driven
         // robots' wheel rates have settled.
         pools[1].install(|| (0..1500).for_each(|_| world.step(DT)));
-        let reps = (50_000_000 / n).clamp(20, 5000);
-        // 1 and 2 threads alternate, so that the machine's noise hits both alike and
-        // each pair gives a ratio.
-        let (mut one, mut two, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
-        for _ in 0..9 {
-            let a = rate(&mut world, &pools[0], reps, 1).0;
-            let b = rate(&mut world, &pools[1], reps, 1).0;
+        // 1 and 2 threads alternate, so that the machine's noise hits both alike and each
+        // pair gives a ratio.
+        let reps = (20_000_000 / n).clamp(20, 5000);
+        let (mut one, mut two, mut ratios, mut quiet) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..21 {
+            let (a, a_fast) = rate(&mut world, &pools[0], reps);
+            let (b, b_fast) = rate(&mut world, &pools[1], reps);
             one.push(a);
             two.push(b);
             ratios.push(b / a);
+            quiet.push(b_fast / a_fast);
         }
         for (threads, rates) in [(1usize, one), (2, two)] {
             let r = stats(rates);
@@ -111,28 +121,64 @@ fn main() {
             "×",
             pass,
         );
+        // What the code itself scales to, with the host's noise (another guest's load on
+        // a vCPU, a worker waiting for its vCPU) left out: the ratio of each pair's
+        // 10th-percentile step times.
+        rec.figure(
+            &format!("step, {n} robots, 2 threads / 1 thread, 10th-percentile step times"),
+            None,
+            stats(quiet),
+            "×",
+            None,
+        );
     }
 
-    // The fixed cost of a step, what splitting it across threads adds: 7 robots, one in
-    // each drive type's store.
+    // What this machine's memory moves: a 256 MB copy on 2 threads, bytes read plus
+    // bytes written per second (the ceiling of the 1M-robot step, whose hot columns are
+    // twice the L3).
+    if run("step") {
+        use rayon::prelude::*;
+        let n = 32 << 20;
+        let src = vec![1.0f64; n];
+        let mut dst = vec![0.0f64; n];
+        let mut rates = Vec::new();
+        for _ in 0..9 {
+            let t = Instant::now();
+            pools[1].install(|| {
+                dst.par_chunks_mut(1 << 16)
+                    .zip(src.par_chunks(1 << 16))
+                    .for_each(|(d, s)| d.copy_from_slice(s))
+            });
+            rates.push(2.0 * (n * 8) as f64 / t.elapsed().as_secs_f64() / 1e9);
+        }
+        std::hint::black_box(&dst);
+        rec.figure(
+            "memory traffic of a 256 MB copy, 2 threads (read + written)",
+            None,
+            stats(rates),
+            "GB/s",
+            None,
+        );
+    }
+
+    // The fixed cost of a step (a world this small steps on the calling thread): 7
+    // robots, one in each drive type's store.
     if run("step") {
         let mut world = fleet(7);
-        for (threads, pool) in [1usize, 2].into_iter().zip(&pools) {
-            let mut times = Vec::new();
-            for _ in 0..9 {
-                let reps = 20_000;
-                let t = Instant::now();
-                pool.install(|| (0..reps).for_each(|_| world.step(DT)));
-                times.push(t.elapsed().as_secs_f64() / reps as f64 * 1e6);
-            }
-            rec.figure(
-                &format!("one step of 7 robots (fixed cost), {threads} thread(s)"),
-                None,
-                stats(times),
-                "µs",
-                None,
-            );
+        let mut times = Vec::new();
+        for _ in 0..9 {
+            let reps = 20_000;
+            let t = Instant::now();
+            (0..reps).for_each(|_| world.step(DT));
+            times.push(t.elapsed().as_secs_f64() / reps as f64 * 1e6);
         }
+        rec.figure(
+            "one step of 7 robots (the fixed cost of a step)",
+            None,
+            stats(times),
+            "µs",
+            None,
+        );
     }
 
     // The transient: the 10 steps after every robot got a new command, where no step is
@@ -160,9 +206,6 @@ fn main() {
     // against binary.
     if run("frames") {
         frames(&mut rec);
-    }
-    if run("memory") {
-        memory(&mut rec, &pools[1]);
     }
     if run("spawn") {
         spawn(&mut rec);

@@ -3,7 +3,7 @@
 //! # Layout
 //! - [`sim`]: the pure simulation core — one file per drive model of the lecture
 //!   (`sim/drive/*.rs`), exact SE(2) integration (`sim/se2.rs`) and the world with its
-//!   parallel, deterministic step (`sim/world.rs`). Always built; no Zenoh, no tokio.
+//!   parallel, deterministic step (`sim/world/`: one store per drive type, an id arena). Always built; no Zenoh, no tokio.
 //!
 //! Built with the default feature `net` only:
 //! - `config`: the TOML fleet config (world, Zenoh, robots, fleets with layouts) and

@@ -8,7 +8,7 @@
 //!   [`drive::DriveModel`] and [`drive::Model`].
 //! - [`odometry`]: simulated wheel encoders with the lecture's error sources and a
 //!   dead-reckoning estimator per drive type.
-//! - [`world`]: robots in contiguous storage addressed by handles; a stateless,
+//! - [`world`]: robots in one columnar store per drive type, addressed by handles; a stateless,
 //!   deterministic, optionally parallel step.
 
 pub mod drive;

@@ -586,10 +586,16 @@ pub(crate) fn unknown_robot(id: &str) -> ProtoError {
 }
 
 /// Step every store: the runs of all stores split across the pool, by halves (rayon's
-/// adaptive splitting, so that a thread steals large shares rather than run by run).
+/// adaptive splitting, so that a thread steals large shares rather than run by run). A
+/// world of one run's worth of robots steps on the calling thread: splitting it would
+/// cost more than it saves.
 #[cfg(feature = "parallel")]
 fn step_all(stores: &mut [Box<dyn AnyStore>], dt: f64, next: u32) {
     use rayon::prelude::*;
+    let robots: usize = stores.iter().map(|st| st.len()).sum();
+    if robots <= store::CHUNK {
+        return stores.iter_mut().for_each(|st| st.step(dt, next));
+    }
     let mut tasks = Vec::new();
     for st in stores.iter_mut() {
         st.step_tasks(dt, next, &mut tasks);
@@ -599,9 +605,7 @@ fn step_all(stores: &mut [Box<dyn AnyStore>], dt: f64, next: u32) {
 
 #[cfg(not(feature = "parallel"))]
 fn step_all(stores: &mut [Box<dyn AnyStore>], dt: f64, next: u32) {
-    for st in stores.iter_mut() {
-        st.step(dt, next);
-    }
+    stores.iter_mut().for_each(|st| st.step(dt, next));
 }
 
 #[cfg(test)]

@@ -121,7 +121,6 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
     fn memory(&self, out: &mut Memory);
     fn reset_odometry(&mut self, i: usize, pose: Option<Isometry2<f64>>);
     /// Step every robot by `dt`; `next` is the roll mark of the step being taken.
-    #[cfg(not(feature = "parallel"))]
     fn step(&mut self, dt: f64, next: u32);
     /// The same, as tasks of at most [`CHUNK`] robots each, pushed to `out`.
     #[cfg(feature = "parallel")]
@@ -505,7 +504,6 @@ impl<M: Stored> AnyStore for Store<M> {
         }
     }
 
-    #[cfg(not(feature = "parallel"))]
     fn step(&mut self, dt: f64, next: u32) {
         let (cols, classes) = self.cols();
         cols.step(classes, dt, next);
@@ -525,7 +523,7 @@ impl<M: Stored> AnyStore for Store<M> {
 
 /// Robots per rayon task: large enough to amortise scheduling, small enough to balance.
 #[cfg(feature = "parallel")]
-const CHUNK: usize = 4096;
+pub(super) const CHUNK: usize = 4096;
 
 /// One run of robots to step.
 #[cfg(feature = "parallel")]
