@@ -52,6 +52,12 @@ impl Ids {
             .copied()
     }
 
+    /// Whether the arena's u32 offsets can address these robots' ids too.
+    pub(super) fn can_hold(&self, specs: &[RobotSpec]) -> bool {
+        let n: usize = specs.iter().map(|s| HEADER + s.id.len()).sum();
+        self.bytes.len().saturating_add(n) <= u32::MAX as usize
+    }
+
     /// Room for these robots' ids, so that a large batch grows the arena and the table
     /// once.
     pub(super) fn reserve(&mut self, specs: &[RobotSpec]) {

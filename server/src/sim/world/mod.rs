@@ -329,6 +329,12 @@ impl World {
             }
             models.push(model);
         }
+        if !self.ids.can_hold(specs) || self.slots.len() + specs.len() > FREE as usize {
+            return Err(ProtoError::new(
+                ErrorCode::OutOfRange,
+                "this world cannot address more robots (its id arena or handle slots are full)",
+            ));
+        }
         Ok(models)
     }
 
