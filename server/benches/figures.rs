@@ -133,6 +133,41 @@ fn main() {
         );
     }
 
+    // Lockstep requests of many steps: `step_many` takes 100 steps per call, each run of
+    // robots all of them while it is in cache, and the threads meet once per call.
+    for &n in sizes.iter().filter(|&&n| n >= 100_000) {
+        let mut world = fleet(n);
+        pools[1].install(|| world.step_many(DT, 1500));
+        let (mut one, mut two, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..9 {
+            let mut rate = |pool: &rayon::ThreadPool| {
+                let t = Instant::now();
+                pool.install(|| world.step_many(DT, 100));
+                (n * 100) as f64 / t.elapsed().as_secs_f64()
+            };
+            let (a, b) = (rate(&pools[0]), rate(&pools[1]));
+            one.push(a);
+            two.push(b);
+            ratios.push(b / a);
+        }
+        for (threads, rates) in [(1usize, one), (2, two)] {
+            rec.figure(
+                &format!("step, {n} robots, {threads} thread(s), 100 steps per call (lockstep)"),
+                None,
+                stats(rates),
+                "robot-steps/s",
+                None,
+            );
+        }
+        rec.figure(
+            &format!("step, {n} robots, 2 threads / 1 thread, 100 steps per call"),
+            None,
+            stats(ratios),
+            "×",
+            None,
+        );
+    }
+
     // What this machine's memory moves: a 256 MB copy on 2 threads, bytes read plus
     // bytes written per second (the ceiling of the 1M-robot step, whose hot columns are
     // twice the L3).

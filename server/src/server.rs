@@ -255,6 +255,25 @@ impl Server {
         }
     }
 
+    /// Take `steps` lockstep steps in one pass over the world ([`World::step_many`]: the
+    /// same result as one at a time); the clock's step-time stats get their mean.
+    fn step_lockstep(&mut self, steps: u32) {
+        if steps == 0 {
+            return;
+        }
+        let t0 = Instant::now();
+        let dt = self.clock.dt();
+        let world = &mut self.world;
+        match &self.pool {
+            Some(pool) => pool.install(|| world.step_many(dt, u64::from(steps))),
+            None => world.step_many(dt, u64::from(steps)),
+        }
+        let each = t0.elapsed().div_f64(f64::from(steps));
+        for _ in 0..steps {
+            self.clock.stepped(t0, each, self.world.time());
+        }
+    }
+
     /// Publish the frame (and, if configured, every robot's state and odometry); returns
     /// the frame (the lockstep reply, always JSON) and its published bytes.
     async fn publish(&mut self) -> (Frame, Vec<u8>) {
@@ -693,9 +712,7 @@ impl Server {
                 self.counters.commands += 1;
             }
         }
-        for _ in 0..steps {
-            self.step_once().await;
-        }
+        self.step_lockstep(steps);
         Ok(codec::encode(&self.publish().await.0))
     }
 }

@@ -2247,3 +2247,63 @@ fn held_inputs_make_every_drive_steady_and_the_cached_step_is_the_models() {
         }
     }
 }
+
+#[test]
+fn many_steps_at_once_are_bit_identical_to_single_steps() {
+    // More robots than one parallel run, every drive type, and every fifth robot with
+    // noisy, slipping odometry, so that every store and the encoders take part.
+    let specs: Vec<RobotSpec> = (0..5000)
+        .map(|i| {
+            let mut s = robot(
+                &format!("r{i}"),
+                all_specs()[i % 7],
+                Pose::new(0.1 * i as f64, -0.05 * i as f64, 0.001 * i as f64),
+            );
+            if i % 5 == 0 {
+                s.odometry = Some(fleetsim_proto::OdometrySpec {
+                    noise: 1e-4,
+                    slip_accel: 0.01,
+                    slip_lateral: 0.02,
+                    radius_error: vec![0.01],
+                    ..Default::default()
+                });
+            }
+            s
+        })
+        .collect();
+    let (mut one, mut many) = (World::with_seed(7), World::with_seed(7));
+    one.spawn(specs.clone(), 0.0, 0.0).unwrap();
+    many.spawn(specs.clone(), 0.0, 0.0).unwrap();
+    // New commands each phase: steering moves, torque-driven wheels accelerate, and
+    // robots settle into steady motion part way through a batch.
+    for (phase, batches) in [[1u64, 37, 262], [300, 0, 0], [5, 5, 290]]
+        .iter()
+        .enumerate()
+    {
+        for (i, s) in specs.iter().enumerate() {
+            let k = phase as f64 + 1e-3 * i as f64;
+            let cmd = Command::twist(Twist::new(0.3 - 0.1 * k.sin(), 0.05, 0.4 * k.cos()));
+            one.command(&s.id, &cmd, 0.0).unwrap();
+            many.command(&s.id, &cmd, 0.0).unwrap();
+        }
+        for _ in 0..300 {
+            one.step(DT);
+        }
+        for &n in batches {
+            many.step_many(DT, n);
+        }
+        assert_eq!(one.steps(), many.steps());
+        assert_eq!(one.time().to_bits(), many.time().to_bits());
+        for s in &specs {
+            let (a, b) = (one.handle(&s.id).unwrap(), many.handle(&s.id).unwrap());
+            assert_eq!(
+                pose_bits(one.pose(a).unwrap()),
+                pose_bits(many.pose(b).unwrap()),
+                "{} in phase {phase}",
+                s.id
+            );
+        }
+        assert_eq!(one.states(), many.states());
+        assert_eq!(one.odom_states(), many.odom_states());
+    }
+}

@@ -30,7 +30,7 @@ use fleetsim_proto::{
 use ids::Ids;
 use nalgebra::Isometry2;
 use std::collections::HashMap;
-use store::{store_of, stores, AnyStore, Clock, Entry, Parts};
+use store::{store_of, stores, AnyStore, Clock, Entry, Parts, Steps};
 
 /// A robot's address in a [`World`]; stale once the robot is despawned.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -63,6 +63,9 @@ struct SlotEntry {
 }
 
 const FREE: u32 = u32::MAX;
+/// Every steady robot is settled each this many steps, so that its roll mark (the step
+/// count modulo 2³²) is never further behind.
+const ROLL_SPAN: u64 = 1 << 31;
 /// Bits of a slot's `at` that hold the dense index; the store is above them.
 const DENSE_BITS: u32 = 28;
 const DENSE_MASK: u32 = (1 << DENSE_BITS) - 1;
@@ -474,23 +477,44 @@ impl World {
 
     /// Advance every robot by `dt` seconds with its inputs held.
     pub fn step(&mut self, dt: f64) {
-        let clock = self.clock();
-        if dt != self.delta_dt {
-            // The cached displacements were made for another dt.
-            self.stores
-                .iter_mut()
-                .for_each(|st| st.settle_all(clock, true));
-            self.delta_dt = dt;
-        } else if self.steps > 0 && self.steps % (1 << 31) == 0 {
-            // Keep every roll mark within 2³¹ steps of now.
-            self.stores
-                .iter_mut()
-                .for_each(|st| st.settle_all(clock, false));
+        self.step_many(dt, 1);
+    }
+
+    /// Advance every robot by `count` steps of `dt` with its inputs held: the same result,
+    /// bit for bit, as `count` calls of [`World::step`], in one pass over the fleet. Each
+    /// run of robots takes all its steps while it is in cache, and the threads meet once
+    /// instead of once per step (lockstep requests of many steps).
+    pub fn step_many(&mut self, dt: f64, count: u64) {
+        let mut left = count;
+        while left > 0 {
+            let clock = self.clock();
+            if dt != self.delta_dt {
+                // The cached displacements were made for another dt.
+                self.stores
+                    .iter_mut()
+                    .for_each(|st| st.settle_all(clock, true));
+                self.delta_dt = dt;
+            } else if self.steps > 0 && self.steps % ROLL_SPAN == 0 {
+                // Keep every roll mark within 2³¹ steps of now.
+                self.stores
+                    .iter_mut()
+                    .for_each(|st| st.settle_all(clock, false));
+            }
+            // A batch ends at the next multiple of 2³¹ steps, to settle there.
+            let n = left.min(ROLL_SPAN - self.steps % ROLL_SPAN);
+            let steps = Steps {
+                dt,
+                first: (self.steps + 1) as u32,
+                count: n as u32,
+            };
+            step_all(&mut self.stores, steps);
+            self.steps += n;
+            // Sim time adds up step by step, as it would one step at a time.
+            for _ in 0..n {
+                self.time += dt;
+            }
+            left -= n;
         }
-        let next = self.steps + 1;
-        step_all(&mut self.stores, dt, next as u32);
-        self.steps = next;
-        self.time += dt;
     }
 
     /// Every robot back to its spawn pose and rest; time and steps to zero.
@@ -596,22 +620,22 @@ pub(crate) fn unknown_robot(id: &str) -> ProtoError {
 /// world of one run's worth of robots steps on the calling thread: splitting it would
 /// cost more than it saves.
 #[cfg(feature = "parallel")]
-fn step_all(stores: &mut [Box<dyn AnyStore>], dt: f64, next: u32) {
+fn step_all(stores: &mut [Box<dyn AnyStore>], steps: Steps) {
     use rayon::prelude::*;
     let robots: usize = stores.iter().map(|st| st.len()).sum();
     if robots <= store::CHUNK {
-        return stores.iter_mut().for_each(|st| st.step(dt, next));
+        return stores.iter_mut().for_each(|st| st.step(steps));
     }
     let mut tasks = Vec::new();
     for st in stores.iter_mut() {
-        st.step_tasks(dt, next, &mut tasks);
+        st.step_tasks(steps, &mut tasks);
     }
     tasks.into_par_iter().for_each(|t| t());
 }
 
 #[cfg(not(feature = "parallel"))]
-fn step_all(stores: &mut [Box<dyn AnyStore>], dt: f64, next: u32) {
-    stores.iter_mut().for_each(|st| st.step(dt, next));
+fn step_all(stores: &mut [Box<dyn AnyStore>], steps: Steps) {
+    stores.iter_mut().for_each(|st| st.step(steps));
 }
 
 #[cfg(test)]

@@ -65,6 +65,14 @@ impl Clock {
     }
 }
 
+/// Steps to take: `count` of `dt` each, the first of them with roll mark `first`.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Steps {
+    pub(super) dt: f64,
+    pub(super) first: u32,
+    pub(super) count: u32,
+}
+
 /// Everything a store keeps of a new robot.
 pub(super) struct Entry {
     pub(super) model: Model,
@@ -120,11 +128,11 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
     /// Add the bytes of each column's allocation to `out` (see [`World::memory`]).
     fn memory(&self, out: &mut Memory);
     fn reset_odometry(&mut self, i: usize, pose: Option<Isometry2<f64>>);
-    /// Step every robot by `dt`; `next` is the roll mark of the step being taken.
-    fn step(&mut self, dt: f64, next: u32);
+    /// Take these steps, every robot.
+    fn step(&mut self, steps: Steps);
     /// The same, as tasks of at most [`CHUNK`] robots each, pushed to `out`.
     #[cfg(feature = "parallel")]
-    fn step_tasks<'s>(&'s mut self, dt: f64, next: u32, out: &mut Vec<Task<'s>>);
+    fn step_tasks<'s>(&'s mut self, steps: Steps, out: &mut Vec<Task<'s>>);
 }
 
 /// A store's columns.
@@ -504,18 +512,18 @@ impl<M: Stored> AnyStore for Store<M> {
         }
     }
 
-    fn step(&mut self, dt: f64, next: u32) {
+    fn step(&mut self, steps: Steps) {
         let (cols, classes) = self.cols();
-        cols.step(classes, dt, next);
+        cols.step(classes, steps);
     }
 
     #[cfg(feature = "parallel")]
-    fn step_tasks<'s>(&'s mut self, dt: f64, next: u32, out: &mut Vec<Task<'s>>) {
+    fn step_tasks<'s>(&'s mut self, steps: Steps, out: &mut Vec<Task<'s>>) {
         let (mut rest, classes) = self.cols();
         while !rest.poses.is_empty() {
             let at = CHUNK.min(rest.poses.len());
             let (chunk, tail) = rest.split(at);
-            out.push(Box::new(move || chunk.step(classes, dt, next)));
+            out.push(Box::new(move || chunk.step(classes, steps)));
             rest = tail;
         }
     }
@@ -578,39 +586,47 @@ impl<'a, M: Stored> Cols<'a, M> {
         )
     }
 
-    /// Step every robot of these columns; `next` is the roll mark of the step being taken.
+    /// Take these steps: the whole run one step, then the next. The run stays in cache
+    /// from one step to the next, and its robots are independent, so the steps of
+    /// neighbouring robots overlap in the CPU. (Robot by robot, each compose would wait
+    /// for the one before.) The result is the same, bit for bit, as taking each step
+    /// across the whole fleet.
     #[inline]
-    fn step(self, classes: &[Class<M>], dt: f64, next: u32) {
-        for k in 0..self.poses.len() {
-            let pose = &mut self.poses[k];
-            if self.flags[k] & STEADY != 0 {
-                crate::sim::se2::compose(pose, &self.deltas[k]);
-                continue;
-            }
-            let p = &classes[self.class[k] as usize].params;
-            let m = &mut self.motion[k];
-            match self.odometry.get_mut(k) {
-                None => {
-                    p.step(pose, &mut m.state, &m.input, dt);
-                    // From the next step on, compose the displacement while steady.
-                    if let Some(d) = drive::steady_delta(p, &m.state, &m.input, dt) {
-                        self.deltas[k] = d;
-                        self.flags[k] |= STEADY;
+    fn step(self, classes: &[Class<M>], steps: Steps) {
+        let dt = steps.dt;
+        for j in 0..steps.count {
+            let mark = steps.first.wrapping_add(j);
+            for k in 0..self.poses.len() {
+                let pose = &mut self.poses[k];
+                if self.flags[k] & STEADY != 0 {
+                    crate::sim::se2::compose(pose, &self.deltas[k]);
+                    continue;
+                }
+                let p = &classes[self.class[k] as usize].params;
+                let m = &mut self.motion[k];
+                match self.odometry.get_mut(k) {
+                    None => {
+                        p.step(pose, &mut m.state, &m.input, dt);
+                        // From the next step on, compose the displacement while steady.
+                        if let Some(d) = drive::steady_delta(p, &m.state, &m.input, dt) {
+                            self.deltas[k] = d;
+                            self.flags[k] |= STEADY;
+                        }
+                    }
+                    // Encoders see every step (and lateral slip moves the truth).
+                    Some(o) => {
+                        let before = *pose;
+                        p.step(pose, &mut m.state, &m.input, dt);
+                        let model = M::wrap(Slot {
+                            params: *p,
+                            state: m.state,
+                            input: m.input,
+                        });
+                        o.observe(&model, &before, pose, dt);
                     }
                 }
-                // Encoders see every step (and lateral slip moves the truth).
-                Some(o) => {
-                    let before = *pose;
-                    p.step(pose, &mut m.state, &m.input, dt);
-                    let model = M::wrap(Slot {
-                        params: *p,
-                        state: m.state,
-                        input: m.input,
-                    });
-                    o.observe(&model, &before, pose, dt);
-                }
+                self.rolled[k] = mark;
             }
-            self.rolled[k] = next;
         }
     }
 }
