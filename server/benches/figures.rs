@@ -53,8 +53,8 @@ fn rate(world: &mut World, pool: &rayon::ThreadPool, reps: usize) -> (f64, f64) 
 }
 
 fn main() {
-    // `cargo bench` passes `--bench`. Words after `--` pick sections (`step`,
-    // `transient`, `frames`, `memory`, `spawn`); a partial run prints its figures and
+    // `cargo bench` passes `--bench`. Words after `--` pick sections (`memory`, `step`,
+    // `transient`, `frames`, `timeouts`, `spawn`); a partial run prints its figures and
     // leaves `figures.json` alone.
     let only: Vec<String> = std::env::args()
         .skip(1)
@@ -242,11 +242,48 @@ fn main() {
     if run("frames") {
         frames(&mut rec);
     }
+    if run("timeouts") {
+        timeouts(&mut rec);
+    }
     if run("spawn") {
         spawn(&mut rec);
     }
     if only.is_empty() {
         rec.write("figures");
+    }
+}
+
+/// The command-timeout check the server makes after every step, 1M driven robots with
+/// 0.5 s timeouts: while no command can have expired it is one comparison; a scan of every
+/// robot (after a restamp) is what it costs otherwise.
+fn timeouts(rec: &mut Record) {
+    let mut world = World::new();
+    let specs = specs(1_000_000)
+        .into_iter()
+        .map(|mut s| {
+            s.command_timeout = Some(0.5);
+            s
+        })
+        .collect();
+    world.spawn(specs, 0.5, 0.0).expect("valid");
+    recommand(&mut world, 0);
+    for (name, restamp) in [("none due", false), ("full scan", true)] {
+        let mut times = Vec::new();
+        for _ in 0..21 {
+            if restamp {
+                world.restamp(0.0);
+            }
+            let t = Instant::now();
+            std::hint::black_box(world.stop_stale(0.25));
+            times.push(t.elapsed().as_secs_f64() * 1e6);
+        }
+        rec.figure(
+            &format!("command-timeout check after a step, 1M driven robots, {name}"),
+            None,
+            stats(times),
+            "µs",
+            None,
+        );
     }
 }
 

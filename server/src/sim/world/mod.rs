@@ -124,6 +124,10 @@ pub struct World {
     seed: u64,
     /// The dt of the cached displacements.
     delta_dt: f64,
+    /// No robot's command expires before this (a lower bound on `stamp + timeout` over
+    /// the robots whose command has not expired): [`World::stop_stale`] scans only once
+    /// it has passed.
+    expiry: f64,
 }
 
 impl Default for World {
@@ -139,6 +143,7 @@ impl Default for World {
             steps: 0,
             seed: 0,
             delta_dt: 0.0,
+            expiry: f64::INFINITY,
         }
     }
 }
@@ -443,7 +448,11 @@ impl World {
     pub fn command(&mut self, id: &str, cmd: &Command, stamp: f64) -> Result<(), ProtoError> {
         let (s, i) = self.find_or_unknown(id)?;
         let clock = self.clock();
-        self.stores[s].command(i, cmd, stamp, clock)
+        let timeout = self.stores[s].command(i, cmd, stamp, clock)?;
+        if timeout > 0.0 {
+            self.expiry = self.expiry.min(stamp + timeout);
+        }
+        Ok(())
     }
 
     /// Stop a robot now (its controller went away); false if it does not exist.
@@ -459,11 +468,20 @@ impl World {
     /// Stop every robot whose last command is older than its timeout at `now` (same clock
     /// as the stamps). Returns the ids stopped by this call.
     pub fn stop_stale(&mut self, now: f64) -> Vec<String> {
+        // Skip the scan while no command can have expired yet. `expiry` is a lower bound
+        // on every live deadline `stamp + timeout`; the margin covers the rounding of
+        // that sum against the scan's own test, `now − stamp > timeout`.
+        let b = self.expiry;
+        if b == f64::INFINITY || now < b - 1e-9 * b.abs().max(1.0) {
+            return Vec::new();
+        }
         let clock = self.clock();
         let mut stopped = Vec::new();
+        let mut next = f64::INFINITY;
         for st in &mut self.stores {
-            st.stop_stale(now, clock, &mut stopped);
+            st.stop_stale(now, clock, &mut stopped, &mut next);
         }
+        self.expiry = next;
         stopped
             .into_iter()
             .map(|at| self.ids.get(at).to_string())
@@ -473,6 +491,8 @@ impl World {
     /// Restart every robot's command clock at `stamp` (after a pause, or a mode change).
     pub fn restamp(&mut self, stamp: f64) {
         self.stores.iter_mut().for_each(|st| st.restamp(stamp));
+        // The next `stop_stale` scans and finds the new earliest deadline.
+        self.expiry = f64::NEG_INFINITY;
     }
 
     /// Advance every robot by `dt` seconds with its inputs held.
@@ -526,6 +546,8 @@ impl World {
         for st in stores.iter_mut() {
             st.reset(stamp, &seed_of);
         }
+        // At rest, no command to expire.
+        self.expiry = f64::INFINITY;
         self.time = 0.0;
         self.steps = 0;
     }
@@ -730,6 +752,56 @@ mod tests {
         {
             let h = w.handle(&s.id).unwrap();
             assert_eq!(w.spec(h).as_ref(), Some(s));
+        }
+    }
+
+    #[test]
+    fn stale_commands_stop_exactly_when_a_full_scan_would_stop_them() {
+        let timeouts = [0.0, 0.2, 0.5, 1.0];
+        let mut w = World::new();
+        let specs: Vec<RobotSpec> = (0..40)
+            .map(|i| diff(format!("r{i}"), 0.05, Some(timeouts[i % 4])))
+            .collect();
+        w.spawn(specs, 0.0, 0.0).unwrap();
+        // The reference: each robot's stamp and whether its command has expired.
+        let mut stamp = [0.0f64; 40];
+        let mut live = [false; 40];
+        let mut rng = 0x2545_f491_4f6c_dd1du64;
+        let mut draw = |n: u64| {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            rng % n
+        };
+        let cmd = Command::Wheels {
+            left: 0.1,
+            right: 0.2,
+        };
+        let mut now = 0.0;
+        for _ in 0..3000 {
+            now += draw(50) as f64 * 1e-3;
+            match draw(10) {
+                0..=5 => {
+                    let i = draw(40) as usize;
+                    w.command(&format!("r{i}"), &cmd, now).unwrap();
+                    (stamp[i], live[i]) = (now, true);
+                }
+                6 => {
+                    w.restamp(now);
+                    stamp = [now; 40];
+                }
+                _ => {}
+            }
+            let mut want: Vec<String> = (0..40)
+                .filter(|&i| live[i] && timeouts[i % 4] > 0.0 && now - stamp[i] > timeouts[i % 4])
+                .map(|i| format!("r{i}"))
+                .collect();
+            want.iter()
+                .for_each(|id| live[id[1..].parse::<usize>().unwrap()] = false);
+            let mut got = w.stop_stale(now);
+            got.sort();
+            want.sort();
+            assert_eq!(got, want, "at {now}");
         }
     }
 }

@@ -108,16 +108,18 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
     fn pose(&self, i: usize) -> &Isometry2<f64>;
     fn robot(&self, i: usize, clock: Clock) -> Robot;
     fn state(&self, i: usize, id: &str, time: f64, clock: Clock) -> RobotState;
+    /// Apply a command; returns the robot's command timeout.
     fn command(
         &mut self,
         i: usize,
         cmd: &Command,
         stamp: f64,
         clock: Clock,
-    ) -> Result<(), ProtoError>;
+    ) -> Result<f64, ProtoError>;
     fn stop(&mut self, i: usize, clock: Clock);
-    /// Stop the robots whose command is older than their timeout; push their id offsets.
-    fn stop_stale(&mut self, now: f64, clock: Clock, out: &mut Vec<u32>);
+    /// Stop the robots whose command is older than their timeout; push their id offsets,
+    /// and lower `next` to the earliest time another robot's command could expire.
+    fn stop_stale(&mut self, now: f64, clock: Clock, out: &mut Vec<u32>, next: &mut f64);
     fn restamp(&mut self, stamp: f64);
     /// Every robot back to its spawn pose and rest; `seed` gives the odometry stream of
     /// the robot whose id is at an arena offset.
@@ -421,7 +423,7 @@ impl<M: Stored> AnyStore for Store<M> {
         cmd: &Command,
         stamp: f64,
         clock: Clock,
-    ) -> Result<(), ProtoError> {
+    ) -> Result<f64, ProtoError> {
         // A refused command leaves the inputs as they were (and only the cache dropped).
         self.unsteady(i, clock);
         let mut s = self.slot(i, self.motion[i]);
@@ -436,7 +438,7 @@ impl<M: Stored> AnyStore for Store<M> {
             *f |= SATURATED;
         }
         self.stamps[i] = stamp;
-        Ok(())
+        Ok(self.class_of(i).timeout)
     }
 
     fn stop(&mut self, i: usize, clock: Clock) {
@@ -447,15 +449,20 @@ impl<M: Stored> AnyStore for Store<M> {
         self.flags[i] = (self.flags[i] & !SATURATED) | EXPIRED;
     }
 
-    fn stop_stale(&mut self, now: f64, clock: Clock, out: &mut Vec<u32>) {
+    fn stop_stale(&mut self, now: f64, clock: Clock, out: &mut Vec<u32>, next: &mut f64) {
         for i in 0..self.len() {
             if self.flags[i] & EXPIRED != 0 {
                 continue;
             }
             let timeout = self.class_of(i).timeout;
-            if timeout > 0.0 && now - self.stamps[i] > timeout {
+            if timeout <= 0.0 {
+                continue;
+            }
+            if now - self.stamps[i] > timeout {
                 self.stop(i, clock);
                 out.push(self.id_at[i]);
+            } else {
+                *next = next.min(self.stamps[i] + timeout);
             }
         }
     }
