@@ -20,6 +20,11 @@ pub(super) struct Ids {
     pub(super) hasher: RandomState,
 }
 
+/// The arena bytes these robots' ids take.
+fn entries_len(specs: &[RobotSpec]) -> usize {
+    specs.iter().map(|s| HEADER + s.id.len()).sum()
+}
+
 fn entry_len(bytes: &[u8], at: usize) -> usize {
     HEADER + usize::from(bytes[at] & LEN)
 }
@@ -54,15 +59,13 @@ impl Ids {
 
     /// Whether the arena's u32 offsets can address these robots' ids too.
     pub(super) fn can_hold(&self, specs: &[RobotSpec]) -> bool {
-        let n: usize = specs.iter().map(|s| HEADER + s.id.len()).sum();
-        self.bytes.len().saturating_add(n) <= u32::MAX as usize
+        self.bytes.len().saturating_add(entries_len(specs)) <= u32::MAX as usize
     }
 
     /// Room for these robots' ids, so that a large batch grows the arena and the table
     /// once.
     pub(super) fn reserve(&mut self, specs: &[RobotSpec]) {
-        let n: usize = specs.iter().map(|s| HEADER + s.id.len()).sum();
-        self.bytes.reserve(n);
+        self.bytes.reserve(entries_len(specs));
         let Ids {
             bytes,
             table,

@@ -308,8 +308,9 @@ impl World {
         self.check(specs).map(|_| ())
     }
 
-    /// [`World::check_spawn`], returning each spec's model.
-    fn check(&self, specs: &[RobotSpec]) -> Result<Vec<Model>, ProtoError> {
+    /// [`World::check_spawn`], returning each spec's model and how many robots each store
+    /// gets.
+    fn check(&self, specs: &[RobotSpec]) -> Result<(Vec<Model>, Vec<usize>), ProtoError> {
         let mut seen = std::collections::HashSet::with_capacity(specs.len());
         let mut adding = vec![0usize; self.stores.len()];
         let mut models = Vec::with_capacity(specs.len());
@@ -343,7 +344,7 @@ impl World {
                 "this world cannot address more robots (its id arena or handle slots are full)",
             ));
         }
-        Ok(models)
+        Ok((models, adding))
     }
 
     /// Spawn a batch atomically: either every spec is valid and new, or nothing changes.
@@ -354,11 +355,7 @@ impl World {
         default_timeout: f64,
         stamp: f64,
     ) -> Result<Vec<Handle>, ProtoError> {
-        let models = self.check(&specs)?;
-        let mut adding = vec![0usize; self.stores.len()];
-        for (m, s) in models.iter().zip(&specs) {
-            adding[store_of(m.kind(), s.odometry.is_some())] += 1;
-        }
+        let (models, adding) = self.check(&specs)?;
         for (st, n) in self.stores.iter_mut().zip(adding) {
             st.reserve(n);
         }
