@@ -165,6 +165,25 @@ struct Store<M: Stored> {
     last_class: u32,
 }
 
+/// Call one `Vec` method on every column of a store (on `odometry` only where the store
+/// has it), so that a column added to [`Store`] is listed once.
+macro_rules! every_column {
+    ($store:ident, $method:ident($($arg:expr),*)) => {{
+        $store.poses.$method($($arg),*);
+        $store.deltas.$method($($arg),*);
+        $store.flags.$method($($arg),*);
+        $store.motion.$method($($arg),*);
+        $store.class.$method($($arg),*);
+        $store.stamps.$method($($arg),*);
+        $store.rolled.$method($($arg),*);
+        $store.spawn.$method($($arg),*);
+        $store.id_at.$method($($arg),*);
+        if $store.odometric {
+            $store.odometry.$method($($arg),*);
+        }
+    }};
+}
+
 /// How many of the classes made last a new robot is compared with.
 const RECENT_CLASSES: usize = 8;
 
@@ -310,18 +329,7 @@ impl<M: Stored> AnyStore for Store<M> {
     }
 
     fn reserve(&mut self, n: usize) {
-        self.poses.reserve(n);
-        self.deltas.reserve(n);
-        self.flags.reserve(n);
-        self.motion.reserve(n);
-        self.class.reserve(n);
-        self.stamps.reserve(n);
-        self.rolled.reserve(n);
-        self.spawn.reserve(n);
-        self.id_at.reserve(n);
-        if self.odometric {
-            self.odometry.reserve(n);
-        }
+        every_column!(self, reserve(n));
     }
 
     fn push(&mut self, e: Entry, clock: Clock) -> Result<(), ProtoError> {
@@ -355,18 +363,7 @@ impl<M: Stored> AnyStore for Store<M> {
     fn swap_remove(&mut self, i: usize) -> (Parts, Option<u32>) {
         let parts = self.parts(i);
         let k = self.class[i];
-        self.poses.swap_remove(i);
-        self.deltas.swap_remove(i);
-        self.flags.swap_remove(i);
-        self.motion.swap_remove(i);
-        self.class.swap_remove(i);
-        self.stamps.swap_remove(i);
-        self.rolled.swap_remove(i);
-        self.spawn.swap_remove(i);
-        self.id_at.swap_remove(i);
-        if self.odometric {
-            self.odometry.swap_remove(i);
-        }
+        every_column!(self, swap_remove(i));
         self.release(k);
         (parts, self.id_at.get(i).copied())
     }
