@@ -77,6 +77,7 @@ impl Validate for ControlRequest {
 }
 impl Validate for DespawnRequest {
     fn validate(&self) -> Result<(), ProtoError> {
+        crate::limits::count("ids", self.ids.len(), crate::limits::IDS_PER_REQUEST)?;
         self.ids.iter().try_for_each(|id| validate_id(id))
     }
 }
@@ -92,6 +93,8 @@ impl Validate for crate::control::RobotsReply {}
 impl Validate for crate::control::ClockStatus {}
 impl Validate for crate::control::Stats {}
 impl Validate for crate::control::Event {}
+impl Validate for crate::control::RosterReply {}
+impl Validate for crate::control::RosterDelta {}
 impl Validate for crate::odometry::OdomState {}
 impl Validate for crate::odometry::OdometryReset {}
 impl Validate for ProtoError {}
@@ -138,16 +141,18 @@ pub fn decode_specs(bytes: &[u8]) -> Result<Vec<RobotSpec>, ProtoError> {
     } else {
         vec![serde_json::from_slice(bytes).map_err(|e| json_error(bytes, &e))?]
     };
+    crate::limits::count("spawn", specs.len(), crate::limits::SPAWN_ROBOTS)?;
     for (i, s) in specs.iter().enumerate() {
         s.validate()
-            .map_err(|e| e.at(format!("robot {i} ({:?})", s.id)))?;
+            .map_err(|e| e.at(format!("robot {i} ({:?})", crate::limits::echo(&s.id))))?;
     }
     Ok(specs)
 }
 
 /// Map a serde_json error to a stable code.
 fn json_error(bytes: &[u8], e: &serde_json::Error) -> ProtoError {
-    let text = e.to_string();
+    // The text may quote the input (an unknown field's name): cut it.
+    let text = crate::limits::echo(&e.to_string());
     let code = match e.classify() {
         serde_json::error::Category::Io | serde_json::error::Category::Eof => ErrorCode::Malformed,
         serde_json::error::Category::Syntax => {

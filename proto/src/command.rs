@@ -30,10 +30,12 @@ impl Twist {
         Twist { vx, vy, omega }
     }
 
+    /// Finite and each |component| ≤ [`crate::limits::TWIST`].
     pub fn validate(&self) -> Result<(), ProtoError> {
-        finite("vx", self.vx)?;
-        finite("vy", self.vy)?;
-        finite("omega", self.omega)
+        use crate::limits::TWIST;
+        crate::error::within("vx", self.vx, TWIST)?;
+        crate::error::within("vy", self.vy, TWIST)?;
+        crate::error::within("omega", self.omega, TWIST)
     }
 }
 

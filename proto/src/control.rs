@@ -124,27 +124,7 @@ impl ControlRequest {
                 step_hz,
                 publish_hz,
                 realtime_factor,
-            } => {
-                let rates = [
-                    ("step_hz", step_hz),
-                    ("publish_hz", publish_hz),
-                    ("realtime_factor", realtime_factor),
-                ];
-                for (name, v) in rates {
-                    if let Some(v) = v {
-                        crate::error::positive(name, *v)?;
-                    }
-                }
-                if let Some(hz) = step_hz {
-                    if *hz > 100_000.0 {
-                        return Err(ProtoError::new(
-                            ErrorCode::OutOfRange,
-                            format!("`step_hz` = {hz} is above 100000"),
-                        ));
-                    }
-                }
-                Ok(())
-            }
+            } => crate::limits::check_rates(*step_hz, *publish_hz, *realtime_factor),
             ControlRequest::Step { steps, commands } => {
                 if *steps == 0 || *steps > MAX_STEPS_PER_REQUEST {
                     return Err(ProtoError::new(
@@ -152,6 +132,7 @@ impl ControlRequest {
                         format!("`steps` must be 1..={MAX_STEPS_PER_REQUEST}, got {steps}"),
                     ));
                 }
+                crate::limits::count("commands", commands.len(), crate::limits::IDS_PER_REQUEST)?;
                 for (id, c) in commands {
                     crate::spec::validate_id(id).map_err(|e| e.at("commands"))?;
                     c.validate().map_err(|e| e.at(format!("commands.{id}")))?;
@@ -159,6 +140,7 @@ impl ControlRequest {
                 Ok(())
             }
             ControlRequest::ResetOdometry { ids, pose } => {
+                crate::limits::count("ids", ids.len(), crate::limits::IDS_PER_REQUEST)?;
                 for id in ids {
                     crate::spec::validate_id(id).map_err(|e| e.at("ids"))?;
                 }
@@ -203,10 +185,62 @@ pub struct Stats {
     pub overruns: u64,
     /// Commands applied (puts and lockstep commands).
     pub commands: u64,
+    /// Inbound traffic: what arrived, what was applied, dropped or refused, and why.
+    #[serde(default)]
+    pub inbound: InboundStats,
     pub frames_published: u64,
     /// Errors by code.
     pub errors: BTreeMap<ErrorCode, u64>,
     pub errors_total: u64,
+}
+
+/// Counts of inbound traffic and what became of it (PROTOCOL.md §9, queue policies).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InboundStats {
+    /// Puts on `robot/<id>/cmd` that decoded to a valid command.
+    pub commands_received: u64,
+    /// Valid commands replaced by a newer one for the same robot before the server
+    /// applied them (latest per robot wins).
+    pub commands_superseded: u64,
+    /// Valid commands dropped because the pending queue held its limit of robots.
+    pub commands_dropped: u64,
+    /// Puts refused (bad key, payload, command, unknown robot): also in `errors`.
+    pub commands_refused: u64,
+    /// Queries dropped unanswered because the request queue was full.
+    pub queries_dropped: u64,
+    /// Replies dropped because too many were in flight to slow clients.
+    pub replies_dropped: u64,
+    /// Error events not published (over the rate limit or the queue was full).
+    pub events_dropped: u64,
+    /// Publish ticks whose frame was superseded before it went out (a slow network).
+    pub frames_skipped: u64,
+    /// Per-robot `state`/`odom` puts skipped because a newer tick was waiting.
+    pub states_skipped: u64,
+}
+
+/// Reply to `roster/<server>`: every robot id this server hosts, and the roster
+/// version (one more with each change, starting at 1 after the first change).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RosterReply {
+    pub server: String,
+    pub version: u64,
+    pub robots: Vec<String>,
+}
+
+/// Put on `roster/<server>` by the server each time its roster changes: the ids added
+/// and removed by change `version`. A receiver that missed a version asks the
+/// `roster/<server>` queryable for the whole roster.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RosterDelta {
+    pub server: String,
+    pub version: u64,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub added: Vec<String>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub removed: Vec<String>,
 }
 
 /// What an [`Event`] reports.
@@ -219,6 +253,10 @@ pub enum EventKind {
     Despawned,
     /// A robot was stopped by its command timeout or because its controller left.
     Stopped,
+    /// A step would have made a robot's pose or twist non-finite: the step was undone
+    /// and the robot stopped (`robots` names them). No accepted spec and command should
+    /// do this; it is the last guard.
+    NonFiniteState,
 }
 
 /// Published on `events/<server>` for bad puts and lifecycle changes.
@@ -235,4 +273,8 @@ pub struct Event {
     pub robot: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub key: Option<String>,
+    /// The robots a `spawned`, `despawned` or `non_finite_state` event is about (the
+    /// message only counts them).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub robots: Vec<String>,
 }

@@ -36,13 +36,15 @@ pub enum ErrorCode {
     BadKey,
     /// The robot has no odometry (its spec has no `odometry`).
     NoOdometry,
+    /// A payload, a string or a count above its documented limit (PROTOCOL.md §9).
+    TooLarge,
     /// The server failed internally; the request may be retried.
     Internal,
 }
 
 impl ErrorCode {
     /// Every code, for counting and documentation.
-    pub const ALL: [ErrorCode; 14] = [
+    pub const ALL: [ErrorCode; 15] = [
         ErrorCode::Malformed,
         ErrorCode::Schema,
         ErrorCode::UnknownField,
@@ -56,6 +58,7 @@ impl ErrorCode {
         ErrorCode::WrongMode,
         ErrorCode::BadKey,
         ErrorCode::NoOdometry,
+        ErrorCode::TooLarge,
         ErrorCode::Internal,
     ];
 
@@ -75,6 +78,7 @@ impl ErrorCode {
             ErrorCode::WrongMode => "wrong_mode",
             ErrorCode::BadKey => "bad_key",
             ErrorCode::NoOdometry => "no_odometry",
+            ErrorCode::TooLarge => "too_large",
             ErrorCode::Internal => "internal",
         }
     }
@@ -131,7 +135,7 @@ pub fn positive(field: &str, value: f64) -> Result<(), ProtoError> {
     } else {
         Err(ProtoError::new(
             ErrorCode::OutOfRange,
-            format!("`{field}` must be > 0, got {value}"),
+            format!("`{field}` must be > 0, got {value:?}"),
         ))
     }
 }
@@ -144,7 +148,7 @@ pub fn non_negative(field: &str, value: f64) -> Result<(), ProtoError> {
     } else {
         Err(ProtoError::new(
             ErrorCode::OutOfRange,
-            format!("`{field}` must be >= 0, got {value}"),
+            format!("`{field}` must be >= 0, got {value:?}"),
         ))
     }
 }
@@ -157,7 +161,7 @@ pub fn within(field: &str, value: f64, limit: f64) -> Result<(), ProtoError> {
     } else {
         Err(ProtoError::new(
             ErrorCode::OutOfRange,
-            format!("`{field}` = {value} exceeds the limit ±{limit}"),
+            format!("`{field}` = {value:?} exceeds the limit ±{limit:?}"),
         ))
     }
 }

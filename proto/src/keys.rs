@@ -17,15 +17,18 @@ pub enum Verb {
     Robots,
     Control,
     Stats,
+    /// The ids a server hosts (`roster/<server>`); the same key carries its changes.
+    Roster,
 }
 
 impl Verb {
-    pub const ALL: [Verb; 5] = [
+    pub const ALL: [Verb; 6] = [
         Verb::Spawn,
         Verb::Despawn,
         Verb::Robots,
         Verb::Control,
         Verb::Stats,
+        Verb::Roster,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -35,6 +38,7 @@ impl Verb {
             Verb::Robots => "robots",
             Verb::Control => "control",
             Verb::Stats => "stats",
+            Verb::Roster => "roster",
         }
     }
 }
@@ -48,7 +52,8 @@ pub enum RobotTopic {
     State,
     /// Odometry estimate, put by the owning server.
     Odom,
-    /// Liveliness token of the owning server while the robot exists.
+    /// Liveliness token of the owning server while the robot exists, with
+    /// `robot_liveliness` on (off by default: servers learn robots from rosters).
     Alive,
     /// Liveliness token a client declares while it controls the robot.
     Controller,

@@ -14,6 +14,7 @@
 //! - [`codec`]: the one place that turns messages into bytes and back (JSON), with
 //!   [`binary`], the compact encoding of frames for large fleets.
 //! - [`error`]: the error type and its stable codes.
+//! - [`limits`]: every documented limit — rates, magnitudes, sizes, counts per request.
 //!
 //! This crate has no Zenoh and no async dependency: any transport can carry these
 //! messages, and `PROTOCOL.md` at the repository root documents them for other languages.
@@ -24,6 +25,7 @@ pub mod command;
 pub mod control;
 pub mod error;
 pub mod keys;
+pub mod limits;
 pub mod odometry;
 pub mod spec;
 pub mod state;

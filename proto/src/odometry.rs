@@ -1,7 +1,7 @@
 //! Simulated wheel encoders and their error model (a spec's `odometry`), and the odometry
 //! message a server publishes beside the ground truth.
 
-use crate::error::{finite, non_negative, ErrorCode, ProtoError};
+use crate::error::{finite, ErrorCode, ProtoError};
 use crate::spec::{DriveKind, Pose};
 use serde::{Deserialize, Serialize};
 
@@ -113,7 +113,8 @@ impl OdometrySpec {
             ("noise", self.noise),
             ("lateral_noise", self.lateral_noise),
         ] {
-            non_negative(name, v).map_err(place)?;
+            crate::limits::between(name, v, (0.0, crate::limits::ODOMETRY_COEFFICIENT))
+                .map_err(place)?;
         }
         Ok(())
     }

@@ -1,6 +1,6 @@
 //! Robot specifications: id, drive type with parameters and limits, initial pose.
 
-use crate::error::{finite, ErrorCode, ProtoError};
+use crate::error::{ErrorCode, ProtoError};
 use nalgebra::{Isometry2, Vector2};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::FRAC_PI_2;
@@ -34,10 +34,13 @@ impl Pose {
         }
     }
 
+    /// Finite, |x|, |y| ≤ [`crate::limits::COORDINATE`], |θ| ≤ [`crate::limits::HEADING`].
     pub fn validate(&self) -> Result<(), ProtoError> {
-        finite("pose.x", self.x)?;
-        finite("pose.y", self.y)?;
-        finite("pose.theta", self.theta)
+        use crate::error::within;
+        use crate::limits::{COORDINATE, HEADING};
+        within("pose.x", self.x, COORDINATE)?;
+        within("pose.y", self.y, COORDINATE)?;
+        within("pose.theta", self.theta, HEADING)
     }
 }
 
@@ -70,7 +73,7 @@ impl RobotSpec {
         validate_id(&self.id)?;
         self.pose.validate()?;
         if let Some(t) = self.command_timeout {
-            crate::error::non_negative("command_timeout", t)?;
+            crate::limits::between("command_timeout", t, (0.0, crate::limits::COMMAND_TIMEOUT))?;
         }
         if let Some(s) = &self.server {
             validate_id(s).map_err(|e| e.at("server"))?;
@@ -95,7 +98,10 @@ pub fn validate_id(id: &str) -> Result<(), ProtoError> {
     } else {
         Err(ProtoError::new(
             ErrorCode::InvalidId,
-            format!("id {id:?} must be 1 to 64 characters of [A-Za-z0-9_.-]"),
+            format!(
+                "id {:?} must be 1 to 64 characters of [A-Za-z0-9_.-]",
+                crate::limits::echo(id)
+            ),
         ))
     }
 }
