@@ -142,5 +142,8 @@ pub fn main() -> anyhow::Result<()> {
         .enable_all()
         .build()
         .context("starting the tokio runtime")?;
-    rt.block_on(crate::run(config, shutdown_signal()))
+    let result = rt.block_on(crate::run(config, shutdown_signal()));
+    // A reply or put still waiting for a stopped peer must not hold up the exit.
+    rt.shutdown_timeout(std::time::Duration::from_millis(500));
+    result
 }

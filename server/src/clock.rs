@@ -32,6 +32,24 @@ pub struct Clock {
 /// Periods of lateness the realtime schedule catches up; beyond that it restarts.
 const CATCH_UP: u32 = 10;
 
+/// A wait longer than any run (a year): what a period too long for `Duration` becomes.
+const FAR: Duration = Duration::from_secs(365 * 24 * 3600);
+
+/// `s` seconds as a `Duration`, never panicking: negative or NaN is zero, too long is
+/// [`FAR`].
+fn secs(s: f64) -> Duration {
+    if s.is_nan() || s <= 0.0 {
+        return Duration::ZERO;
+    }
+    Duration::try_from_secs_f64(s).unwrap_or(FAR).min(FAR)
+}
+
+/// An instant [`FAR`] from now (or now, on a platform whose clock ends sooner).
+fn far_future() -> Instant {
+    let now = Instant::now();
+    now.checked_add(FAR).unwrap_or(now)
+}
+
 impl Clock {
     pub fn new(mode: ClockMode, step_hz: f64, publish_hz: f64, realtime_factor: f64) -> Self {
         let now = Instant::now();
@@ -59,9 +77,10 @@ impl Clock {
         1.0 / self.step_hz
     }
 
-    /// Wall time between realtime steps.
+    /// Wall time between realtime steps. (The rates are bounded by
+    /// [`fleetsim_proto::limits`]; a value no `Duration` holds still cannot panic.)
     fn period(&self) -> Duration {
-        Duration::from_secs_f64(self.dt() / self.realtime_factor)
+        secs(self.dt() / self.realtime_factor)
     }
 
     /// When the next step is due on its own; `None` in lockstep or while paused.
@@ -74,7 +93,8 @@ impl Clock {
             ClockMode::Fast => Some(Instant::now()),
             ClockMode::Realtime => {
                 let steps = u32::try_from(self.anchor_steps).unwrap_or(u32::MAX);
-                Some(self.anchor + self.period() * steps)
+                let ahead = self.period().checked_mul(steps).unwrap_or(FAR);
+                Some(self.anchor.checked_add(ahead).unwrap_or_else(far_future))
             }
         }
     }
@@ -100,9 +120,10 @@ impl Clock {
             // Behind by more than a period: count it. Catch up (steps back to back, each
             // with its publish tick) while behind by at most CATCH_UP periods, so that
             // jitter does not slow sim time; beyond that, drop the backlog.
-            if began > due + self.period() {
+            let late = began.saturating_duration_since(due);
+            if late > self.period() {
                 self.overruns += 1;
-                if began > due + self.period() * CATCH_UP {
+                if late > self.period().saturating_mul(CATCH_UP) {
                     self.reanchor();
                 }
             }
@@ -124,9 +145,9 @@ impl Clock {
     /// step period of real time, so that steps landing a little early on their own
     /// schedule do not skip a tick.
     pub fn publish_due(&self) -> bool {
-        let slack = Duration::from_secs_f64(0.5 / (self.step_hz * self.realtime_factor));
+        let slack = secs(0.5 / (self.step_hz * self.realtime_factor));
         self.next_publish
-            .is_none_or(|t| Instant::now() + slack >= t)
+            .is_none_or(|t| t.saturating_duration_since(Instant::now()) <= slack)
     }
 
     /// A frame went out: the next tick is due one period after this one was (not after
@@ -134,13 +155,21 @@ impl Clock {
     /// catch up; ticks missed by more than [`CATCH_UP`] periods are skipped.
     pub fn published(&mut self) {
         let now = Instant::now();
-        let period = Duration::from_secs_f64(1.0 / self.publish_hz);
-        let mut next = self.next_publish.unwrap_or(now) + period;
+        let period = secs(1.0 / self.publish_hz);
+        let from_now = now.checked_add(period).unwrap_or_else(far_future);
+        let next = self
+            .next_publish
+            .unwrap_or(now)
+            .checked_add(period)
+            .unwrap_or(from_now);
         // Far behind: skip. Ahead of now by more than a period (frames published off the
         // schedule, by lockstep steps or a reset): the schedule starts from now.
-        if next + period * CATCH_UP <= now || next > now + period {
-            next = now + period;
-        }
+        let behind = now.saturating_duration_since(next);
+        let next = if behind >= period.saturating_mul(CATCH_UP) || next > from_now {
+            from_now
+        } else {
+            next
+        };
         self.next_publish = Some(next);
     }
 
@@ -171,6 +200,25 @@ impl Clock {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn extreme_rates_never_panic() {
+        for (step, publish, rtf) in [
+            (1e-300, 1e-300, 1e-300),
+            (1e300, 1e300, 1e300),
+            (1e-22, 1e-19, 1e-19),
+            (f64::NAN, f64::INFINITY, 0.0),
+        ] {
+            let mut c = Clock::new(ClockMode::Realtime, step, publish, rtf);
+            let now = Instant::now();
+            for _ in 0..3 {
+                let _ = c.next_due();
+                c.stepped(now, Duration::from_micros(5), 1.0);
+                let _ = c.publish_due();
+                c.published();
+            }
+        }
+    }
 
     #[test]
     fn frames_published_off_schedule_do_not_push_the_next_tick_away() {

@@ -54,11 +54,11 @@ pub struct WorldConfig {
     pub publish_states: bool,
     /// Threads that step the world; 0: one per core.
     pub threads: usize,
-    /// Declare a liveliness token per robot (`robot/<id>/alive`). Other servers of the
-    /// world learn the robot's id from it (unique ids, routing of errors). Zenoh 1.10
-    /// declares tokens in time that grows with the number already declared (a 10,000
-    /// robot fleet takes tens of seconds in a debug build), so very large single-server
-    /// fleets may turn it off.
+    /// Also declare a liveliness token per robot (`robot/<id>/alive`), for clients that
+    /// watch robots come and go by liveliness. Off by default: servers learn each
+    /// other's robots from rosters (`roster/<server>`), and Zenoh 1.10 declares tokens
+    /// in time that grows with the number already declared (20,000 take minutes), so
+    /// they are declared by a task of their own, after the spawn reply.
     pub robot_liveliness: bool,
     /// Publish `robot/<id>/odom` for every robot with odometry each publish tick.
     pub publish_odometry: bool,
@@ -82,7 +82,7 @@ impl Default for WorldConfig {
             command_timeout: 0.5,
             publish_states: true,
             threads: 0,
-            robot_liveliness: true,
+            robot_liveliness: false,
             publish_odometry: true,
             frame_odometry: false,
             frame_encoding: fleetsim_proto::codec::FrameEncoding::Json,
@@ -94,17 +94,17 @@ impl WorldConfig {
     pub fn validate(&self) -> Result<(), ProtoError> {
         validate_id(&self.name).map_err(|e| e.at("world.name"))?;
         validate_id(&self.server).map_err(|e| e.at("world.server"))?;
-        positive("world.step_hz", self.step_hz)?;
-        positive("world.publish_hz", self.publish_hz)?;
-        positive("world.realtime_factor", self.realtime_factor)?;
-        non_negative("world.command_timeout", self.command_timeout)?;
-        if self.step_hz > 100_000.0 {
-            return Err(ProtoError::new(
-                ErrorCode::OutOfRange,
-                "`world.step_hz` must be ≤ 100000",
-            ));
-        }
-        Ok(())
+        fleetsim_proto::limits::check_rates(
+            Some(self.step_hz),
+            Some(self.publish_hz),
+            Some(self.realtime_factor),
+        )
+        .map_err(|e| e.at("world"))?;
+        fleetsim_proto::limits::between(
+            "world.command_timeout",
+            self.command_timeout,
+            (0.0, fleetsim_proto::limits::COMMAND_TIMEOUT),
+        )
     }
 }
 

@@ -9,7 +9,9 @@
 //! - `config`: the TOML fleet config (world, Zenoh, robots, fleets with layouts) and
 //!   the embedded default.
 //! - `clock`: the realtime / fast / lockstep schedule and the stats it keeps.
-//! - `net`: the only Zenoh code — subscribers, publishers, queryables, liveliness.
+//! - `net`: the only Zenoh code — subscribers, publishers, queryables, liveliness —
+//!   with the bounded queues that keep the step loop off the network.
+//! - `membership`: the world's servers and the other servers' rosters, with tombstones.
 //! - `server`: [`run`]`(config, shutdown)`, the entry point of the binary and the tests;
 //!   the task that owns the world and serves every request.
 //! - `cli`: the binary's argument parsing, tracing and signal handling.
@@ -25,6 +27,8 @@ pub mod cli;
 pub mod clock;
 #[cfg(feature = "net")]
 pub mod config;
+#[cfg(feature = "net")]
+pub mod membership;
 #[cfg(feature = "net")]
 pub mod net;
 #[cfg(feature = "net")]

@@ -1,40 +1,283 @@
-//! The only Zenoh code of the server: it declares the subscribers, queryables and
-//! liveliness tokens of one server and turns everything that arrives into [`Inbound`]
-//! messages for the server task, which owns the world.
+//! The only Zenoh code of the server. It declares one server's subscribers, queryables
+//! and tokens, and stands between the network and the server task so that the step
+//! loop never waits on the network:
+//!
+//! - commands land in a bounded *latest per robot* table, decoded in Zenoh's callback;
+//! - queries pass a bounded queue and a decoder task, and reach the server task as typed
+//!   [`Request`]s with a [`Reply`] handle that replies from a task of its own;
+//! - frames, states, events and roster changes go out from a publisher task, the
+//!   newest publish tick superseding one not yet sent;
+//! - liveliness and rosters update the shared [`Membership`] in their callbacks.
+//!
+//! Every queue is bounded and every drop counted ([`InboundStats`]); PROTOCOL.md §9
+//! documents the limits.
 
-use fleetsim_proto::codec::{self, JSON_ENCODING};
+use crate::membership::{Applied, Membership};
+use fleetsim_proto::codec::{self, FrameEncoding, JSON_ENCODING};
+use fleetsim_proto::control::{
+    ControlRequest, DespawnRequest, InboundStats, RosterDelta, RosterReply,
+};
 use fleetsim_proto::keys::{Key, RobotTopic, Verb, WorldKeys};
-use fleetsim_proto::{Command, ErrorCode, ProtoError};
-use std::collections::HashMap;
-use std::time::Duration;
-use tokio::sync::mpsc::UnboundedSender;
+use fleetsim_proto::limits;
+use fleetsim_proto::{Command, ErrorCode, Frame, OdomState, ProtoError, RobotSpec};
+use std::collections::{HashMap, VecDeque};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+use tokio::sync::{mpsc, Notify, Semaphore};
 use zenoh::bytes::Encoding;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;
 use zenoh::qos::CongestionControl;
 use zenoh::query::{Query, Queryable};
 use zenoh::sample::SampleKind;
-use zenoh::Session;
+use zenoh::{Session, Wait};
 
-/// What the network hands the server task.
+/// Robots with a command waiting to be applied, at most (further robots' commands are
+/// dropped and counted until the server task takes the table).
+pub const PENDING_ROBOTS: usize = 262_144;
+/// Refused puts kept for error events between two drains (the rest are only counted).
+pub const REFUSED_KEPT: usize = 256;
+/// Queries waiting for the decoder, at most (further ones are dropped unanswered).
+pub const QUERY_QUEUE: usize = 256;
+/// Decoded requests waiting for the server task.
+pub const REQUEST_QUEUE: usize = 16;
+/// Replies in flight to clients at once (further ones are dropped).
+pub const REPLIES_IN_FLIGHT: usize = 256;
+/// Events waiting for the publisher (further ones are dropped).
+pub const EVENT_QUEUE: usize = 1024;
+/// How long a reply, a blocking put or the session's close may take.
+pub const NETWORK_TIMEOUT: Duration = Duration::from_secs(2);
+/// Payloads larger than this are decoded on a blocking thread, not on the runtime's.
+const BIG_PAYLOAD: usize = 64 * 1024;
+/// Per-robot puts between two looks at whether a newer publish tick is waiting.
+const STATES_BETWEEN_LOOKS: usize = 64;
+
+/// Lock a mutex whose data stays consistent even if a holder panicked.
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Counts kept by the network side (the server task adds its own).
+#[derive(Debug, Default)]
+struct Counts {
+    commands_received: AtomicU64,
+    commands_superseded: AtomicU64,
+    commands_dropped: AtomicU64,
+    queries_dropped: AtomicU64,
+    replies_dropped: AtomicU64,
+    events_dropped: AtomicU64,
+    frames_published: AtomicU64,
+    frames_skipped: AtomicU64,
+    states_skipped: AtomicU64,
+}
+
+fn add(c: &AtomicU64, n: u64) {
+    c.fetch_add(n, Ordering::Relaxed);
+}
+
+fn get(c: &AtomicU64) -> u64 {
+    c.load(Ordering::Relaxed)
+}
+
+/// A put the network side refused (bad key, too large, undecodable).
 #[derive(Debug)]
-pub enum Inbound {
-    /// A put on `robot/<id>/cmd`, decoded (or not).
-    Command {
-        id: String,
-        key: String,
-        command: Result<Command, ProtoError>,
-    },
-    /// A put on a command key that is not a valid robot key.
-    BadKey { key: String, error: ProtoError },
-    /// A query on one of this server's queryables.
-    Query { verb: Verb, query: Query },
-    /// A controller liveliness token appeared or disappeared.
-    Controller { id: String, alive: bool },
-    /// Some server's robot liveliness token appeared or disappeared.
-    Robot { id: String, alive: bool },
-    /// A server liveliness token appeared or disappeared.
-    Server { id: String, alive: bool },
+pub struct Refused {
+    pub robot: Option<String>,
+    pub key: String,
+    pub error: ProtoError,
+}
+
+/// What the callbacks leave for the server task.
+#[derive(Debug, Default)]
+struct Pending {
+    /// The newest valid command per robot.
+    commands: HashMap<String, Command>,
+    refused: Vec<Refused>,
+    /// Refused puts beyond [`REFUSED_KEPT`], by code.
+    refused_uncounted: HashMap<ErrorCode, u64>,
+    /// Robots whose controller token disappeared.
+    controllers_gone: Vec<String>,
+}
+
+/// Everything the server task takes from the callbacks at once.
+#[derive(Debug, Default)]
+pub struct Drained {
+    pub commands: Vec<(String, Command)>,
+    pub refused: Vec<Refused>,
+    pub refused_uncounted: HashMap<ErrorCode, u64>,
+    pub controllers_gone: Vec<String>,
+}
+
+/// State shared by the callbacks and the server task.
+#[derive(Debug)]
+struct Shared {
+    pending: Mutex<Pending>,
+    wake: Notify,
+    membership: Mutex<Membership>,
+    counts: Counts,
+}
+
+impl Shared {
+    fn command(&self, id: &str, key: &str, payload: &[u8]) {
+        let decoded = if payload.len() > limits::COMMAND_BYTES {
+            Err(ProtoError::new(
+                ErrorCode::TooLarge,
+                format!(
+                    "a command of {} bytes; at most {} bytes",
+                    payload.len(),
+                    limits::COMMAND_BYTES
+                ),
+            ))
+        } else {
+            codec::decode::<Command>(payload)
+        };
+        let mut p = lock(&self.pending);
+        match decoded {
+            Ok(cmd) => {
+                add(&self.counts.commands_received, 1);
+                if let Some(old) = p.commands.get_mut(id) {
+                    *old = cmd;
+                    add(&self.counts.commands_superseded, 1);
+                } else if p.commands.len() < PENDING_ROBOTS {
+                    p.commands.insert(id.to_string(), cmd);
+                } else {
+                    add(&self.counts.commands_dropped, 1);
+                    return;
+                }
+            }
+            Err(error) => {
+                Self::refuse(&mut p, Some(id.to_string()), key, error);
+            }
+        }
+        drop(p);
+        self.wake.notify_one();
+    }
+
+    fn refuse(p: &mut Pending, robot: Option<String>, key: &str, error: ProtoError) {
+        if p.refused.len() < REFUSED_KEPT {
+            p.refused.push(Refused {
+                robot,
+                key: limits::echo(key),
+                error,
+            });
+        } else {
+            *p.refused_uncounted.entry(error.code).or_default() += 1;
+        }
+    }
+}
+
+/// A decoded request's body.
+#[derive(Debug)]
+pub enum Body {
+    Spawn(Vec<RobotSpec>),
+    Despawn(DespawnRequest),
+    Control(ControlRequest),
+    /// The selector's parameters.
+    Robots(Vec<(String, String)>),
+    Stats,
+    Roster,
+}
+
+/// A query for the server task: its verb, whether it named this server (not a
+/// wildcard), the decoded body or why it could not be decoded, and its reply handle.
+#[derive(Debug)]
+pub struct Request {
+    pub verb: Verb,
+    pub addressed: bool,
+    pub body: Result<Body, ProtoError>,
+    pub reply: Reply,
+}
+
+/// The reply to one query. Replies go out from blocking threads (Zenoh waits there
+/// for room in a slow client's queue when the client asked for congestion control
+/// BLOCK), at most [`REPLIES_IN_FLIGHT`] at once; past that the query ends unanswered.
+/// Dropping it without [`Reply::send`] ends the query with no reply; that too happens
+/// on a blocking thread, as ending a query sends a message.
+#[derive(Debug)]
+pub struct Reply {
+    query: Option<Query>,
+    key: String,
+    ctx: Arc<ReplyCtx>,
+}
+
+#[derive(Debug)]
+struct ReplyCtx {
+    json: Encoding,
+    slots: Arc<Semaphore>,
+    shared: Arc<Shared>,
+    runtime: tokio::runtime::Handle,
+}
+
+impl Reply {
+    /// Reply with a JSON payload or an error.
+    pub fn send(mut self, result: Result<Vec<u8>, ProtoError>) {
+        let Some(query) = self.query.take() else {
+            return;
+        };
+        let ctx = self.ctx.clone();
+        let key = std::mem::take(&mut self.key);
+        let permit = ctx.slots.clone().try_acquire_owned().ok();
+        ctx.runtime.clone().spawn_blocking(move || {
+            let Some(_permit) = permit else {
+                add(&ctx.shared.counts.replies_dropped, 1);
+                drop(query);
+                return;
+            };
+            let json = ctx.json.clone();
+            let sent = match result {
+                Ok(bytes) => query.reply(key, bytes).encoding(json).wait(),
+                Err(e) => query.reply_err(codec::encode(&e)).encoding(json).wait(),
+            };
+            if let Err(e) = sent {
+                add(&ctx.shared.counts.replies_dropped, 1);
+                tracing::debug!(error = %e, "could not reply");
+            }
+        });
+    }
+}
+
+impl Drop for Reply {
+    fn drop(&mut self) {
+        if let Some(query) = self.query.take() {
+            self.ctx.runtime.spawn_blocking(move || drop(query));
+        }
+    }
+}
+
+/// One publish tick's content.
+#[derive(Debug)]
+pub struct Snapshot {
+    pub frame: Frame,
+    /// Already encoded (a lockstep reply encoded it): the frame's bytes.
+    pub frame_bytes: Option<Vec<u8>>,
+    pub encoding: FrameEncoding,
+    /// Put every robot's `state`.
+    pub states: bool,
+    /// Put these `odom` states.
+    pub odometry: Vec<OdomState>,
+}
+
+/// What the server task hands the publisher task.
+#[derive(Debug, Default)]
+struct Outbox {
+    latest: Option<Snapshot>,
+    events: VecDeque<Vec<u8>>,
+    /// Roster changes (never dropped), each with a reply to send once it is out.
+    roster: VecDeque<(Vec<u8>, Option<(Reply, Vec<u8>)>)>,
+    closing: bool,
+}
+
+#[derive(Debug)]
+struct Publisher {
+    outbox: Mutex<Outbox>,
+    wake: std::sync::Condvar,
+}
+
+impl Publisher {
+    fn notify(&self) {
+        self.wake.notify_one();
+    }
 }
 
 /// One server's Zenoh declarations.
@@ -43,78 +286,94 @@ pub struct Net {
     session: Session,
     keys: WorldKeys,
     server: String,
-    json: Encoding,
+    shared: Arc<Shared>,
+    publisher: Arc<Publisher>,
+    publisher_task: Option<tokio::task::JoinHandle<()>>,
+    roster_version: u64,
     _subscribers: Vec<Subscriber<()>>,
     _queryables: Vec<Queryable<()>>,
     server_token: Option<LivelinessToken>,
-    robot_tokens: HashMap<String, LivelinessToken>,
+    /// Per-robot `robot/<id>/alive` tokens, declared by a task of their own (off by
+    /// default: `robot_liveliness`).
+    tokens: Option<mpsc::UnboundedSender<TokenOp>>,
+    token_task: Option<tokio::task::JoinHandle<()>>,
+}
+
+#[derive(Debug)]
+enum TokenOp {
+    Declare(Vec<String>),
+    Undeclare(Vec<String>),
 }
 
 type ZResult<T> = Result<T, zenoh::Error>;
 
 impl Net {
-    /// Declare everything and start forwarding to `tx`.
+    /// Declare everything; decoded requests arrive on the returned receiver.
     pub async fn declare(
         session: Session,
         keys: WorldKeys,
         server: String,
-        tx: UnboundedSender<Inbound>,
-    ) -> ZResult<Net> {
+        robot_liveliness: bool,
+    ) -> ZResult<(Net, mpsc::Receiver<Request>)> {
+        let shared = Arc::new(Shared {
+            pending: Mutex::new(Pending::default()),
+            wake: Notify::new(),
+            membership: Mutex::new(Membership::new(&server)),
+            counts: Counts::default(),
+        });
         let mut subscribers = Vec::new();
         let mut queryables = Vec::new();
 
-        let (k, t) = (keys.clone(), tx.clone());
+        let (k, sh) = (keys.clone(), shared.clone());
         subscribers.push(
             session
                 .declare_subscriber(keys.all_robots(RobotTopic::Cmd))
                 .callback(move |sample| {
-                    let key = sample.key_expr().as_str().to_string();
-                    let msg = match k.parse(&key) {
+                    let key = sample.key_expr().as_str();
+                    match k.parse(key) {
                         Some(Key::Robot {
                             id,
                             topic: RobotTopic::Cmd,
-                        }) => Inbound::Command {
-                            id: id.to_string(),
-                            command: codec::decode::<Command>(&sample.payload().to_bytes()),
-                            key,
-                        },
-                        _ => Inbound::BadKey {
-                            error: ProtoError::new(
+                        }) => sh.command(id, key, &sample.payload().to_bytes()),
+                        _ => {
+                            let error = ProtoError::new(
                                 ErrorCode::BadKey,
-                                format!("{key:?} is not a robot command key"),
-                            ),
-                            key,
-                        },
-                    };
-                    let _ = t.send(msg);
+                                format!("{:?} is not a robot command key", limits::echo(key)),
+                            );
+                            Shared::refuse(&mut lock(&sh.pending), None, key, error);
+                            sh.wake.notify_one();
+                        }
+                    }
                 })
                 .await?,
         );
 
-        for (topic, make) in [(RobotTopic::Controller, true), (RobotTopic::Alive, false)] {
-            let (k, t) = (keys.clone(), tx.clone());
-            subscribers.push(
-                session
-                    .liveliness()
-                    .declare_subscriber(keys.all_robots(topic))
-                    .history(true)
-                    .callback(move |sample| {
-                        let key = sample.key_expr().as_str();
-                        if let Some(Key::Robot { id, .. }) = k.parse(key) {
-                            let alive = sample.kind() == SampleKind::Put;
-                            let id = id.to_string();
-                            let _ = t.send(if make {
-                                Inbound::Controller { id, alive }
-                            } else {
-                                Inbound::Robot { id, alive }
-                            });
+        let (k, sh) = (keys.clone(), shared.clone());
+        subscribers.push(
+            session
+                .liveliness()
+                .declare_subscriber(keys.all_robots(RobotTopic::Controller))
+                .history(true)
+                .callback(move |sample| {
+                    if sample.kind() != SampleKind::Delete {
+                        return;
+                    }
+                    if let Some(Key::Robot { id, .. }) = k.parse(sample.key_expr().as_str()) {
+                        let mut p = lock(&sh.pending);
+                        if p.controllers_gone.len() < PENDING_ROBOTS {
+                            p.controllers_gone.push(id.to_string());
                         }
-                    })
-                    .await?,
-            );
-        }
+                        drop(p);
+                        sh.wake.notify_one();
+                    }
+                })
+                .await?,
+        );
 
-        let (k, t) = (keys.clone(), tx.clone());
+        // Rosters of the other servers: fetched whole when a server appears or a change
+        // was missed, by a task of their own.
+        let (fetch_tx, fetch_rx) = mpsc::unbounded_channel::<String>();
+        let (k, sh, ftx) = (keys.clone(), shared.clone(), fetch_tx.clone());
         subscribers.push(
             session
                 .liveliness()
@@ -123,26 +382,93 @@ impl Net {
                 .callback(move |sample| {
                     if let Some(Key::Server { server }) = k.parse(sample.key_expr().as_str()) {
                         let alive = sample.kind() == SampleKind::Put;
-                        let _ = t.send(Inbound::Server {
-                            id: server.to_string(),
-                            alive,
-                        });
+                        lock(&sh.membership).server(server, alive);
+                        if alive {
+                            let _ = ftx.send(server.to_string());
+                        }
                     }
                 })
                 .await?,
         );
+        let (sh, ftx) = (shared.clone(), fetch_tx.clone());
+        subscribers.push(
+            session
+                .declare_subscriber(keys.query(Verb::Roster, "*"))
+                .callback(move |sample| {
+                    let Ok(d) = codec::decode::<RosterDelta>(&sample.payload().to_bytes()) else {
+                        return;
+                    };
+                    let server = d.server.clone();
+                    let applied = lock(&sh.membership).change(
+                        &d.server,
+                        d.version,
+                        d.added,
+                        d.removed,
+                        Instant::now(),
+                    );
+                    if applied == Applied::Fetch {
+                        let _ = ftx.send(server);
+                    }
+                })
+                .await?,
+        );
+        tokio::spawn(fetch_rosters(
+            session.clone(),
+            keys.clone(),
+            shared.clone(),
+            fetch_rx,
+        ));
 
+        // Queries: a bounded queue to the decoder task, which feeds the server task.
+        let (raw_tx, raw_rx) = mpsc::channel::<(Verb, Query)>(QUERY_QUEUE);
         for verb in Verb::ALL {
-            let t = tx.clone();
+            let (t, sh) = (raw_tx.clone(), shared.clone());
             queryables.push(
                 session
                     .declare_queryable(keys.query(verb, &server))
                     .callback(move |query| {
-                        let _ = t.send(Inbound::Query { verb, query });
+                        tracing::trace!(verb = verb.as_str(), "query");
+                        if t.try_send((verb, query)).is_err() {
+                            add(&sh.counts.queries_dropped, 1);
+                        }
                     })
                     .await?,
             );
         }
+        let (req_tx, req_rx) = mpsc::channel(REQUEST_QUEUE);
+        let ctx = Arc::new(ReplyCtx {
+            json: Encoding::from(JSON_ENCODING),
+            slots: Arc::new(Semaphore::new(REPLIES_IN_FLIGHT)),
+            shared: shared.clone(),
+            runtime: tokio::runtime::Handle::current(),
+        });
+        tokio::spawn(decode_requests(
+            keys.clone(),
+            server.clone(),
+            ctx,
+            raw_rx,
+            req_tx,
+        ));
+
+        let publisher = Arc::new(Publisher {
+            outbox: Mutex::new(Outbox::default()),
+            wake: std::sync::Condvar::new(),
+        });
+        let publisher_task = Some(tokio::task::spawn_blocking(publish(
+            session.clone(),
+            keys.clone(),
+            server.clone(),
+            publisher.clone(),
+            shared.clone(),
+        )));
+
+        let (tokens, token_task) = if robot_liveliness {
+            let (tx, rx) = mpsc::unbounded_channel();
+            let task = tokio::spawn(robot_tokens(session.clone(), keys.clone(), rx));
+            (Some(tx), Some(task))
+        } else {
+            (None, None)
+        };
 
         let server_token = Some(
             session
@@ -151,143 +477,449 @@ impl Net {
                 .await?,
         );
 
-        Ok(Net {
-            session,
-            keys,
-            server,
-            json: Encoding::from(JSON_ENCODING),
-            _subscribers: subscribers,
-            _queryables: queryables,
-            server_token,
-            robot_tokens: HashMap::new(),
-        })
+        Ok((
+            Net {
+                session,
+                keys,
+                server,
+                shared,
+                publisher,
+                publisher_task,
+                roster_version: 0,
+                _subscribers: subscribers,
+                _queryables: queryables,
+                server_token,
+                tokens,
+                token_task,
+            },
+            req_rx,
+        ))
     }
 
     pub fn keys(&self) -> &WorldKeys {
         &self.keys
     }
 
-    /// The ids of every robot whose liveliness token is alive now, on any server.
-    pub async fn alive_robots(&self, timeout: Duration) -> Vec<String> {
-        let mut out = Vec::new();
-        let Ok(replies) = self
-            .session
-            .liveliness()
-            .get(self.keys.all_robots(RobotTopic::Alive))
-            .timeout(timeout)
-            .await
-        else {
-            return out;
-        };
-        while let Ok(reply) = replies.recv_async().await {
-            if let Ok(sample) = reply.result() {
-                if let Some(Key::Robot { id, .. }) = self.keys.parse(sample.key_expr().as_str()) {
-                    out.push(id.to_string());
-                }
-            }
-        }
-        out
+    /// Wakes when the callbacks left something in the pending table.
+    pub async fn pending(&self) {
+        self.shared.wake.notified().await
     }
 
-    /// Whether `query` was sent to this server by name (not through a wildcard).
-    pub fn addressed_to_me(&self, verb: Verb, query: &Query) -> bool {
-        query.key_expr().as_str() == self.keys.query(verb, &self.server)
-    }
-
-    /// Reply to a query with a JSON payload, or with an error reply.
-    pub async fn reply(&self, verb: Verb, query: &Query, result: Result<Vec<u8>, ProtoError>) {
-        let sent = match result {
-            Ok(bytes) => {
-                query
-                    .reply(self.keys.query(verb, &self.server), bytes)
-                    .encoding(self.json.clone())
-                    .await
-            }
-            Err(e) => {
-                query
-                    .reply_err(codec::encode(&e))
-                    .encoding(self.json.clone())
-                    .await
-            }
-        };
-        if let Err(e) = sent {
-            tracing::warn!(verb = verb.as_str(), error = %e, "could not reply");
+    /// Take everything the callbacks left.
+    pub fn drain(&self) -> Drained {
+        let mut p = lock(&self.shared.pending);
+        let p = std::mem::take(&mut *p);
+        Drained {
+            commands: p.commands.into_iter().collect(),
+            refused: p.refused,
+            refused_uncounted: p.refused_uncounted,
+            controllers_gone: p.controllers_gone,
         }
     }
 
-    /// Put a JSON payload on `key`; dropped rather than blocking under congestion.
-    pub async fn put(&self, key: String, bytes: Vec<u8>) {
-        self.put_with(key, bytes, CongestionControl::Drop).await;
+    /// The world's servers and the other servers' robots.
+    pub fn membership(&self) -> MutexGuard<'_, Membership> {
+        lock(&self.shared.membership)
     }
 
-    /// Put a payload of Zenoh encoding `encoding` (a frame); `block`: wait for room
-    /// rather than drop under congestion (the last frame).
-    pub async fn put_as(&self, key: String, bytes: Vec<u8>, encoding: &str, block: bool) {
-        let cc = if block {
-            CongestionControl::Block
-        } else {
-            CongestionControl::Drop
+    /// Ask every server for its roster now and wait (bounded) for the answers: what a
+    /// starting server does before it spawns its config's robots.
+    pub async fn fetch_rosters(&self, timeout: Duration) {
+        fetch_roster(&self.session, &self.keys, &self.shared, "*", timeout).await;
+    }
+
+    /// The network side's counts; `commands_refused` is the server task's.
+    pub fn inbound(&self) -> InboundStats {
+        let c = &self.shared.counts;
+        InboundStats {
+            commands_received: get(&c.commands_received),
+            commands_superseded: get(&c.commands_superseded),
+            commands_dropped: get(&c.commands_dropped),
+            commands_refused: 0,
+            queries_dropped: get(&c.queries_dropped),
+            replies_dropped: get(&c.replies_dropped),
+            events_dropped: get(&c.events_dropped),
+            frames_skipped: get(&c.frames_skipped),
+            states_skipped: get(&c.states_skipped),
+        }
+    }
+
+    pub fn frames_published(&self) -> u64 {
+        get(&self.shared.counts.frames_published)
+    }
+
+    /// Hand a publish tick to the publisher; one it has not sent yet is superseded.
+    pub fn publish(&self, snapshot: Snapshot) {
+        let mut o = lock(&self.publisher.outbox);
+        if o.latest.replace(snapshot).is_some() {
+            add(&self.shared.counts.frames_skipped, 1);
+        }
+        drop(o);
+        self.publisher.notify();
+    }
+
+    /// Queue an event (JSON); dropped and counted past [`EVENT_QUEUE`].
+    pub fn event(&self, bytes: Vec<u8>) {
+        let mut o = lock(&self.publisher.outbox);
+        if o.events.len() >= EVENT_QUEUE {
+            add(&self.shared.counts.events_dropped, 1);
+            return;
+        }
+        o.events.push_back(bytes);
+        drop(o);
+        self.publisher.notify();
+    }
+
+    /// Count events the server task did not queue (over its rate limit).
+    pub fn events_dropped(&self, n: u64) {
+        add(&self.shared.counts.events_dropped, n);
+    }
+
+    /// The roster changed: publish the change on `roster/<server>`, then send `reply`
+    /// (so that a client that saw the reply finds the change at the other servers).
+    pub fn roster_changed(
+        &mut self,
+        added: Vec<String>,
+        removed: Vec<String>,
+        reply: Option<(Reply, Vec<u8>)>,
+    ) {
+        if let Some(t) = &self.tokens {
+            if !added.is_empty() {
+                let _ = t.send(TokenOp::Declare(added.clone()));
+            }
+            if !removed.is_empty() {
+                let _ = t.send(TokenOp::Undeclare(removed.clone()));
+            }
+        }
+        self.roster_version += 1;
+        let delta = RosterDelta {
+            server: self.server.clone(),
+            version: self.roster_version,
+            added,
+            removed,
         };
-        let encoding = if encoding == JSON_ENCODING {
-            self.json.clone()
-        } else {
-            Encoding::from(encoding)
-        };
-        self.send(key, bytes, encoding, cc).await;
+        let mut o = lock(&self.publisher.outbox);
+        o.roster.push_back((codec::encode(&delta), reply));
+        drop(o);
+        self.publisher.notify();
     }
 
-    async fn put_with(&self, key: String, bytes: Vec<u8>, cc: CongestionControl) {
-        self.send(key, bytes, self.json.clone(), cc).await;
+    /// The reply to `roster/<server>`.
+    pub fn roster_reply(&self, robots: Vec<String>) -> RosterReply {
+        RosterReply {
+            server: self.server.clone(),
+            version: self.roster_version,
+            robots,
+        }
     }
 
-    async fn send(&self, key: String, bytes: Vec<u8>, encoding: Encoding, cc: CongestionControl) {
-        if let Err(e) = self
-            .session
-            .put(key, bytes)
-            .encoding(encoding)
-            .congestion_control(cc)
-            .await
+    /// Publish the last frame (waiting for room, at most [`NETWORK_TIMEOUT`]), undeclare
+    /// every token and close the session, each step bounded in time.
+    pub async fn close(mut self, last: Snapshot) {
         {
-            tracing::debug!(error = %e, "put failed");
+            let mut o = lock(&self.publisher.outbox);
+            o.latest = Some(last);
+            o.closing = true;
         }
-    }
-
-    /// Declare the liveliness tokens of newly spawned robots.
-    pub async fn add_robots(&mut self, ids: &[String]) {
-        for id in ids {
-            match self
-                .session
-                .liveliness()
-                .declare_token(self.keys.robot(id, RobotTopic::Alive))
-                .await
-            {
-                Ok(tok) => {
-                    self.robot_tokens.insert(id.clone(), tok);
-                }
-                Err(e) => tracing::warn!(robot = %id, error = %e, "no liveliness token"),
-            }
+        self.publisher.notify();
+        if let Some(task) = self.publisher_task.take() {
+            let _ = tokio::time::timeout(NETWORK_TIMEOUT * 2, task).await;
         }
-    }
-
-    /// Undeclare the liveliness tokens of despawned robots.
-    pub async fn remove_robots(&mut self, ids: &[String]) {
-        for id in ids {
-            if let Some(tok) = self.robot_tokens.remove(id) {
-                let _ = tok.undeclare().await;
-            }
-        }
-    }
-
-    /// Undeclare every token and close the session.
-    pub async fn close(mut self) {
-        for (_, tok) in self.robot_tokens.drain() {
-            let _ = tok.undeclare().await;
+        drop(self.tokens.take());
+        if let Some(task) = self.token_task.take() {
+            let _ = tokio::time::timeout(NETWORK_TIMEOUT, task).await;
         }
         if let Some(tok) = self.server_token.take() {
-            let _ = tok.undeclare().await;
+            let _ = tokio::time::timeout(NETWORK_TIMEOUT, tok.undeclare()).await;
         }
-        if let Err(e) = self.session.close().await {
-            tracing::warn!(error = %e, "closing the Zenoh session");
+        match tokio::time::timeout(NETWORK_TIMEOUT, self.session.close()).await {
+            Ok(Err(e)) => tracing::warn!(error = %e, "closing the Zenoh session"),
+            Err(_) => tracing::warn!("closing the Zenoh session timed out"),
+            Ok(Ok(())) => {}
         }
     }
+}
+
+impl Drop for Net {
+    /// A server that ends without [`Net::close`] (a failed start) still ends its
+    /// publisher thread, which a runtime waits for at shutdown.
+    fn drop(&mut self) {
+        lock(&self.publisher.outbox).closing = true;
+        self.publisher.notify();
+    }
+}
+
+/// Decode queries into [`Request`]s, large payloads on a blocking thread.
+async fn decode_requests(
+    keys: WorldKeys,
+    server: String,
+    ctx: Arc<ReplyCtx>,
+    mut raw: mpsc::Receiver<(Verb, Query)>,
+    out: mpsc::Sender<Request>,
+) {
+    while let Some((verb, query)) = raw.recv().await {
+        let me = keys.query(verb, &server);
+        let addressed = query.key_expr().as_str() == me;
+        let payload: Vec<u8> = query
+            .payload()
+            .map(|p| p.to_bytes().into_owned())
+            .unwrap_or_default();
+        let params: Vec<(String, String)> = query
+            .parameters()
+            .iter()
+            .map(|(k, v)| (limits::echo(k), v.to_string()))
+            .collect();
+        let body = if payload.len() > limits::REQUEST_BYTES {
+            Err(ProtoError::new(
+                ErrorCode::TooLarge,
+                format!(
+                    "a request of {} bytes; at most {} bytes",
+                    payload.len(),
+                    limits::REQUEST_BYTES
+                ),
+            ))
+        } else if payload.len() > BIG_PAYLOAD {
+            let began = Instant::now();
+            let n = payload.len();
+            let body = tokio::task::spawn_blocking(move || decode_body(verb, &payload, params))
+                .await
+                .unwrap_or_else(|e| {
+                    Err(ProtoError::new(
+                        ErrorCode::Internal,
+                        format!("decoding failed: {e}"),
+                    ))
+                });
+            tracing::debug!(
+                bytes = n,
+                took_ms = began.elapsed().as_secs_f64() * 1e3,
+                "decoded a large request"
+            );
+            body
+        } else {
+            decode_body(verb, &payload, params)
+        };
+        let reply = Reply {
+            query: Some(query),
+            key: me,
+            ctx: ctx.clone(),
+        };
+        let req = Request {
+            verb,
+            addressed,
+            body,
+            reply,
+        };
+        if out.send(req).await.is_err() {
+            return;
+        }
+    }
+}
+
+fn decode_body(
+    verb: Verb,
+    payload: &[u8],
+    params: Vec<(String, String)>,
+) -> Result<Body, ProtoError> {
+    Ok(match verb {
+        Verb::Spawn => Body::Spawn(codec::decode_specs(payload)?),
+        Verb::Despawn => Body::Despawn(codec::decode(payload)?),
+        Verb::Control => Body::Control(codec::decode(payload)?),
+        Verb::Robots => Body::Robots(params),
+        Verb::Stats => Body::Stats,
+        Verb::Roster => Body::Roster,
+    })
+}
+
+/// The publisher (a blocking thread: Zenoh may wait for room on the calling thread):
+/// roster changes first (then their replies), events, the newest frame, then per-robot
+/// states until a newer tick is waiting. Returns a closure for `spawn_blocking`.
+fn publish(
+    session: Session,
+    keys: WorldKeys,
+    server: String,
+    publisher: Arc<Publisher>,
+    shared: Arc<Shared>,
+) -> impl FnOnce() + Send + 'static {
+    move || {
+        let json = Encoding::from(JSON_ENCODING);
+        let put =
+            |key: String, bytes: Vec<u8>, encoding: Encoding, cc: CongestionControl| match session
+                .put(key, bytes)
+                .encoding(encoding)
+                .congestion_control(cc)
+                .wait()
+            {
+                Ok(()) => true,
+                Err(e) => {
+                    tracing::debug!(error = %e, "put failed");
+                    false
+                }
+            };
+        let roster_key = keys.query(Verb::Roster, &server);
+        let events_key = keys.events(&server);
+        let frame_key = keys.frame(&server);
+        loop {
+            let (roster, events, latest, closing) = {
+                let mut o = lock(&publisher.outbox);
+                while o.roster.is_empty() && o.events.is_empty() && o.latest.is_none() {
+                    if o.closing {
+                        return;
+                    }
+                    o = publisher.wake.wait(o).unwrap_or_else(|p| p.into_inner());
+                }
+                (
+                    std::mem::take(&mut o.roster),
+                    std::mem::take(&mut o.events),
+                    o.latest.take(),
+                    o.closing,
+                )
+            };
+            for (delta, reply) in roster {
+                put(
+                    roster_key.clone(),
+                    delta,
+                    json.clone(),
+                    CongestionControl::Block,
+                );
+                if let Some((reply, bytes)) = reply {
+                    reply.send(Ok(bytes));
+                }
+            }
+            for ev in events {
+                put(
+                    events_key.clone(),
+                    ev,
+                    json.clone(),
+                    CongestionControl::Drop,
+                );
+            }
+            let Some(snap) = latest else { continue };
+            let bytes = snap
+                .frame_bytes
+                .unwrap_or_else(|| snap.encoding.encode(&snap.frame));
+            // The last frame waits for room; others are dropped under congestion.
+            let cc = if closing {
+                CongestionControl::Block
+            } else {
+                CongestionControl::Drop
+            };
+            let encoding = Encoding::from(snap.encoding.zenoh_encoding());
+            if put(frame_key.clone(), bytes, encoding, cc) {
+                add(&shared.counts.frames_published, 1);
+            }
+            if closing {
+                continue;
+            }
+            let states = if snap.states {
+                &snap.frame.robots[..]
+            } else {
+                &[]
+            };
+            let total = states.len() + snap.odometry.len();
+            let mut done = 0usize;
+            let newer = |done: usize| {
+                done % STATES_BETWEEN_LOOKS == 0
+                    && done > 0
+                    && lock(&publisher.outbox).latest.is_some()
+            };
+            let mut superseded = false;
+            for s in states {
+                if newer(done) {
+                    superseded = true;
+                    break;
+                }
+                let key = keys.robot(&s.id, RobotTopic::State);
+                put(key, codec::encode(s), json.clone(), CongestionControl::Drop);
+                done += 1;
+            }
+            if !superseded {
+                for o in &snap.odometry {
+                    if newer(done) {
+                        break;
+                    }
+                    let key = keys.robot(&o.id, RobotTopic::Odom);
+                    put(key, codec::encode(o), json.clone(), CongestionControl::Drop);
+                    done += 1;
+                }
+            }
+            add(&shared.counts.states_skipped, (total - done) as u64);
+        }
+    }
+}
+
+/// Fetch whole rosters of the servers named on `rx` (deduplicated while one is under way).
+async fn fetch_rosters(
+    session: Session,
+    keys: WorldKeys,
+    shared: Arc<Shared>,
+    mut rx: mpsc::UnboundedReceiver<String>,
+) {
+    while let Some(first) = rx.recv().await {
+        let mut servers = vec![first];
+        while let Ok(s) = rx.try_recv() {
+            if !servers.contains(&s) {
+                servers.push(s);
+            }
+        }
+        for s in servers {
+            if s != lock(&shared.membership).me() {
+                fetch_roster(&session, &keys, &shared, &s, NETWORK_TIMEOUT).await;
+            }
+        }
+    }
+}
+
+async fn fetch_roster(
+    session: &Session,
+    keys: &WorldKeys,
+    shared: &Shared,
+    server: &str,
+    timeout: Duration,
+) {
+    let Ok(replies) = session
+        .get(keys.query(Verb::Roster, server))
+        .allowed_destination(zenoh::sample::Locality::Remote)
+        .timeout(timeout)
+        .await
+    else {
+        return;
+    };
+    while let Ok(reply) = replies.recv_async().await {
+        let Ok(sample) = reply.result() else { continue };
+        if let Ok(r) = codec::decode::<RosterReply>(&sample.payload().to_bytes()) {
+            lock(&shared.membership).roster(&r.server, r.version, r.robots, Instant::now());
+        }
+    }
+}
+
+/// Declare and undeclare per-robot `robot/<id>/alive` tokens (`robot_liveliness`), off
+/// the step loop: Zenoh 1.10 takes time that grows with the tokens already declared.
+async fn robot_tokens(session: Session, keys: WorldKeys, mut rx: mpsc::UnboundedReceiver<TokenOp>) {
+    let mut tokens: HashMap<String, LivelinessToken> = HashMap::new();
+    while let Some(op) = rx.recv().await {
+        match op {
+            TokenOp::Declare(ids) => {
+                for id in ids {
+                    match session
+                        .liveliness()
+                        .declare_token(keys.robot(&id, RobotTopic::Alive))
+                        .await
+                    {
+                        Ok(tok) => {
+                            tokens.insert(id, tok);
+                        }
+                        Err(e) => tracing::warn!(robot = %id, error = %e, "no liveliness token"),
+                    }
+                }
+            }
+            TokenOp::Undeclare(ids) => {
+                for id in ids {
+                    if let Some(tok) = tokens.remove(&id) {
+                        let _ = tok.undeclare().await;
+                    }
+                }
+            }
+        }
+    }
+    // Dropping the tokens undeclares them.
 }

@@ -1,10 +1,15 @@
 //! The server task: it owns the world, steps it on the clock, applies commands and
-//! serves every query. [`run`] is the whole server: `main` and the tests differ only by
+//! serves every request. [`run`] is the whole server: `main` and the tests differ only by
 //! the shutdown future they pass.
+//!
+//! The task never waits on the network: commands, requests and membership come from
+//! [`Net`]'s bounded tables and queues, and replies and publications leave through its
+//! tasks. Each turn of the loop first takes a step if one is due, then one batch of
+//! inbound work, so that neither starves the other.
 
 use crate::clock::Clock;
 use crate::config::{Config, WorldConfig};
-use crate::net::{Inbound, Net};
+use crate::net::{Body, Drained, Net, Reply, Request, Snapshot};
 use crate::sim::World;
 use anyhow::Context;
 use fleetsim_proto::codec;
@@ -13,32 +18,38 @@ use fleetsim_proto::control::{
     RobotInfo, RobotsReply, SpawnReply, Stats,
 };
 use fleetsim_proto::keys::{glob, RobotTopic, Verb, WorldKeys};
+use fleetsim_proto::limits::{echo, echo_ids};
 use fleetsim_proto::odometry::OdometryReset;
 use fleetsim_proto::{Command, DriveKind, ErrorCode, Frame, ProtoError, RobotSpec};
-use std::collections::{BTreeMap, BTreeSet, HashSet};
+use std::collections::{BTreeMap, BTreeSet};
 use std::future::Future;
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
-use zenoh::query::Query;
 
 /// How long a fast-mode tick steps before it looks at the network again.
 const FAST_SLICE: Duration = Duration::from_millis(2);
+/// Error events (refused puts) published per second at most; the rest are counted.
+pub const ERROR_EVENTS_PER_SECOND: u64 = 100;
 
 /// Run a server until `shutdown` completes: open the Zenoh session, spawn the config's
-/// robots, serve, then publish a last frame, undeclare every liveliness token and close.
+/// robots, serve, then publish a last frame, undeclare every token and close.
 pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
     let zconf = config.zenoh.to_config()?;
     let session = zenoh::open(zconf)
         .await
         .map_err(|e| anyhow::anyhow!("opening the Zenoh session: {e}"))?;
     let keys = WorldKeys::new(&config.world.name)?;
-    let (tx, rx) = mpsc::unbounded_channel();
-    let net = Net::declare(session, keys, config.world.server.clone(), tx)
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring the server's keys: {e}"))?;
+    let (net, requests) = Net::declare(
+        session,
+        keys,
+        config.world.server.clone(),
+        config.world.robot_liveliness,
+    )
+    .await
+    .map_err(|e| anyhow::anyhow!("declaring the server's keys: {e}"))?;
     let mut server = Server::new(config.world.clone(), net)?;
     server.start(config.specs()).await?;
-    server.serve(rx, shutdown).await;
+    server.serve(requests, shutdown).await;
     server.stop().await;
     Ok(())
 }
@@ -46,8 +57,47 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
 #[derive(Debug, Default)]
 struct Counters {
     commands: u64,
-    frames: u64,
+    refused: u64,
     errors: BTreeMap<ErrorCode, u64>,
+}
+
+/// A once-per-second budget for error events and a summary log line of what went over.
+#[derive(Debug)]
+struct ErrorLog {
+    window: Instant,
+    events: u64,
+    /// Refused puts by code in this window (logged once per second).
+    by_code: BTreeMap<ErrorCode, u64>,
+}
+
+impl ErrorLog {
+    fn new() -> Self {
+        ErrorLog {
+            window: Instant::now(),
+            events: 0,
+            by_code: BTreeMap::new(),
+        }
+    }
+
+    /// Roll the window; logs a summary of the one that ended.
+    fn roll(&mut self, server: &str) {
+        if self.window.elapsed() < Duration::from_secs(1) {
+            return;
+        }
+        if !self.by_code.is_empty() {
+            let total: u64 = self.by_code.values().sum();
+            tracing::warn!(server, total, by_code = ?self.by_code, "puts refused in the last second");
+        }
+        self.window = Instant::now();
+        self.events = 0;
+        self.by_code.clear();
+    }
+
+    /// Whether one more error event fits this second's budget.
+    fn admit(&mut self) -> bool {
+        self.events += 1;
+        self.events <= ERROR_EVENTS_PER_SECOND
+    }
 }
 
 struct Server {
@@ -56,12 +106,13 @@ struct Server {
     clock: Clock,
     net: Net,
     pool: Option<rayon::ThreadPool>,
-    /// Robot ids alive on any server of the world (liveliness).
-    roster: HashSet<String>,
-    /// Server ids alive in the world (liveliness), this one included.
-    servers: BTreeSet<String>,
     counters: Counters,
+    errors: ErrorLog,
 }
+
+/// A handler's answer: a reply, nothing (the request is not for this server), or a
+/// refusal.
+type Handled = Result<Option<Vec<u8>>, Refusal>;
 
 impl Server {
     fn new(cfg: WorldConfig, net: Net) -> anyhow::Result<Self> {
@@ -71,7 +122,6 @@ impl Server {
             .build()
             .context("building the stepping thread pool")?;
         let clock = Clock::new(cfg.clock, cfg.step_hz, cfg.publish_hz, cfg.realtime_factor);
-        let servers = BTreeSet::from([cfg.server.clone()]);
         let world = World::with_seed(cfg.seed);
         Ok(Server {
             cfg,
@@ -79,9 +129,8 @@ impl Server {
             clock,
             net,
             pool: Some(pool),
-            roster: HashSet::new(),
-            servers,
             counters: Counters::default(),
+            errors: ErrorLog::new(),
         })
     }
 
@@ -96,23 +145,25 @@ impl Server {
     /// The world's default server: the alive server with the smallest id. It answers
     /// for robots no server owns and takes spawns that name no server.
     fn is_default(&self) -> bool {
-        self.servers.first().is_none_or(|s| *s == self.cfg.server)
+        self.net.membership().is_default()
     }
 
     /// Whether this server answers for robot `id`: it owns it, or nobody does and this
     /// is the default server.
     fn responsible(&self, id: &str) -> bool {
-        self.world.contains(id) || (!self.roster.contains(id) && self.is_default())
+        if self.world.contains(id) {
+            return true;
+        }
+        let m = self.net.membership();
+        !m.elsewhere(id) && m.is_default()
     }
 
     async fn start(&mut self, specs: Vec<RobotSpec>) -> anyhow::Result<()> {
-        self.roster = self
-            .net
-            .alive_robots(Duration::from_millis(300))
-            .await
-            .into_iter()
-            .collect();
-        if let Some(dup) = specs.iter().find(|s| self.roster.contains(&s.id)) {
+        self.net.fetch_rosters(Duration::from_millis(300)).await;
+        if let Some(dup) = specs
+            .iter()
+            .find(|s| self.net.membership().elsewhere(&s.id))
+        {
             anyhow::bail!(
                 "robot id {:?} already exists on another server of world {:?}",
                 dup.id,
@@ -125,16 +176,12 @@ impl Server {
             .spawn(specs, self.cfg.command_timeout, stamp)
             .map_err(|e| anyhow::anyhow!("spawning the config's robots: {e}"))?;
         let ids: Vec<String> = self.world.ids().map(String::from).collect();
-        self.add_tokens(&ids).await;
-        self.banner(n);
-        self.publish().await;
-        Ok(())
-    }
-
-    async fn add_tokens(&mut self, ids: &[String]) {
-        if self.cfg.robot_liveliness {
-            self.net.add_robots(ids).await;
+        if !ids.is_empty() {
+            self.net.roster_changed(ids, Vec::new(), None);
         }
+        self.banner(n);
+        self.publish(None);
+        Ok(())
     }
 
     fn banner(&self, robots: usize) {
@@ -175,11 +222,15 @@ impl Server {
 
     async fn serve(
         &mut self,
-        mut rx: mpsc::UnboundedReceiver<Inbound>,
+        mut requests: mpsc::Receiver<Request>,
         shutdown: impl Future<Output = ()>,
     ) {
         tokio::pin!(shutdown);
         loop {
+            let due = self.clock.next_due();
+            if due.is_some_and(|t| t <= Instant::now()) {
+                self.tick();
+            }
             let due = self.clock.next_due();
             let sleep = async move {
                 match due {
@@ -187,50 +238,41 @@ impl Server {
                     None => std::future::pending().await,
                 }
             };
+            // Unbiased: a flood of puts must not starve requests, nor requests puts.
             tokio::select! {
-                biased;
                 _ = &mut shutdown => break,
-                msg = rx.recv() => match msg {
-                    Some(m) => self.handle(m).await,
+                _ = self.net.pending() => self.drain(),
+                req = requests.recv() => match req {
+                    Some(r) => self.request(r),
                     None => break,
                 },
-                _ = sleep => self.tick().await,
+                _ = sleep => {}
             }
         }
     }
 
     async fn stop(mut self) {
-        let (_, last) = self.publish().await;
-        // Again, blocking: the frame above may be dropped under congestion; this one
-        // waits for room so that subscribers see the final state.
-        self.net
-            .put_as(
-                self.keys().frame(&self.cfg.server),
-                last,
-                self.cfg.frame_encoding.zenoh_encoding(),
-                true,
-            )
-            .await;
+        let last = self.snapshot(None);
         tracing::info!(server = %self.cfg.server, "shutting down");
         self.pool = None;
-        self.net.close().await;
+        self.net.close(last).await;
     }
 
     /// Steps due on the clock, then a publish if one is due.
-    async fn tick(&mut self) {
+    fn tick(&mut self) {
         let began = Instant::now();
         loop {
-            self.step_once().await;
+            self.step_once();
             if self.clock.mode != ClockMode::Fast || began.elapsed() >= FAST_SLICE {
                 break;
             }
         }
         if self.clock.publish_due() {
-            self.publish().await;
+            self.publish(None);
         }
     }
 
-    async fn step_once(&mut self) {
+    fn step_once(&mut self) {
         let t0 = Instant::now();
         let dt = self.clock.dt();
         let world = &mut self.world;
@@ -239,20 +281,28 @@ impl Server {
             None => world.step(dt),
         }
         self.clock.stepped(t0, t0.elapsed(), self.world.time());
+        self.report_non_finite();
         if self.clock.mode == ClockMode::Lockstep {
             return;
         }
         let stale = self.world.stop_stale(self.stamp());
-        for id in stale {
-            self.event(
-                EventKind::Stopped,
-                None,
-                "command timeout".into(),
-                Some(id),
-                None,
-            )
-            .await;
+        if !stale.is_empty() {
+            self.event_about(EventKind::Stopped, "command timeout", stale);
         }
+    }
+
+    /// Report robots the step's last guard stopped (see [`World::take_non_finite`]).
+    fn report_non_finite(&mut self) {
+        let ids = self.world.take_non_finite();
+        if ids.is_empty() {
+            return;
+        }
+        tracing::error!(robots = %echo_ids(&ids), "stopped: the step would have made their state non-finite");
+        self.event_about(
+            EventKind::NonFiniteState,
+            "a step would have made the state non-finite; undone and stopped",
+            ids,
+        );
     }
 
     /// Take `steps` lockstep steps in one pass over the world ([`World::step_many`]: the
@@ -272,259 +322,331 @@ impl Server {
         for _ in 0..steps {
             self.clock.stepped(t0, each, self.world.time());
         }
+        self.report_non_finite();
     }
 
-    /// Publish the frame (and, if configured, every robot's state and odometry); returns
-    /// the frame (the lockstep reply, always JSON) and its published bytes.
-    async fn publish(&mut self) -> (Frame, Vec<u8>) {
+    /// This tick's frame (and what the publisher puts per robot).
+    fn snapshot(&self, frame_bytes: Option<Vec<u8>>) -> Snapshot {
         let robots = self.world.states();
-        if self.cfg.publish_states {
-            for s in &robots {
-                let key = self.keys().robot(&s.id, RobotTopic::State);
-                self.net.put(key, codec::encode(s)).await;
-            }
-        }
         let odometry = if self.cfg.publish_odometry || self.cfg.frame_odometry {
             self.world.odom_states()
         } else {
             Vec::new()
         };
-        if self.cfg.publish_odometry {
-            for o in &odometry {
-                let key = self.keys().robot(&o.id, RobotTopic::Odom);
-                self.net.put(key, codec::encode(o)).await;
-            }
-        }
         let frame = Frame {
             server: self.cfg.server.clone(),
             step: self.world.steps(),
             time: self.world.time(),
             robots,
             odometry: if self.cfg.frame_odometry {
-                odometry
+                odometry.clone()
             } else {
                 Vec::new()
             },
         };
-        let encoding = self.cfg.frame_encoding;
-        let bytes = encoding.encode(&frame);
-        self.net
-            .put_as(
-                self.keys().frame(&self.cfg.server),
-                bytes.clone(),
-                encoding.zenoh_encoding(),
-                false,
-            )
-            .await;
-        self.counters.frames += 1;
-        self.clock.published();
-        (frame, bytes)
+        Snapshot {
+            frame,
+            frame_bytes,
+            encoding: self.cfg.frame_encoding,
+            states: self.cfg.publish_states,
+            odometry: if self.cfg.publish_odometry {
+                odometry
+            } else {
+                Vec::new()
+            },
+        }
     }
 
-    async fn event(
-        &self,
-        kind: EventKind,
-        code: Option<ErrorCode>,
-        message: String,
-        robot: Option<String>,
-        key: Option<String>,
-    ) {
-        let ev = Event {
+    /// Hand the frame to the publisher; returns the frame as JSON (the lockstep reply).
+    fn publish(&mut self, json_reply: Option<()>) -> Option<Vec<u8>> {
+        let mut snap = self.snapshot(None);
+        let reply = json_reply.map(|()| codec::encode(&snap.frame));
+        if self.cfg.frame_encoding == codec::FrameEncoding::Json {
+            snap.frame_bytes = reply.clone();
+        }
+        self.net.publish(snap);
+        self.clock.published();
+        reply
+    }
+
+    fn event(&self, ev: Event) {
+        self.net.event(codec::encode(&ev));
+    }
+
+    fn new_event(&self, kind: EventKind, message: String) -> Event {
+        Event {
             server: self.cfg.server.clone(),
             time: self.world.time(),
             kind,
-            code,
+            code: None,
             message,
-            robot,
-            key,
+            robot: None,
+            key: None,
+            robots: Vec::new(),
+        }
+    }
+
+    /// An event about some robots: one names its robot, more are counted.
+    fn event_about(&self, kind: EventKind, why: &str, robots: Vec<String>) {
+        let message = match robots.len() {
+            1 => why.to_string(),
+            n => format!("{why} ({n} robots)"),
         };
-        self.net
-            .put(self.keys().events(&self.cfg.server), codec::encode(&ev))
-            .await;
+        let mut ev = self.new_event(kind, message);
+        if robots.len() == 1 {
+            ev.robot = robots.first().cloned();
+        }
+        ev.robots = robots;
+        self.event(ev);
     }
 
     fn count(&mut self, e: &ProtoError) {
         *self.counters.errors.entry(e.code).or_default() += 1;
     }
 
-    /// A rejected put: counted, logged, and reported on the events key.
-    async fn reject(&mut self, e: ProtoError, robot: Option<String>, key: Option<String>) {
+    /// A refused put: counted, summarised in the log once a second, and reported on the
+    /// events key within [`ERROR_EVENTS_PER_SECOND`].
+    fn reject(&mut self, e: ProtoError, robot: Option<String>, key: Option<String>) {
         self.count(&e);
-        tracing::warn!(code = %e.code, robot = ?robot, key = ?key, "{}", e.message);
-        self.event(EventKind::Error, Some(e.code), e.message, robot, key)
-            .await;
+        self.counters.refused += 1;
+        self.errors.roll(&self.cfg.server);
+        *self.errors.by_code.entry(e.code).or_default() += 1;
+        if !self.errors.admit() {
+            self.net.events_dropped(1);
+            return;
+        }
+        let mut ev = self.new_event(EventKind::Error, e.message);
+        ev.code = Some(e.code);
+        ev.robot = robot.map(|r| echo(&r));
+        ev.key = key.map(|k| echo(&k));
+        self.event(ev);
     }
 
-    async fn handle(&mut self, msg: Inbound) {
-        match msg {
-            Inbound::Command { id, key, command } => match command {
-                Err(e) => {
-                    if self.responsible(&id) {
-                        self.reject(e, Some(id), Some(key)).await;
+    /// Apply what the callbacks left: the newest command of each robot, refused puts,
+    /// controllers gone.
+    fn drain(&mut self) {
+        let Drained {
+            commands,
+            refused,
+            refused_uncounted,
+            controllers_gone,
+        } = self.net.drain();
+        let stamp = self.stamp();
+        for (id, cmd) in commands {
+            if self.world.contains(&id) {
+                match self.world.command(&id, &cmd, stamp) {
+                    Ok(()) => self.counters.commands += 1,
+                    Err(e) => {
+                        let key = self.keys().robot(&id, RobotTopic::Cmd);
+                        self.reject(e, Some(id), Some(key));
                     }
                 }
-                Ok(cmd) => {
-                    if self.world.contains(&id) {
-                        let stamp = self.stamp();
-                        match self.world.command(&id, &cmd, stamp) {
-                            Ok(()) => self.counters.commands += 1,
-                            Err(e) => self.reject(e, Some(id), Some(key)).await,
-                        }
-                    } else if self.responsible(&id) {
-                        let e = crate::sim::world::unknown_robot(&id);
-                        self.reject(e, Some(id), Some(key)).await;
-                    }
-                }
-            },
-            Inbound::BadKey { key, error } => {
-                if self.is_default() {
-                    self.reject(error, None, Some(key)).await;
-                }
+            } else if self.responsible(&id) {
+                let e = crate::sim::world::unknown_robot(&id);
+                let key = self.keys().robot(&id, RobotTopic::Cmd);
+                self.reject(e, Some(id), Some(key));
             }
-            Inbound::Query { verb, query } => self.query(verb, query).await,
-            Inbound::Controller { id, alive } => {
-                if !alive && self.world.stop(&id) {
-                    self.event(
-                        EventKind::Stopped,
-                        None,
-                        "controller liveliness token disappeared".into(),
-                        Some(id),
-                        None,
-                    )
-                    .await;
-                }
+        }
+        for r in refused {
+            let mine = match &r.robot {
+                Some(id) => self.responsible(id),
+                None => self.is_default(),
+            };
+            if mine {
+                self.reject(r.error, r.robot, Some(r.key));
             }
-            Inbound::Robot { id, alive } => {
-                if alive {
-                    self.roster.insert(id);
-                } else {
-                    self.roster.remove(&id);
-                }
+        }
+        if !refused_uncounted.is_empty() && self.is_default() {
+            for (code, n) in refused_uncounted {
+                *self.counters.errors.entry(code).or_default() += n;
+                *self.errors.by_code.entry(code).or_default() += n;
+                self.counters.refused += n;
+                self.net.events_dropped(n);
             }
-            Inbound::Server { id, alive } => {
-                if alive {
-                    self.servers.insert(id);
-                } else if id != self.cfg.server {
-                    self.servers.remove(&id);
-                }
+        }
+        let mut stopped = Vec::new();
+        for id in controllers_gone {
+            if self.world.stop(&id) {
+                stopped.push(id);
             }
+        }
+        if !stopped.is_empty() {
+            self.event_about(
+                EventKind::Stopped,
+                "controller liveliness token disappeared",
+                stopped,
+            );
         }
     }
 
-    async fn query(&mut self, verb: Verb, query: Query) {
+    fn request(&mut self, req: Request) {
+        let Request {
+            verb,
+            addressed,
+            body,
+            reply,
+        } = req;
+        let began = Instant::now();
+        let _took = scopeguard(move || {
+            tracing::debug!(
+                verb = verb.as_str(),
+                took_ms = began.elapsed().as_secs_f64() * 1e3,
+                "request"
+            )
+        });
         // Errors about the request itself are answered by the server it was addressed
         // to, or by the default server for a wildcard query, so a client gets one.
-        let answers = self.net.addressed_to_me(verb, &query) || self.is_default();
-        let payload = query
-            .payload()
-            .map(|p| p.to_bytes().into_owned())
-            .unwrap_or_default();
-        let result = match verb {
-            Verb::Spawn => self.spawn(&payload, &query).await,
-            Verb::Despawn => self.despawn(&payload, &query).await,
-            Verb::Robots => self.robots(&query).map(Some).map_err(Refusal::from),
-            Verb::Control => self
-                .control(&payload)
-                .await
-                .map(Some)
-                .map_err(Refusal::from),
-            Verb::Stats => Ok(Some(codec::encode(&self.stats()))),
+        let answers = addressed || self.is_default();
+        let result: Handled = match body {
+            Err(e) => Err(Refusal::from(e)),
+            Ok(Body::Spawn(specs)) => return self.spawn(specs, addressed, reply),
+            Ok(Body::Despawn(req)) => return self.despawn(req, addressed, reply),
+            Ok(Body::Robots(params)) => self.robots(&params).map(Some).map_err(Refusal::from),
+            Ok(Body::Control(req)) => self.control(req),
+            Ok(Body::Stats) => Ok(Some(codec::encode(&self.stats()))),
+            Ok(Body::Roster) => {
+                let ids = self.world.ids().map(String::from).collect();
+                Ok(Some(codec::encode(&self.net.roster_reply(ids))))
+            }
         };
+        self.answer(verb, answers, result, reply);
+    }
+
+    fn answer(&mut self, verb: Verb, answers: bool, result: Handled, reply: Reply) {
         match result {
-            Ok(Some(bytes)) => self.net.reply(verb, &query, Ok(bytes)).await,
+            Ok(Some(bytes)) => reply.send(Ok(bytes)),
             Ok(None) => {}
             Err(Refusal { error: e, owned }) => {
                 if answers || owned {
                     self.count(&e);
-                    tracing::warn!(verb = verb.as_str(), code = %e.code, "{}", e.message);
-                    self.net.reply(verb, &query, Err(e)).await;
+                    tracing::debug!(verb = verb.as_str(), code = %e.code, "{}", echo(&e.message));
+                    reply.send(Err(e));
                 }
             }
         }
     }
 
-    /// `Ok(None)`: nothing in the request for this server.
-    async fn spawn(&mut self, payload: &[u8], query: &Query) -> Handled {
-        let specs = codec::decode_specs(payload)?;
-        let explicit = self.net.addressed_to_me(Verb::Spawn, query);
-        let takes_unassigned = explicit || self.is_default();
-        if specs.is_empty() && takes_unassigned {
-            return Ok(Some(codec::encode(&SpawnReply {
+    fn spawn(&mut self, specs: Vec<RobotSpec>, explicit: bool, reply: Reply) {
+        let answers = explicit || self.is_default();
+        match self.spawn_mine(specs, explicit) {
+            Ok(Some(ids)) if !ids.is_empty() => {
+                let bytes = codec::encode(&SpawnReply {
+                    server: self.cfg.server.clone(),
+                    spawned: ids.clone(),
+                });
+                self.event_about(EventKind::Spawned, "spawned", ids.clone());
+                // The reply goes out after the roster change, so that other servers
+                // know the new robots before the client does.
+                self.net
+                    .roster_changed(ids, Vec::new(), Some((reply, bytes)));
+            }
+            Ok(Some(_)) => reply.send(Ok(codec::encode(&SpawnReply {
                 server: self.cfg.server.clone(),
                 spawned: Vec::new(),
-            })));
+            }))),
+            Ok(None) => {}
+            Err(e) => self.answer(Verb::Spawn, answers, Err(e), reply),
+        }
+    }
+
+    /// `Ok(None)`: nothing in the request for this server; `Ok(Some(ids))`: spawned.
+    fn spawn_mine(
+        &mut self,
+        specs: Vec<RobotSpec>,
+        explicit: bool,
+    ) -> Result<Option<Vec<String>>, Refusal> {
+        let takes_unassigned = explicit || self.is_default();
+        if specs.is_empty() && takes_unassigned {
+            return Ok(Some(Vec::new()));
         }
         let mut mine = Vec::new();
-        for s in specs {
-            match s.server.as_deref() {
-                Some(srv) if srv == self.cfg.server => mine.push(s),
-                None if takes_unassigned => mine.push(s),
-                None => {}
-                // Another server's robot: its server answers for it, unless it does not
-                // exist or the request was addressed to this server.
-                Some(srv) if explicit || !self.servers.contains(srv) => {
-                    return Err(Refusal::from(ProtoError::new(
-                        ErrorCode::UnknownServer,
-                        format!(
-                            "robot {:?} names server {srv:?}, which is not serving world {:?} here (servers: {:?})",
-                            s.id, self.cfg.name, self.servers
-                        ),
-                    )));
-                }
-                Some(_) => {}
-            }
-        }
-        if mine.is_empty() {
-            return Ok(None);
-        }
-        // From here on the specs are this server's: it answers for them.
-        if let Some(dup) = mine
-            .iter()
-            .find(|s| self.roster.contains(&s.id) && !self.world.contains(&s.id))
         {
-            return Err(Refusal::owned(ProtoError::new(
-                ErrorCode::DuplicateId,
-                format!(
-                    "a robot with id {:?} already exists on another server",
-                    dup.id
-                ),
-            )));
+            let m = self.net.membership();
+            for s in specs {
+                match s.server.as_deref() {
+                    Some(srv) if srv == self.cfg.server => mine.push(s),
+                    None if takes_unassigned => mine.push(s),
+                    None => {}
+                    // Another server's robot: its server answers for it, unless it does
+                    // not exist or the request was addressed to this server.
+                    Some(srv) if explicit || !m.servers().contains(srv) => {
+                        return Err(Refusal::from(ProtoError::new(
+                            ErrorCode::UnknownServer,
+                            format!(
+                                "robot {:?} names server {:?}, which is not serving world {:?} here (servers: {})",
+                                s.id,
+                                echo(srv),
+                                self.cfg.name,
+                                echo_ids(&m.servers().iter().collect::<Vec<_>>())
+                            ),
+                        )));
+                    }
+                    Some(_) => {}
+                }
+            }
+            if mine.is_empty() {
+                return Ok(None);
+            }
+            // From here on the specs are this server's: it answers for them.
+            if let Some(dup) = mine.iter().find(|s| m.elsewhere(&s.id)) {
+                return Err(Refusal::owned(ProtoError::new(
+                    ErrorCode::DuplicateId,
+                    format!(
+                        "a robot with id {:?} already exists on another server",
+                        dup.id
+                    ),
+                )));
+            }
         }
         let stamp = self.stamp();
         let handles = self
             .world
             .spawn(mine, self.cfg.command_timeout, stamp)
             .map_err(Refusal::owned)?;
-        let ids: Vec<String> = handles
-            .iter()
-            .filter_map(|h| self.world.id(*h).map(String::from))
-            .collect();
-        self.add_tokens(&ids).await;
-        self.event(
-            EventKind::Spawned,
-            None,
-            format!("spawned {}", ids.join(", ")),
-            None,
-            None,
-        )
-        .await;
-        Ok(Some(codec::encode(&SpawnReply {
-            server: self.cfg.server.clone(),
-            spawned: ids,
-        })))
+        Ok(Some(
+            handles
+                .iter()
+                .filter_map(|h| self.world.id(*h).map(String::from))
+                .collect(),
+        ))
     }
 
-    async fn despawn(&mut self, payload: &[u8], query: &Query) -> Handled {
-        let req: DespawnRequest = codec::decode(payload)?;
-        if req.ids.is_empty()
-            && (self.net.addressed_to_me(Verb::Despawn, query) || self.is_default())
-        {
-            return Ok(Some(codec::encode(&DespawnReply {
-                server: self.cfg.server.clone(),
-                despawned: Vec::new(),
-            })));
+    fn despawn(&mut self, req: DespawnRequest, explicit: bool, reply: Reply) {
+        let answers = explicit || self.is_default();
+        let result = self.despawn_mine(req, answers);
+        match result {
+            Ok(Some(mine)) if !mine.is_empty() => {
+                let bytes = codec::encode(&DespawnReply {
+                    server: self.cfg.server.clone(),
+                    despawned: mine.clone(),
+                });
+                self.event_about(EventKind::Despawned, "despawned", mine.clone());
+                self.net
+                    .roster_changed(Vec::new(), mine, Some((reply, bytes)));
+            }
+            Ok(Some(_)) => {
+                let bytes = codec::encode(&DespawnReply {
+                    server: self.cfg.server.clone(),
+                    despawned: Vec::new(),
+                });
+                reply.send(Ok(bytes));
+            }
+            Ok(None) => {}
+            Err(e) => self.answer(Verb::Despawn, answers, Err(e), reply),
         }
-        self.check_known(req.ids.iter())?;
+    }
+
+    /// `Ok(None)`: nothing for this server; `Ok(Some(ids))`: removed (empty: an empty
+    /// request, answered by the server that answers for the request).
+    fn despawn_mine(
+        &mut self,
+        req: DespawnRequest,
+        answers: bool,
+    ) -> Result<Option<Vec<String>>, Refusal> {
+        if req.ids.is_empty() {
+            return Ok(answers.then(Vec::new));
+        }
+        self.check_known(&req.ids)?;
         let mine: Vec<String> = req
             .ids
             .into_iter()
@@ -533,42 +655,54 @@ impl Server {
         if mine.is_empty() {
             return Ok(None);
         }
+        let now = Instant::now();
         for id in &mine {
             self.world.despawn(id);
+            self.net.membership().removed_here(id, now);
         }
-        self.net.remove_robots(&mine).await;
-        self.event(
-            EventKind::Despawned,
-            None,
-            format!("despawned {}", mine.join(", ")),
-            None,
-            None,
-        )
-        .await;
-        Ok(Some(codec::encode(&DespawnReply {
-            server: self.cfg.server.clone(),
-            despawned: mine,
-        })))
+        Ok(Some(mine))
     }
 
-    /// Every id must exist on some server of the world; else the whole request fails
-    /// (every server sees the same roster, so all of them refuse alike).
-    fn check_known<'a>(&self, ids: impl Iterator<Item = &'a String>) -> Result<(), ProtoError> {
+    /// Every id must exist on some server of the world (or have left it a moment ago,
+    /// see [`crate::membership`]); else the whole request fails on every server alike.
+    /// The refusal is this server's own (always answered) if it removed one of the
+    /// unknown robots itself a moment ago.
+    fn check_known<'a, I>(&self, ids: I) -> Result<(), Refusal>
+    where
+        I: IntoIterator<Item = &'a String>,
+    {
+        let now = Instant::now();
+        let m = self.net.membership();
+        let mut owned = false;
         let unknown: Vec<&String> = ids
-            .filter(|id| !self.world.contains(id) && !self.roster.contains(*id))
+            .into_iter()
+            .filter(|id| {
+                if self.world.contains(id) {
+                    return false;
+                }
+                if m.was_mine(id, now) {
+                    owned = true;
+                    return true;
+                }
+                !m.exists_elsewhere(id, now)
+            })
             .collect();
         if unknown.is_empty() {
-            Ok(())
-        } else {
-            Err(ProtoError::new(
-                ErrorCode::UnknownRobot,
-                format!("no robot {unknown:?} in world {:?}", self.cfg.name),
-            ))
+            return Ok(());
         }
+        let error = ProtoError::new(
+            ErrorCode::UnknownRobot,
+            format!(
+                "no robot {} in world {:?}",
+                echo_ids(&unknown),
+                self.cfg.name
+            ),
+        );
+        Err(Refusal { error, owned })
     }
 
-    fn robots(&self, query: &Query) -> Result<Vec<u8>, ProtoError> {
-        let filter = Filter::parse(query.parameters().iter())?;
+    fn robots(&self, params: &[(String, String)]) -> Result<Vec<u8>, ProtoError> {
+        let filter = Filter::parse(params.iter().map(|(k, v)| (k.as_str(), v.as_str())))?;
         let robots = self
             .world
             .specs()
@@ -599,6 +733,8 @@ impl Server {
     }
 
     fn stats(&self) -> Stats {
+        let mut inbound = self.net.inbound();
+        inbound.commands_refused = self.counters.refused;
         Stats {
             server: self.cfg.server.clone(),
             world: self.cfg.name.clone(),
@@ -609,14 +745,14 @@ impl Server {
             step_time_us_max: self.clock.step_time_max_us(),
             overruns: self.clock.overruns,
             commands: self.counters.commands,
-            frames_published: self.counters.frames,
+            inbound,
+            frames_published: self.net.frames_published(),
             errors: self.counters.errors.clone(),
             errors_total: self.counters.errors.values().sum(),
         }
     }
 
-    async fn control(&mut self, payload: &[u8]) -> Result<Vec<u8>, ProtoError> {
-        let req: ControlRequest = codec::decode(payload)?;
+    fn control(&mut self, req: ControlRequest) -> Handled {
         match req {
             ControlRequest::Pause {} => self.clock.paused = true,
             ControlRequest::Resume {} => {
@@ -631,13 +767,16 @@ impl Server {
                 self.world.reset(stamp);
                 self.clock.world_reset();
                 self.clock.reanchor();
-                self.publish().await;
+                self.publish(None);
             }
             ControlRequest::SetRate {
                 step_hz,
                 publish_hz,
                 realtime_factor,
             } => {
+                // Decoding checked the ranges (fleetsim_proto::limits); check again here
+                // so that no other path can set a rate outside them.
+                fleetsim_proto::limits::check_rates(step_hz, publish_hz, realtime_factor)?;
                 if let Some(v) = step_hz {
                     self.clock.step_hz = v;
                 }
@@ -656,70 +795,68 @@ impl Server {
                 self.world.restamp(stamp);
             }
             ControlRequest::Step { steps, commands } => {
-                return self.lockstep(steps, commands).await;
+                return self.lockstep(steps, commands).map(Some);
             }
             ControlRequest::ResetOdometry { ids, pose } => {
                 // Robots of other servers (a wildcard request) are theirs to reset.
                 let named = !ids.is_empty();
-                let mine: Vec<String> = ids
-                    .into_iter()
-                    .filter(|id| self.world.contains(id) || !self.roster.contains(id))
-                    .collect();
+                let mine: Vec<String> = {
+                    let m = self.net.membership();
+                    ids.into_iter()
+                        .filter(|id| self.world.contains(id) || !m.elsewhere(id))
+                        .collect()
+                };
                 let reset = if named && mine.is_empty() {
                     Vec::new()
                 } else {
                     self.world.reset_odometry(&mine, pose)?
                 };
-                self.publish().await;
-                return Ok(codec::encode(&OdometryReset {
+                self.publish(None);
+                return Ok(Some(codec::encode(&OdometryReset {
                     server: self.cfg.server.clone(),
                     reset,
-                }));
+                })));
             }
         }
-        Ok(codec::encode(&self.status()))
+        Ok(Some(codec::encode(&self.status())))
     }
 
     /// Apply `commands` (all or none), take `steps` steps, publish and return the frame.
-    async fn lockstep(
+    fn lockstep(
         &mut self,
         steps: u32,
         commands: BTreeMap<String, Command>,
-    ) -> Result<Vec<u8>, ProtoError> {
+    ) -> Result<Vec<u8>, Refusal> {
         if self.clock.mode != ClockMode::Lockstep {
-            return Err(ProtoError::new(
+            return Err(Refusal::from(ProtoError::new(
                 ErrorCode::WrongMode,
                 format!(
                     "`step` needs the lockstep clock; this server runs {} (send {{\"op\":\"set_mode\",\"mode\":\"lockstep\"}} first)",
                     self.clock.mode.as_str()
                 ),
-            ));
+            )));
         }
         self.check_known(commands.keys())?;
-        // Check every command against a copy first, so that a bad one applies none.
-        for (id, cmd) in &commands {
-            if let Some(r) = self.world.handle(id).and_then(|h| self.world.robot(h)) {
-                let mut probe = r.model;
-                probe
-                    .command(cmd)
-                    .map_err(|e| e.at(format!("commands.{id}")))?;
-            }
-        }
         let stamp = self.stamp();
-        for (id, cmd) in &commands {
-            if self.world.contains(id) {
-                self.world.command(id, cmd, stamp)?;
-                self.counters.commands += 1;
-            }
-        }
+        let applied = self.world.command_batch(commands.iter(), stamp)?;
+        self.counters.commands += applied as u64;
         self.step_lockstep(steps);
-        Ok(codec::encode(&self.publish().await.0))
+        Ok(self.publish(Some(())).unwrap_or_default())
     }
 }
 
-/// A handler's answer: a reply, nothing (the request is not for this server), or a
-/// refusal.
-type Handled = Result<Option<Vec<u8>>, Refusal>;
+/// Run `f` when the returned value is dropped.
+fn scopeguard(f: impl FnOnce()) -> impl Drop {
+    struct Guard<F: FnOnce()>(Option<F>);
+    impl<F: FnOnce()> Drop for Guard<F> {
+        fn drop(&mut self) {
+            if let Some(f) = self.0.take() {
+                f();
+            }
+        }
+    }
+    Guard(Some(f))
+}
 
 /// A refused request. Errors about the request as a whole are answered only by the
 /// server it was addressed to or the default server (so a client gets one answer);
@@ -763,7 +900,10 @@ impl Filter {
                 "drive" => {
                     for d in v.split(',').filter(|s| !s.is_empty()) {
                         f.drives.push(DriveKind::parse(d).ok_or_else(|| {
-                            ProtoError::new(ErrorCode::Schema, format!("unknown drive type {d:?}"))
+                            ProtoError::new(
+                                ErrorCode::Schema,
+                                format!("unknown drive type {:?}", echo(d)),
+                            )
                         })?);
                     }
                 }
@@ -772,7 +912,10 @@ impl Filter {
                 k => {
                     return Err(ProtoError::new(
                         ErrorCode::UnknownField,
-                        format!("unknown selector parameter {k:?} (use `id` and `drive`)"),
+                        format!(
+                            "unknown selector parameter {:?} (use `id` and `drive`)",
+                            echo(k)
+                        ),
                     ))
                 }
             }

@@ -18,9 +18,10 @@
 //! tan α_R = 2d·tan α/(2d + D·tan α).
 
 use super::tricycle::{steered_inverse, steered_twist};
-use super::{wrong_drive, DriveModel, Ik};
+use super::{bounded, wrong_drive, DriveModel, Ik};
 use crate::sim::se2;
 use fleetsim_proto::error::{positive, within};
+use fleetsim_proto::limits;
 use fleetsim_proto::spec::AckermannParams;
 use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ErrorCode, ProtoError, Twist};
 use nalgebra::Isometry2;
@@ -99,12 +100,12 @@ impl DriveModel for Ackermann {
     const KIND: DriveKind = DriveKind::Ackermann;
 
     fn validate(&self) -> Result<(), ProtoError> {
-        positive("wheelbase", self.wheelbase)?;
-        positive("track", self.track)?;
-        positive("wheel_radius", self.wheel_radius)?;
-        positive("max_speed", self.max_speed)?;
+        bounded("wheelbase", self.wheelbase, limits::LENGTH)?;
+        bounded("track", self.track, limits::LENGTH)?;
+        bounded("wheel_radius", self.wheel_radius, limits::LENGTH)?;
+        bounded("max_speed", self.max_speed, limits::SPEED)?;
         positive("max_steer_angle", self.max_steer_angle)?;
-        positive("max_steer_rate", self.max_steer_rate)?;
+        bounded("max_steer_rate", self.max_steer_rate, limits::ANGULAR_RATE)?;
         if self.max_steer_angle >= FRAC_PI_2
             || self.max_steer_angle.tan() >= 2.0 * self.wheelbase / self.track
         {

@@ -16,9 +16,10 @@
 //! exact for polynomials of degree 5). Once the wheel rates have settled (a fixed point of
 //! their exponential solution), a step is an exact arc.
 
-use super::{check_limit, scale_to_limit, wrong_drive, DriveModel, Ik};
+use super::{bounded, check_limit, scale_to_limit, wrong_drive, DriveModel, Ik};
 use crate::sim::se2;
-use fleetsim_proto::error::{finite, non_negative, positive};
+use fleetsim_proto::error::{finite, within};
+use fleetsim_proto::limits;
 use fleetsim_proto::spec::DiffDynamicsParams;
 use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ErrorCode, ProtoError, Twist};
 use nalgebra::Isometry2;
@@ -154,21 +155,21 @@ impl DriveModel for DiffDynamics {
     const KIND: DriveKind = DriveKind::DiffDynamics;
 
     fn validate(&self) -> Result<(), ProtoError> {
-        positive("wheel_separation", self.wheel_separation)?;
-        positive("wheel_radius", self.wheel_radius)?;
-        positive("mass", self.mass)?;
-        finite("com_offset", self.com_offset)?;
-        non_negative("inertia", self.inertia)?;
-        non_negative("wheel_inertia", self.wheel_inertia)?;
-        positive("friction", self.friction)?;
-        positive("max_torque", self.max_torque)?;
+        bounded("wheel_separation", self.wheel_separation, limits::LENGTH)?;
+        bounded("wheel_radius", self.wheel_radius, limits::LENGTH)?;
+        bounded("mass", self.mass, limits::MASS)?;
+        within("com_offset", self.com_offset, limits::LENGTH.1)?;
+        bounded("inertia", self.inertia, limits::INERTIA)?;
+        bounded("wheel_inertia", self.wheel_inertia, limits::INERTIA)?;
+        bounded("friction", self.friction, limits::FRICTION)?;
+        bounded("max_torque", self.max_torque, limits::TORQUE)?;
         let (a, b) = self.a_b();
         finite("A (from the inertia parameters)", a)?;
         finite("B (from the inertia parameters)", b)?;
-        if a - b <= 0.0 {
+        if a - b < limits::MIN_WHEEL_INERTIA_TERM {
             return Err(ProtoError::new(
                 ErrorCode::OutOfRange,
-                "A − B = 2r²I₁/D² + I₀ must be > 0: give `inertia` or `wheel_inertia` a positive value",
+                "A − B = 2r²I₁/D² + I₀ must be ≥ 1e-9 kg·m²: give `inertia` or `wheel_inertia` a positive value",
             ));
         }
         Ok(())

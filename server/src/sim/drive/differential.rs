@@ -5,9 +5,9 @@
 //! ([`se2::exp`]); constant inputs from the origin give the lecture's closed form (**).
 //! Inverse kinematics: v_R = v + ωD/2, v_L = v − ωD/2.
 
-use super::{check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
+use super::{bounded, check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
 use crate::sim::se2;
-use fleetsim_proto::error::positive;
+use fleetsim_proto::limits;
 use fleetsim_proto::spec::DifferentialParams;
 use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ProtoError, Twist};
 use nalgebra::Isometry2;
@@ -62,9 +62,9 @@ impl DriveModel for Differential {
     const KIND: DriveKind = DriveKind::Differential;
 
     fn validate(&self) -> Result<(), ProtoError> {
-        positive("wheel_separation", self.wheel_separation)?;
-        positive("wheel_radius", self.wheel_radius)?;
-        positive("max_wheel_speed", self.max_wheel_speed)
+        bounded("wheel_separation", self.wheel_separation, limits::LENGTH)?;
+        bounded("wheel_radius", self.wheel_radius, limits::LENGTH)?;
+        bounded("max_wheel_speed", self.max_wheel_speed, limits::SPEED)
     }
 
     fn native(&self, _: &State, cmd: &Command) -> Result<Wheels, ProtoError> {

@@ -12,9 +12,9 @@
 //! ω = (−v_FL+v_FR−v_RL+v_RR)/(4(l_x+l_y)). A constant body twist integrates exactly
 //! ([`se2::exp`]).
 
-use super::{check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
+use super::{bounded, check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
 use crate::sim::se2;
-use fleetsim_proto::error::positive;
+use fleetsim_proto::limits;
 use fleetsim_proto::spec::MecanumParams;
 use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ProtoError, Twist};
 use nalgebra::Isometry2;
@@ -65,10 +65,10 @@ impl DriveModel for Mecanum {
     const KIND: DriveKind = DriveKind::Mecanum;
 
     fn validate(&self) -> Result<(), ProtoError> {
-        positive("wheel_radius", self.wheel_radius)?;
-        positive("half_length", self.half_length)?;
-        positive("half_width", self.half_width)?;
-        positive("max_wheel_speed", self.max_wheel_speed)
+        bounded("wheel_radius", self.wheel_radius, limits::LENGTH)?;
+        bounded("half_length", self.half_length, limits::LENGTH)?;
+        bounded("half_width", self.half_width, limits::LENGTH)?;
+        bounded("max_wheel_speed", self.max_wheel_speed, limits::SPEED)
     }
 
     fn native(&self, _: &State, cmd: &Command) -> Result<Wheels, ProtoError> {

@@ -365,6 +365,12 @@ pub(crate) fn roll<const N: usize>(angles: &mut [f64; N], speeds: &[f64; N], dt:
     }
 }
 
+/// Check a drive parameter is finite and within its documented range
+/// ([`fleetsim_proto::limits`]), so that no accepted spec can overflow a step.
+pub(crate) fn bounded(field: &str, value: f64, range: (f64, f64)) -> Result<(), ProtoError> {
+    fleetsim_proto::limits::between(field, value, range)
+}
+
 /// Check every value of a native command against a symmetric limit.
 pub(crate) fn check_limit(field: &str, values: &[f64], limit: f64) -> Result<(), ProtoError> {
     values

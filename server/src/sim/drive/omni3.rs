@@ -7,9 +7,9 @@
 //! (the lecture's 1.734 is a typo for √3). (v_x, v_y) are in the robot frame; a constant
 //! body twist integrates exactly ([`se2::exp`]).
 
-use super::{check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
+use super::{bounded, check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
 use crate::sim::se2;
-use fleetsim_proto::error::positive;
+use fleetsim_proto::limits;
 use fleetsim_proto::spec::Omni3Params;
 use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ProtoError, Twist};
 use nalgebra::Isometry2;
@@ -57,9 +57,9 @@ impl DriveModel for Omni3 {
     const KIND: DriveKind = DriveKind::Omni3;
 
     fn validate(&self) -> Result<(), ProtoError> {
-        positive("wheel_radius", self.wheel_radius)?;
-        positive("base_radius", self.base_radius)?;
-        positive("max_wheel_speed", self.max_wheel_speed)
+        bounded("wheel_radius", self.wheel_radius, limits::LENGTH)?;
+        bounded("base_radius", self.base_radius, limits::LENGTH)?;
+        bounded("max_wheel_speed", self.max_wheel_speed, limits::SPEED)
     }
 
     fn native(&self, _: &State, cmd: &Command) -> Result<Wheels, ProtoError> {

@@ -7,9 +7,9 @@
 //! (v = 0: turn in place; ω = 0: straight line) are the rotate–drive–rotate strategy.
 //! Odometry: d = 2πN·R_e/C_e (lecture 2.2.2); [`State::wheel_angle`] is 2πN.
 
-use super::{check_limit, wrong_drive, DriveModel, Ik};
+use super::{bounded, check_limit, wrong_drive, DriveModel, Ik};
 use crate::sim::se2;
-use fleetsim_proto::error::positive;
+use fleetsim_proto::limits;
 use fleetsim_proto::spec::SynchronousParams;
 use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ProtoError, Twist};
 use nalgebra::Isometry2;
@@ -38,9 +38,9 @@ impl DriveModel for Synchronous {
     const KIND: DriveKind = DriveKind::Synchronous;
 
     fn validate(&self) -> Result<(), ProtoError> {
-        positive("wheel_radius", self.wheel_radius)?;
-        positive("max_speed", self.max_speed)?;
-        positive("max_steer_rate", self.max_steer_rate)
+        bounded("wheel_radius", self.wheel_radius, limits::LENGTH)?;
+        bounded("max_speed", self.max_speed, limits::SPEED)?;
+        bounded("max_steer_rate", self.max_steer_rate, limits::ANGULAR_RATE)
     }
 
     fn native(&self, _: &State, cmd: &Command) -> Result<Input, ProtoError> {

@@ -6,9 +6,10 @@
 //! exact arc ([`se2::exp`]); α = ±90° turns the robot in place (θ̇ = ±v_p/d).
 //! A steering limit |α| ≤ α_max bounds the turning radius from below.
 
-use super::{wrong_drive, DriveModel, Ik};
+use super::{bounded, wrong_drive, DriveModel, Ik};
 use crate::sim::se2;
 use fleetsim_proto::error::{positive, within};
+use fleetsim_proto::limits;
 use fleetsim_proto::spec::TricycleParams;
 use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ErrorCode, ProtoError, Twist};
 use nalgebra::Isometry2;
@@ -77,12 +78,12 @@ impl DriveModel for Tricycle {
     const KIND: DriveKind = DriveKind::Tricycle;
 
     fn validate(&self) -> Result<(), ProtoError> {
-        positive("wheelbase", self.wheelbase)?;
-        positive("wheel_radius", self.wheel_radius)?;
-        positive("max_speed", self.max_speed)?;
+        bounded("wheelbase", self.wheelbase, limits::LENGTH)?;
+        bounded("wheel_radius", self.wheel_radius, limits::LENGTH)?;
+        bounded("max_speed", self.max_speed, limits::SPEED)?;
         positive("max_steer_angle", self.max_steer_angle)?;
         if let Some(t) = self.rear_track {
-            positive("rear_track", t)?;
+            bounded("rear_track", t, limits::LENGTH)?;
         }
         if self.max_steer_angle > FRAC_PI_2 {
             return Err(ProtoError::new(

@@ -315,7 +315,7 @@ impl World {
         let mut adding = vec![0usize; self.stores.len()];
         let mut models = Vec::with_capacity(specs.len());
         for (i, s) in specs.iter().enumerate() {
-            let place = || format!("robot {i} ({:?})", s.id);
+            let place = || format!("robot {i} ({:?})", fleetsim_proto::limits::echo(&s.id));
             s.validate().map_err(|e| e.clone().at(place()))?;
             let model = Model::new(&s.drive).map_err(|e| e.at(place()))?;
             if self.contains(&s.id) || !seen.insert(s.id.as_str()) {
@@ -452,6 +452,32 @@ impl World {
         Ok(())
     }
 
+    /// Apply a batch of commands all or none: each is checked on a copy of its robot
+    /// first (robots not in this world are skipped: another server's). Returns how many
+    /// were applied.
+    pub fn command_batch<'a>(
+        &mut self,
+        commands: impl Iterator<Item = (&'a String, &'a Command)> + Clone,
+        stamp: f64,
+    ) -> Result<usize, ProtoError> {
+        for (id, cmd) in commands.clone() {
+            if let Some(r) = self.handle(id).and_then(|h| self.robot(h)) {
+                let mut probe = r.model;
+                probe
+                    .command(cmd)
+                    .map_err(|e| e.at(format!("commands.{id}")))?;
+            }
+        }
+        let mut applied = 0;
+        for (id, cmd) in commands {
+            if self.contains(id) {
+                self.command(id, cmd, stamp)?;
+                applied += 1;
+            }
+        }
+        Ok(applied)
+    }
+
     /// Stop a robot now (its controller went away); false if it does not exist.
     pub fn stop(&mut self, id: &str) -> bool {
         let Some((s, i)) = self.find(id) else {
@@ -532,6 +558,19 @@ impl World {
             }
             left -= n;
         }
+    }
+
+    /// The ids of robots that a step stopped because their state would have become
+    /// non-finite (NaN or ±inf), each once: the step was undone, the robot stopped, so
+    /// that no state ever carries a non-finite number. Cheap while there are none.
+    pub fn take_non_finite(&mut self) -> Vec<String> {
+        let mut at = Vec::new();
+        for st in self.stores.iter_mut() {
+            st.take_non_finite(&mut at);
+        }
+        at.into_iter()
+            .map(|a| self.ids.get(a).to_string())
+            .collect()
     }
 
     /// Every robot back to its spawn pose and rest; time and steps to zero.

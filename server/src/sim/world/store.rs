@@ -16,6 +16,9 @@ use nalgebra::Isometry2;
 const STEADY: u8 = 1;
 const SATURATED: u8 = 2;
 const EXPIRED: u8 = 4;
+/// A step would have made the robot's pose or twist non-finite: it was undone and the
+/// robot stopped (reported once by [`AnyStore::take_non_finite`]).
+const NON_FINITE: u8 = 8;
 
 /// The parameters and command timeout shared by robots of one store.
 #[derive(Debug, Clone, Copy)]
@@ -130,6 +133,9 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
     /// Add the bytes of each column's allocation to `out` (see [`World::memory`]).
     fn memory(&self, out: &mut Memory);
     fn reset_odometry(&mut self, i: usize, pose: Option<Isometry2<f64>>);
+    /// Push the id offsets of the robots a step stopped for a non-finite state since
+    /// the last call (see [`NON_FINITE`]).
+    fn take_non_finite(&mut self, out: &mut Vec<u32>);
     /// Take these steps, every robot.
     fn step(&mut self, steps: Steps);
     /// The same, as tasks of at most [`CHUNK`] robots each, pushed to `out`.
@@ -163,6 +169,8 @@ struct Store<M: Stored> {
     free_classes: Vec<u32>,
     /// The class given last (a fleet's robots arrive together).
     last_class: u32,
+    /// Set by a step that stopped a robot for a non-finite state.
+    alarm: std::sync::atomic::AtomicBool,
 }
 
 /// Call one `Vec` method on every column of a store (on `odometry` only where the store
@@ -204,6 +212,7 @@ impl<M: Stored> Store<M> {
             classes: Vec::new(),
             free_classes: Vec::new(),
             last_class: 0,
+            alarm: std::sync::atomic::AtomicBool::new(false),
         }
     }
 
@@ -304,6 +313,7 @@ impl<M: Stored> Store<M> {
             rolled,
             odometry,
             classes,
+            alarm,
             ..
         } = self;
         let cols = Cols {
@@ -314,6 +324,7 @@ impl<M: Stored> Store<M> {
             class,
             rolled,
             odometry,
+            alarm,
         };
         (cols, classes)
     }
@@ -516,6 +527,18 @@ impl<M: Stored> AnyStore for Store<M> {
         }
     }
 
+    fn take_non_finite(&mut self, out: &mut Vec<u32>) {
+        if !self.alarm.swap(false, std::sync::atomic::Ordering::Relaxed) {
+            return;
+        }
+        for (f, at) in self.flags.iter_mut().zip(&self.id_at) {
+            if *f & NON_FINITE != 0 {
+                *f &= !NON_FINITE;
+                out.push(*at);
+            }
+        }
+    }
+
     fn step(&mut self, steps: Steps) {
         let (cols, classes) = self.cols();
         cols.step(classes, steps);
@@ -551,6 +574,7 @@ struct Cols<'a, M: Stored> {
     rolled: &'a mut [u32],
     /// Empty, or one per robot.
     odometry: &'a mut [Odometry],
+    alarm: &'a std::sync::atomic::AtomicBool,
 }
 
 impl<'a, M: Stored> Cols<'a, M> {
@@ -577,6 +601,7 @@ impl<'a, M: Stored> Cols<'a, M> {
                 class: c0,
                 rolled: r0,
                 odometry: o0,
+                alarm: self.alarm,
             },
             Cols {
                 poses: p1,
@@ -586,6 +611,7 @@ impl<'a, M: Stored> Cols<'a, M> {
                 class: c1,
                 rolled: r1,
                 odometry: o1,
+                alarm: self.alarm,
             },
         )
     }
@@ -608,31 +634,63 @@ impl<'a, M: Stored> Cols<'a, M> {
                 }
                 let p = &classes[self.class[k] as usize].params;
                 let m = &mut self.motion[k];
+                let (before, was) = (*pose, *m);
                 match self.odometry.get_mut(k) {
                     None => {
                         p.step(pose, &mut m.state, &m.input, dt);
-                        // From the next step on, compose the displacement while steady.
-                        if let Some(d) = drive::steady_delta(p, &m.state, &m.input, dt) {
+                        if !finite_motion(p, pose, m) {
+                            // The last guard: no accepted spec and command should get
+                            // here (their ranges are bounded); undo the step and stop.
+                            *pose = before;
+                            *m = was;
+                            m.input = p.stop(&m.state, &m.input);
+                            self.flags[k] |= EXPIRED | NON_FINITE;
+                            self.alarm.store(true, std::sync::atomic::Ordering::Relaxed);
+                        } else if let Some(d) =
+                            drive::steady_delta(p, &m.state, &m.input, dt).filter(finite_pose)
+                        {
+                            // From the next step on, compose the displacement while steady.
                             self.deltas[k] = d;
                             self.flags[k] |= STEADY;
                         }
                     }
                     // Encoders see every step (and lateral slip moves the truth).
                     Some(o) => {
-                        let before = *pose;
                         p.step(pose, &mut m.state, &m.input, dt);
-                        let model = M::wrap(Slot {
-                            params: *p,
-                            state: m.state,
-                            input: m.input,
-                        });
-                        o.observe(&model, &before, pose, dt);
+                        if !finite_motion(p, pose, m) {
+                            *pose = before;
+                            *m = was;
+                            m.input = p.stop(&m.state, &m.input);
+                            self.flags[k] |= EXPIRED | NON_FINITE;
+                            self.alarm.store(true, std::sync::atomic::Ordering::Relaxed);
+                        } else {
+                            let model = M::wrap(Slot {
+                                params: *p,
+                                state: m.state,
+                                input: m.input,
+                            });
+                            o.observe(&model, &before, pose, dt);
+                        }
                     }
                 }
                 self.rolled[k] = mark;
             }
         }
     }
+}
+
+/// Whether a pose is finite.
+#[inline]
+fn finite_pose(pose: &Isometry2<f64>) -> bool {
+    let (t, r) = (&pose.translation.vector, &pose.rotation);
+    (t.x + t.y + r.re + r.im).is_finite()
+}
+
+/// Whether a robot's pose and body twist after a step are finite.
+#[inline]
+fn finite_motion<M: DriveModel>(p: &M, pose: &Isometry2<f64>, m: &Motion<M>) -> bool {
+    let t = p.forward(&m.state, &m.input);
+    finite_pose(pose) && (t.vx + t.vy + t.omega).is_finite()
 }
 
 /// The store of robots of `kind`, with or without odometry.
@@ -665,6 +723,69 @@ pub(super) fn stores() -> Vec<Box<dyn AnyStore>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Parameters no spec can have (validation bounds them), to reach the last guard.
+    fn unvalidated(separation: f64) -> Entry {
+        let params = Differential(fleetsim_proto::spec::DifferentialParams {
+            wheel_separation: separation,
+            wheel_radius: 0.05,
+            max_wheel_speed: 1e308,
+        });
+        Entry {
+            model: Model::Differential(Slot {
+                params,
+                state: Default::default(),
+                input: Default::default(),
+            }),
+            pose: Pose::new(1.0, 2.0, 0.5),
+            timeout: 0.0,
+            timeout_given: false,
+            stamp: 0.0,
+            odometry: None,
+        }
+    }
+
+    #[test]
+    fn a_step_that_would_make_a_state_non_finite_is_undone_and_reported_once() {
+        let clock = Clock {
+            steps: 0,
+            delta_dt: 0.01,
+        };
+        let mut st = Store::<Differential>::new(false);
+        st.push(unvalidated(5e-324), clock).unwrap();
+        st.push(unvalidated(0.4), clock).unwrap();
+        st.id_at[0] = 7;
+        st.id_at[1] = 8;
+        let wild = Command::Wheels {
+            left: 1e300,
+            right: -1e300,
+        };
+        st.command(0, &wild, 0.0, clock).unwrap();
+        let calm = Command::Wheels {
+            left: 0.1,
+            right: 0.1,
+        };
+        st.command(1, &calm, 0.0, clock).unwrap();
+        let before = *st.pose(0);
+        for k in 0..3 {
+            st.step(Steps {
+                dt: 0.01,
+                first: k + 1,
+                count: 1,
+            });
+        }
+        let mut out = Vec::new();
+        st.take_non_finite(&mut out);
+        assert_eq!(out, vec![7], "reported, the other robot not");
+        assert_eq!(*st.pose(0), before, "the step was undone");
+        let s = st.state(0, "wild", 0.03, clock);
+        assert!(s.pose.x.is_finite() && s.twist.omega.is_finite(), "{s:?}");
+        assert_eq!(s.twist.vx, 0.0, "stopped");
+        assert!(st.pose(1).translation.x > 1.0, "the other robot moved on");
+        out.clear();
+        st.take_non_finite(&mut out);
+        assert!(out.is_empty(), "reported once");
+    }
 
     #[test]
     fn roll_marks_count_across_the_wrap_of_the_step_counter() {

@@ -1,0 +1,269 @@
+//! Who serves the world and which robots the other servers host (their `server/<id>`
+//! tokens and `roster/<id>` rosters), with tombstones so that servers handling one
+//! request agree while it removes robots.
+//!
+//! Every server of a world receives a wildcard request (`despawn/*`, a `step` on
+//! `control/*`) at about the same time, and each removes or commands its own robots.
+//! One server's part of the request (removing robot `a`) can reach another server, as
+//! a roster change, *before* the request itself does; without tombstones that server
+//! would then find `a` unknown and refuse its own part, and the request would be half
+//! done. A robot removed less than [`TOMBSTONE`] ago therefore still counts as existing
+//! for the checks of a request. A server also remembers the robots it removed itself for
+//! as long, so that it, the robots' last owner, answers a request that names them again.
+
+use std::collections::{BTreeSet, HashMap, HashSet};
+use std::time::{Duration, Instant};
+
+/// How long a removed robot still counts as existing for a request's checks: far longer
+/// than roster changes and queries take to cross any network a world runs on.
+pub const TOMBSTONE: Duration = Duration::from_secs(10);
+
+/// One other server's roster.
+#[derive(Debug, Default)]
+struct Hosted {
+    version: u64,
+    robots: HashSet<String>,
+}
+
+/// What a roster change asks of the caller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Applied {
+    /// Applied (or an old change, ignored).
+    Done,
+    /// A change was missed: fetch the whole roster of that server.
+    Fetch,
+}
+
+/// The world as this server sees it.
+#[derive(Debug)]
+pub struct Membership {
+    me: String,
+    /// Alive `server/<id>` tokens, this server's included.
+    servers: BTreeSet<String>,
+    /// The other servers' rosters.
+    hosted: HashMap<String, Hosted>,
+    /// Robot id → the other server that hosts it.
+    owner: HashMap<String, String>,
+    /// Robots of other servers removed, and when.
+    gone: HashMap<String, Instant>,
+    /// Robots this server removed, and when.
+    removed_here: HashMap<String, Instant>,
+}
+
+impl Membership {
+    pub fn new(me: &str) -> Self {
+        Membership {
+            me: me.to_string(),
+            servers: BTreeSet::from([me.to_string()]),
+            hosted: HashMap::new(),
+            owner: HashMap::new(),
+            gone: HashMap::new(),
+            removed_here: HashMap::new(),
+        }
+    }
+
+    /// This server's id.
+    pub fn me(&self) -> &str {
+        &self.me
+    }
+
+    /// A server token appeared or disappeared (this server's own never leaves). A
+    /// server that leaves takes its robots with it, at once (no request removed them,
+    /// so no tombstones).
+    pub fn server(&mut self, id: &str, alive: bool) {
+        if alive {
+            self.servers.insert(id.to_string());
+        } else if id != self.me {
+            self.servers.remove(id);
+            if let Some(h) = self.hosted.remove(id) {
+                for r in h.robots {
+                    if self.owner.get(&r).is_some_and(|s| s == id) {
+                        self.owner.remove(&r);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Change `version` of server `server`'s roster.
+    pub fn change(
+        &mut self,
+        server: &str,
+        version: u64,
+        added: Vec<String>,
+        removed: Vec<String>,
+        now: Instant,
+    ) -> Applied {
+        if server == self.me {
+            return Applied::Done;
+        }
+        let h = self.hosted.entry(server.to_string()).or_default();
+        if version <= h.version {
+            return Applied::Done;
+        }
+        if version != h.version + 1 {
+            return Applied::Fetch;
+        }
+        h.version = version;
+        for id in &added {
+            h.robots.insert(id.clone());
+        }
+        for id in &removed {
+            h.robots.remove(id);
+        }
+        for id in added {
+            self.gone.remove(&id);
+            self.owner.insert(id, server.to_string());
+        }
+        self.remove(server, removed, now);
+        Applied::Done
+    }
+
+    /// The whole roster of `server`, as of `version` (ignored if older than what is
+    /// known).
+    pub fn roster(&mut self, server: &str, version: u64, robots: Vec<String>, now: Instant) {
+        if server == self.me {
+            return;
+        }
+        let h = self.hosted.entry(server.to_string()).or_default();
+        if version < h.version || (version == h.version && version > 0) {
+            return;
+        }
+        h.version = version;
+        let new: HashSet<String> = robots.into_iter().collect();
+        let left: Vec<String> = h.robots.difference(&new).cloned().collect();
+        for id in &new {
+            self.gone.remove(id);
+            self.owner.insert(id.clone(), server.to_string());
+        }
+        h.robots = new;
+        self.remove(server, left, now);
+    }
+
+    fn remove(&mut self, server: &str, ids: Vec<String>, now: Instant) {
+        for id in ids {
+            if self.owner.get(&id).is_some_and(|s| s == server) {
+                self.owner.remove(&id);
+                self.gone.insert(id, now);
+            }
+        }
+        prune(&mut self.gone, now);
+    }
+
+    /// This server removed robot `id` at `now`.
+    pub fn removed_here(&mut self, id: &str, now: Instant) {
+        self.removed_here.insert(id.to_string(), now);
+        prune(&mut self.removed_here, now);
+    }
+
+    /// Whether this server removed robot `id` less than [`TOMBSTONE`] before `now`.
+    pub fn was_mine(&self, id: &str, now: Instant) -> bool {
+        recent(&self.removed_here, id, now)
+    }
+
+    /// The alive servers, in byte order.
+    pub fn servers(&self) -> &BTreeSet<String> {
+        &self.servers
+    }
+
+    /// The world's default server is the alive server with the smallest id.
+    pub fn is_default(&self) -> bool {
+        self.servers.first().is_none_or(|s| *s == self.me)
+    }
+
+    /// Whether another server hosts robot `id` now.
+    pub fn elsewhere(&self, id: &str) -> bool {
+        self.owner.contains_key(id)
+    }
+
+    /// Whether robot `id` of another server counts as existing for a request's checks at
+    /// `now`: it is hosted, or was removed less than [`TOMBSTONE`] ago.
+    pub fn exists_elsewhere(&self, id: &str, now: Instant) -> bool {
+        self.owner.contains_key(id) || recent(&self.gone, id, now)
+    }
+}
+
+fn recent(map: &HashMap<String, Instant>, id: &str, now: Instant) -> bool {
+    map.get(id)
+        .is_some_and(|t| now.saturating_duration_since(*t) < TOMBSTONE)
+}
+
+/// Drop expired tombstones, at sizes that double (amortised O(1) per insertion).
+fn prune(map: &mut HashMap<String, Instant>, now: Instant) {
+    if map.len() > 1024 && map.len().is_power_of_two() {
+        map.retain(|_, t| now.saturating_duration_since(*t) < TOMBSTONE);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ids(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn a_robot_removed_a_moment_ago_still_exists_for_requests() {
+        let t0 = Instant::now();
+        let mut m = Membership::new("b");
+        assert_eq!(m.change("a", 1, ids(&["x"]), vec![], t0), Applied::Done);
+        assert!(m.elsewhere("x") && m.exists_elsewhere("x", t0));
+        m.change("a", 2, vec![], ids(&["x"]), t0);
+        assert!(!m.elsewhere("x"));
+        assert!(m.exists_elsewhere("x", t0 + Duration::from_secs(1)));
+        assert!(!m.exists_elsewhere("x", t0 + TOMBSTONE));
+        m.change("a", 3, ids(&["x"]), vec![], t0);
+        assert!(m.elsewhere("x"));
+        assert!(!m.exists_elsewhere("never", t0));
+    }
+
+    #[test]
+    fn a_missed_change_asks_for_the_whole_roster() {
+        let t0 = Instant::now();
+        let mut m = Membership::new("b");
+        m.change("a", 1, ids(&["x"]), vec![], t0);
+        assert_eq!(m.change("a", 3, ids(&["z"]), vec![], t0), Applied::Fetch);
+        assert!(!m.elsewhere("z"));
+        m.roster("a", 3, ids(&["y", "z"]), t0);
+        assert!(!m.elsewhere("x") && m.elsewhere("y") && m.elsewhere("z"));
+        assert!(m.exists_elsewhere("x", t0), "x left: a tombstone");
+        // Old changes and old rosters are ignored.
+        assert_eq!(m.change("a", 2, ids(&["q"]), vec![], t0), Applied::Done);
+        m.roster("a", 1, ids(&["x"]), t0);
+        assert!(!m.elsewhere("q") && !m.elsewhere("x"));
+        assert_eq!(m.change("a", 4, vec![], ids(&["y"]), t0), Applied::Done);
+        assert!(!m.elsewhere("y"));
+    }
+
+    #[test]
+    fn a_server_that_leaves_takes_its_robots() {
+        let t0 = Instant::now();
+        let mut m = Membership::new("b");
+        m.server("a", true);
+        assert!(!m.is_default());
+        m.change("a", 1, ids(&["x"]), vec![], t0);
+        m.server("a", false);
+        assert!(m.is_default());
+        assert!(!m.elsewhere("x") && !m.exists_elsewhere("x", t0));
+        m.server("b", false);
+        assert!(
+            m.servers().contains("b"),
+            "a server never leaves its own roster"
+        );
+    }
+
+    #[test]
+    fn tombstones_are_pruned() {
+        let t0 = Instant::now();
+        let mut m = Membership::new("a");
+        for i in 0..5000 {
+            m.removed_here(&format!("r{i}"), t0);
+        }
+        for i in 0..5000 {
+            m.removed_here(&format!("q{i}"), t0 + TOMBSTONE * 2);
+        }
+        assert!(m.removed_here.len() < 6000, "{}", m.removed_here.len());
+        assert!(m.was_mine("q1", t0 + TOMBSTONE * 2));
+    }
+}
