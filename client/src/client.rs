@@ -81,6 +81,12 @@ pub struct World {
 }
 
 impl World {
+    /// The same world with another reply timeout.
+    pub fn with_timeout(mut self, timeout: Duration) -> Self {
+        self.timeout = timeout;
+        self
+    }
+
     pub fn keys(&self) -> &WorldKeys {
         &self.keys
     }

@@ -5,6 +5,7 @@
 #![allow(clippy::unwrap_used)]
 
 use fleetsim_proto::codec::{decode, decode_specs, encode};
+use fleetsim_proto::limits;
 use fleetsim_proto::spec::{
     AckermannParams, DiffDynamicsParams, DifferentialParams, MecanumParams, Omni3Params,
     SynchronousParams, TricycleParams,
@@ -32,6 +33,18 @@ fn finite() -> impl Strategy<Value = f64> {
     ]
 }
 
+/// Any finite f64 of magnitude at most `limit` (a documented limit of
+/// `fleetsim_proto::limits`): subnormals, ±0 and the largest allowed included.
+fn up_to(limit: f64) -> impl Strategy<Value = f64> {
+    use prop::num::f64 as f;
+    prop_oneof![
+        3 => -1e3..1e3f64,
+        1 => (f::POSITIVE | f::NEGATIVE | f::NORMAL | f::SUBNORMAL | f::ZERO)
+            .prop_filter("within the limit", move |x| x.abs() <= limit),
+        1 => Just(limit),
+    ]
+}
+
 fn non_negative() -> impl Strategy<Value = f64> {
     use prop::num::f64 as f;
     prop_oneof![
@@ -49,7 +62,12 @@ fn command() -> impl Strategy<Value = Command> {
     let f = finite;
     prop_oneof![
         Just(Command::Stop {}),
-        (f(), f(), f()).prop_map(|(vx, vy, omega)| Command::Twist { vx, vy, omega }),
+        (
+            up_to(limits::TWIST),
+            up_to(limits::TWIST),
+            up_to(limits::TWIST)
+        )
+            .prop_map(|(vx, vy, omega)| Command::Twist { vx, vy, omega }),
         (f(), f()).prop_map(|(left, right)| Command::Wheels { left, right }),
         (f(), f()).prop_map(|(left, right)| Command::Torques { left, right }),
         (f(), f()).prop_map(|(v, omega)| Command::Synchronous { v, omega }),
@@ -122,8 +140,14 @@ fn robot_spec() -> impl Strategy<Value = RobotSpec> {
     (
         id(),
         any_drive(),
-        (finite(), finite(), finite()),
-        prop::option::of(non_negative()),
+        (
+            up_to(limits::COORDINATE),
+            up_to(limits::COORDINATE),
+            up_to(limits::HEADING),
+        ),
+        prop::option::of(
+            non_negative().prop_filter("a documented timeout", |t| *t <= limits::COMMAND_TIMEOUT),
+        ),
         prop::option::of(id()),
     )
         .prop_map(

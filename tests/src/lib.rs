@@ -102,6 +102,82 @@ impl TestServer {
     }
 }
 
+/// A real `fleetsim-server` process (the `fleetsim-test-server` binary of this package,
+/// whose path only integration tests know: `env!("CARGO_BIN_EXE_fleetsim-test-server")`).
+/// Killed when dropped.
+#[derive(Debug)]
+pub struct ServerProcess {
+    pub child: std::process::Child,
+    /// Where its standard error goes.
+    pub stderr: PathBuf,
+    /// The config's first listen endpoint.
+    pub endpoint: String,
+}
+
+impl ServerProcess {
+    /// Write `config` to a file and start `bin` on it with `args`.
+    pub fn start(bin: &str, config: &Config, args: &[&str]) -> ServerProcess {
+        let dir = std::env::temp_dir().join(format!("fleetsim-proc-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("a temporary directory");
+        let stem = format!("{}-{}", config.world.name, config.world.server);
+        let path = dir.join(format!("{stem}.toml"));
+        let text = toml::to_string(config).expect("a config serialises");
+        std::fs::write(&path, text).expect("the config is written");
+        let stderr = dir.join(format!("{stem}.stderr"));
+        let err = std::fs::File::create(&stderr).expect("a stderr file");
+        let child = Command::new(bin)
+            .arg(&path)
+            .args(args)
+            .stdout(std::process::Stdio::null())
+            .stderr(err)
+            .spawn()
+            .expect("the server binary starts");
+        let endpoint = config.zenoh.listen.first().cloned().unwrap_or_default();
+        ServerProcess {
+            child,
+            stderr,
+            endpoint,
+        }
+    }
+
+    /// Send `signal` (e.g. "TERM", "INT", "STOP") to the process.
+    pub fn signal(&self, signal: &str) {
+        let pid = self.child.id().to_string();
+        let sent = Command::new("kill")
+            .args([format!("-{signal}"), pid])
+            .status()
+            .expect("kill runs");
+        assert!(sent.success(), "kill -{signal} failed");
+    }
+
+    /// Wait (at most `within`) for the process to exit.
+    pub fn wait(&mut self, within: Duration) -> Option<std::process::ExitStatus> {
+        let deadline = std::time::Instant::now() + within;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("try_wait") {
+                return Some(status);
+            }
+            if std::time::Instant::now() >= deadline {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// SIGTERM, then wait (bounded) for the exit.
+    pub fn terminate(mut self) -> std::process::ExitStatus {
+        self.signal("TERM");
+        self.wait(WAIT).expect("the server exits on SIGTERM")
+    }
+}
+
+impl Drop for ServerProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 /// Wait until some server of `world` answers `stats`.
 pub async fn wait_answers(world: &World) -> anyhow::Result<()> {
     let deadline = tokio::time::Instant::now() + WAIT;

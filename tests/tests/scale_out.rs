@@ -4,58 +4,12 @@
 
 use fleetsim_client::{Client, World};
 use fleetsim_proto::control::ClockMode;
-use fleetsim_proto::keys::RobotTopic;
 use fleetsim_proto::ErrorCode;
 use fleetsim_tests::*;
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-/// A real `fleetsim-server` process.
-struct Proc {
-    child: Child,
-}
-
-impl Proc {
-    fn start(config: &fleetsim_server::Config, args: &[&str]) -> Proc {
-        let dir = std::env::temp_dir().join(format!("fleetsim-scale-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path: PathBuf = dir.join(format!("{}.toml", config.world.server));
-        std::fs::write(&path, toml::to_string(config).unwrap()).unwrap();
-        let child = Command::new(env!("CARGO_BIN_EXE_fleetsim-test-server"))
-            .arg(&path)
-            .args(args)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        Proc { child }
-    }
-
-    /// SIGTERM, then wait (bounded) for a clean exit.
-    fn terminate(mut self) -> std::process::ExitStatus {
-        let pid = self.child.id().to_string();
-        let sent = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
-        assert!(sent.success());
-        let deadline = std::time::Instant::now() + WAIT;
-        loop {
-            if let Some(status) = self.child.try_wait().unwrap() {
-                return status;
-            }
-            assert!(
-                std::time::Instant::now() < deadline,
-                "server did not exit on SIGTERM"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+fn start(config: &fleetsim_server::Config, args: &[&str]) -> ServerProcess {
+    ServerProcess::start(env!("CARGO_BIN_EXE_fleetsim-test-server"), config, args)
 }
 
 fn server_config(id: &str, listen: &str) -> fleetsim_server::Config {
@@ -79,8 +33,8 @@ async fn ids(world: &World) -> Vec<String> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_server_processes_serve_one_world() {
     let (ea, eb) = (endpoint(free_port()), endpoint(free_port()));
-    let a = Proc::start(&server_config("a", &ea), &[]);
-    let b = Proc::start(&server_config("b", &eb), &["--connect", &ea]);
+    let a = start(&server_config("a", &ea), &[]);
+    let b = start(&server_config("b", &eb), &["--connect", &ea]);
 
     let client = Client::connect(client_settings(&ea)).await.unwrap();
     let world = client.world("scale").unwrap();
@@ -158,7 +112,6 @@ async fn two_server_processes_serve_one_world() {
     );
 
     // SIGTERM: a clean exit, its liveliness gone, the other server keeps serving.
-    let alive = world.keys().robot("b-omni3", RobotTopic::Alive);
     assert_eq!(b.terminate().code(), Some(0));
     eventually("server b to leave", || async {
         world
@@ -169,17 +122,9 @@ async fn two_server_processes_serve_one_world() {
     })
     .await
     .unwrap();
-    let tokens = client
-        .session()
-        .liveliness()
-        .get(&alive)
-        .timeout(Duration::from_secs(2))
-        .await
-        .unwrap();
-    assert!(
-        tokens.recv_async().await.is_err(),
-        "b's robot tokens are undeclared"
-    );
+    // b's robots left the world with b: naming one is an error at once.
+    let gone = world.despawn(&["b-omni3"]).await.unwrap_err();
+    assert_eq!(gone.code(), Some(ErrorCode::UnknownRobot), "{gone}");
     assert_eq!(ids(&world).await.len(), 8);
     assert_eq!(a.terminate().code(), Some(0));
 }

@@ -273,7 +273,7 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
             ev = events.next() => {
                 if let Some(Ok(ev)) = ev {
                     if ev.kind == EventKind::Despawned {
-                        for id in ev.message.trim_start_matches("despawned ").split(", ") {
+                        for id in &ev.robots {
                             logger.forget(id);
                         }
                     }

@@ -8,6 +8,8 @@ use fleetsim_proto::spec::*;
 use fleetsim_proto::{Command, DriveSpec, Pose, RobotSpec, Twist};
 use fleetsim_server::sim::World;
 
+#[cfg(feature = "net")]
+pub mod fuzz;
 pub mod record;
 
 pub fn drives() -> [DriveSpec; 7] {

@@ -1,0 +1,481 @@
+//! Hostile and careless clients: each test is one way an earlier server fell (a crash,
+//! a poisoned world, a freeze, an amplified echo, a half-done request, a slow shutdown)
+//! and asserts it no longer does. Every wait is bounded; counts, not timings, are
+//! asserted, but for loose floors on how many steps the server kept taking.
+
+#![allow(clippy::unwrap_used)]
+
+use fleetsim_client::{Client, World};
+use fleetsim_proto::codec;
+use fleetsim_proto::control::{ClockMode, EventKind, Stats};
+use fleetsim_proto::keys::{RobotTopic, Verb};
+use fleetsim_proto::{Command, ErrorCode, Frame, ProtoError, RobotSpec};
+use fleetsim_tests::*;
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+use zenoh::query::{ConsolidationMode, QueryTarget};
+
+/// Every reply to a raw query: Ok payloads and error payloads.
+async fn raw_get(world: &World, selector: &str, payload: &[u8]) -> Vec<Result<Vec<u8>, Vec<u8>>> {
+    let replies = world
+        .session()
+        .get(selector)
+        .payload(payload.to_vec())
+        .target(QueryTarget::All)
+        .consolidation(ConsolidationMode::None)
+        .timeout(Duration::from_secs(5))
+        .await
+        .unwrap();
+    let mut out = Vec::new();
+    while let Ok(r) = replies.recv_async().await {
+        out.push(match r.result() {
+            Ok(s) => Ok(s.payload().to_bytes().into_owned()),
+            Err(e) => Err(e.payload().to_bytes().into_owned()),
+        });
+    }
+    out
+}
+
+fn error_of(bytes: &[u8]) -> ProtoError {
+    codec::decode::<ProtoError>(bytes).unwrap()
+}
+
+async fn stats(world: &World) -> Stats {
+    world.stats().await.unwrap().remove(0)
+}
+
+/// Wait until the server has taken `n` more steps than it had.
+async fn steps_go_on(world: &World, n: u64) {
+    let from = stats(world).await.clock.step;
+    eventually("the server to keep stepping", || async {
+        (stats(world).await.clock.step >= from + n).then_some(())
+    })
+    .await
+    .unwrap();
+}
+
+fn all_finite(f: &Frame) -> bool {
+    let v = serde_json::to_value(f).unwrap();
+    fn walk(v: &serde_json::Value) -> bool {
+        match v {
+            serde_json::Value::Null => false,
+            serde_json::Value::Array(a) => a.iter().all(walk),
+            serde_json::Value::Object(o) => o.values().all(walk),
+            serde_json::Value::Number(n) => n.as_f64().is_some_and(f64::is_finite),
+            _ => true,
+        }
+    }
+    walk(&v)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rates_outside_their_ranges_are_refused_and_the_server_keeps_stepping() {
+    let server = TestServer::start(config("rates", ClockMode::Realtime))
+        .await
+        .unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    let control = world.keys().query(Verb::Control, "*");
+    for bad in [
+        r#"{"op":"set_rate","step_hz":1e-300}"#,
+        r#"{"op":"set_rate","publish_hz":1e-22}"#,
+        r#"{"op":"set_rate","realtime_factor":1e-19}"#,
+        r#"{"op":"set_rate","step_hz":1e300}"#,
+        r#"{"op":"set_rate","realtime_factor":1e300}"#,
+    ] {
+        let replies = raw_get(&world, &control, bad.as_bytes()).await;
+        assert_eq!(replies.len(), 1, "{bad}");
+        let e = error_of(replies[0].as_ref().unwrap_err());
+        assert_eq!(e.code, ErrorCode::OutOfRange, "{bad}: {e}");
+    }
+    // A wildcard get that reaches every queryable, `control` among them.
+    let everything = format!("{}/*/*", world.keys().prefix());
+    let replies = raw_get(
+        &world,
+        &everything,
+        br#"{"op":"set_rate","step_hz":1e-300}"#,
+    )
+    .await;
+    assert!(!replies.is_empty());
+    let status = world.control(&fleetsim_proto::control::ControlRequest::SetRate {
+        step_hz: None,
+        publish_hz: None,
+        realtime_factor: None,
+    });
+    let status = status.await.unwrap();
+    assert_eq!(status[0].step_hz, 100.0, "the rates are unchanged");
+    steps_go_on(&world, 20).await;
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_server_binary_refuses_rates_outside_their_ranges() {
+    for args in [
+        ["--publish-hz", "1e-300"],
+        ["--step-hz", "1e-300"],
+        ["--realtime-factor", "1e-19"],
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-test-server"))
+            .args(args)
+            .args(["--empty", "-l", "tcp/127.0.0.1:0"])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {:?}", out.status);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("must be within"), "{args:?}: {err}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn specs_that_would_poison_the_world_are_refused() {
+    let mut cfg = config("poison", ClockMode::Lockstep);
+    cfg.robots = vec![differential("ok")];
+    let server = TestServer::start(cfg).await.unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    let spawn = world.keys().query(Verb::Spawn, "*");
+    for bad in [
+        r#"{"id":"p1","drive":{"type":"differential","wheel_separation":5e-324,"wheel_radius":0.05}}"#,
+        r#"{"id":"p2","drive":{"type":"mecanum","wheel_radius":0.05,"half_length":1e-300,"half_width":1e-300}}"#,
+        r#"{"id":"p3","drive":{"type":"tricycle","wheelbase":1e-300,"wheel_radius":0.1}}"#,
+        r#"{"id":"p4","drive":{"type":"differential","wheel_separation":0.4,"wheel_radius":0.05,"max_wheel_speed":1e308},"pose":{"x":1e300,"y":0}}"#,
+        r#"{"id":"p5","drive":{"type":"differential","wheel_separation":0.4,"wheel_radius":0.05,"max_wheel_speed":1e308}}"#,
+        r#"{"id":"p6","drive":{"type":"diff_dynamics","wheel_separation":0.4,"wheel_radius":0.05,"mass":1e-300,"inertia":0,"wheel_inertia":1e-300,"friction":1e-300}}"#,
+        r#"{"id":"p7","drive":{"type":"omni3","wheel_radius":0.05,"base_radius":0.2},"odometry":{"slip_lateral":1e300}}"#,
+        r#"{"id":"p8","drive":{"type":"omni3","wheel_radius":0.05,"base_radius":0.2},"command_timeout":1e300}"#,
+    ] {
+        let replies = raw_get(&world, &spawn, bad.as_bytes()).await;
+        assert_eq!(replies.len(), 1, "{bad}");
+        let e = error_of(replies[0].as_ref().unwrap_err());
+        assert_eq!(e.code, ErrorCode::OutOfRange, "{bad}: {e}");
+    }
+    // The largest twist a command may carry is clamped, never overflows.
+    let mut commands = BTreeMap::new();
+    commands.insert(
+        "ok".to_string(),
+        Command::Twist {
+            vx: 1e6,
+            vy: -1e6,
+            omega: 1e6,
+        },
+    );
+    let frames = world.step(1000, commands).await.unwrap();
+    assert!(all_finite(&frames[0]), "{frames:?}");
+    let huge = r#"{"op":"step","commands":{"ok":{"type":"twist","vx":1e300}}}"#;
+    let control = world.keys().query(Verb::Control, "*");
+    let e = error_of(
+        raw_get(&world, &control, huge.as_bytes()).await[0]
+            .as_ref()
+            .unwrap_err(),
+    );
+    assert_eq!(e.code, ErrorCode::OutOfRange);
+    // Listing the world still works for the whole world.
+    let listed = world.robots("").await.unwrap();
+    assert_eq!(listed.len(), 1);
+    server.stop().await.unwrap();
+}
+
+/// A server process (a flood must not share the test's Zenoh runtime with the server),
+/// and a client of it.
+async fn server_process(world: &str, robots: Vec<RobotSpec>) -> (ServerProcess, Client, World) {
+    let mut cfg = config(world, ClockMode::Realtime);
+    cfg.robots = robots;
+    let endpoint = cfg.zenoh.listen[0].clone();
+    let proc = ServerProcess::start(env!("CARGO_BIN_EXE_fleetsim-test-server"), &cfg, &[]);
+    let client = Client::connect(client_settings(&endpoint)).await.unwrap();
+    let w = client.world(world).unwrap();
+    wait_answers(&w).await.unwrap();
+    (proc, client, w)
+}
+
+/// The sim time the server's clock fell behind the wall clock between two stats.
+fn lag(a: &Stats, at_a: Instant, b: &Stats, at_b: Instant) -> f64 {
+    (at_b - at_a).as_secs_f64() - (b.clock.time - a.clock.time)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flood_of_bad_puts_neither_stops_stepping_nor_floods_events() {
+    let (server, _c, watcher) = server_process("flood", vec![differential("d")]).await;
+    // Read events all along: an unread subscription would hold up this session.
+    let mut events = watcher.events().await.unwrap();
+    let errors = tokio::spawn(async move {
+        let mut got = 0u64;
+        while let Ok(Some(Ok(ev))) =
+            tokio::time::timeout(Duration::from_secs(2), events.next()).await
+        {
+            if ev.kind == EventKind::Error {
+                got += 1;
+            }
+        }
+        got
+    });
+    let (s0, t0) = (stats(&watcher).await, Instant::now());
+    let keys = [
+        watcher.keys().robot("d", RobotTopic::Cmd),
+        watcher.keys().robot("nobody", RobotTopic::Cmd),
+        format!("{}/robot/not/a/cmd", watcher.keys().prefix()),
+    ];
+    let began = Instant::now();
+    let endpoint = server.endpoint.clone();
+    let out = tokio::task::spawn_blocking(move || {
+        std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-test-flood"))
+            .args([endpoint.as_str(), "3", "{not json"])
+            .args(&keys)
+            .output()
+            .unwrap()
+    })
+    .await
+    .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let sent: u64 = String::from_utf8_lossy(&out.stdout).trim().parse().unwrap();
+    let (s1, t1) = (stats(&watcher).await, Instant::now());
+    // The clock kept its rate: sim time kept up with the wall clock through the flood
+    // (a stalled loop drops the steps it missed; the old server managed 0.5 steps/s).
+    let behind = lag(&s0, t0, &s1, t1);
+    assert!(
+        behind < 0.5,
+        "sim time fell {behind:.3} s behind during a {sent}-put flood"
+    );
+    // Refused puts are counted (in `errors` and `inbound`), logged once a second.
+    let s = eventually("the flood counted", || async {
+        let s = stats(&watcher).await;
+        (s.inbound.commands_refused > 0).then_some(s)
+    })
+    .await
+    .unwrap();
+    assert_eq!(s.errors_total, s.inbound.commands_refused);
+    let log = std::fs::metadata(&server.stderr).unwrap().len();
+    assert!(log < 64 * 1024, "{log} bytes of log for {sent} bad puts");
+    // Error events stay within their rate: at most 100 a second (+ one window).
+    let got = errors.await.unwrap();
+    let window = began.elapsed().as_secs_f64().ceil() + 1.0;
+    assert!(got > 0, "some error events arrive");
+    assert!(
+        (got as f64) <= 100.0 * window,
+        "{got} error events in {window} s"
+    );
+    if s.inbound.commands_refused > 100 * window as u64 {
+        assert!(s.inbound.events_dropped > 0, "{s:?}");
+    }
+    server.terminate();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_peer_that_stops_reading_neither_stalls_stepping_nor_shutdown() {
+    // Big replies: 500 robots (120 kB) listed per `robots` query.
+    let robots = (0..500).map(|i| differential(&format!("r{i}"))).collect();
+    let (mut server, _c, watcher) = server_process("stall", robots).await;
+    let (s0, t0) = (stats(&watcher).await, Instant::now());
+    // A Python peer asks for the list 200 times with congestion control BLOCK, then
+    // stops itself (SIGSTOP) without reading the replies.
+    let script = r#"
+import os, signal, sys, zenoh
+conf = zenoh.Config()
+conf.insert_json5("mode", '"peer"')
+conf.insert_json5("connect/endpoints", '["%s"]' % sys.argv[1])
+conf.insert_json5("listen/endpoints", "[]")
+conf.insert_json5("scouting/multicast/enabled", "false")
+s = zenoh.open(conf)
+for _ in range(200):
+    s.get(sys.argv[2], handler=lambda r: None,
+          congestion_control=zenoh.CongestionControl.BLOCK, timeout=60.0)
+print("asked", flush=True)
+os.kill(os.getpid(), signal.SIGSTOP)
+"#;
+    let mut peer = std::process::Command::new(python())
+        .args([
+            "-c",
+            script,
+            &server.endpoint,
+            &watcher.keys().query(Verb::Robots, "*"),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    let out = peer.stdout.take().unwrap();
+    tokio::task::spawn_blocking(move || {
+        use std::io::BufRead;
+        std::io::BufReader::new(out).read_line(&mut line).unwrap();
+        line
+    })
+    .await
+    .unwrap();
+    // Give the replies time to pile up against the stopped peer.
+    let (s1, t1) = loop {
+        let (s, t) = (stats(&watcher).await, Instant::now());
+        if t - t0 > Duration::from_secs(4) {
+            break (s, t);
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    let behind = lag(&s0, t0, &s1, t1);
+    assert!(
+        behind < 0.5,
+        "sim time fell {behind:.3} s behind with a stopped peer"
+    );
+    // SIGINT with the stopped peer still connected: a prompt, clean exit.
+    let asked = Instant::now();
+    server.signal("INT");
+    let status = server
+        .wait(Duration::from_secs(8))
+        .expect("exits on SIGINT");
+    assert!(status.success(), "{status:?}");
+    let took = asked.elapsed();
+    assert!(took < Duration::from_secs(6), "SIGINT took {took:?}");
+    let _ = peer.kill();
+    let _ = peer.wait();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn puts_while_the_server_is_busy_are_latest_per_robot_and_counted() {
+    let mut cfg = config("busy", ClockMode::Lockstep);
+    cfg.robots = vec![differential("d")];
+    let server = TestServer::start(cfg).await.unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    let (_c2, stepper) = server.connect().await.unwrap();
+    // A long lockstep request keeps the server busy while the puts arrive.
+    let long = tokio::spawn(async move {
+        let r = stepper.step(1_000_000, BTreeMap::new()).await;
+        (stepper, r)
+    });
+    let robot = world.robot("d").unwrap();
+    let n = 5_000u64;
+    for i in 0..n {
+        let v = (i % 100) as f64 / 1000.0;
+        robot.wheels(v, v).await.unwrap();
+    }
+    let last = ((n - 1) % 100) as f64 / 1000.0;
+    let (_stepper, r) = long.await.unwrap();
+    r.unwrap();
+    let s = eventually("every put accounted for", || async {
+        let s = stats(&world).await;
+        (s.commands + s.inbound.commands_superseded + s.inbound.commands_dropped == n).then_some(s)
+    })
+    .await
+    .unwrap();
+    assert_eq!(s.inbound.commands_received, n);
+    assert_eq!(s.inbound.commands_dropped, 0);
+    // Latest wins: the robot holds the last command sent.
+    let frames = world.step(1, BTreeMap::new()).await.unwrap();
+    let d = &frames[0].robots[0];
+    assert!((d.twist.vx - last).abs() < 1e-12, "{d:?}");
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn echoed_input_is_cut_short() {
+    let mut cfg = config("echo", ClockMode::Lockstep);
+    cfg.robots = vec![differential("d")];
+    let server = TestServer::start(cfg).await.unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    let mut events = world.events().await.unwrap();
+    // A 1 MB id.
+    let long_id = "x".repeat(1 << 20);
+    let spec = format!(
+        r#"{{"id":"{long_id}","drive":{{"type":"differential","wheel_separation":0.4,"wheel_radius":0.05}}}}"#
+    );
+    let spawn = world.keys().query(Verb::Spawn, "*");
+    let replies = raw_get(&world, &spawn, spec.as_bytes()).await;
+    let bytes = replies[0].as_ref().unwrap_err();
+    assert!(bytes.len() < 1024, "a {} byte error reply", bytes.len());
+    assert_eq!(error_of(bytes).code, ErrorCode::InvalidId);
+    // A 1 MB unknown field name in a command.
+    let field = "f".repeat(1 << 20);
+    let cmd = format!(r#"{{"type":"stop","{field}":1}}"#);
+    let control = world.keys().query(Verb::Control, "*");
+    let step = format!(r#"{{"op":"step","commands":{{"d":{cmd}}}}}"#);
+    let replies = raw_get(&world, &control, step.as_bytes()).await;
+    let bytes = replies[0].as_ref().unwrap_err();
+    assert!(bytes.len() < 1024, "a {} byte error reply", bytes.len());
+    // 10,000 unknown ids in one step.
+    let many: BTreeMap<String, Command> = (0..10_000)
+        .map(|i| (format!("nobody{i}"), Command::Stop {}))
+        .collect();
+    let err = world.step(1, many).await.unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.len() < 400 && msg.contains("9995 more"), "{msg}");
+    // A put too large for a command, with a long id in its key.
+    let key = world.keys().robot(&"k".repeat(10_000), RobotTopic::Cmd);
+    world
+        .session()
+        .put(&key, vec![b' '; 1 << 20])
+        .await
+        .unwrap();
+    let ev = events
+        .next_where(WAIT, |e| e.kind == EventKind::Error)
+        .await
+        .expect("an error event");
+    let size = codec::encode(&ev).len();
+    assert!(size < 1024, "a {size} byte event: {ev:?}");
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_large_spawn_is_answered_while_the_world_keeps_stepping() {
+    // The default config: per-robot states published at every tick.
+    let server = TestServer::start(config("big", ClockMode::Realtime))
+        .await
+        .unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    let world = world.with_timeout(WAIT * 3);
+    let n = 5_000;
+    let specs: Vec<RobotSpec> = (0..n)
+        .map(|i| {
+            let mut s = differential(&format!("r{i}"));
+            s.pose.x = (i % 100) as f64;
+            s.pose.y = (i / 100) as f64;
+            s
+        })
+        .collect();
+    let s0 = stats(&world).await.clock.step;
+    let spawned = world.spawn(&specs).await.unwrap();
+    assert_eq!(spawned.len(), n);
+    let after = stats(&world).await;
+    assert_eq!(after.robots, n);
+    assert!(after.clock.step > s0, "the world stepped during the spawn");
+    steps_go_on(&world, 50).await;
+    server.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cross_server_despawns_are_all_or_nothing() {
+    let mut ca = config("pair", ClockMode::Realtime);
+    ca.world.server = "a".into();
+    let a = TestServer::start(ca).await.unwrap();
+    let mut cb = config("pair", ClockMode::Realtime);
+    cb.world.server = "b".into();
+    cb.zenoh.connect = vec![a.endpoint.clone()];
+    let b = TestServer::start(cb).await.unwrap();
+    let (_c, world) = a.connect().await.unwrap();
+    world.wait_for_servers(2, WAIT).await.unwrap();
+    let on = |id: &str, server: &str| {
+        let mut s = differential(id);
+        s.server = Some(server.into());
+        s
+    };
+    // Both servers must know each other before the first request.
+    eventually("both servers answer", || async {
+        (world.stats().await.ok()?.len() == 2).then_some(())
+    })
+    .await
+    .unwrap();
+    for i in 0..200 {
+        let (x, y) = (format!("x{i}"), format!("y{i}"));
+        let mut got = world.spawn(&[on(&x, "a"), on(&y, "b")]).await.unwrap();
+        got.sort();
+        assert_eq!(got, vec![x.clone(), y.clone()], "round {i}");
+        if i % 10 == 0 {
+            // One unknown id: nothing is removed, anywhere.
+            let e = world.despawn(&[&x, &y, "nobody"]).await.unwrap_err();
+            assert_eq!(e.code(), Some(ErrorCode::UnknownRobot), "round {i}: {e}");
+            let left = world.robots("").await.unwrap();
+            assert_eq!(left.len(), 2, "round {i}: {left:?}");
+        }
+        let mut gone = world.despawn(&[&x, &y]).await.unwrap();
+        gone.sort();
+        assert_eq!(gone, vec![x.clone(), y.clone()], "round {i}");
+    }
+    let left = world.robots("").await.unwrap();
+    assert!(left.is_empty(), "{left:?}");
+    b.stop().await.unwrap();
+    a.stop().await.unwrap();
+}
