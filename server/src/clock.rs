@@ -29,8 +29,12 @@ pub struct Clock {
     rtf_measured: f64,
 }
 
-/// Periods of lateness the realtime schedule catches up; beyond that it restarts.
+/// Periods of lateness the realtime schedule catches up (or [`CATCH_UP_WALL`], if
+/// longer); beyond that it restarts.
 const CATCH_UP: u32 = 10;
+/// Lateness always caught up: a request that holds the loop this long (a 100,000-robot
+/// spawn takes about 0.1 s) costs no steps, only their punctuality.
+const CATCH_UP_WALL: Duration = Duration::from_millis(500);
 
 /// A wait longer than any run (a year): what a period too long for `Duration` becomes.
 const FAR: Duration = Duration::from_secs(365 * 24 * 3600);
@@ -77,6 +81,17 @@ impl Clock {
         1.0 / self.step_hz
     }
 
+    /// Whether the next realtime step is already due: the clock is catching up.
+    pub fn behind(&self) -> bool {
+        self.mode == ClockMode::Realtime
+            && self.next_due().is_some_and(|t| t <= Instant::now())
+    }
+
+    /// Wall time between realtime steps.
+    pub fn step_period(&self) -> Duration {
+        self.period()
+    }
+
     /// Wall time between realtime steps. (The rates are bounded by
     /// [`fleetsim_proto::limits`]; a value no `Duration` holds still cannot panic.)
     fn period(&self) -> Duration {
@@ -118,12 +133,13 @@ impl Clock {
             let due = self.next_due().unwrap_or(began);
             self.anchor_steps += 1;
             // Behind by more than a period: count it. Catch up (steps back to back, each
-            // with its publish tick) while behind by at most CATCH_UP periods, so that
-            // jitter does not slow sim time; beyond that, drop the backlog.
+            // with its publish tick) while behind by at most CATCH_UP periods or
+            // CATCH_UP_WALL, so that jitter does not slow sim time; beyond that, drop the
+            // backlog.
             let late = began.saturating_duration_since(due);
             if late > self.period() {
                 self.overruns += 1;
-                if late > self.period().saturating_mul(CATCH_UP) {
+                if late > self.period().saturating_mul(CATCH_UP).max(CATCH_UP_WALL) {
                     self.reanchor();
                 }
             }

@@ -108,6 +108,8 @@ struct Server {
     pool: Option<rayon::ThreadPool>,
     counters: Counters,
     errors: ErrorLog,
+    /// How long the last publish tick took the server task (the snapshot).
+    publish_cost: Duration,
 }
 
 /// A handler's answer: a reply, nothing (the request is not for this server), or a
@@ -131,6 +133,7 @@ impl Server {
             pool: Some(pool),
             counters: Counters::default(),
             errors: ErrorLog::new(),
+            publish_cost: Duration::ZERO,
         })
     }
 
@@ -267,8 +270,13 @@ impl Server {
                 break;
             }
         }
-        if self.clock.publish_due() {
+        // While catching up on late steps, skip the publish tick if a snapshot costs
+        // more than a step period: the steps come first, the next tick publishes.
+        let catching_up = self.clock.behind() && self.publish_cost > self.clock.step_period();
+        if self.clock.publish_due() && !catching_up {
+            let t0 = Instant::now();
             self.publish(None);
+            self.publish_cost = t0.elapsed();
         }
     }
 

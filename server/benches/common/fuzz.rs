@@ -204,7 +204,7 @@ pub fn input(rng: &mut Rng, class: Class) -> (Vec<u8>, String) {
                     {
                         chars.next();
                     }
-                    out.push_str(rng.pick(NUMBERS));
+                    out.push_str(*rng.pick(NUMBERS));
                 } else {
                     out.push(c);
                 }
@@ -259,7 +259,8 @@ pub fn codec_and_world(n: u64, seed: u64) -> Report {
         let step = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             let mut notes = Vec::new();
             notes.push(decode::<Command>(&bytes).map(|c| {
-                if let Some(id) = world.ids().nth(0).map(String::from) {
+                let id = world.ids().next().map(String::from);
+                if let Some(id) = id {
                     let _ = world.command(&id, &c, 0.0);
                 }
             }));
