@@ -29,11 +29,15 @@ fn port() -> u16 {
 }
 
 fn start(config: &str, name: &str) -> std::process::Child {
-    let path = std::env::temp_dir().join(format!("fleetsim-load-{name}-{}.toml", std::process::id()));
+    let path =
+        std::env::temp_dir().join(format!("fleetsim-load-{name}-{}.toml", std::process::id()));
     std::fs::write(&path, config).expect("config written");
     std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-server"))
         .arg(&path)
-        .env("RUST_LOG", std::env::var("LOAD_LOG").unwrap_or_else(|_| "warn".into()))
+        .env(
+            "RUST_LOG",
+            std::env::var("LOAD_LOG").unwrap_or_else(|_| "warn".into()),
+        )
         .stdout(std::process::Stdio::null())
         .spawn()
         .expect("the server starts")
@@ -45,7 +49,8 @@ async fn session(port: u16) -> zenoh::Session {
     c.insert_json5("listen/endpoints", "[]").expect("listen");
     c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
         .expect("connect");
-    c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .expect("scouting");
     zenoh::open(c).await.expect("a session")
 }
 
@@ -88,7 +93,10 @@ fn fleets(n: usize) -> String {
 fn toml_inline(v: &serde_json::Value) -> String {
     match v {
         serde_json::Value::Object(o) => {
-            let parts: Vec<String> = o.iter().map(|(k, v)| format!("{k} = {}", toml_inline(v))).collect();
+            let parts: Vec<String> = o
+                .iter()
+                .map(|(k, v)| format!("{k} = {}", toml_inline(v)))
+                .collect();
             format!("{{ {} }}", parts.join(", "))
         }
         other => other.to_string(),
@@ -152,7 +160,9 @@ async fn spawn_once() -> (f64, f64) {
     let mut spawned = 0;
     while let Ok(r) = replies.recv_async().await {
         if let Ok(sample) = r.result() {
-            if let Ok(rep) = codec::decode::<fleetsim_proto::control::SpawnReply>(&sample.payload().to_bytes()) {
+            if let Ok(rep) =
+                codec::decode::<fleetsim_proto::control::SpawnReply>(&sample.payload().to_bytes())
+            {
                 spawned += rep.spawned.len();
                 break;
             }
@@ -195,7 +205,12 @@ async fn soak(rec: &mut Record, seconds: u64) {
     let missing = Arc::new(AtomicU64::new(0));
     let gaps = Arc::new(AtomicU64::new(0));
     let last = Arc::new(AtomicU64::new(0));
-    let (r, m, g, l) = (received.clone(), missing.clone(), gaps.clone(), last.clone());
+    let (r, m, g, l) = (
+        received.clone(),
+        missing.clone(),
+        gaps.clone(),
+        last.clone(),
+    );
     let _sub = s
         .declare_subscriber(keys.frame("*"))
         .callback(move |sample| {
@@ -245,14 +260,47 @@ async fn soak(rec: &mut Record, seconds: u64) {
         s1.overruns - s0.overruns,
         (s1.clock.step - s0.clock.step) as f64 / wall
     );
-    rec.single("soak 10k robots, 100 Hz, binary: frames received / published", Some("≥ 0.999"), share, "ratio", Some(share >= 0.999));
-    rec.single("the same: gaps (runs of frames never received)", None, gaps.load(Ordering::Relaxed) as f64, "count", None);
-    rec.single("the same: overruns", None, (s1.overruns - s0.overruns) as f64, "count", None);
-    let (first, lastv) = (rss.first().copied().unwrap_or(0.0), rss.last().copied().unwrap_or(0.0));
+    rec.single(
+        "soak 10k robots, 100 Hz, binary: frames received / published",
+        Some("≥ 0.999"),
+        share,
+        "ratio",
+        Some(share >= 0.999),
+    );
+    rec.single(
+        "the same: gaps (runs of frames never received)",
+        None,
+        gaps.load(Ordering::Relaxed) as f64,
+        "count",
+        None,
+    );
+    rec.single(
+        "the same: overruns",
+        None,
+        (s1.overruns - s0.overruns) as f64,
+        "count",
+        None,
+    );
+    let (first, lastv) = (
+        rss.first().copied().unwrap_or(0.0),
+        rss.last().copied().unwrap_or(0.0),
+    );
     let max = rss.iter().copied().fold(0.0, f64::max);
     let min = rss.iter().copied().fold(f64::INFINITY, f64::min);
-    rec.figure("the same: server RSS every 10 s", None, (lastv, min, max), "MiB", None);
-    rec.single("the same: RSS growth, last − first sample", None, lastv - first, "MiB", None);
+    rec.figure(
+        "the same: server RSS every 10 s",
+        None,
+        (lastv, min, max),
+        "MiB",
+        None,
+    );
+    rec.single(
+        "the same: RSS growth, last − first sample",
+        None,
+        lastv - first,
+        "MiB",
+        None,
+    );
     rec.single("the same: duration", None, wall, "s", None);
     let _ = s.close().await;
     let _ = child.kill();

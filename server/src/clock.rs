@@ -83,8 +83,7 @@ impl Clock {
 
     /// Whether the next realtime step is already due: the clock is catching up.
     pub fn behind(&self) -> bool {
-        self.mode == ClockMode::Realtime
-            && self.next_due().is_some_and(|t| t <= Instant::now())
+        self.mode == ClockMode::Realtime && self.next_due().is_some_and(|t| t <= Instant::now())
     }
 
     /// Wall time between realtime steps.

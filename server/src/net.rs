@@ -187,6 +187,8 @@ pub struct Request {
     pub addressed: bool,
     pub body: Result<Body, ProtoError>,
     pub reply: Reply,
+    /// Handed back by [`Net::recheck`], after fresh rosters.
+    pub rechecked: bool,
 }
 
 /// The reply to one query. Replies go out from blocking threads (Zenoh waits there
@@ -258,13 +260,16 @@ pub struct Snapshot {
     pub odometry: Vec<OdomState>,
 }
 
+/// A reply to send once a roster change is out, and its payload.
+pub type ReplyAfter = (Reply, Vec<u8>);
+
 /// What the server task hands the publisher task.
 #[derive(Debug, Default)]
 struct Outbox {
     latest: Option<Snapshot>,
     events: VecDeque<Vec<u8>>,
     /// Roster changes (never dropped), each with a reply to send once it is out.
-    roster: VecDeque<(Vec<u8>, Option<(Reply, Vec<u8>)>)>,
+    roster: VecDeque<(Vec<u8>, Option<ReplyAfter>)>,
     closing: bool,
 }
 
@@ -290,6 +295,8 @@ pub struct Net {
     publisher: Arc<Publisher>,
     publisher_task: Option<tokio::task::JoinHandle<()>>,
     roster_version: u64,
+    /// Where [`Net::recheck`] hands requests back.
+    requests: mpsc::Sender<Request>,
     _subscribers: Vec<Subscriber<()>>,
     _queryables: Vec<Queryable<()>>,
     server_token: Option<LivelinessToken>,
@@ -447,7 +454,7 @@ impl Net {
             server.clone(),
             ctx,
             raw_rx,
-            req_tx,
+            req_tx.clone(),
         ));
 
         let publisher = Arc::new(Publisher {
@@ -486,6 +493,7 @@ impl Net {
                 publisher,
                 publisher_task,
                 roster_version: 0,
+                requests: req_tx,
                 _subscribers: subscribers,
                 _queryables: queryables,
                 server_token,
@@ -526,6 +534,21 @@ impl Net {
     /// starting server does before it spawns its config's robots.
     pub async fn fetch_rosters(&self, timeout: Duration) {
         fetch_roster(&self.session, &self.keys, &self.shared, "*", timeout).await;
+    }
+
+    /// Fetch every other server's roster (bounded by [`NETWORK_TIMEOUT`]), then hand
+    /// `req` back to the server task, marked rechecked. For a request that names a robot
+    /// this server does not know: another server's roster change may not have arrived
+    /// yet (its reply to the client can outrun it on another path).
+    pub fn recheck(&self, mut req: Request) {
+        req.rechecked = true;
+        let (session, keys, shared) =
+            (self.session.clone(), self.keys.clone(), self.shared.clone());
+        let tx = self.requests.clone();
+        tokio::spawn(async move {
+            fetch_roster(&session, &keys, &shared, "*", NETWORK_TIMEOUT).await;
+            let _ = tx.send(req).await;
+        });
     }
 
     /// The network side's counts; `commands_refused` is the server task's.
@@ -581,7 +604,7 @@ impl Net {
         &mut self,
         added: Vec<String>,
         removed: Vec<String>,
-        reply: Option<(Reply, Vec<u8>)>,
+        reply: Option<ReplyAfter>,
     ) {
         if let Some(t) = &self.tokens {
             if !added.is_empty() {
@@ -708,6 +731,7 @@ async fn decode_requests(
             addressed,
             body,
             reply,
+            rechecked: false,
         };
         if out.send(req).await.is_err() {
             return;

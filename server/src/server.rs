@@ -488,11 +488,16 @@ impl Server {
     }
 
     fn request(&mut self, req: Request) {
+        if !req.rechecked && self.names_unknown(&req) {
+            self.net.recheck(req);
+            return;
+        }
         let Request {
             verb,
             addressed,
             body,
             reply,
+            ..
         } = req;
         let began = Instant::now();
         let _took = scopeguard(move || {
@@ -518,6 +523,24 @@ impl Server {
             }
         };
         self.answer(verb, answers, result, reply);
+    }
+
+    /// Whether `req` names a robot that exists nowhere this server knows of, in a world
+    /// of several servers: then it is checked again against fresh rosters before it is
+    /// refused ([`Net::recheck`]).
+    fn names_unknown(&self, req: &Request) -> bool {
+        let ids: Vec<&String> = match &req.body {
+            Ok(Body::Despawn(d)) => d.ids.iter().collect(),
+            Ok(Body::Control(ControlRequest::Step { commands, .. })) => commands.keys().collect(),
+            Ok(Body::Control(ControlRequest::ResetOdometry { ids, .. })) => ids.iter().collect(),
+            _ => return false,
+        };
+        let now = Instant::now();
+        let m = self.net.membership();
+        m.servers().len() > 1
+            && ids.into_iter().any(|id| {
+                !self.world.contains(id) && !m.was_mine(id, now) && !m.exists_elsewhere(id, now)
+            })
     }
 
     fn answer(&mut self, verb: Verb, answers: bool, result: Handled, reply: Reply) {

@@ -6,7 +6,6 @@ use fleetsim_client::{Client, World};
 use fleetsim_proto::control::ClockMode;
 use fleetsim_proto::ErrorCode;
 use fleetsim_tests::*;
-use std::time::Duration;
 
 fn start(config: &fleetsim_server::Config, args: &[&str]) -> ServerProcess {
     ServerProcess::start(env!("CARGO_BIN_EXE_fleetsim-test-server"), config, args)

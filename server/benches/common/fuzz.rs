@@ -204,7 +204,8 @@ pub fn input(rng: &mut Rng, class: Class) -> (Vec<u8>, String) {
                     {
                         chars.next();
                     }
-                    out.push_str(*rng.pick(NUMBERS));
+                    let num: &&str = rng.pick(NUMBERS);
+                    out.push_str(num);
                 } else {
                     out.push(c);
                 }

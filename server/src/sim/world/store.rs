@@ -752,20 +752,20 @@ mod tests {
             delta_dt: 0.01,
         };
         let mut st = Store::<Differential>::new(false);
-        st.push(unvalidated(5e-324), clock).unwrap();
-        st.push(unvalidated(0.4), clock).unwrap();
+        st.push(unvalidated(5e-324), clock).expect("stored");
+        st.push(unvalidated(0.4), clock).expect("stored");
         st.id_at[0] = 7;
         st.id_at[1] = 8;
         let wild = Command::Wheels {
             left: 1e300,
             right: -1e300,
         };
-        st.command(0, &wild, 0.0, clock).unwrap();
+        st.command(0, &wild, 0.0, clock).expect("within 1e308");
         let calm = Command::Wheels {
             left: 0.1,
             right: 0.1,
         };
-        st.command(1, &calm, 0.0, clock).unwrap();
+        st.command(1, &calm, 0.0, clock).expect("within limits");
         let before = *st.pose(0);
         for k in 0..3 {
             st.step(Steps {
