@@ -50,10 +50,7 @@ fn main() {
         Some(local.crashes + local.non_finite == 0),
     );
 
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a loopback port");
+    let port = common::net::port();
     let mut child = fuzz::start_server(env!("CARGO_BIN_EXE_fleetsim-server"), "fuzz", port, 100.0);
     let rt = tokio::runtime::Runtime::new().expect("a runtime");
     let r = rt.block_on(fuzz::against_server(&mut child, "fuzz", port, n, 2));

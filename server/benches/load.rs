@@ -12,7 +12,7 @@
 
 mod common;
 
-use common::fuzz::rss_kib;
+use common::net::{self, port, rss_kib, session, toml_inline};
 use common::record::Record;
 use fleetsim_proto::codec;
 use fleetsim_proto::control::Stats;
@@ -20,13 +20,6 @@ use fleetsim_proto::keys::{Verb, WorldKeys};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-fn port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a loopback port")
-}
 
 fn start(config: &str, name: &str) -> std::process::Child {
     let path =
@@ -43,35 +36,11 @@ fn start(config: &str, name: &str) -> std::process::Child {
         .expect("the server starts")
 }
 
-async fn session(port: u16) -> zenoh::Session {
-    let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"peer\"").expect("mode");
-    c.insert_json5("listen/endpoints", "[]").expect("listen");
-    c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
-        .expect("connect");
-    c.insert_json5("scouting/multicast/enabled", "false")
-        .expect("scouting");
-    zenoh::open(c).await.expect("a session")
-}
-
 async fn stats(s: &zenoh::Session, keys: &WorldKeys) -> Stats {
-    for _ in 0..400 {
-        if let Ok(replies) = s
-            .get(keys.query(Verb::Stats, "*"))
-            .timeout(Duration::from_secs(2))
-            .await
-        {
-            while let Ok(r) = replies.recv_async().await {
-                if let Ok(sample) = r.result() {
-                    if let Ok(st) = codec::decode::<Stats>(&sample.payload().to_bytes()) {
-                        return st;
-                    }
-                }
-            }
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    panic!("the server never answered stats");
+    net::stats(s, keys)
+        .await
+        .expect("the server answers stats")
+        .0
 }
 
 /// Seven fleets, one per drive type, `n` robots in all.
@@ -88,19 +57,6 @@ fn fleets(n: usize) -> String {
         ));
     }
     s
-}
-
-fn toml_inline(v: &serde_json::Value) -> String {
-    match v {
-        serde_json::Value::Object(o) => {
-            let parts: Vec<String> = o
-                .iter()
-                .map(|(k, v)| format!("{k} = {}", toml_inline(v)))
-                .collect();
-            format!("{{ {} }}", parts.join(", "))
-        }
-        other => other.to_string(),
-    }
 }
 
 async fn spawn(rec: &mut Record) {

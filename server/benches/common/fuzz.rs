@@ -8,12 +8,13 @@
 
 #![allow(dead_code, clippy::unwrap_used)]
 
-use fleetsim_proto::codec::{self, decode, decode_specs};
+use crate::common::net::{rss_kib, session, stats, toml_inline};
+use fleetsim_proto::codec::{decode, decode_specs};
 use fleetsim_proto::control::{ControlRequest, DespawnRequest, Stats};
 use fleetsim_proto::{binary, Command, ErrorCode, ProtoError};
 use fleetsim_server::sim::World;
 use std::collections::BTreeMap;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// A small, seeded generator (xorshift64*), so that a run repeats.
 #[derive(Debug, Clone)]
@@ -328,18 +329,6 @@ pub struct ServerReport {
     pub stats: Option<Stats>,
 }
 
-/// Resident memory of process `pid` (KiB).
-pub fn rss_kib(pid: u32) -> u64 {
-    std::fs::read_to_string(format!("/proc/{pid}/status"))
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmRSS:"))
-                .and_then(|l| l.split_whitespace().nth(1).map(|v| v.parse().unwrap_or(0)))
-        })
-        .unwrap_or(0)
-}
-
 /// Start the server binary `bin` on a loopback port of its own choosing (port 0 is
 /// not usable for clients, so a port is given), realtime at `step_hz`, a mixed fleet
 /// named `f*`.
@@ -367,19 +356,6 @@ pub fn start_server(bin: &str, world: &str, port: u16, step_hz: f64) -> std::pro
         .unwrap()
 }
 
-fn toml_inline(v: &serde_json::Value) -> String {
-    match v {
-        serde_json::Value::Object(o) => {
-            let parts: Vec<String> = o
-                .iter()
-                .map(|(k, v)| format!("{k} = {}", toml_inline(v)))
-                .collect();
-            format!("{{ {} }}", parts.join(", "))
-        }
-        other => other.to_string(),
-    }
-}
-
 /// Put `n` generated inputs on command keys and send a tenth of them as queries to
 /// every verb, against the server process `child` listening on `port`; then read its
 /// stats. The stats before and after give the steps it took meanwhile.
@@ -393,34 +369,9 @@ pub async fn against_server(
     use fleetsim_proto::keys::{RobotTopic, Verb, WorldKeys};
     let mut rng = Rng::new(seed);
     let keys = WorldKeys::new(world).unwrap();
-    let mut conf = zenoh::Config::default();
-    conf.insert_json5("mode", "\"peer\"").unwrap();
-    conf.insert_json5("listen/endpoints", "[]").unwrap();
-    conf.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
-        .unwrap();
-    conf.insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    let session = zenoh::open(conf).await.unwrap();
-    let stats = |session: zenoh::Session, keys: WorldKeys| async move {
-        for _ in 0..200 {
-            let replies = session
-                .get(keys.query(Verb::Stats, "*"))
-                .timeout(Duration::from_secs(2))
-                .await
-                .unwrap();
-            while let Ok(r) = replies.recv_async().await {
-                if let Ok(s) = r.result() {
-                    if let Ok(st) = codec::decode::<Stats>(&s.payload().to_bytes()) {
-                        return Some((st, Instant::now()));
-                    }
-                }
-            }
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-        None
-    };
+    let session = session(port).await;
     let mut report = ServerReport::default();
-    let Some((s0, t0)) = stats(session.clone(), keys.clone()).await else {
+    let Some((s0, t0)) = stats(&session, &keys).await else {
         report.crashed = true;
         return report;
     };
@@ -478,7 +429,7 @@ pub async fn against_server(
         }
     }
     let _ = in_flight.acquire_many(64).await;
-    let Some((s1, t1)) = stats(session.clone(), keys.clone()).await else {
+    let Some((s1, t1)) = stats(&session, &keys).await else {
         report.crashed = true;
         return report;
     };

@@ -10,6 +10,8 @@ use fleetsim_server::sim::World;
 
 #[cfg(feature = "net")]
 pub mod fuzz;
+#[cfg(feature = "net")]
+pub mod net;
 pub mod record;
 
 pub fn drives() -> [DriveSpec; 7] {
