@@ -206,12 +206,18 @@ async fn lockstep(world: &World) -> Result<bool, ClientError> {
         .all(|s| s.clock.mode == ClockMode::Lockstep))
 }
 
+/// A duration given on the command line, in seconds: finite, not negative, and one a
+/// `Duration` can hold (a clear error, never a panic).
+fn secs(what: &str, s: f64) -> anyhow::Result<Duration> {
+    Duration::try_from_secs_f64(s).map_err(|e| anyhow::anyhow!("{what} = {s} s: {e}"))
+}
+
 /// Run one command, writing its output to `out`.
 pub async fn run(args: Args, out: &mut (dyn Write + Send)) -> anyhow::Result<()> {
     let settings = args.zenoh.apply(ZenohSettings::client_default());
     let client = Client::connect(settings)
         .await?
-        .with_timeout(Duration::from_secs_f64(args.timeout));
+        .with_timeout(secs("--timeout", args.timeout)?);
     let world = client.world(&args.world)?;
     let result = command(&world, args.command, out).await;
     let _ = client.close().await;
@@ -287,8 +293,8 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
                     .await?;
             } else {
                 let ctl = robot.control().await?;
-                let period = Duration::from_secs_f64(1.0 / hz.max(0.1));
-                let end = tokio::time::Instant::now() + Duration::from_secs_f64(duration);
+                let period = secs("1 / --hz", 1.0 / hz.max(0.1))?;
+                let end = tokio::time::Instant::now() + secs("--duration", duration.min(1e9))?;
                 while tokio::time::Instant::now() < end {
                     ctl.send(&c).await?;
                     tokio::time::sleep(period).await;
@@ -316,7 +322,7 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
                 let dt = 1.0 / world.stats().await?[0].clock.step_hz;
                 goto::goto_lockstep(world, &id, goal, tol, 5, (limit / dt) as u32).await?
             } else {
-                goto::goto_realtime(world, &id, goal, tol, Duration::from_secs_f64(limit)).await?
+                goto::goto_realtime(world, &id, goal, tol, secs("--limit", limit)?).await?
             };
             writeln!(out, "arrived")?;
             table(out, &[state])?;
@@ -324,7 +330,7 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
         Cmd::Watch { pattern, count, hz } => {
             let mut sub = world.states_of(&pattern).await?;
             let mut latest: BTreeMap<String, RobotState> = BTreeMap::new();
-            let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz.max(0.1)));
+            let mut tick = tokio::time::interval(secs("1 / --hz", 1.0 / hz.max(0.1))?);
             let mut shown = 0;
             loop {
                 tokio::select! {

@@ -225,10 +225,13 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     let duration = args
         .duration
         .or(args.demo.then_some(20.0))
-        .filter(|d| *d > 0.0);
+        .filter(|d| *d > 0.0)
+        .map(|d| Duration::try_from_secs_f64(d.min(1e9)))
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("--duration: {e}"))?;
     let deadline = async move {
         match duration {
-            Some(d) => tokio::time::sleep(Duration::from_secs_f64(d)).await,
+            Some(d) => tokio::time::sleep(d).await,
             None => std::future::pending().await,
         }
     };
