@@ -9,6 +9,7 @@
 
 use crate::clock::Clock;
 use crate::config::{Config, WorldConfig};
+use crate::membership::Membership;
 use crate::net::{Body, Drained, Net, Reply, Request, Snapshot};
 use crate::sim::World;
 use anyhow::Context;
@@ -183,7 +184,7 @@ impl Server {
             self.net.roster_changed(ids, Vec::new(), None);
         }
         self.banner(n);
-        self.publish(None);
+        self.publish();
         Ok(())
     }
 
@@ -255,7 +256,7 @@ impl Server {
     }
 
     async fn stop(mut self) {
-        let last = self.snapshot(None);
+        let last = self.snapshot();
         tracing::info!(server = %self.cfg.server, "shutting down");
         self.pool = None;
         self.net.close(last).await;
@@ -275,7 +276,7 @@ impl Server {
         let catching_up = self.clock.behind() && self.publish_cost > self.clock.step_period();
         if self.clock.publish_due() && !catching_up {
             let t0 = Instant::now();
-            self.publish(None);
+            self.publish();
             self.publish_cost = t0.elapsed();
         }
     }
@@ -334,7 +335,7 @@ impl Server {
     }
 
     /// This tick's frame (and what the publisher puts per robot).
-    fn snapshot(&self, frame_bytes: Option<Vec<u8>>) -> Snapshot {
+    fn snapshot(&self) -> Snapshot {
         let robots = self.world.states();
         let odometry = if self.cfg.publish_odometry || self.cfg.frame_odometry {
             self.world.odom_states()
@@ -354,7 +355,7 @@ impl Server {
         };
         Snapshot {
             frame,
-            frame_bytes,
+            frame_bytes: None,
             encoding: self.cfg.frame_encoding,
             states: self.cfg.publish_states,
             odometry: if self.cfg.publish_odometry {
@@ -365,16 +366,24 @@ impl Server {
         }
     }
 
-    /// Hand the frame to the publisher; returns the frame as JSON (the lockstep reply).
-    fn publish(&mut self, json_reply: Option<()>) -> Option<Vec<u8>> {
-        let mut snap = self.snapshot(None);
-        let reply = json_reply.map(|()| codec::encode(&snap.frame));
+    /// Hand this tick's frame to the publisher.
+    fn publish(&mut self) {
+        let snap = self.snapshot();
+        self.net.publish(snap);
+        self.clock.published();
+    }
+
+    /// [`Server::publish`], returning the frame as JSON (the lockstep reply); a JSON
+    /// world publishes those same bytes.
+    fn publish_json(&mut self) -> Vec<u8> {
+        let mut snap = self.snapshot();
+        let json = codec::encode(&snap.frame);
         if self.cfg.frame_encoding == codec::FrameEncoding::Json {
-            snap.frame_bytes = reply.clone();
+            snap.frame_bytes = Some(json.clone());
         }
         self.net.publish(snap);
         self.clock.published();
-        reply
+        json
     }
 
     fn event(&self, ev: Event) {
@@ -538,9 +547,23 @@ impl Server {
         let now = Instant::now();
         let m = self.net.membership();
         m.servers().len() > 1
-            && ids.into_iter().any(|id| {
-                !self.world.contains(id) && !m.was_mine(id, now) && !m.exists_elsewhere(id, now)
-            })
+            && ids
+                .into_iter()
+                .any(|id| self.unknown(&m, id, now) == Some(Refused::Nowhere))
+    }
+
+    /// Whether robot `id` is unknown for a request's checks at `now`, and how: a robot
+    /// this server removed a moment ago, or one no server has (or had a moment ago).
+    fn unknown(&self, m: &Membership, id: &str, now: Instant) -> Option<Refused> {
+        if self.world.contains(id) {
+            None
+        } else if m.was_mine(id, now) {
+            Some(Refused::RemovedHere)
+        } else if m.exists_elsewhere(id, now) {
+            None
+        } else {
+            Some(Refused::Nowhere)
+        }
     }
 
     fn answer(&mut self, verb: Verb, answers: bool, result: Handled, reply: Reply) {
@@ -707,15 +730,12 @@ impl Server {
         let mut owned = false;
         let unknown: Vec<&String> = ids
             .into_iter()
-            .filter(|id| {
-                if self.world.contains(id) {
-                    return false;
+            .filter(|id| match self.unknown(&m, id, now) {
+                Some(how) => {
+                    owned |= how == Refused::RemovedHere;
+                    true
                 }
-                if m.was_mine(id, now) {
-                    owned = true;
-                    return true;
-                }
-                !m.exists_elsewhere(id, now)
+                None => false,
             })
             .collect();
         if unknown.is_empty() {
@@ -798,7 +818,7 @@ impl Server {
                 self.world.reset(stamp);
                 self.clock.world_reset();
                 self.clock.reanchor();
-                self.publish(None);
+                self.publish();
             }
             ControlRequest::SetRate {
                 step_hz,
@@ -842,7 +862,7 @@ impl Server {
                 } else {
                     self.world.reset_odometry(&mine, pose)?
                 };
-                self.publish(None);
+                self.publish();
                 return Ok(Some(codec::encode(&OdometryReset {
                     server: self.cfg.server.clone(),
                     reset,
@@ -872,7 +892,7 @@ impl Server {
         let applied = self.world.command_batch(commands.iter(), stamp)?;
         self.counters.commands += applied as u64;
         self.step_lockstep(steps);
-        Ok(self.publish(Some(())).unwrap_or_default())
+        Ok(self.publish_json())
     }
 }
 
@@ -887,6 +907,15 @@ fn scopeguard(f: impl FnOnce()) -> impl Drop {
         }
     }
     Guard(Some(f))
+}
+
+/// Why a named robot is unknown ([`Server::unknown`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Refused {
+    /// This server removed it a moment ago: it answers for it.
+    RemovedHere,
+    /// No server has it, nor had it a moment ago.
+    Nowhere,
 }
 
 /// A refused request. Errors about the request as a whole are answered only by the
