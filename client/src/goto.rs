@@ -1,6 +1,6 @@
 //! Inverse-kinematics helpers and go-to-pose controllers for every drive type.
 //!
-//! Every helper runs the server's own pure kinematics (`fleetsim_server::sim`, built
+//! Every helper runs the server's own pure kinematics (`fleetsim_sim`, built
 //! without its networking), so a command computed here is exactly what the server would
 //! make of the same twist.
 //!
@@ -17,7 +17,7 @@
 
 use crate::{ClientError, World};
 use fleetsim_proto::{Command, DriveKind, Pose, RobotSpec, RobotState, Twist};
-use fleetsim_server::sim::Model;
+use fleetsim_sim::Model;
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 

@@ -95,54 +95,16 @@ impl Args {
     }
 }
 
-/// Install a `tracing` subscriber reading `RUST_LOG` (default `info`, Zenoh at `warn`).
-pub fn init_tracing() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .try_init();
-}
-
-/// Completes on SIGINT or SIGTERM.
-pub async fn shutdown_signal() {
-    let ctrl_c = async {
-        if let Err(e) = tokio::signal::ctrl_c().await {
-            tracing::warn!(error = %e, "cannot listen for Ctrl-C");
-            std::future::pending::<()>().await;
-        }
-    };
-    #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(e) => {
-                tracing::warn!(error = %e, "cannot listen for SIGTERM");
-                std::future::pending::<()>().await;
-            }
-        }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        _ = ctrl_c => tracing::info!("SIGINT"),
-        _ = term => tracing::info!("SIGTERM"),
-    }
-}
-
 /// The whole binary.
 pub fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    init_tracing();
+    fleetsim_zenoh_args::init_tracing("info,zenoh=warn");
     let config = args.config()?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .context("starting the tokio runtime")?;
-    let result = rt.block_on(crate::run(config, shutdown_signal()));
+    let result = rt.block_on(crate::run(config, fleetsim_zenoh_args::shutdown_signal()));
     // A reply or put still waiting for a stopped peer must not hold up the exit.
     rt.shutdown_timeout(std::time::Duration::from_millis(500));
     result

@@ -1,10 +1,10 @@
 //! The TOML fleet config: world, Zenoh, single robots and fleets placed by a layout.
 
-use crate::sim::Model;
 use fleetsim_proto::control::ClockMode;
 use fleetsim_proto::error::{non_negative, positive};
 use fleetsim_proto::spec::validate_id;
 use fleetsim_proto::{DriveSpec, ErrorCode, Pose, ProtoError, RobotSpec};
+use fleetsim_sim::Model;
 use fleetsim_zenoh_args::ZenohSettings;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};

@@ -11,7 +11,6 @@ use crate::clock::Clock;
 use crate::config::{Config, WorldConfig};
 use crate::membership::Membership;
 use crate::net::{Body, Drained, Net, Reply, Request, Snapshot};
-use crate::sim::World;
 use anyhow::Context;
 use fleetsim_proto::codec;
 use fleetsim_proto::control::{
@@ -22,6 +21,7 @@ use fleetsim_proto::keys::{glob, RobotTopic, Verb, WorldKeys};
 use fleetsim_proto::limits::{echo, echo_ids};
 use fleetsim_proto::odometry::OdometryReset;
 use fleetsim_proto::{Command, DriveKind, ErrorCode, Frame, ProtoError, RobotSpec};
+use fleetsim_sim::World;
 use std::collections::{BTreeMap, BTreeSet};
 use std::future::Future;
 use std::time::{Duration, Instant};
@@ -459,7 +459,7 @@ impl Server {
                     }
                 }
             } else if self.responsible(&id) {
-                let e = crate::sim::world::unknown_robot(&id);
+                let e = fleetsim_sim::world::unknown_robot(&id);
                 let key = self.keys().robot(&id, RobotTopic::Cmd);
                 self.reject(e, Some(id), Some(key));
             }

@@ -11,7 +11,7 @@
 //!
 //! `cargo bench -p fleetsim-tests --bench network`
 
-#[path = "../../server/benches/common/record.rs"]
+#[path = "../../sim/benches/common/record.rs"]
 mod record;
 
 use anyhow::Context;
@@ -275,7 +275,7 @@ fn spawn(rec: &mut Record) -> anyhow::Result<()> {
     for _ in 0..5 {
         let t = Instant::now();
         let cfg = fleetsim_server::Config::load(&path)?;
-        let mut world = fleetsim_server::sim::World::with_seed(cfg.world.seed);
+        let mut world = fleetsim_sim::World::with_seed(cfg.world.seed);
         world
             .spawn(cfg.specs(), cfg.world.command_timeout, 0.0)
             .map_err(|e| anyhow::anyhow!("{e}"))?;

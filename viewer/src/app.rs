@@ -330,9 +330,9 @@ async fn wait_for_robots(world: &World) -> anyhow::Result<Vec<RobotSpec>> {
 /// The whole binary.
 pub fn main() -> anyhow::Result<()> {
     let args = parse(std::env::args_os().collect())?;
-    fleetsim_server::cli::init_tracing();
+    fleetsim_zenoh_args::init_tracing("info,zenoh=warn");
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
-    rt.block_on(run(args, fleetsim_server::cli::shutdown_signal()))
+    rt.block_on(run(args, fleetsim_zenoh_args::shutdown_signal()))
 }

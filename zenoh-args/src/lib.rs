@@ -1,9 +1,20 @@
 //! The Zenoh options shared by the server, the client CLI and the rerun logger, and the
 //! one function that turns them into a [`zenoh::Config`].
 //!
+//! # Layout
+//! - this file: [`ZenohArgs`] (the shared command-line options), [`ZenohSettings`] (the
+//!   same in a config file) and [`ZenohSettings::to_config`], the one place a
+//!   `zenoh::Config` is built.
+//! - `process`: [`init_tracing`] and [`shutdown_signal`], the process plumbing every
+//!   binary shares.
+//!
 //! Defaults are safe for a shared machine: peer mode, multicast scouting **off**, and (for
 //! the server) listening on `tcp/127.0.0.1:7447` only. Clients connect to that endpoint
 //! by default.
+
+mod process;
+
+pub use process::{init_tracing, shutdown_signal};
 
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;

@@ -12,7 +12,7 @@ use crate::common::net::{rss_kib, session, stats, toml_inline};
 use fleetsim_proto::codec::{decode, decode_specs};
 use fleetsim_proto::control::{ControlRequest, DespawnRequest, Stats};
 use fleetsim_proto::{binary, Command, ErrorCode, ProtoError};
-use fleetsim_server::sim::World;
+use fleetsim_sim::World;
 use std::collections::BTreeMap;
 use std::time::Duration;
 

@@ -1,110 +1,13 @@
-//! The benchmark fleet shared by the bench targets: a mixed fleet, every drive type in
-//! equal shares, every robot driven by a `twist`.
+//! What the network benches share: the pure core's bench fleet and figure records
+//! (`sim/benches/common`), hostile inputs (`fuzz`) and server processes (`net`).
 
 // Each bench target uses part of it.
-#![allow(dead_code)]
+#![allow(dead_code, unused_imports)]
 
-use fleetsim_proto::spec::*;
-use fleetsim_proto::{Command, DriveSpec, Pose, RobotSpec, Twist};
-use fleetsim_server::sim::World;
+#[path = "../../../sim/benches/common/mod.rs"]
+mod sim;
 
-#[cfg(feature = "net")]
+pub use sim::*;
+
 pub mod fuzz;
-#[cfg(feature = "net")]
 pub mod net;
-pub mod record;
-
-pub fn drives() -> [DriveSpec; 7] {
-    [
-        DriveSpec::Differential(DifferentialParams {
-            wheel_separation: 0.4,
-            wheel_radius: 0.05,
-            max_wheel_speed: 1.0,
-        }),
-        DriveSpec::DiffDynamics(DiffDynamicsParams {
-            wheel_separation: 0.4,
-            wheel_radius: 0.05,
-            mass: 10.0,
-            com_offset: 0.05,
-            inertia: 0.2,
-            wheel_inertia: 0.002,
-            friction: 0.05,
-            max_torque: 0.5,
-        }),
-        DriveSpec::Synchronous(SynchronousParams {
-            wheel_radius: 0.05,
-            max_speed: 1.0,
-            max_steer_rate: 2.0,
-        }),
-        DriveSpec::Tricycle(TricycleParams {
-            wheelbase: 0.5,
-            wheel_radius: 0.1,
-            max_speed: 1.0,
-            max_steer_angle: 1.5,
-            rear_track: None,
-        }),
-        DriveSpec::Ackermann(AckermannParams {
-            wheelbase: 0.6,
-            track: 0.4,
-            wheel_radius: 0.08,
-            max_speed: 2.0,
-            max_steer_angle: 0.6,
-            max_steer_rate: 1.0,
-        }),
-        DriveSpec::Omni3(Omni3Params {
-            wheel_radius: 0.03,
-            base_radius: 0.15,
-            max_wheel_speed: 1.0,
-        }),
-        DriveSpec::Mecanum(MecanumParams {
-            wheel_radius: 0.05,
-            half_length: 0.2,
-            half_width: 0.15,
-            max_wheel_speed: 1.0,
-        }),
-    ]
-}
-
-pub fn specs(n: usize) -> Vec<RobotSpec> {
-    specs_from(0, n)
-}
-
-/// Robots `start..start + n` of the benchmark fleet.
-pub fn specs_from(start: usize, n: usize) -> Vec<RobotSpec> {
-    let drives = drives();
-    (start..start + n)
-        .map(|i| RobotSpec {
-            id: format!("r{i}"),
-            drive: drives[i % drives.len()],
-            pose: Pose::new(i as f64 * 0.01, 0.0, 0.0),
-            command_timeout: Some(0.0),
-            server: None,
-            odometry: None,
-        })
-        .collect()
-}
-
-/// A mixed fleet of `n` robots, each driven by its own `twist`.
-pub fn fleet(n: usize) -> World {
-    let mut w = World::new();
-    w.spawn(specs(n), 0.0, 0.0).expect("valid fleet");
-    recommand(&mut w, 0);
-    w
-}
-
-/// Give every robot of a [`fleet`] (ids `r0`, `r1`, …) a new `twist`, different for each
-/// `round` (and without collecting the ids, so that memory figures see only the world).
-pub fn recommand(w: &mut World, round: usize) {
-    for i in 0..w.len() {
-        let k = i as f64 * 1e-3 + round as f64;
-        let _ = w.command(
-            &format!("r{i}"),
-            &Command::twist(Twist::new(
-                0.3 - 0.02 * round as f64,
-                0.1,
-                0.2 + k.sin() * 0.1,
-            )),
-            0.0,
-        );
-    }
-}

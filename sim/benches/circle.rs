@@ -5,14 +5,14 @@
 //! "position_error": {"differential", "omni3", "ackermann"}}` (the largest distance
 //! after 10 s from the analytic circle, per drive type) as JSON on stdout.
 //!
-//! `cargo bench -p fleetsim-server --no-default-features --features parallel --bench circle -- --robots 30`
+//! `cargo bench -p fleetsim-sim --features parallel --bench circle -- --robots 30`
 
 mod common;
 
 use common::record::stats;
 use fleetsim_proto::spec::{AckermannParams, DifferentialParams, Omni3Params};
 use fleetsim_proto::{Command, DriveKind, DriveSpec, Pose, RobotSpec, Twist};
-use fleetsim_server::sim::World;
+use fleetsim_sim::World;
 use std::time::Instant;
 
 const DT: f64 = 0.01;

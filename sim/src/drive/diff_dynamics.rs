@@ -17,7 +17,7 @@
 //! their exponential solution), a step is an exact arc.
 
 use super::{bounded, check_limit, scale_to_limit, wrong_drive, DriveModel, Ik};
-use crate::sim::se2;
+use crate::se2;
 use fleetsim_proto::error::{finite, within};
 use fleetsim_proto::limits;
 use fleetsim_proto::spec::DiffDynamicsParams;

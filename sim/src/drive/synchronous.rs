@@ -8,7 +8,7 @@
 //! Odometry: d = 2πN·R_e/C_e (lecture 2.2.2); [`State::wheel_angle`] is 2πN.
 
 use super::{bounded, check_limit, wrong_drive, DriveModel, Ik};
-use crate::sim::se2;
+use crate::se2;
 use fleetsim_proto::limits;
 use fleetsim_proto::spec::SynchronousParams;
 use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ProtoError, Twist};

@@ -7,7 +7,7 @@
 //! A steering limit |α| ≤ α_max bounds the turning radius from below.
 
 use super::{bounded, wrong_drive, DriveModel, Ik};
-use crate::sim::se2;
+use crate::se2;
 use fleetsim_proto::error::{positive, within};
 use fleetsim_proto::limits;
 use fleetsim_proto::spec::TricycleParams;

@@ -6,7 +6,7 @@
 //! Inverse kinematics: v_R = v + ωD/2, v_L = v − ωD/2.
 
 use super::{bounded, check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
-use crate::sim::se2;
+use crate::se2;
 use fleetsim_proto::limits;
 use fleetsim_proto::spec::DifferentialParams;
 use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ProtoError, Twist};

@@ -3,7 +3,7 @@
 
 use fleetsim_proto::spec::*;
 use fleetsim_proto::{Command, DriveSpec, OdomState, OdometrySpec, Pose, RobotSpec};
-use fleetsim_server::sim::World;
+use fleetsim_sim::World;
 use std::f64::consts::TAU;
 
 #[path = "../benches/common/mod.rs"]

@@ -200,7 +200,7 @@ pub(crate) fn steady_delta<M: DriveModel>(
 ) -> Option<Isometry2<f64>> {
     params
         .steady(state, input, dt)
-        .then(|| crate::sim::se2::exp(params.forward(state, input), dt))
+        .then(|| crate::se2::exp(params.forward(state, input), dt))
 }
 
 /// A drive model the world keeps in a store of its own, apart from its parameters: the

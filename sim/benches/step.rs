@@ -2,7 +2,7 @@
 //! stepped in-process on 1 and 2 threads, and its frame encoded as JSON and as a binary
 //! frame.
 //!
-//! `cargo bench -p fleetsim-server --features parallel --bench step`
+//! `cargo bench -p fleetsim-sim --features parallel --bench step`
 //! Throughput is reported in robot-steps (elements) per second.
 
 mod common;

@@ -4,13 +4,13 @@
 //! resident memory per robot at 1M; spawning 100k robots. Medians of repeated runs in one
 //! process. Writes `target/bench/figures.json`.
 //!
-//! `cargo bench -p fleetsim-server --no-default-features --features parallel --bench figures`
+//! `cargo bench -p fleetsim-sim --features parallel --bench figures`
 
 mod common;
 
 use common::record::{stats, Record};
 use common::{fleet, recommand, specs, specs_from};
-use fleetsim_server::sim::World;
+use fleetsim_sim::World;
 use std::time::Instant;
 
 const DT: f64 = 0.01;

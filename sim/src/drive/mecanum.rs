@@ -13,7 +13,7 @@
 //! ([`se2::exp`]).
 
 use super::{bounded, check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
-use crate::sim::se2;
+use crate::se2;
 use fleetsim_proto::limits;
 use fleetsim_proto::spec::MecanumParams;
 use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ProtoError, Twist};

@@ -19,7 +19,7 @@
 
 use super::tricycle::{steered_inverse, steered_twist};
 use super::{bounded, wrong_drive, DriveModel, Ik};
-use crate::sim::se2;
+use crate::se2;
 use fleetsim_proto::error::{positive, within};
 use fleetsim_proto::limits;
 use fleetsim_proto::spec::AckermannParams;

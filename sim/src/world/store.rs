@@ -1,11 +1,9 @@
 //! One store per drive type: its robots' columns, and the step over a run of them.
 
 use super::{bytes, Memory, Robot};
-use crate::sim::drive::{self, DriveModel, Model, Slot, Stored};
-use crate::sim::drive::{
-    Ackermann, DiffDynamics, Differential, Mecanum, Omni3, Synchronous, Tricycle,
-};
-use crate::sim::odometry::Odometry;
+use crate::drive::{self, DriveModel, Model, Slot, Stored};
+use crate::drive::{Ackermann, DiffDynamics, Differential, Mecanum, Omni3, Synchronous, Tricycle};
+use crate::odometry::Odometry;
 use fleetsim_proto::{
     Command, DriveKind, DriveSpec, ErrorCode, OdometrySpec, Pose, ProtoError, RobotState,
 };
@@ -629,7 +627,7 @@ impl<'a, M: Stored> Cols<'a, M> {
             for k in 0..self.poses.len() {
                 let pose = &mut self.poses[k];
                 if self.flags[k] & STEADY != 0 {
-                    crate::sim::se2::compose(pose, &self.deltas[k]);
+                    crate::se2::compose(pose, &self.deltas[k]);
                     continue;
                 }
                 let p = &classes[self.class[k] as usize].params;

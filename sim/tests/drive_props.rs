@@ -11,11 +11,11 @@ use fleetsim_proto::spec::{
     SynchronousParams, TricycleParams,
 };
 use fleetsim_proto::{Command, DriveSpec, ErrorCode, Pose, RobotSpec, Twist};
-use fleetsim_server::sim::drive::differential::Wheels;
-use fleetsim_server::sim::drive::{
+use fleetsim_sim::drive::differential::Wheels;
+use fleetsim_sim::drive::{
     Ackermann, DiffDynamics, Differential, Mecanum, Omni3, Synchronous, Tricycle,
 };
-use fleetsim_server::sim::{se2, DriveModel, Model, World};
+use fleetsim_sim::{se2, DriveModel, Model, World};
 use proptest::prelude::*;
 use std::f64::consts::FRAC_PI_2;
 

@@ -12,10 +12,10 @@ use fleetsim_proto::spec::{
     SynchronousParams, TricycleParams,
 };
 use fleetsim_proto::{Command, DriveSpec, DriveState, ErrorCode, Pose, RobotSpec, Twist};
-use fleetsim_server::sim::drive::{
+use fleetsim_sim::drive::{
     Ackermann, DiffDynamics, Differential, Mecanum, Omni3, Synchronous, Tricycle,
 };
-use fleetsim_server::sim::{se2, DriveModel, Ik, Model, World};
+use fleetsim_sim::{se2, DriveModel, Ik, Model, World};
 use nalgebra::Isometry2;
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
@@ -1151,7 +1151,7 @@ fn dynamics_coefficients_from_the_lecture() {
         1e-15,
         "A+B",
     );
-    let tq = fleetsim_server::sim::drive::diff_dynamics::Torques {
+    let tq = fleetsim_sim::drive::diff_dynamics::Torques {
         left: 0.3,
         right: -0.7,
     };
@@ -1803,7 +1803,7 @@ fn native_commands_beyond_the_limits_are_out_of_range() {
 /// straight into inverse kinematics. The wire decoder filters NaN before it gets here,
 /// yet the core's own API should be as strict for `twist` as it is for native commands.
 ///
-/// Today `Slot::command` (server/src/sim/drive/mod.rs) passes the twist to `inverse`
+/// Today `Slot::command` (sim/src/drive/mod.rs) passes the twist to `inverse`
 /// unchecked: the command returns `Ok(false)` (not even `saturated`, since `f64::max`
 /// drops the NaN in `Ik::new`), and the next step turns the pose into NaN.
 #[test]
@@ -2236,7 +2236,7 @@ fn held_inputs_make_every_drive_steady_and_the_cached_step_is_the_models() {
         let delta = m.steady_delta(DT).unwrap();
         for _ in 0..100 {
             let mut cached = pose;
-            fleetsim_server::sim::se2::compose(&mut cached, &delta);
+            fleetsim_sim::se2::compose(&mut cached, &delta);
             m.step(&mut pose, DT);
             assert_eq!(pose_bits(&cached), pose_bits(&pose), "{}", spec.id);
             assert!(

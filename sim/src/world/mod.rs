@@ -666,7 +666,7 @@ impl World {
     }
 }
 
-pub(crate) fn unknown_robot(id: &str) -> ProtoError {
+pub fn unknown_robot(id: &str) -> ProtoError {
     ProtoError::new(
         ErrorCode::UnknownRobot,
         format!("no robot {id:?} in this world"),
@@ -701,7 +701,7 @@ fn step_all(stores: &mut [Box<dyn AnyStore>], steps: Steps) {
 mod tests {
     use super::store::Class;
     use super::*;
-    use crate::sim::drive::Differential;
+    use crate::drive::Differential;
     use fleetsim_proto::spec::DifferentialParams;
     use fleetsim_proto::DriveSpec;
 
