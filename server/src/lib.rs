@@ -23,4 +23,4 @@ pub mod net;
 pub mod server;
 
 pub use config::Config;
-pub use server::run;
+pub use server::{run, start, Started};

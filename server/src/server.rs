@@ -32,9 +32,24 @@ const FAST_SLICE: Duration = Duration::from_millis(2);
 /// Error events (refused puts) published per second at most; the rest are counted.
 pub const ERROR_EVENTS_PER_SECOND: u64 = 100;
 
-/// Run a server until `shutdown` completes: open the Zenoh session, spawn the config's
-/// robots, serve, then publish a last frame, undeclare every token and close.
+/// Run a server until `shutdown` completes: [`start`], then [`Started::serve`].
 pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+    start(config).await?.serve(shutdown).await
+}
+
+/// A server that has opened its Zenoh session (its listeners are bound), declared its
+/// keys and spawned the config's robots, and has printed its banner; not yet serving.
+#[derive(Debug)]
+pub struct Started {
+    server: Server,
+    requests: mpsc::Receiver<Request>,
+    listening: Vec<String>,
+}
+
+/// Open the Zenoh session, declare the server's keys and spawn the config's robots. An
+/// error here (an endpoint that cannot be bound, a robot id taken elsewhere) means
+/// nothing is served.
+pub async fn start(config: Config) -> anyhow::Result<Started> {
     let zconf = config.zenoh.to_config()?;
     let session = zenoh::open(zconf)
         .await
@@ -49,10 +64,32 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     .await
     .map_err(|e| anyhow::anyhow!("declaring the server's keys: {e}"))?;
     let mut server = Server::new(config.world.clone(), net)?;
-    server.start(config.specs()).await?;
-    server.serve(requests, shutdown).await;
-    server.stop().await;
-    Ok(())
+    server.start(config.specs(), &config.zenoh.listen).await?;
+    Ok(Started {
+        server,
+        requests,
+        listening: config.zenoh.listen.clone(),
+    })
+}
+
+impl Started {
+    /// The endpoints this server listens on (bound by [`start`]).
+    pub fn listening(&self) -> &[String] {
+        &self.listening
+    }
+
+    /// Serve until `shutdown` completes, then publish a last frame, undeclare every
+    /// token and close the session.
+    pub async fn serve(self, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+        let Started {
+            mut server,
+            requests,
+            ..
+        } = self;
+        server.serve(requests, shutdown).await;
+        server.stop().await;
+        Ok(())
+    }
 }
 
 #[derive(Debug, Default)]
@@ -101,6 +138,7 @@ impl ErrorLog {
     }
 }
 
+#[derive(Debug)]
 struct Server {
     cfg: WorldConfig,
     world: World,
@@ -162,7 +200,7 @@ impl Server {
         !m.elsewhere(id) && m.is_default()
     }
 
-    async fn start(&mut self, specs: Vec<RobotSpec>) -> anyhow::Result<()> {
+    async fn start(&mut self, specs: Vec<RobotSpec>, listen: &[String]) -> anyhow::Result<()> {
         self.net.fetch_rosters(Duration::from_millis(300)).await;
         if let Some(dup) = specs
             .iter()
@@ -183,12 +221,12 @@ impl Server {
         if !ids.is_empty() {
             self.net.roster_changed(ids, Vec::new(), None);
         }
-        self.banner(n);
+        self.banner(n, listen);
         self.publish();
         Ok(())
     }
 
-    fn banner(&self, robots: usize) {
+    fn banner(&self, robots: usize, listen: &[String]) {
         use std::fmt::Write as _;
         let k = self.keys();
         let drives: BTreeSet<DriveKind> = self.world.kinds().collect();
@@ -204,6 +242,9 @@ impl Server {
             self.cfg.step_hz,
             self.cfg.publish_hz
         );
+        for l in listen {
+            let _ = writeln!(out, "  listening on       {l}");
+        }
         let _ = writeln!(
             out,
             "  command a robot:   put   {}",
