@@ -16,7 +16,7 @@
 //!   approached badly) is backed away from along the line and approached again.
 
 use crate::{ClientError, World};
-use fleetsim_proto::{Command, DriveKind, Pose, RobotSpec, RobotState, Twist};
+use fleetsim_proto::{Command, Pose, RobotSpec, RobotState, Twist};
 use fleetsim_sim::Model;
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
@@ -114,7 +114,7 @@ impl GoTo {
         let model = Model::new(&spec.drive).map_err(ClientError::Invalid)?;
         let r_min = model.min_turning_radius();
         let strategy = match spec.drive.kind() {
-            DriveKind::Omni3 | DriveKind::Mecanum => Strategy::Direct,
+            _ if model.holonomic() => Strategy::Direct,
             _ if r_min > 1e-9 => Strategy::PurePursuit { r_min },
             _ => Strategy::RotateDriveRotate,
         };

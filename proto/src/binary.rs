@@ -27,106 +27,6 @@ pub const FRAME_BINARY_ENCODING: &str = "application/octet-stream;fleetsim-frame
 
 const MAGIC: &[u8; 4] = b"FSF1";
 
-impl DriveState {
-    /// How many numbers the binary encoding carries for a drive of this kind.
-    pub fn value_count(kind: DriveKind) -> usize {
-        match kind {
-            DriveKind::Differential => 4,
-            DriveKind::DiffDynamics => 6,
-            DriveKind::Synchronous | DriveKind::Tricycle => 3,
-            DriveKind::Ackermann => 7,
-            DriveKind::Omni3 => 6,
-            DriveKind::Mecanum => 8,
-        }
-    }
-
-    /// The numbers of this state in field order (arrays flattened).
-    pub fn values(&self) -> Vec<f64> {
-        match *self {
-            DriveState::Differential {
-                wheel_speeds: a,
-                wheel_angles: b,
-            } => [a, b].concat(),
-            DriveState::DiffDynamics {
-                wheel_rates: a,
-                wheel_angles: b,
-                torques: c,
-            } => [a, b, c].concat(),
-            DriveState::Synchronous {
-                speed,
-                steer_rate,
-                wheel_angle,
-            } => vec![speed, steer_rate, wheel_angle],
-            DriveState::Tricycle {
-                speed,
-                steer,
-                wheel_angle,
-            } => vec![speed, steer, wheel_angle],
-            DriveState::Ackermann {
-                speed,
-                steer,
-                steer_target,
-                wheel_steer,
-                wheel_angles,
-            } => [
-                &[speed, steer, steer_target][..],
-                &wheel_steer[..],
-                &wheel_angles[..],
-            ]
-            .concat(),
-            DriveState::Omni3 {
-                wheel_speeds: a,
-                wheel_angles: b,
-            } => [a, b].concat(),
-            DriveState::Mecanum {
-                wheel_speeds: a,
-                wheel_angles: b,
-            } => [a, b].concat(),
-        }
-    }
-
-    /// The inverse of [`DriveState::values`]; `v` has [`DriveState::value_count`] numbers.
-    fn from_values(kind: DriveKind, v: &[f64]) -> DriveState {
-        let two = |i: usize| [v[i], v[i + 1]];
-        match kind {
-            DriveKind::Differential => DriveState::Differential {
-                wheel_speeds: two(0),
-                wheel_angles: two(2),
-            },
-            DriveKind::DiffDynamics => DriveState::DiffDynamics {
-                wheel_rates: two(0),
-                wheel_angles: two(2),
-                torques: two(4),
-            },
-            DriveKind::Synchronous => DriveState::Synchronous {
-                speed: v[0],
-                steer_rate: v[1],
-                wheel_angle: v[2],
-            },
-            DriveKind::Tricycle => DriveState::Tricycle {
-                speed: v[0],
-                steer: v[1],
-                wheel_angle: v[2],
-            },
-            DriveKind::Ackermann => DriveState::Ackermann {
-                speed: v[0],
-                steer: v[1],
-                steer_target: v[2],
-                wheel_steer: two(3),
-                wheel_angles: two(5),
-            },
-            DriveKind::Omni3 => DriveState::Omni3 {
-                wheel_speeds: [v[0], v[1], v[2]],
-                wheel_angles: [v[3], v[4], v[5]],
-            },
-            DriveKind::Mecanum => DriveState::Mecanum {
-                wheel_speeds: [v[0], v[1], v[2], v[3]],
-                wheel_angles: [v[4], v[5], v[6], v[7]],
-            },
-        }
-    }
-}
-
 fn put_str(out: &mut Vec<u8>, s: &str) {
     // Ids and server ids are at most 64 bytes (`validate_id`).
     let b = &s.as_bytes()[..s.len().min(255)];
@@ -276,43 +176,44 @@ pub fn decode_frame(bytes: &[u8]) -> Result<Frame, ProtoError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::drive::*;
 
     fn frame() -> Frame {
         let states = [
-            DriveState::Differential {
+            DriveState::Differential(DifferentialState {
                 wheel_speeds: [0.1, 0.2],
                 wheel_angles: [1.0, -2.0],
-            },
-            DriveState::DiffDynamics {
+            }),
+            DriveState::DiffDynamics(DiffDynamicsState {
                 wheel_rates: [1.0, 2.0],
                 wheel_angles: [3.0, 4.0],
                 torques: [0.1, -0.1],
-            },
-            DriveState::Synchronous {
+            }),
+            DriveState::Synchronous(SynchronousState {
                 speed: 0.3,
                 steer_rate: 0.1,
                 wheel_angle: 9.0,
-            },
-            DriveState::Tricycle {
+            }),
+            DriveState::Tricycle(TricycleState {
                 speed: 0.3,
                 steer: 0.2,
                 wheel_angle: 1.5,
-            },
-            DriveState::Ackermann {
+            }),
+            DriveState::Ackermann(AckermannState {
                 speed: 1.0,
                 steer: 0.1,
                 steer_target: 0.3,
                 wheel_steer: [0.11, 0.09],
                 wheel_angles: [5.0, 5.1],
-            },
-            DriveState::Omni3 {
+            }),
+            DriveState::Omni3(Omni3State {
                 wheel_speeds: [0.1, 0.2, 0.3],
                 wheel_angles: [1.0, 2.0, 3.0],
-            },
-            DriveState::Mecanum {
+            }),
+            DriveState::Mecanum(MecanumState {
                 wheel_speeds: [0.1, 0.2, 0.3, 0.4],
                 wheel_angles: [1.0, 2.0, 3.0, 4.0],
-            },
+            }),
         ];
         Frame {
             server: "s0".into(),

@@ -3,7 +3,6 @@
 //! A command holds until it is replaced (or the robot's command timeout stops it).
 
 use crate::error::{finite, ProtoError};
-use crate::spec::DriveKind;
 use serde::{Deserialize, Serialize};
 
 /// A body twist in the robot frame: v_x forward, v_y to the left (m/s), ω
@@ -41,8 +40,9 @@ impl Twist {
 
 /// A command for one robot, tagged by `type`. Native commands must match the robot's
 /// drive type; `twist` and `stop` are accepted by every robot.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, strum::IntoStaticStr)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+#[strum(serialize_all = "snake_case")]
 pub enum Command {
     /// Every drive: all actuators to rest (zero speeds; torques to zero for
     /// `diff_dynamics`; steering angles hold). An empty struct variant so that extra
@@ -87,34 +87,9 @@ impl Command {
         }
     }
 
-    /// The drive type a native command is for; `None` for `stop` and `twist`.
-    pub fn drive_kind(&self) -> Option<DriveKind> {
-        Some(match self {
-            Command::Stop {} | Command::Twist { .. } => return None,
-            Command::Wheels { .. } => DriveKind::Differential,
-            Command::Torques { .. } => DriveKind::DiffDynamics,
-            Command::Synchronous { .. } => DriveKind::Synchronous,
-            Command::Tricycle { .. } => DriveKind::Tricycle,
-            Command::Ackermann { .. } | Command::AckermannRate { .. } => DriveKind::Ackermann,
-            Command::Omni3 { .. } => DriveKind::Omni3,
-            Command::Mecanum { .. } => DriveKind::Mecanum,
-        })
-    }
-
     /// The `type` tag as sent on the wire.
     pub fn type_name(&self) -> &'static str {
-        match self {
-            Command::Stop {} => "stop",
-            Command::Twist { .. } => "twist",
-            Command::Wheels { .. } => "wheels",
-            Command::Torques { .. } => "torques",
-            Command::Synchronous { .. } => "synchronous",
-            Command::Tricycle { .. } => "tricycle",
-            Command::Ackermann { .. } => "ackermann",
-            Command::AckermannRate { .. } => "ackermann_rate",
-            Command::Omni3 { .. } => "omni3",
-            Command::Mecanum { .. } => "mecanum",
-        }
+        self.into()
     }
 
     /// Finite numbers only. Limits depend on the robot and are checked by its model.

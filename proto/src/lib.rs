@@ -1,6 +1,8 @@
 //! The fleetsim wire vocabulary, shared by the server and every client.
 //!
 //! # Layout
+//! - [`drive`]: the drive registry ([`drives!`]) and each drive's wire types, one file
+//!   per drive; the tables every crate derives from the registry.
 //! - [`spec`]: what a robot *is* — id, drive type with its parameters and limits, initial pose.
 //! - [`command`]: what a robot is *told* — each drive's native inputs, a universal body
 //!   twist every robot accepts, and stop.
@@ -23,6 +25,7 @@ pub mod binary;
 pub mod codec;
 pub mod command;
 pub mod control;
+pub mod drive;
 pub mod error;
 pub mod keys;
 pub mod limits;

@@ -129,28 +129,6 @@ impl OdometrySpec {
     }
 }
 
-impl DriveKind {
-    /// The rolling wheels that carry an encoder, in the order of `radius_error` and of
-    /// published counts.
-    pub fn encoder_wheels(self) -> &'static [&'static str] {
-        match self {
-            DriveKind::Differential | DriveKind::DiffDynamics => &["left", "right"],
-            DriveKind::Synchronous => &["rolling"],
-            DriveKind::Tricycle | DriveKind::Ackermann => &["rear_left", "rear_right"],
-            DriveKind::Omni3 => &["1", "2", "3"],
-            DriveKind::Mecanum => &["front_left", "front_right", "rear_left", "rear_right"],
-        }
-    }
-
-    /// Whether the drive has a steering encoder.
-    pub fn has_steer_encoder(self) -> bool {
-        matches!(
-            self,
-            DriveKind::Synchronous | DriveKind::Tricycle | DriveKind::Ackermann
-        )
-    }
-}
-
 /// Raw encoder counts, published when the spec asks for `encoders`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

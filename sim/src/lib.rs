@@ -16,5 +16,5 @@ pub mod odometry;
 pub mod se2;
 pub mod world;
 
-pub use drive::{DriveModel, Ik, Model};
+pub use drive::{Body, DriveModel, Ik, Model, WheelAt};
 pub use world::{Handle, Memory, Robot, World};

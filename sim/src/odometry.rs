@@ -5,7 +5,9 @@
 //! 1. The ground truth's motion over the step is the arc ξ = [`se2::log`] of the model's
 //!    body displacement (exactly the held twist × dt for a kinematic drive).
 //! 2. Each encoded wheel's true rim travel s_i follows from ξ by the drive's own inverse
-//!    kinematics (the same function the model uses; see [`Wheels::travel`]).
+//!    kinematics (the same function the model uses; see
+//!    [`DriveModel::encoder_travel`](crate::DriveModel::encoder_travel), in each
+//!    drive's own file).
 //! 3. The error model turns it into the wheel's rotation: longitudinal slip
 //!    s_i·(1 + λ_i) with λ_i = `slip_accel`·a_i·sign(v_i) (more rotation than ground
 //!    while speeding up, less while braking), plus noise of deviation `noise`·√|s_i|.
@@ -21,137 +23,11 @@
 //! Random draws come from a per-robot stream (SplitMix64 seeded from the world seed and
 //! the robot id), so runs repeat bit for bit for any thread count.
 
-use super::drive::{Differential, Mecanum, Model, Omni3};
+use super::drive::{Model, SteerSensor as Steer, MAX_ENCODERS as MAX_WHEELS};
 use super::se2;
-use fleetsim_proto::spec::DifferentialParams;
 use fleetsim_proto::{EncoderCounts, OdomState, OdometrySpec, Pose, Twist};
 use nalgebra::{Isometry2, Translation2};
 use std::f64::consts::TAU;
-
-/// The most encoded wheels of any drive (mecanum).
-const MAX_WHEELS: usize = 4;
-
-/// The encoded wheels of a drive and the kinematics that relate them to the body.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Wheels {
-    /// Two wheels on one axle: a differential drive's own, or the passive rear wheels of
-    /// a tricycle or Ackermann robot (lecture 2.2.3: its odometers are on the rear axle).
-    Pair(Differential),
-    /// The synchronous drive's one rolling encoder; its steering encoder counts the
-    /// wheels' common rotation, which is the robot's (lecture 2.2.2).
-    Synchronous,
-    Omni3(Omni3),
-    Mecanum(Mecanum),
-}
-
-/// How the steering of a drive is sensed.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Steer {
-    None,
-    /// An incremental encoder on the steering axis (synchronous drive).
-    Incremental,
-    /// An absolute steering-angle sensor (tricycle, Ackermann).
-    Absolute,
-}
-
-fn pair(track: f64, wheel_radius: f64) -> Wheels {
-    Wheels::Pair(Differential(DifferentialParams {
-        wheel_separation: track,
-        wheel_radius,
-        max_wheel_speed: f64::INFINITY,
-    }))
-}
-
-impl Wheels {
-    /// The encoded wheels of `model`, their radius, and its steering sensor.
-    fn of(model: &Model) -> (Wheels, f64, Steer) {
-        match model {
-            Model::Differential(s) => (Wheels::Pair(s.params), s.params.wheel_radius, Steer::None),
-            Model::DiffDynamics(s) => (
-                pair(s.params.wheel_separation, s.params.wheel_radius),
-                s.params.wheel_radius,
-                Steer::None,
-            ),
-            Model::Synchronous(s) => (
-                Wheels::Synchronous,
-                s.params.wheel_radius,
-                Steer::Incremental,
-            ),
-            Model::Tricycle(s) => (
-                pair(
-                    s.params.rear_track.unwrap_or(s.params.wheelbase),
-                    s.params.wheel_radius,
-                ),
-                s.params.wheel_radius,
-                Steer::Absolute,
-            ),
-            Model::Ackermann(s) => (
-                pair(s.params.track, s.params.wheel_radius),
-                s.params.wheel_radius,
-                Steer::Absolute,
-            ),
-            Model::Omni3(s) => (Wheels::Omni3(s.params), s.params.wheel_radius, Steer::None),
-            Model::Mecanum(s) => (
-                Wheels::Mecanum(s.params),
-                s.params.wheel_radius,
-                Steer::None,
-            ),
-        }
-    }
-
-    /// Number of encoded wheels.
-    pub fn count(&self) -> usize {
-        match self {
-            Wheels::Pair(_) => 2,
-            Wheels::Synchronous => 1,
-            Wheels::Omni3(_) => 3,
-            Wheels::Mecanum(_) => 4,
-        }
-    }
-
-    /// Rim travel of each encoded wheel for the body displacement `xi` (a twist over unit
-    /// time): the drive's inverse kinematics, unclamped (differential: lecture 2.2.1
-    /// v_R,L = v ± ωD/2; omni3: Holland's equations, 2.2.5; mecanum: its wheel equations;
-    /// synchronous: the rolling distance v).
-    pub fn travel(&self, xi: Twist) -> [f64; MAX_WHEELS] {
-        let mut out = [0.0; MAX_WHEELS];
-        match self {
-            Wheels::Pair(d) => {
-                let w = d.wheel_speeds(xi.vx, xi.omega);
-                out[..2].copy_from_slice(&[w.left, w.right]);
-            }
-            Wheels::Synchronous => out[0] = xi.vx,
-            Wheels::Omni3(m) => out[..3].copy_from_slice(&m.wheel_speeds(xi)),
-            Wheels::Mecanum(m) => out = m.wheel_speeds(xi),
-        }
-        out
-    }
-
-    /// The body displacement (a twist over unit time) of measured wheel travels `d` and
-    /// a measured steering rotation `steer`: the drive's forward kinematics
-    /// (differential: lecture 2.2.1 v = (v_R + v_L)/2, ω = (v_R − v_L)/D; synchronous:
-    /// v = d, ω = Δ steering, 2.2.2; omni3 and mecanum: their inverses, 2.2.5).
-    pub fn reckon(&self, d: &[f64; MAX_WHEELS], steer: f64) -> Twist {
-        match self {
-            Wheels::Pair(p) => p.body_twist(&super::drive::differential::Wheels {
-                left: d[0],
-                right: d[1],
-            }),
-            Wheels::Synchronous => Twist::new(d[0], 0.0, steer),
-            Wheels::Omni3(m) => m.body_twist(&[d[0], d[1], d[2]]),
-            Wheels::Mecanum(m) => m.body_twist(d),
-        }
-    }
-}
-
-/// The steering angle an absolute sensor reads (tricycle α, Ackermann central α).
-fn steer_angle(model: &Model) -> f64 {
-    match model {
-        Model::Tricycle(s) => s.input.steer,
-        Model::Ackermann(s) => s.state.steer,
-        _ => 0.0,
-    }
-}
 
 /// SplitMix64: a small, fast, well-mixed stream; one per robot.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -191,7 +67,8 @@ pub fn robot_seed(world_seed: u64, id: &str) -> u64 {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Odometry {
     spec: OdometrySpec,
-    wheels: Wheels,
+    /// How many wheels carry an encoder.
+    wheels: usize,
     steer: Steer,
     /// True wheel radius r (the model's).
     radius: f64,
@@ -214,7 +91,11 @@ impl Odometry {
     /// Encoders on `model`, at rest at `pose` (the estimate starts there), drawing from
     /// the stream `seed` unless the spec names its own.
     pub fn new(spec: &OdometrySpec, model: &Model, pose: Isometry2<f64>, seed: u64) -> Self {
-        let (wheels, radius, steer) = Wheels::of(model);
+        let (wheels, radius, steer) = (
+            model.encoder_count(),
+            model.encoder_radius(),
+            model.steer_sensor(),
+        );
         let mut assumed = [radius; MAX_WHEELS];
         for (i, a) in assumed.iter_mut().enumerate() {
             *a *= 1.0 + spec.radius_error_of(i);
@@ -234,7 +115,7 @@ impl Odometry {
             estimate: pose,
         };
         if o.steer == Steer::Absolute {
-            o.steer_count = o.quantise_steer(steer_angle(model));
+            o.steer_count = o.quantise_steer(model.steer_angle());
         }
         o
     }
@@ -266,10 +147,10 @@ impl Odometry {
         dt: f64,
     ) {
         let xi = se2::log(&(before.inverse() * *pose));
-        let travel = self.wheels.travel(xi);
+        let travel = model.encoder_travel(xi);
         let per_count = TAU / f64::from(self.spec.counts_per_rev);
         let mut measured = [0.0; MAX_WHEELS];
-        for i in 0..self.wheels.count() {
+        for i in 0..self.wheels {
             let s = travel[i];
             let v = s / dt;
             let a = (v - self.speed[i]) / dt;
@@ -296,14 +177,14 @@ impl Odometry {
                 d
             }
             Steer::Absolute => {
-                self.steer_count = self.quantise_steer(steer_angle(model));
+                self.steer_count = self.quantise_steer(model.steer_angle());
                 0.0
             }
             Steer::None => 0.0,
         };
         se2::compose(
             &mut self.estimate,
-            &se2::exp(self.wheels.reckon(&measured, steer), 1.0),
+            &se2::exp(model.reckon(&measured, steer), 1.0),
         );
         self.slide(xi, dt, pose);
     }
@@ -331,7 +212,7 @@ impl Odometry {
     pub fn state(&self, id: &str, time: f64, truth: &Isometry2<f64>) -> OdomState {
         let e = truth.translation.vector - self.estimate.translation.vector;
         let encoders = self.spec.encoders.then(|| EncoderCounts {
-            wheels: self.counts[..self.wheels.count()].to_vec(),
+            wheels: self.counts[..self.wheels].to_vec(),
             steer: (self.steer != Steer::None).then_some(self.steer_count),
             counts_per_rev: self.spec.counts_per_rev,
             steer_counts_per_rev: self.spec.steer_counts_per_rev,

@@ -7,6 +7,7 @@
 
 #![allow(clippy::unwrap_used)]
 
+use fleetsim_proto::drive::{AckermannState, DiffDynamicsState, DifferentialState};
 use fleetsim_proto::spec::{
     AckermannParams, DiffDynamicsParams, DifferentialParams, MecanumParams, Omni3Params,
     SynchronousParams, TricycleParams,
@@ -197,19 +198,19 @@ fn body_twist_closed_form(p0: (f64, f64, f64), tw: Twist, t: f64) -> (f64, f64, 
 
 fn ack_state(m: &Model) -> (f64, f64, [f64; 2]) {
     match m.report() {
-        DriveState::Ackermann {
+        DriveState::Ackermann(AckermannState {
             steer,
             steer_target,
             wheel_steer,
             ..
-        } => (steer, steer_target, wheel_steer),
+        }) => (steer, steer_target, wheel_steer),
         other => panic!("not an ackermann report: {other:?}"),
     }
 }
 
 fn dyn_rates(m: &Model) -> [f64; 2] {
     match m.report() {
-        DriveState::DiffDynamics { wheel_rates, .. } => wheel_rates,
+        DriveState::DiffDynamics(DiffDynamicsState { wheel_rates, .. }) => wheel_rates,
         other => panic!("not a diff_dynamics report: {other:?}"),
     }
 }
@@ -274,10 +275,10 @@ fn differential_matches_closed_form_star_star() {
         // Wheel rotations: φ = v·t/r.
         let t = N as f64 * DT;
         match m.report() {
-            DriveState::Differential {
+            DriveState::Differential(DifferentialState {
                 wheel_speeds,
                 wheel_angles,
-            } => {
+            }) => {
                 assert_eq!(wheel_speeds, [vl, vr]);
                 let (al, ar) = (vl * t / p.wheel_radius, vr * t / p.wheel_radius);
                 assert_close(

@@ -5,6 +5,7 @@
 use fleetsim_client::ClientError;
 use fleetsim_proto::codec;
 use fleetsim_proto::control::{ClockMode, EventKind};
+use fleetsim_proto::drive::DifferentialState;
 use fleetsim_proto::keys::RobotTopic;
 use fleetsim_proto::{Command, DriveState, ErrorCode, RobotState};
 use fleetsim_tests::*;
@@ -66,7 +67,9 @@ async fn spawn_command_and_state_follow_the_kinematics() {
     assert!((s.pose.theta - th).abs() < 1e-9);
     assert!((s.twist.vx - 0.35).abs() < 1e-12 && (s.twist.omega - 0.75).abs() < 1e-12);
     match s.drive {
-        DriveState::Differential { wheel_speeds, .. } => assert_eq!(wheel_speeds, [vl, vr]),
+        DriveState::Differential(DifferentialState { wheel_speeds, .. }) => {
+            assert_eq!(wheel_speeds, [vl, vr])
+        }
         other => panic!("wrong drive state {other:?}"),
     }
     // The same state is published on robot/d1/state.

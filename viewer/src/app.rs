@@ -1,6 +1,5 @@
 //! The `fleetsim-rerun` binary: arguments, the optional demo, the logging loop.
 
-use crate::demo;
 use crate::logger::{Logger, Options};
 use anyhow::Context;
 use clap::{CommandFactory, FromArgMatches, Parser};
@@ -151,15 +150,17 @@ pub fn parse(mut argv: Vec<OsString>) -> anyhow::Result<Args> {
 async fn drive_demo(world: World, specs: Vec<RobotSpec>) -> anyhow::Result<()> {
     let mut controllers = Vec::new();
     for s in &specs {
-        controllers.push((s.clone(), world.robot(&s.id)?.control().await?));
+        let model = fleetsim_sim::Model::new(&s.drive)
+            .map_err(|e| anyhow::anyhow!("robot {:?}: {e}", s.id))?;
+        controllers.push((model, world.robot(&s.id)?.control().await?));
     }
     let start = tokio::time::Instant::now();
     let mut tick = tokio::time::interval(Duration::from_millis(100));
     loop {
         tick.tick().await;
         let t = start.elapsed().as_secs_f64();
-        for (spec, ctl) in &controllers {
-            ctl.send(&demo::command(spec, t)).await?;
+        for (model, ctl) in &controllers {
+            ctl.send(&model.demo(t)).await?;
         }
     }
 }

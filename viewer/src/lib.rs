@@ -2,15 +2,15 @@
 //! `.rrd` file, or the web viewer — and runs the one-command demo.
 //!
 //! # Layout
-//! - [`draw`]: the geometry of each drive type's body, wheels and heading arrow, from
-//!   its spec and state (pure).
+//! - [`draw`]: a robot's body, wheels and heading arrow in the world frame, from the
+//!   body each drive model describes (`fleetsim_sim::DriveModel::body`), and a colour
+//!   per drive type.
 //! - [`logger`]: [`logger::Logger`] logs a frame as batched archetypes per drive type
 //!   (one entity per drive type, not per robot), trails, time series and events.
-//! - [`demo`]: built-in demo motions for every drive type.
 //! - [`app`]: the binary: arguments, the demo server, the Zenoh subscription loop and
-//!   signal handling (a recording is flushed and closed on SIGINT/SIGTERM).
+//!   signal handling (a recording is flushed and closed on SIGINT/SIGTERM). The demo
+//!   drives each robot with its model's `DriveModel::demo` motion.
 
 pub mod app;
-pub mod demo;
 pub mod draw;
 pub mod logger;

@@ -15,6 +15,7 @@
 
 use crate::draw;
 use fleetsim_proto::control::{Event, EventKind};
+use fleetsim_proto::drive::{AckermannState, TricycleState};
 use fleetsim_proto::{DriveKind, DriveState, Frame, OdomState, RobotSpec};
 use rerun::RecordingStream;
 use std::collections::{BTreeMap, HashMap, VecDeque};
@@ -209,9 +210,8 @@ impl Logger {
                 &rerun::Scalars::single(r.twist.omega),
             )?;
             let steer = match r.drive {
-                DriveState::Tricycle { steer, .. } | DriveState::Ackermann { steer, .. } => {
-                    Some(steer)
-                }
+                DriveState::Tricycle(TricycleState { steer, .. })
+                | DriveState::Ackermann(AckermannState { steer, .. }) => Some(steer),
                 _ => None,
             };
             if let Some(steer) = steer {

@@ -17,6 +17,8 @@
 //! more. In tangent form, for either sign of α: tan α_L = 2d·tan α/(2d − D·tan α),
 //! tan α_R = 2d·tan α/(2d + D·tan α).
 
+use super::{body, Body, Differential, Encoded, SteerSensor, WheelAt};
+use fleetsim_proto::drive::AckermannState;
 use super::tricycle::{steered_inverse, steered_twist};
 use super::{bounded, wrong_drive, DriveModel, Ik};
 use crate::se2;
@@ -235,12 +237,55 @@ impl DriveModel for Ackermann {
     }
 
     fn report(&self, s: &State, i: &Input) -> DriveState {
-        DriveState::Ackermann {
+        DriveState::Ackermann(AckermannState {
             speed: i.v,
             steer: s.steer,
             steer_target: self.steer_target(s, i),
             wheel_steer: self.wheel_steer(s.steer),
             wheel_angles: s.wheel_angles,
+        })
+    }
+
+    const STEER_SENSOR: SteerSensor = SteerSensor::Absolute;
+
+    fn encoder_radius(&self) -> f64 {
+        self.wheel_radius
+    }
+
+    /// Lecture 2.2.1's axle equations on the passive rear axle of track D.
+    fn encoder_travel(&self, xi: Twist) -> Encoded {
+        Differential::axle(self.track, self.wheel_radius).encoder_travel(xi)
+    }
+
+    fn reckon(&self, d: &Encoded, steer: f64) -> Twist {
+        Differential::axle(self.track, self.wheel_radius).reckon(d, steer)
+    }
+
+    fn steer_angle(&self, state: &State, _input: &Input) -> f64 {
+        state.steer
+    }
+
+    /// A slalom, the steering set-point tracked at the rate limit.
+    fn demo(&self, t: f64) -> Command {
+        Command::Ackermann {
+            v: 0.6,
+            steer: 0.5 * (0.5 * t).sin(),
+        }
+    }
+
+    fn body(&self, drive: &DriveState) -> Body {
+        let (d, t, r) = (self.wheelbase, self.track, self.wheel_radius);
+        let [left, right] = match drive {
+            DriveState::Ackermann(s) => s.wheel_steer,
+            _ => [0.0; 2],
+        };
+        let mut wheels = body::axle(t, r);
+        wheels.push(WheelAt::new(d, t / 2.0, r, left));
+        wheels.push(WheelAt::new(d, -t / 2.0, r, right));
+        Body {
+            outline: body::rect(0.6 * d, 0.6 * t, 0.5 * d),
+            wheels,
+            length: 1.1 * d,
         }
     }
 

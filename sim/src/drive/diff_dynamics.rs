@@ -16,6 +16,8 @@
 //! exact for polynomials of degree 5). Once the wheel rates have settled (a fixed point of
 //! their exponential solution), a step is an exact arc.
 
+use super::{Body, Differential, Encoded};
+use fleetsim_proto::drive::DiffDynamicsState;
 use super::{bounded, check_limit, scale_to_limit, wrong_drive, DriveModel, Ik};
 use crate::se2;
 use fleetsim_proto::error::{finite, within};
@@ -258,11 +260,34 @@ impl DriveModel for DiffDynamics {
     }
 
     fn report(&self, s: &State, tq: &Torques) -> DriveState {
-        DriveState::DiffDynamics {
+        DriveState::DiffDynamics(DiffDynamicsState {
             wheel_rates: s.wheel_rates,
             wheel_angles: s.wheel_angles,
             torques: [tq.left, tq.right],
-        }
+        })
+    }
+
+    fn encoder_radius(&self) -> f64 {
+        self.wheel_radius
+    }
+
+    /// Lecture 2.2.1, v_R,L = v ± ωD/2: the kinematics of its two wheels.
+    fn encoder_travel(&self, xi: Twist) -> Encoded {
+        Differential::axle(self.wheel_separation, self.wheel_radius).encoder_travel(xi)
+    }
+
+    /// Lecture 2.2.1, v = (v_R + v_L)/2, ω = (v_R − v_L)/D.
+    fn reckon(&self, d: &Encoded, steer: f64) -> Twist {
+        Differential::axle(self.wheel_separation, self.wheel_radius).reckon(d, steer)
+    }
+
+    /// Steady-state torques for a gentle arc, through the dynamics' time constants.
+    fn demo(&self, _t: f64) -> Command {
+        Command::twist(Twist::new(0.3, 0.0, 0.4))
+    }
+
+    fn body(&self, drive: &DriveState) -> Body {
+        Differential::axle(self.wheel_separation, self.wheel_radius).body(drive)
     }
 
     fn spec(&self) -> DriveSpec {

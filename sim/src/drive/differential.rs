@@ -5,6 +5,8 @@
 //! ([`se2::exp`]); constant inputs from the origin give the lecture's closed form (**).
 //! Inverse kinematics: v_R = v + ωD/2, v_L = v − ωD/2.
 
+use super::{body, encoded, Body, Encoded};
+use fleetsim_proto::drive::DifferentialState;
 use super::{bounded, check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
 use crate::se2;
 use fleetsim_proto::limits;
@@ -31,6 +33,16 @@ pub struct State {
 }
 
 impl Differential {
+    /// Two wheels of radius `radius` on an axle of track `track` with no speed limit: the
+    /// kinematics of any robot's encoded wheel pair (a tricycle's or car's rear axle).
+    pub fn axle(track: f64, radius: f64) -> Differential {
+        Differential(DifferentialParams {
+            wheel_separation: track,
+            wheel_radius: radius,
+            max_wheel_speed: f64::INFINITY,
+        })
+    }
+
     /// Lecture 2.2.1: v = (v_R + v_L)/2, ω = (v_R − v_L)/D.
     pub fn body_twist(&self, w: &Wheels) -> Twist {
         Twist::new(
@@ -116,9 +128,44 @@ impl DriveModel for Differential {
     }
 
     fn report(&self, s: &State, w: &Wheels) -> DriveState {
-        DriveState::Differential {
+        DriveState::Differential(DifferentialState {
             wheel_speeds: [w.left, w.right],
             wheel_angles: s.wheel_angles,
+        })
+    }
+
+    fn encoder_radius(&self) -> f64 {
+        self.wheel_radius
+    }
+
+    /// Lecture 2.2.1, v_R,L = v ± ωD/2, on the drive's own wheels.
+    fn encoder_travel(&self, xi: Twist) -> Encoded {
+        let w = self.wheel_speeds(xi.vx, xi.omega);
+        encoded([w.left, w.right])
+    }
+
+    /// Lecture 2.2.1, v = (v_R + v_L)/2, ω = (v_R − v_L)/D.
+    fn reckon(&self, d: &Encoded, _steer: f64) -> Twist {
+        self.body_twist(&Wheels {
+            left: d[0],
+            right: d[1],
+        })
+    }
+
+    /// A steady circle from unequal wheel speeds.
+    fn demo(&self, _t: f64) -> Command {
+        Command::Wheels {
+            left: 0.3,
+            right: 0.5,
+        }
+    }
+
+    fn body(&self, _drive: &DriveState) -> Body {
+        let (d, r) = (self.wheel_separation, self.wheel_radius);
+        Body {
+            outline: body::rect(0.4 * d, 0.5 * d, 0.0),
+            wheels: body::axle(d, r),
+            length: 0.5 * d,
         }
     }
 

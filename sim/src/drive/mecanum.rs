@@ -12,6 +12,8 @@
 //! ω = (−v_FL+v_FR−v_RL+v_RR)/(4(l_x+l_y)). A constant body twist integrates exactly
 //! ([`se2::exp`]).
 
+use super::{body, Body, Encoded, WheelAt};
+use fleetsim_proto::drive::MecanumState;
 use super::{bounded, check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
 use crate::se2;
 use fleetsim_proto::limits;
@@ -105,9 +107,44 @@ impl DriveModel for Mecanum {
     }
 
     fn report(&self, s: &State, v: &Wheels) -> DriveState {
-        DriveState::Mecanum {
+        DriveState::Mecanum(MecanumState {
             wheel_speeds: *v,
             wheel_angles: s.wheel_angles,
+        })
+    }
+
+    const HOLONOMIC: bool = true;
+
+    fn encoder_radius(&self) -> f64 {
+        self.wheel_radius
+    }
+
+    /// The mecanum wheel equations.
+    fn encoder_travel(&self, xi: Twist) -> Encoded {
+        self.wheel_speeds(xi)
+    }
+
+    /// The mecanum wheel equations inverted.
+    fn reckon(&self, d: &Encoded, _steer: f64) -> Twist {
+        self.body_twist(d)
+    }
+
+    /// Strafing on a circle without turning.
+    fn demo(&self, t: f64) -> Command {
+        Command::twist(Twist::new(0.3 * (0.4 * t).cos(), 0.3 * (0.4 * t).sin(), 0.0))
+    }
+
+    fn body(&self, _drive: &DriveState) -> Body {
+        let (lx, ly, r) = (self.half_length, self.half_width, self.wheel_radius);
+        Body {
+            outline: body::rect(lx + r, ly, 0.0),
+            wheels: vec![
+                WheelAt::new(lx, ly, r, 0.0),
+                WheelAt::new(lx, -ly, r, 0.0),
+                WheelAt::new(-lx, ly, r, 0.0),
+                WheelAt::new(-lx, -ly, r, 0.0),
+            ],
+            length: lx + r,
         }
     }
 

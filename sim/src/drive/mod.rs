@@ -30,23 +30,8 @@ macro_rules! model_newtype {
     };
 }
 
-pub mod ackermann;
-pub mod diff_dynamics;
-pub mod differential;
-pub mod mecanum;
-pub mod omni3;
-pub mod synchronous;
-pub mod tricycle;
-
-pub use ackermann::Ackermann;
-pub use diff_dynamics::DiffDynamics;
-pub use differential::Differential;
 use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ErrorCode, ProtoError, Twist};
-pub use mecanum::Mecanum;
 use nalgebra::Isometry2;
-pub use omni3::Omni3;
-pub use synchronous::Synchronous;
-pub use tricycle::Tricycle;
 
 /// The result of inverse kinematics: native inputs within the robot's limits, the twist
 /// they produce, and whether that differs from the one asked for.
@@ -137,6 +122,59 @@ pub trait DriveModel: Copy {
 
     /// The parameters as a wire spec.
     fn spec(&self) -> DriveSpec;
+
+    /// Whether every body twist is reachable (omnidirectional drives).
+    const HOLONOMIC: bool = false;
+
+    /// How the odometry senses the steering (lecture 2.2).
+    const STEER_SENSOR: SteerSensor = SteerSensor::None;
+
+    /// Radius of the wheels that carry the encoders.
+    fn encoder_radius(&self) -> f64;
+
+    /// Rim travel of each encoded wheel (in [`DriveKind::encoder_wheels`] order) for the
+    /// body displacement `xi` (a twist over unit time): the drive's inverse kinematics,
+    /// unclamped.
+    fn encoder_travel(&self, xi: Twist) -> Encoded;
+
+    /// The body displacement (a twist over unit time) of measured wheel travels `d` and
+    /// a measured steering rotation `steer`: the drive's forward kinematics.
+    fn reckon(&self, d: &Encoded, steer: f64) -> Twist;
+
+    /// The steering angle an absolute sensor reads ([`SteerSensor::Absolute`]).
+    fn steer_angle(&self, _state: &Self::State, _input: &Self::Input) -> f64 {
+        0.0
+    }
+
+    /// A characteristic motion at time `t` (s), for demos.
+    fn demo(&self, t: f64) -> Command;
+
+    /// The outline and wheels in the body frame, in the published state `drive` (its
+    /// steering angles), for viewers.
+    fn body(&self, drive: &DriveState) -> Body;
+}
+
+/// The most encoded wheels of any drive (mecanum).
+pub const MAX_ENCODERS: usize = 4;
+
+/// Travels or speeds of the encoded wheels; entries past the drive's count are zero.
+pub type Encoded = [f64; MAX_ENCODERS];
+
+/// How a drive's steering is sensed by its odometry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SteerSensor {
+    None,
+    /// An incremental encoder on the steering axis (synchronous drive).
+    Incremental,
+    /// An absolute steering-angle sensor (tricycle, Ackermann).
+    Absolute,
+}
+
+/// The first `N` entries of `v` as [`Encoded`], zero after.
+pub(crate) fn encoded<const N: usize>(v: [f64; N]) -> Encoded {
+    let mut out = [0.0; MAX_ENCODERS];
+    out[..N].copy_from_slice(&v);
+    out
 }
 
 /// A drive model with its state and current inputs.
@@ -210,73 +248,71 @@ pub trait Stored: DriveModel + PartialEq + Send + Sync + std::fmt::Debug + 'stat
     fn unwrap(model: Model) -> Option<Slot<Self>>;
 }
 
-macro_rules! stored {
-    ($($drive:ident),*) => {$(
-        impl Stored for $drive {
-            fn wrap(slot: Slot<Self>) -> Model {
-                Model::$drive(slot)
-            }
-            fn unwrap(model: Model) -> Option<Slot<Self>> {
-                match model {
-                    Model::$drive(slot) => Some(slot),
-                    _ => None,
+/// The model tables of the drive registry ([`fleetsim_proto::drives!`]): the modules,
+/// [`Model`] and its [`Stored`] conversions.
+macro_rules! model_tables {
+    ([] $($variant:ident $module:ident $params:ident $state:ident [$($command:ident)+];)*) => {
+        $(pub mod $module;)*
+        $(pub use $module::$variant;)*
+
+        /// Any drive model with its state and inputs: what the world stores per robot.
+        #[derive(Debug, Clone, Copy, PartialEq)]
+        pub enum Model {
+            $($variant(Slot<$variant>),)*
+        }
+
+        $(
+            impl Stored for $variant {
+                fn wrap(slot: Slot<Self>) -> Model {
+                    Model::$variant(slot)
+                }
+                fn unwrap(model: Model) -> Option<Slot<Self>> {
+                    match model {
+                        Model::$variant(slot) => Some(slot),
+                        #[allow(unreachable_patterns)]
+                        _ => None,
+                    }
                 }
             }
+        )*
+
+        impl Model {
+            /// A validated model at rest.
+            pub fn new(spec: &DriveSpec) -> Result<Self, ProtoError> {
+                Ok(match *spec {
+                    $(DriveSpec::$variant(p) => Model::$variant(Slot::new($variant(p))?),)*
+                })
+            }
         }
-    )*};
+
+        // Each model is the one of its registry line.
+        $(const _: () = assert!(matches!(<$variant as DriveModel>::KIND, DriveKind::$variant));)*
+    };
 }
 
-stored!(
-    Differential,
-    DiffDynamics,
-    Synchronous,
-    Tricycle,
-    Ackermann,
-    Omni3,
-    Mecanum
-);
+fleetsim_proto::drives!(model_tables);
 
-/// Any drive model with its state and inputs: what the world stores per robot.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Model {
-    Differential(Slot<Differential>),
-    DiffDynamics(Slot<DiffDynamics>),
-    Synchronous(Slot<Synchronous>),
-    Tricycle(Slot<Tricycle>),
-    Ackermann(Slot<Ackermann>),
-    Omni3(Slot<Omni3>),
-    Mecanum(Slot<Mecanum>),
+pub mod body;
+
+pub use body::{Body, WheelAt};
+
+/// The arms of [`each!`], one per registry line.
+macro_rules! each_arm {
+    ([($model:expr) $s:ident ($body:expr)] $($variant:ident $module:ident $params:ident $state:ident [$($command:ident)+];)*) => {
+        match $model {
+            $(Model::$variant($s) => $body,)*
+        }
+    };
 }
 
 /// Run `$body` with `$s` bound to the [`Slot`] inside any [`Model`] variant.
 macro_rules! each {
     ($model:expr, $s:ident => $body:expr) => {
-        match $model {
-            Model::Differential($s) => $body,
-            Model::DiffDynamics($s) => $body,
-            Model::Synchronous($s) => $body,
-            Model::Tricycle($s) => $body,
-            Model::Ackermann($s) => $body,
-            Model::Omni3($s) => $body,
-            Model::Mecanum($s) => $body,
-        }
+        fleetsim_proto::drives!(each_arm, ($model) $s ($body))
     };
 }
 
 impl Model {
-    /// A validated model at rest.
-    pub fn new(spec: &DriveSpec) -> Result<Self, ProtoError> {
-        Ok(match *spec {
-            DriveSpec::Differential(p) => Model::Differential(Slot::new(Differential(p))?),
-            DriveSpec::DiffDynamics(p) => Model::DiffDynamics(Slot::new(DiffDynamics(p))?),
-            DriveSpec::Synchronous(p) => Model::Synchronous(Slot::new(Synchronous(p))?),
-            DriveSpec::Tricycle(p) => Model::Tricycle(Slot::new(Tricycle(p))?),
-            DriveSpec::Ackermann(p) => Model::Ackermann(Slot::new(Ackermann(p))?),
-            DriveSpec::Omni3(p) => Model::Omni3(Slot::new(Omni3(p))?),
-            DriveSpec::Mecanum(p) => Model::Mecanum(Slot::new(Mecanum(p))?),
-        })
-    }
-
     pub fn kind(&self) -> DriveKind {
         each!(self, s => kind_of(s))
     }
@@ -330,10 +366,63 @@ impl Model {
     pub fn report(&self) -> DriveState {
         each!(self, s => s.params.report(&s.state, &s.input))
     }
+
+    /// See [`DriveModel::HOLONOMIC`].
+    pub fn holonomic(&self) -> bool {
+        each!(self, s => holonomic(s))
+    }
+
+    /// How many wheels carry an encoder.
+    pub fn encoder_count(&self) -> usize {
+        self.kind().encoder_wheels().len()
+    }
+
+    /// See [`DriveModel::STEER_SENSOR`].
+    pub fn steer_sensor(&self) -> SteerSensor {
+        each!(self, s => steer_sensor(s))
+    }
+
+    /// See [`DriveModel::encoder_radius`].
+    pub fn encoder_radius(&self) -> f64 {
+        each!(self, s => s.params.encoder_radius())
+    }
+
+    /// See [`DriveModel::encoder_travel`].
+    pub fn encoder_travel(&self, xi: Twist) -> Encoded {
+        each!(self, s => s.params.encoder_travel(xi))
+    }
+
+    /// See [`DriveModel::reckon`].
+    pub fn reckon(&self, d: &Encoded, steer: f64) -> Twist {
+        each!(self, s => s.params.reckon(d, steer))
+    }
+
+    /// The steering angle an absolute sensor reads now.
+    pub fn steer_angle(&self) -> f64 {
+        each!(self, s => s.params.steer_angle(&s.state, &s.input))
+    }
+
+    /// See [`DriveModel::demo`].
+    pub fn demo(&self, t: f64) -> Command {
+        each!(self, s => s.params.demo(t))
+    }
+
+    /// See [`DriveModel::body`].
+    pub fn body(&self, drive: &DriveState) -> Body {
+        each!(self, s => s.params.body(drive))
+    }
 }
 
 fn kind_of<M: DriveModel>(_: &Slot<M>) -> DriveKind {
     M::KIND
+}
+
+fn holonomic<M: DriveModel>(_: &Slot<M>) -> bool {
+    M::HOLONOMIC
+}
+
+fn steer_sensor<M: DriveModel>(_: &Slot<M>) -> SteerSensor {
+    M::STEER_SENSOR
 }
 
 /// The error for a native command sent to a robot of another drive type.

@@ -7,6 +7,9 @@
 //! (the lecture's 1.734 is a typo for √3). (v_x, v_y) are in the robot frame; a constant
 //! body twist integrates exactly ([`se2::exp`]).
 
+use super::{body, encoded, Body, Encoded, WheelAt};
+use std::f64::consts::TAU;
+use fleetsim_proto::drive::Omni3State;
 use super::{bounded, check_limit, roll, scale_to_limit, wrong_drive, DriveModel, Ik};
 use crate::se2;
 use fleetsim_proto::limits;
@@ -96,9 +99,51 @@ impl DriveModel for Omni3 {
     }
 
     fn report(&self, s: &State, v: &Wheels) -> DriveState {
-        DriveState::Omni3 {
+        DriveState::Omni3(Omni3State {
             wheel_speeds: *v,
             wheel_angles: s.wheel_angles,
+        })
+    }
+
+    const HOLONOMIC: bool = true;
+
+    fn encoder_radius(&self) -> f64 {
+        self.wheel_radius
+    }
+
+    /// Holland's equations (lecture 2.2.5).
+    fn encoder_travel(&self, xi: Twist) -> Encoded {
+        encoded(self.wheel_speeds(xi))
+    }
+
+    /// Holland's equations inverted.
+    fn reckon(&self, d: &Encoded, _steer: f64) -> Twist {
+        self.body_twist(&[d[0], d[1], d[2]])
+    }
+
+    /// Translating on a circle while spinning.
+    fn demo(&self, t: f64) -> Command {
+        Command::twist(Twist::new(0.3 * (0.5 * t).cos(), 0.3 * (0.5 * t).sin(), 0.4))
+    }
+
+    fn body(&self, _drive: &DriveState) -> Body {
+        let big = self.base_radius;
+        let wheels = (0..3)
+            .map(|i| {
+                // wheel i at angle 2πi/3, rolling tangentially (Holland's layout)
+                let a = TAU * f64::from(i) / 3.0;
+                WheelAt::new(
+                    big * a.cos(),
+                    big * a.sin(),
+                    self.wheel_radius.max(0.02),
+                    a + TAU / 4.0,
+                )
+            })
+            .collect();
+        Body {
+            outline: body::circle(1.1 * big),
+            wheels,
+            length: 1.1 * big,
         }
     }
 

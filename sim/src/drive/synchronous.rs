@@ -7,6 +7,9 @@
 //! (v = 0: turn in place; ω = 0: straight line) are the rotate–drive–rotate strategy.
 //! Odometry: d = 2πN·R_e/C_e (lecture 2.2.2); [`State::wheel_angle`] is 2πN.
 
+use super::{body, encoded, Body, Encoded, SteerSensor, WheelAt};
+use std::f64::consts::TAU;
+use fleetsim_proto::drive::SynchronousState;
 use super::{bounded, check_limit, wrong_drive, DriveModel, Ik};
 use crate::se2;
 use fleetsim_proto::limits;
@@ -92,10 +95,50 @@ impl DriveModel for Synchronous {
     }
 
     fn report(&self, s: &State, i: &Input) -> DriveState {
-        DriveState::Synchronous {
+        DriveState::Synchronous(SynchronousState {
             speed: i.v,
             steer_rate: i.omega,
             wheel_angle: s.wheel_angle,
+        })
+    }
+
+    const STEER_SENSOR: SteerSensor = SteerSensor::Incremental;
+
+    fn encoder_radius(&self) -> f64 {
+        self.wheel_radius
+    }
+
+    /// The one rolling encoder measures the rolling distance v (lecture 2.2.2).
+    fn encoder_travel(&self, xi: Twist) -> Encoded {
+        encoded([xi.vx])
+    }
+
+    /// Lecture 2.2.2: v = d, ω = the steering encoder's rotation (the wheels turn with
+    /// the robot).
+    fn reckon(&self, d: &Encoded, steer: f64) -> Twist {
+        Twist::new(d[0], 0.0, steer)
+    }
+
+    /// Rolling with a swinging steering rate.
+    fn demo(&self, t: f64) -> Command {
+        Command::Synchronous {
+            v: 0.4,
+            omega: 0.8 * (0.5 * t).sin(),
+        }
+    }
+
+    fn body(&self, _drive: &DriveState) -> Body {
+        let r = (4.0 * self.wheel_radius).max(0.15);
+        let wheels = (0..3)
+            .map(|i| {
+                let a = TAU * f64::from(i) / 3.0;
+                WheelAt::new(0.6 * r * a.cos(), 0.6 * r * a.sin(), self.wheel_radius, 0.0)
+            })
+            .collect();
+        Body {
+            outline: body::circle(r),
+            wheels,
+            length: r,
         }
     }
 

@@ -6,6 +6,8 @@
 //! exact arc ([`se2::exp`]); α = ±90° turns the robot in place (θ̇ = ±v_p/d).
 //! A steering limit |α| ≤ α_max bounds the turning radius from below.
 
+use super::{Body, Differential, Encoded, SteerSensor, WheelAt};
+use fleetsim_proto::drive::TricycleState;
 use super::{bounded, wrong_drive, DriveModel, Ik};
 use crate::se2;
 use fleetsim_proto::error::{positive, within};
@@ -69,6 +71,13 @@ impl Tricycle {
     /// Lecture 2.2.3: R = d·tan(π/2 − α), signed, from the rear axle midpoint to the ICC.
     pub fn turning_radius(&self, steer: f64) -> f64 {
         self.wheelbase * (FRAC_PI_2 - steer).tan()
+    }
+}
+
+impl Tricycle {
+    /// The passive rear axle (track `rear_track`, or `wheelbase` when absent).
+    fn rear_axle(&self) -> Differential {
+        Differential::axle(self.rear_track.unwrap_or(self.wheelbase), self.wheel_radius)
     }
 }
 
@@ -152,10 +161,57 @@ impl DriveModel for Tricycle {
     }
 
     fn report(&self, s: &State, i: &Input) -> DriveState {
-        DriveState::Tricycle {
+        DriveState::Tricycle(TricycleState {
             speed: i.v,
             steer: i.steer,
             wheel_angle: s.wheel_angle,
+        })
+    }
+
+    const STEER_SENSOR: SteerSensor = SteerSensor::Absolute;
+
+    /// The passive rear wheels carry the encoders (lecture 2.2.3).
+    fn encoder_radius(&self) -> f64 {
+        self.wheel_radius
+    }
+
+    /// Lecture 2.2.1's axle equations on the passive rear axle (lecture 2.2.3: the
+    /// odometers are on the rear wheels).
+    fn encoder_travel(&self, xi: Twist) -> Encoded {
+        self.rear_axle().encoder_travel(xi)
+    }
+
+    fn reckon(&self, d: &Encoded, steer: f64) -> Twist {
+        self.rear_axle().reckon(d, steer)
+    }
+
+    fn steer_angle(&self, _state: &State, input: &Input) -> f64 {
+        input.steer
+    }
+
+    /// A weaving tricycle.
+    fn demo(&self, t: f64) -> Command {
+        Command::Tricycle {
+            v: 0.4,
+            steer: 0.7 * (0.4 * t).sin(),
+        }
+    }
+
+    fn body(&self, drive: &DriveState) -> Body {
+        let (d, r) = (self.wheelbase, self.wheel_radius);
+        let steer = match drive {
+            DriveState::Tricycle(s) => s.steer,
+            _ => 0.0,
+        };
+        let hw = 0.35 * d;
+        Body {
+            outline: vec![(-0.1 * d, -hw), (-0.1 * d, hw), (1.1 * d, 0.0), (-0.1 * d, -hw)],
+            wheels: vec![
+                WheelAt::new(0.0, hw, r, 0.0),
+                WheelAt::new(0.0, -hw, r, 0.0),
+                WheelAt::new(d, 0.0, r, steer),
+            ],
+            length: 1.1 * d,
         }
     }
 

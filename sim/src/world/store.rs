@@ -2,7 +2,7 @@
 
 use super::{bytes, Memory, Robot};
 use crate::drive::{self, DriveModel, Model, Slot, Stored};
-use crate::drive::{Ackermann, DiffDynamics, Differential, Mecanum, Omni3, Synchronous, Tricycle};
+
 use crate::odometry::Odometry;
 use fleetsim_proto::{
     Command, DriveKind, DriveSpec, ErrorCode, OdometrySpec, Pose, ProtoError, RobotState,
@@ -696,31 +696,28 @@ pub(super) fn store_of(kind: DriveKind, odometric: bool) -> usize {
     2 * kind as usize + usize::from(odometric)
 }
 
-pub(super) fn stores() -> Vec<Box<dyn AnyStore>> {
-    fn of<M: Stored>(odometric: bool) -> Box<dyn AnyStore> {
-        Box::new(Store::<M>::new(odometric))
-    }
-    let mut out = Vec::with_capacity(2 * DriveKind::ALL.len());
-    for kind in DriveKind::ALL {
-        for odometric in [false, true] {
-            out.push(match kind {
-                DriveKind::Differential => of::<Differential>(odometric),
-                DriveKind::DiffDynamics => of::<DiffDynamics>(odometric),
-                DriveKind::Synchronous => of::<Synchronous>(odometric),
-                DriveKind::Tricycle => of::<Tricycle>(odometric),
-                DriveKind::Ackermann => of::<Ackermann>(odometric),
-                DriveKind::Omni3 => of::<Omni3>(odometric),
-                DriveKind::Mecanum => of::<Mecanum>(odometric),
-            });
-            debug_assert_eq!(out.len() - 1, store_of(kind, odometric));
+/// The stores in [`store_of`] order: for each registry line, without and with odometry.
+macro_rules! store_table {
+    ([] $($variant:ident $module:ident $params:ident $state:ident [$($command:ident)+];)*) => {
+        pub(super) fn stores() -> Vec<Box<dyn AnyStore>> {
+            let mut out: Vec<Box<dyn AnyStore>> = Vec::with_capacity(2 * DriveKind::ALL.len());
+            $(
+                for odometric in [false, true] {
+                    out.push(Box::new(Store::<crate::drive::$variant>::new(odometric)));
+                    debug_assert_eq!(out.len() - 1, store_of(DriveKind::$variant, odometric));
+                }
+            )*
+            out
         }
-    }
-    out
+    };
 }
+
+fleetsim_proto::drives!(store_table);
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::drive::Differential;
 
     /// Parameters no spec can have (validation bounds them), to reach the last guard.
     fn unvalidated(separation: f64) -> Entry {
