@@ -7,19 +7,23 @@ use fleetsim_proto::{ErrorCode, ProtoError};
 pub enum ClientError {
     /// A server answered with an error (its stable code is in [`ProtoError::code`]).
     #[error("server error {}", .0)]
-    Server(ProtoError),
+    Server(#[source] ProtoError),
     /// No server answered in time.
     #[error("no fleetsim server answered {key} within {timeout_s} s (is one running, and are the Zenoh endpoints right?)")]
     NoReply { key: String, timeout_s: f64 },
     /// A message could not be decoded.
     #[error("undecodable message on {key}: {error}")]
-    Decode { key: String, error: ProtoError },
+    Decode {
+        key: String,
+        #[source]
+        error: ProtoError,
+    },
     /// Invalid input given to the client (an id that is not a key chunk, ...).
     #[error("{0}")]
     Invalid(ProtoError),
-    /// The Zenoh layer failed.
+    /// The Zenoh layer failed (the cause is kept as its source).
     #[error("zenoh: {0}")]
-    Zenoh(String),
+    Zenoh(#[source] zenoh::Error),
     /// Building the Zenoh config failed.
     #[error(transparent)]
     Config(#[from] fleetsim_zenoh_args::ZenohArgsError),
@@ -40,6 +44,6 @@ impl ClientError {
 
 impl From<zenoh::Error> for ClientError {
     fn from(e: zenoh::Error) -> Self {
-        ClientError::Zenoh(e.to_string())
+        ClientError::Zenoh(e)
     }
 }

@@ -9,8 +9,22 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// How the world's clock advances.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    Serialize,
+    Deserialize,
+    strum::IntoStaticStr,
+    strum::Display,
+    strum::EnumString,
+    strum::VariantNames,
+)]
 #[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
 pub enum ClockMode {
     /// Fixed step rate × real-time factor; late steps are counted as overruns.
     #[default]
@@ -22,12 +36,9 @@ pub enum ClockMode {
 }
 
 impl ClockMode {
+    /// The wire name.
     pub fn as_str(self) -> &'static str {
-        match self {
-            ClockMode::Realtime => "realtime",
-            ClockMode::Fast => "fast",
-            ClockMode::Lockstep => "lockstep",
-        }
+        self.into()
     }
 }
 

@@ -4,7 +4,23 @@ use serde::{Deserialize, Serialize};
 
 /// A stable error code. The `snake_case` spelling is part of the wire protocol and never
 /// changes meaning; new codes may be added.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    strum::IntoStaticStr,
+    strum::VariantArray,
+    strum::Display,
+    strum::EnumString,
+)]
+#[strum(serialize_all = "snake_case")]
 #[serde(rename_all = "snake_case")]
 pub enum ErrorCode {
     /// The payload is not valid JSON (or not UTF-8).
@@ -43,50 +59,12 @@ pub enum ErrorCode {
 }
 
 impl ErrorCode {
-    /// Every code, for counting and documentation.
-    pub const ALL: [ErrorCode; 15] = [
-        ErrorCode::Malformed,
-        ErrorCode::Schema,
-        ErrorCode::UnknownField,
-        ErrorCode::NonFinite,
-        ErrorCode::OutOfRange,
-        ErrorCode::InvalidId,
-        ErrorCode::UnknownRobot,
-        ErrorCode::DuplicateId,
-        ErrorCode::WrongDrive,
-        ErrorCode::UnknownServer,
-        ErrorCode::WrongMode,
-        ErrorCode::BadKey,
-        ErrorCode::NoOdometry,
-        ErrorCode::TooLarge,
-        ErrorCode::Internal,
-    ];
+    /// Every variant, in declaration order.
+    pub const ALL: &'static [ErrorCode] = <ErrorCode as strum::VariantArray>::VARIANTS;
 
-    /// The wire spelling, e.g. `"unknown_robot"`.
+    /// The wire name.
     pub fn as_str(self) -> &'static str {
-        match self {
-            ErrorCode::Malformed => "malformed",
-            ErrorCode::Schema => "schema",
-            ErrorCode::UnknownField => "unknown_field",
-            ErrorCode::NonFinite => "non_finite",
-            ErrorCode::OutOfRange => "out_of_range",
-            ErrorCode::InvalidId => "invalid_id",
-            ErrorCode::UnknownRobot => "unknown_robot",
-            ErrorCode::DuplicateId => "duplicate_id",
-            ErrorCode::WrongDrive => "wrong_drive",
-            ErrorCode::UnknownServer => "unknown_server",
-            ErrorCode::WrongMode => "wrong_mode",
-            ErrorCode::BadKey => "bad_key",
-            ErrorCode::NoOdometry => "no_odometry",
-            ErrorCode::TooLarge => "too_large",
-            ErrorCode::Internal => "internal",
-        }
-    }
-}
-
-impl std::fmt::Display for ErrorCode {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
+        self.into()
     }
 }
 

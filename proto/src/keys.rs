@@ -10,7 +10,19 @@ use crate::ProtoError;
 pub const ROOT: &str = "fleetsim";
 
 /// The queryables every server declares, each at `fleetsim/<world>/<verb>/<server>`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    strum::IntoStaticStr,
+    strum::VariantArray,
+    strum::Display,
+    strum::EnumString,
+)]
+#[strum(serialize_all = "snake_case")]
 pub enum Verb {
     Spawn,
     Despawn,
@@ -22,29 +34,29 @@ pub enum Verb {
 }
 
 impl Verb {
-    pub const ALL: [Verb; 6] = [
-        Verb::Spawn,
-        Verb::Despawn,
-        Verb::Robots,
-        Verb::Control,
-        Verb::Stats,
-        Verb::Roster,
-    ];
+    /// Every variant, in declaration order.
+    pub const ALL: &'static [Verb] = <Verb as strum::VariantArray>::VARIANTS;
 
+    /// The wire name.
     pub fn as_str(self) -> &'static str {
-        match self {
-            Verb::Spawn => "spawn",
-            Verb::Despawn => "despawn",
-            Verb::Robots => "robots",
-            Verb::Control => "control",
-            Verb::Stats => "stats",
-            Verb::Roster => "roster",
-        }
+        self.into()
     }
 }
 
 /// The per-robot keys, at `fleetsim/<world>/robot/<id>/<topic>`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    strum::IntoStaticStr,
+    strum::VariantArray,
+    strum::Display,
+    strum::EnumString,
+)]
+#[strum(serialize_all = "snake_case")]
 pub enum RobotTopic {
     /// Commands, put by clients.
     Cmd,
@@ -60,22 +72,12 @@ pub enum RobotTopic {
 }
 
 impl RobotTopic {
-    pub const ALL: [RobotTopic; 5] = [
-        RobotTopic::Cmd,
-        RobotTopic::State,
-        RobotTopic::Odom,
-        RobotTopic::Alive,
-        RobotTopic::Controller,
-    ];
+    /// Every variant, in declaration order.
+    pub const ALL: &'static [RobotTopic] = <RobotTopic as strum::VariantArray>::VARIANTS;
 
+    /// The wire name.
     pub fn as_str(self) -> &'static str {
-        match self {
-            RobotTopic::Cmd => "cmd",
-            RobotTopic::State => "state",
-            RobotTopic::Odom => "odom",
-            RobotTopic::Alive => "alive",
-            RobotTopic::Controller => "controller",
-        }
+        self.into()
     }
 }
 
@@ -135,7 +137,7 @@ impl WorldKeys {
         let parts: Vec<&str> = rest.split('/').collect();
         match parts.as_slice() {
             ["robot", id, topic] => {
-                let topic = RobotTopic::ALL.into_iter().find(|t| t.as_str() == *topic)?;
+                let topic: RobotTopic = topic.parse().ok()?;
                 validate_id(id).ok()?;
                 Some(Key::Robot { id, topic })
             }
@@ -143,7 +145,7 @@ impl WorldKeys {
             ["events", s] => Some(Key::Events { server: s }),
             ["server", s] => Some(Key::Server { server: s }),
             [verb, s] => {
-                let verb = Verb::ALL.into_iter().find(|v| v.as_str() == *verb)?;
+                let verb: Verb = verb.parse().ok()?;
                 Some(Key::Query { verb, server: s })
             }
             _ => None,
@@ -200,11 +202,11 @@ mod tests {
     #[test]
     fn build_and_parse_round_trip() {
         let k = WorldKeys::new("demo").expect("valid world");
-        for topic in RobotTopic::ALL {
+        for &topic in RobotTopic::ALL {
             let key = k.robot("r1", topic);
             assert_eq!(k.parse(&key), Some(Key::Robot { id: "r1", topic }));
         }
-        for verb in Verb::ALL {
+        for &verb in Verb::ALL {
             let key = k.query(verb, "s0");
             assert_eq!(k.parse(&key), Some(Key::Query { verb, server: "s0" }));
         }

@@ -46,12 +46,9 @@ pub struct Args {
 }
 
 fn parse_clock(s: &str) -> Result<ClockMode, String> {
-    match s {
-        "realtime" => Ok(ClockMode::Realtime),
-        "fast" => Ok(ClockMode::Fast),
-        "lockstep" => Ok(ClockMode::Lockstep),
-        _ => Err(format!("{s:?}: expected realtime, fast or lockstep")),
-    }
+    use strum::VariantNames as _;
+    s.parse()
+        .map_err(|_| format!("{s:?}: expected one of {}", ClockMode::VARIANTS.join(", ")))
 }
 
 impl Args {
@@ -85,7 +82,7 @@ impl Args {
         if let Some(v) = self.threads {
             w.threads = v;
         }
-        w.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+        w.validate().context("in the command-line options")?;
         if self.empty {
             c.robots.clear();
             c.fleets.clear();

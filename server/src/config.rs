@@ -185,29 +185,36 @@ impl Config {
         Config::parse(&text)
     }
 
-    /// Parse and validate; errors name the line of the offending table.
+    /// Parse and validate; errors name the line of the offending table (from the TOML
+    /// parser's spans).
     pub fn parse(text: &str) -> Result<Config, ConfigError> {
         let config: Config = toml::from_str(text)?;
+        // The same text again, keeping where each table is: it parsed once, so it does
+        // again; no spans only means no line numbers.
+        let spans: Spans = toml::from_str(text).unwrap_or_default();
+        let line = |span: Option<&toml::Spanned<toml::Value>>| {
+            span.map(|s| 1 + text[..s.span().start.min(text.len())].matches('\n').count())
+        };
         let invalid =
-            |header: &str, i: usize, place: String, source: ProtoError| ConfigError::Invalid {
-                line: header_line(text, header, i),
+            |line: Option<usize>, place: String, source: ProtoError| ConfigError::Invalid {
+                line,
                 place,
                 source,
             };
         config
             .world
             .validate()
-            .map_err(|e| invalid("[world]", 0, "[world]".into(), e))?;
+            .map_err(|e| invalid(line(spans.world.as_ref()), "[world]".into(), e))?;
         for (i, r) in config.robots.iter().enumerate() {
             let place = format!("[[robot]] #{} ({:?})", i + 1, r.id);
             r.validate()
                 .and_then(|_| Model::new(&r.drive).map(|_| ()))
-                .map_err(|e| invalid("[[robot]]", i, place, e))?;
+                .map_err(|e| invalid(line(spans.robot.get(i)), place, e))?;
         }
         for (i, f) in config.fleets.iter().enumerate() {
             let place = format!("[[fleet]] #{} ({:?})", i + 1, f.prefix);
             f.validate()
-                .map_err(|e| invalid("[[fleet]]", i, place, e))?;
+                .map_err(|e| invalid(line(spans.fleet.get(i)), place, e))?;
         }
         Ok(config)
     }
@@ -356,13 +363,15 @@ impl FleetConfig {
     }
 }
 
-/// The 1-based line of the `n`-th (0-based) `header` table in `text`.
-fn header_line(text: &str, header: &str, n: usize) -> Option<usize> {
-    text.lines()
-        .enumerate()
-        .filter(|(_, l)| l.trim_start().starts_with(header))
-        .nth(n)
-        .map(|(i, _)| i + 1)
+/// Where the tables of a config are in its text.
+#[derive(Debug, Default, Deserialize)]
+struct Spans {
+    #[serde(default)]
+    world: Option<toml::Spanned<toml::Value>>,
+    #[serde(default)]
+    robot: Vec<toml::Spanned<toml::Value>>,
+    #[serde(default)]
+    fleet: Vec<toml::Spanned<toml::Value>>,
 }
 
 #[cfg(test)]

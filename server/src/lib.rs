@@ -2,14 +2,20 @@
 //! Zenoh.
 //!
 //! # Layout
+//! - `server`: [`run`]`(config, shutdown)` = [`start`] (bind, declare, spawn the
+//!   config's robots, print the banner) then [`Started::serve`]; the server task's state.
+//! - `run_loop`: the step loop — a step when one is due, then one batch of inbound work;
+//!   publishing, lockstep steps, the shutdown.
+//! - `cmd/`: one file per request verb (`spawn`, `despawn`, `robots`, `control` with the
+//!   lockstep `step`, `stats`, `roster`) and `commands` for the `robot/<id>/cmd` puts.
+//! - `routing`: which server of a world answers for a robot or a request.
+//! - `membership`: the world's servers and the other servers' rosters, with tombstones.
+//! - `events`: events, and the counted, rate-limited refusals of bad puts.
+//! - `net`: the only Zenoh code — session, subscribers, publishers, queryables,
+//!   liveliness — handing the loop typed [`net::Request`]s through bounded queues.
 //! - `config`: the TOML fleet config (world, Zenoh, robots, fleets with layouts) and
 //!   the embedded default.
 //! - `clock`: the realtime / fast / lockstep schedule and the stats it keeps.
-//! - `net`: the only Zenoh code — subscribers, publishers, queryables, liveliness —
-//!   with the bounded queues that keep the step loop off the network.
-//! - `membership`: the world's servers and the other servers' rosters, with tombstones.
-//! - `server`: [`run`]`(config, shutdown)`, the entry point of the binary and the tests;
-//!   the task that owns the world and serves every request.
 //! - `cli`: the binary's arguments → [`run`].
 //!
 //! The Zenoh command-line options and their `zenoh::Config`, tracing setup and the
@@ -17,9 +23,13 @@
 
 pub mod cli;
 pub mod clock;
+mod cmd;
 pub mod config;
+mod events;
 pub mod membership;
 pub mod net;
+mod routing;
+mod run_loop;
 pub mod server;
 
 pub use config::Config;

@@ -13,6 +13,7 @@
 //! documents the limits.
 
 use crate::membership::{Applied, Membership};
+use anyhow::Context as _;
 use fleetsim_proto::codec::{self, FrameEncoding, JSON_ENCODING};
 use fleetsim_proto::control::{
     ControlRequest, DespawnRequest, InboundStats, RosterDelta, RosterReply,
@@ -316,6 +317,24 @@ type ZResult<T> = Result<T, zenoh::Error>;
 
 impl Net {
     /// Declare everything; decoded requests arrive on the returned receiver.
+    /// Open a Zenoh session with `settings` (binding its listeners) and [`Net::declare`]
+    /// this server on it.
+    pub async fn open(
+        settings: &fleetsim_zenoh_args::ZenohSettings,
+        keys: WorldKeys,
+        server: String,
+        robot_liveliness: bool,
+    ) -> anyhow::Result<(Net, mpsc::Receiver<Request>)> {
+        let session = zenoh::open(settings.to_config()?)
+            .await
+            .map_err(anyhow::Error::from_boxed)
+            .context("opening the Zenoh session")?;
+        Net::declare(session, keys, server, robot_liveliness)
+            .await
+            .map_err(anyhow::Error::from_boxed)
+            .context("declaring the server's keys")
+    }
+
     pub async fn declare(
         session: Session,
         keys: WorldKeys,
@@ -428,7 +447,7 @@ impl Net {
 
         // Queries: a bounded queue to the decoder task, which feeds the server task.
         let (raw_tx, raw_rx) = mpsc::channel::<(Verb, Query)>(QUERY_QUEUE);
-        for verb in Verb::ALL {
+        for &verb in Verb::ALL {
             let (t, sh) = (raw_tx.clone(), shared.clone());
             queryables.push(
                 session

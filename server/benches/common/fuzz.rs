@@ -384,7 +384,7 @@ pub async fn against_server(
         report.inputs += 1;
         if i % 10 == 9 {
             // A query to some verb, never more than 64 waiting for their replies.
-            let verb = *rng.pick(&Verb::ALL);
+            let verb = *rng.pick(Verb::ALL);
             let server = if rng.chance(2) { "*" } else { "s0" };
             let mut key = keys.query(verb, server);
             if rng.chance(8) {

@@ -1,0 +1,74 @@
+//! One file per request verb, as the Zenoh layer hands them over ([`Request`]: the verb,
+//! whether it was addressed to this server, the decoded body and a reply handle).
+//!
+//! - `spawn`, `despawn`, `robots`, `control` (with the lockstep `step`), `stats`,
+//!   `roster`: the queryable verbs of PROTOCOL.md.
+//! - `commands`: the `robot/<id>/cmd` puts, refused puts and controllers gone.
+
+mod commands;
+mod control;
+mod despawn;
+mod robots;
+mod roster;
+mod spawn;
+mod stats;
+
+/// A handler's answer: a reply, nothing (the request is not for this server), or a
+/// refusal.
+pub(crate) type Handled = Result<Option<Vec<u8>>, Refusal>;
+
+use crate::net::{Body, Request};
+use crate::routing::Refusal;
+use crate::server::Server;
+use fleetsim_proto::codec;
+use std::time::Instant;
+
+impl Server {
+    pub(crate) fn request(&mut self, req: Request) {
+        if !req.rechecked && self.names_unknown(&req) {
+            self.net.recheck(req);
+            return;
+        }
+        let Request {
+            verb,
+            addressed,
+            body,
+            reply,
+            ..
+        } = req;
+        let began = Instant::now();
+        let _took = scopeguard(move || {
+            tracing::debug!(
+                verb = verb.as_str(),
+                took_ms = began.elapsed().as_secs_f64() * 1e3,
+                "request"
+            )
+        });
+        // Errors about the request itself are answered by the server it was addressed
+        // to, or by the default server for a wildcard query, so a client gets one.
+        let answers = addressed || self.is_default();
+        let result: Handled = match body {
+            Err(e) => Err(Refusal::from(e)),
+            Ok(Body::Spawn(specs)) => return self.spawn(specs, addressed, reply),
+            Ok(Body::Despawn(req)) => return self.despawn(req, addressed, reply),
+            Ok(Body::Robots(params)) => self.robots(&params).map(Some).map_err(Refusal::from),
+            Ok(Body::Control(req)) => self.control(req),
+            Ok(Body::Stats) => Ok(Some(codec::encode(&self.stats()))),
+            Ok(Body::Roster) => Ok(Some(self.roster())),
+        };
+        self.answer(verb, answers, result, reply);
+    }
+}
+
+/// Run `f` when the returned value is dropped.
+fn scopeguard(f: impl FnOnce()) -> impl Drop {
+    struct Guard<F: FnOnce()>(Option<F>);
+    impl<F: FnOnce()> Drop for Guard<F> {
+        fn drop(&mut self) {
+            if let Some(f) = self.0.take() {
+                f();
+            }
+        }
+    }
+    Guard(Some(f))
+}

@@ -1,0 +1,97 @@
+//! `spawn`: robots from specs, on the server that should host them.
+
+use crate::net::Reply;
+use crate::routing::Refusal;
+use crate::server::Server;
+use fleetsim_proto::codec;
+use fleetsim_proto::control::{EventKind, SpawnReply};
+use fleetsim_proto::keys::Verb;
+use fleetsim_proto::limits::{echo, echo_ids};
+use fleetsim_proto::{ErrorCode, ProtoError, RobotSpec};
+
+impl Server {
+    pub(crate) fn spawn(&mut self, specs: Vec<RobotSpec>, explicit: bool, reply: Reply) {
+        let answers = explicit || self.is_default();
+        match self.spawn_mine(specs, explicit) {
+            Ok(Some(ids)) if !ids.is_empty() => {
+                let bytes = codec::encode(&SpawnReply {
+                    server: self.cfg.server.clone(),
+                    spawned: ids.clone(),
+                });
+                self.event_about(EventKind::Spawned, "spawned", ids.clone());
+                // The reply goes out after the roster change, so that other servers
+                // know the new robots before the client does.
+                self.net
+                    .roster_changed(ids, Vec::new(), Some((reply, bytes)));
+            }
+            Ok(Some(_)) => reply.send(Ok(codec::encode(&SpawnReply {
+                server: self.cfg.server.clone(),
+                spawned: Vec::new(),
+            }))),
+            Ok(None) => {}
+            Err(e) => self.answer(Verb::Spawn, answers, Err(e), reply),
+        }
+    }
+
+    /// `Ok(None)`: nothing in the request for this server; `Ok(Some(ids))`: spawned.
+    pub(crate) fn spawn_mine(
+        &mut self,
+        specs: Vec<RobotSpec>,
+        explicit: bool,
+    ) -> Result<Option<Vec<String>>, Refusal> {
+        let takes_unassigned = explicit || self.is_default();
+        if specs.is_empty() && takes_unassigned {
+            return Ok(Some(Vec::new()));
+        }
+        let mut mine = Vec::new();
+        {
+            let m = self.net.membership();
+            for s in specs {
+                match s.server.as_deref() {
+                    Some(srv) if srv == self.cfg.server => mine.push(s),
+                    None if takes_unassigned => mine.push(s),
+                    None => {}
+                    // Another server's robot: its server answers for it, unless it does
+                    // not exist or the request was addressed to this server.
+                    Some(srv) if explicit || !m.servers().contains(srv) => {
+                        return Err(Refusal::from(ProtoError::new(
+                            ErrorCode::UnknownServer,
+                            format!(
+                                "robot {:?} names server {:?}, which is not serving world {:?} here (servers: {})",
+                                s.id,
+                                echo(srv),
+                                self.cfg.name,
+                                echo_ids(&m.servers().iter().collect::<Vec<_>>())
+                            ),
+                        )));
+                    }
+                    Some(_) => {}
+                }
+            }
+            if mine.is_empty() {
+                return Ok(None);
+            }
+            // From here on the specs are this server's: it answers for them.
+            if let Some(dup) = mine.iter().find(|s| m.elsewhere(&s.id)) {
+                return Err(Refusal::owned(ProtoError::new(
+                    ErrorCode::DuplicateId,
+                    format!(
+                        "a robot with id {:?} already exists on another server",
+                        dup.id
+                    ),
+                )));
+            }
+        }
+        let stamp = self.stamp();
+        let handles = self
+            .world
+            .spawn(mine, self.cfg.command_timeout, stamp)
+            .map_err(Refusal::owned)?;
+        Ok(Some(
+            handles
+                .iter()
+                .filter_map(|h| self.world.id(*h).map(String::from))
+                .collect(),
+        ))
+    }
+}

@@ -1,0 +1,39 @@
+//! `stats`: the clock status and the server's counters.
+
+use crate::server::Server;
+use fleetsim_proto::control::{ClockStatus, Stats};
+
+impl Server {
+    pub(crate) fn status(&self) -> ClockStatus {
+        ClockStatus {
+            server: self.cfg.server.clone(),
+            mode: self.clock.mode,
+            paused: self.clock.paused,
+            step_hz: self.clock.step_hz,
+            publish_hz: self.clock.publish_hz,
+            realtime_factor: self.clock.realtime_factor,
+            step: self.world.steps(),
+            time: self.world.time(),
+        }
+    }
+
+    pub(crate) fn stats(&self) -> Stats {
+        let mut inbound = self.net.inbound();
+        inbound.commands_refused = self.counters.refused;
+        Stats {
+            server: self.cfg.server.clone(),
+            world: self.cfg.name.clone(),
+            clock: self.status(),
+            robots: self.world.len(),
+            realtime_factor_measured: self.clock.realtime_factor_measured(),
+            step_time_us_mean: self.clock.step_time_mean_us(),
+            step_time_us_max: self.clock.step_time_max_us(),
+            overruns: self.clock.overruns,
+            commands: self.counters.commands,
+            inbound,
+            frames_published: self.net.frames_published(),
+            errors: self.counters.errors.clone(),
+            errors_total: self.counters.errors.values().sum(),
+        }
+    }
+}

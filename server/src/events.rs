@@ -1,0 +1,66 @@
+//! Events and refusals: what the server publishes on `events/<server>`, and the counted,
+//! rate-limited refusals of bad puts.
+
+use crate::server::Server;
+use fleetsim_proto::codec;
+use fleetsim_proto::control::{Event, EventKind};
+use fleetsim_proto::limits::echo;
+use fleetsim_proto::ProtoError;
+
+/// Error events (refused puts) published per second at most; the rest are counted.
+pub const ERROR_EVENTS_PER_SECOND: u64 = 100;
+
+impl Server {
+    pub(crate) fn event(&self, ev: Event) {
+        self.net.event(codec::encode(&ev));
+    }
+
+    pub(crate) fn new_event(&self, kind: EventKind, message: String) -> Event {
+        Event {
+            server: self.cfg.server.clone(),
+            time: self.world.time(),
+            kind,
+            code: None,
+            message,
+            robot: None,
+            key: None,
+            robots: Vec::new(),
+        }
+    }
+
+    /// An event about some robots: one names its robot, more are counted.
+    pub(crate) fn event_about(&self, kind: EventKind, why: &str, robots: Vec<String>) {
+        let message = match robots.len() {
+            1 => why.to_string(),
+            n => format!("{why} ({n} robots)"),
+        };
+        let mut ev = self.new_event(kind, message);
+        if robots.len() == 1 {
+            ev.robot = robots.first().cloned();
+        }
+        ev.robots = robots;
+        self.event(ev);
+    }
+
+    pub(crate) fn count(&mut self, e: &ProtoError) {
+        *self.counters.errors.entry(e.code).or_default() += 1;
+    }
+
+    /// A refused put: counted, summarised in the log once a second, and reported on the
+    /// events key within [`ERROR_EVENTS_PER_SECOND`].
+    pub(crate) fn reject(&mut self, e: ProtoError, robot: Option<String>, key: Option<String>) {
+        self.count(&e);
+        self.counters.refused += 1;
+        self.errors.roll(&self.cfg.server);
+        *self.errors.by_code.entry(e.code).or_default() += 1;
+        if !self.errors.admit() {
+            self.net.events_dropped(1);
+            return;
+        }
+        let mut ev = self.new_event(EventKind::Error, e.message);
+        ev.code = Some(e.code);
+        ev.robot = robot.map(|r| echo(&r));
+        ev.key = key.map(|k| echo(&k));
+        self.event(ev);
+    }
+}

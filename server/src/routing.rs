@@ -1,0 +1,144 @@
+//! Routing in a world of several servers: which server answers for a robot or a
+//! request, and whether a named robot is unknown (checked again against fresh rosters).
+
+use crate::cmd::Handled;
+use crate::membership::Membership;
+use crate::net::{Body, Reply, Request};
+use crate::server::Server;
+use fleetsim_proto::control::ControlRequest;
+use fleetsim_proto::keys::Verb;
+use fleetsim_proto::limits::{echo, echo_ids};
+use fleetsim_proto::{ErrorCode, ProtoError};
+use std::time::Instant;
+
+impl Server {
+    /// The world's default server: the alive server with the smallest id. It answers
+    /// for robots no server owns and takes spawns that name no server.
+    pub(crate) fn is_default(&self) -> bool {
+        self.net.membership().is_default()
+    }
+
+    /// Whether this server answers for robot `id`: it owns it, or nobody does and this
+    /// is the default server.
+    pub(crate) fn responsible(&self, id: &str) -> bool {
+        if self.world.contains(id) {
+            return true;
+        }
+        let m = self.net.membership();
+        !m.elsewhere(id) && m.is_default()
+    }
+
+    /// Whether `req` names a robot that exists nowhere this server knows of, in a world
+    /// of several servers: then it is checked again against fresh rosters before it is
+    /// refused ([`Net::recheck`]).
+    pub(crate) fn names_unknown(&self, req: &Request) -> bool {
+        let ids: Vec<&String> = match &req.body {
+            Ok(Body::Despawn(d)) => d.ids.iter().collect(),
+            Ok(Body::Control(ControlRequest::Step { commands, .. })) => commands.keys().collect(),
+            Ok(Body::Control(ControlRequest::ResetOdometry { ids, .. })) => ids.iter().collect(),
+            _ => return false,
+        };
+        let now = Instant::now();
+        let m = self.net.membership();
+        m.servers().len() > 1
+            && ids
+                .into_iter()
+                .any(|id| self.unknown(&m, id, now) == Some(Refused::Nowhere))
+    }
+
+    /// Whether robot `id` is unknown for a request's checks at `now`, and how: a robot
+    /// this server removed a moment ago, or one no server has (or had a moment ago).
+    pub(crate) fn unknown(&self, m: &Membership, id: &str, now: Instant) -> Option<Refused> {
+        if self.world.contains(id) {
+            None
+        } else if m.was_mine(id, now) {
+            Some(Refused::RemovedHere)
+        } else if m.exists_elsewhere(id, now) {
+            None
+        } else {
+            Some(Refused::Nowhere)
+        }
+    }
+
+    /// Every id must exist on some server of the world (or have left it a moment ago,
+    /// see [`crate::membership`]); else the whole request fails on every server alike.
+    /// The refusal is this server's own (always answered) if it removed one of the
+    /// unknown robots itself a moment ago.
+    pub(crate) fn check_known<'a, I>(&self, ids: I) -> Result<(), Refusal>
+    where
+        I: IntoIterator<Item = &'a String>,
+    {
+        let now = Instant::now();
+        let m = self.net.membership();
+        let mut owned = false;
+        let unknown: Vec<&String> = ids
+            .into_iter()
+            .filter(|id| match self.unknown(&m, id, now) {
+                Some(how) => {
+                    owned |= how == Refused::RemovedHere;
+                    true
+                }
+                None => false,
+            })
+            .collect();
+        if unknown.is_empty() {
+            return Ok(());
+        }
+        let error = ProtoError::new(
+            ErrorCode::UnknownRobot,
+            format!(
+                "no robot {} in world {:?}",
+                echo_ids(&unknown),
+                self.cfg.name
+            ),
+        );
+        Err(Refusal { error, owned })
+    }
+
+    pub(crate) fn answer(&mut self, verb: Verb, answers: bool, result: Handled, reply: Reply) {
+        match result {
+            Ok(Some(bytes)) => reply.send(Ok(bytes)),
+            Ok(None) => {}
+            Err(Refusal { error: e, owned }) => {
+                if answers || owned {
+                    self.count(&e);
+                    tracing::debug!(verb = verb.as_str(), code = %e.code, "{}", echo(&e.message));
+                    reply.send(Err(e));
+                }
+            }
+        }
+    }
+}
+
+/// Why a named robot is unknown ([`Server::unknown`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Refused {
+    /// This server removed it a moment ago: it answers for it.
+    RemovedHere,
+    /// No server has it, nor had it a moment ago.
+    Nowhere,
+}
+
+/// A refused request. Errors about the request as a whole are answered only by the
+/// server it was addressed to or the default server (so a client gets one answer);
+/// errors about robots this server took on (`owned`) are always answered.
+#[derive(Debug)]
+pub(crate) struct Refusal {
+    pub(crate) error: ProtoError,
+    pub(crate) owned: bool,
+}
+
+impl Refusal {
+    pub(crate) fn owned(error: ProtoError) -> Self {
+        Refusal { error, owned: true }
+    }
+}
+
+impl From<ProtoError> for Refusal {
+    fn from(error: ProtoError) -> Self {
+        Refusal {
+            error,
+            owned: false,
+        }
+    }
+}

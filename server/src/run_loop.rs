@@ -1,0 +1,179 @@
+//! The step loop: a step when one is due, then one batch of inbound work; publishing,
+//! lockstep steps and the shutdown.
+
+use crate::net::{Request, Snapshot};
+use crate::server::Server;
+use fleetsim_proto::codec;
+use fleetsim_proto::control::{ClockMode, EventKind};
+use fleetsim_proto::limits::echo_ids;
+use fleetsim_proto::Frame;
+use std::future::Future;
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+
+/// How long a fast-mode tick steps before it looks at the network again.
+const FAST_SLICE: Duration = Duration::from_millis(2);
+
+impl Server {
+    pub(crate) async fn serve(
+        &mut self,
+        mut requests: mpsc::Receiver<Request>,
+        shutdown: impl Future<Output = ()>,
+    ) {
+        tokio::pin!(shutdown);
+        loop {
+            let due = self.clock.next_due();
+            if due.is_some_and(|t| t <= Instant::now()) {
+                self.tick();
+            }
+            let due = self.clock.next_due();
+            let sleep = async move {
+                match due {
+                    Some(t) => tokio::time::sleep_until(t.into()).await,
+                    None => std::future::pending().await,
+                }
+            };
+            // Unbiased: a flood of puts must not starve requests, nor requests puts.
+            tokio::select! {
+                _ = &mut shutdown => break,
+                _ = self.net.pending() => self.drain(),
+                req = requests.recv() => match req {
+                    Some(r) => self.request(r),
+                    None => break,
+                },
+                _ = sleep => {}
+            }
+        }
+    }
+
+    pub(crate) async fn stop(mut self) {
+        let last = self.snapshot();
+        tracing::info!(server = %self.cfg.server, "shutting down");
+        self.pool = None;
+        self.net.close(last).await;
+    }
+
+    /// Steps due on the clock, then a publish if one is due.
+    pub(crate) fn tick(&mut self) {
+        let began = Instant::now();
+        loop {
+            self.step_once();
+            if self.clock.mode != ClockMode::Fast || began.elapsed() >= FAST_SLICE {
+                break;
+            }
+        }
+        // While catching up on late steps, skip the publish tick if a snapshot costs
+        // more than a step period: the steps come first, the next tick publishes.
+        let catching_up = self.clock.behind() && self.publish_cost > self.clock.step_period();
+        if self.clock.publish_due() && !catching_up {
+            let t0 = Instant::now();
+            self.publish();
+            self.publish_cost = t0.elapsed();
+        }
+    }
+
+    pub(crate) fn step_once(&mut self) {
+        let t0 = Instant::now();
+        let dt = self.clock.dt();
+        let world = &mut self.world;
+        match &self.pool {
+            Some(pool) => pool.install(|| world.step(dt)),
+            None => world.step(dt),
+        }
+        self.clock.stepped(t0, t0.elapsed(), self.world.time());
+        self.report_non_finite();
+        if self.clock.mode == ClockMode::Lockstep {
+            return;
+        }
+        let stale = self.world.stop_stale(self.stamp());
+        if !stale.is_empty() {
+            self.event_about(EventKind::Stopped, "command timeout", stale);
+        }
+    }
+
+    /// Report robots the step's last guard stopped (see [`World::take_non_finite`]).
+    pub(crate) fn report_non_finite(&mut self) {
+        let ids = self.world.take_non_finite();
+        if ids.is_empty() {
+            return;
+        }
+        tracing::error!(robots = %echo_ids(&ids), "stopped: the step would have made their state non-finite");
+        self.event_about(
+            EventKind::NonFiniteState,
+            "a step would have made the state non-finite; undone and stopped",
+            ids,
+        );
+    }
+
+    /// Take `steps` lockstep steps in one pass over the world ([`World::step_many`]: the
+    /// same result as one at a time); the clock's step-time stats get their mean.
+    pub(crate) fn step_lockstep(&mut self, steps: u32) {
+        if steps == 0 {
+            return;
+        }
+        let t0 = Instant::now();
+        let dt = self.clock.dt();
+        let world = &mut self.world;
+        match &self.pool {
+            Some(pool) => pool.install(|| world.step_many(dt, u64::from(steps))),
+            None => world.step_many(dt, u64::from(steps)),
+        }
+        let each = t0.elapsed().div_f64(f64::from(steps));
+        for _ in 0..steps {
+            self.clock.stepped(t0, each, self.world.time());
+        }
+        self.report_non_finite();
+    }
+
+    /// This tick's frame (and what the publisher puts per robot).
+    pub(crate) fn snapshot(&self) -> Snapshot {
+        let robots = self.world.states();
+        let odometry = if self.cfg.publish_odometry || self.cfg.frame_odometry {
+            self.world.odom_states()
+        } else {
+            Vec::new()
+        };
+        let frame = Frame {
+            server: self.cfg.server.clone(),
+            step: self.world.steps(),
+            time: self.world.time(),
+            robots,
+            odometry: if self.cfg.frame_odometry {
+                odometry.clone()
+            } else {
+                Vec::new()
+            },
+        };
+        Snapshot {
+            frame,
+            frame_bytes: None,
+            encoding: self.cfg.frame_encoding,
+            states: self.cfg.publish_states,
+            odometry: if self.cfg.publish_odometry {
+                odometry
+            } else {
+                Vec::new()
+            },
+        }
+    }
+
+    /// Hand this tick's frame to the publisher.
+    pub(crate) fn publish(&mut self) {
+        let snap = self.snapshot();
+        self.net.publish(snap);
+        self.clock.published();
+    }
+
+    /// [`Server::publish`], returning the frame as JSON (the lockstep reply); a JSON
+    /// world publishes those same bytes.
+    pub(crate) fn publish_json(&mut self) -> Vec<u8> {
+        let mut snap = self.snapshot();
+        let json = codec::encode(&snap.frame);
+        if self.cfg.frame_encoding == codec::FrameEncoding::Json {
+            snap.frame_bytes = Some(json.clone());
+        }
+        self.net.publish(snap);
+        self.clock.published();
+        json
+    }
+}
