@@ -11,7 +11,7 @@
 //!   if this client dies.
 //! - [`Subscription`]: a typed stream of decoded messages.
 //! - [`goto`]: inverse-kinematics helpers and go-to-pose controllers for every drive,
-//!   built on the server's pure kinematics (`fleetsim_sim`).
+//!   built on the pure core the server steps with (`fleetsim_sim`).
 //! - [`ClientError`]: every failure, carrying the server's stable error codes.
 //! - [`cli`]: the `fleetsim` command-line tool (`src/bin/fleetsim.rs` only calls it).
 //!

@@ -1,15 +1,19 @@
-//! The pure simulation core: drive models and the world step. No Zenoh, no tokio, no
-//! clock, no I/O — clients reuse it (`fleetsim-server` with `default-features = false`)
-//! for inverse kinematics and turning radii, so every equation is written once.
+//! fleetsim-sim: the pure simulation core the server steps and clients reuse. No Zenoh,
+//! no tokio, no clock, no I/O: clients take their inverse kinematics and turning radii
+//! from here, so every equation is written once.
 //!
+//! # Layout
 //! - [`se2`]: exact planar motion for a body twist held over a step, and the 4th-order
 //!   integrator used where no closed form exists.
-//! - [`drive`]: one file per drive model of the lecture, tied together by
-//!   [`drive::DriveModel`] and [`drive::Model`].
-//! - [`odometry`]: simulated wheel encoders with the lecture's error sources and a
-//!   dead-reckoning estimator per drive type.
-//! - [`world`]: robots in one columnar store per drive type, addressed by handles; a stateless,
-//!   deterministic, optionally parallel step.
+//! - [`drive`]: one file per drive model of the lecture (kinematics, inverse kinematics,
+//!   encoders, demo motion, body shape), tied together by [`drive::DriveModel`] and
+//!   [`drive::Model`], both generated from the drive registry
+//!   ([`fleetsim_proto::drives!`]).
+//! - [`odometry`]: simulated wheel encoders with the lecture's error sources and dead
+//!   reckoning through each drive's own encoder kinematics.
+//! - [`world`]: robots in one columnar store per drive type, addressed by handles; a
+//!   stateless, deterministic step, parallel on rayon with feature `parallel`
+//!   (bit-identical for any thread count).
 
 pub mod drive;
 pub mod odometry;
