@@ -17,9 +17,8 @@ mod record;
 use anyhow::Context;
 use fleetsim_client::{Client, World};
 use fleetsim_proto::{codec, Frame};
-use fleetsim_tests::{client_settings, endpoint, free_port};
+use fleetsim_tests::{client_settings, endpoint, port, ServerProcess};
 use record::{stats, Record};
-use std::process::{Child, Command as Process, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -60,33 +59,20 @@ fn config_at(world: &str, port: u16, n: usize, hz: u32, extra: &str) -> String {
     s
 }
 
-/// A server process for `config`, killed on drop.
-struct ServerProcess(Child);
-
-impl ServerProcess {
-    fn start(config: &str, name: &str) -> anyhow::Result<ServerProcess> {
-        let path =
-            std::env::temp_dir().join(format!("fleetsim-bench-{name}-{}.toml", std::process::id()));
-        std::fs::write(&path, config)?;
-        let child = Process::new(env!("CARGO_BIN_EXE_fleetsim-test-server"))
-            .arg(&path)
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
-            .spawn()
-            .context("starting the server process")?;
-        Ok(ServerProcess(child))
-    }
+/// A server process for the TOML `config`, listening on the port it names, or on another
+/// one if that was taken ([`ServerProcess::start`] retries); killed on drop.
+fn start_server(config: &str) -> anyhow::Result<ServerProcess> {
+    let cfg = fleetsim_server::Config::parse(config)
+        .map_err(|e| anyhow::anyhow!("the bench's config: {e}"))?;
+    Ok(ServerProcess::start(
+        env!("CARGO_BIN_EXE_fleetsim-test-server"),
+        &cfg,
+        &[],
+    ))
 }
 
-impl Drop for ServerProcess {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-async fn connect(port: u16, world: &str) -> anyhow::Result<(Client, World)> {
-    let client = Client::connect(client_settings(&endpoint(port))).await?;
+async fn connect(endpoint: &str, world: &str) -> anyhow::Result<(Client, World)> {
+    let client = Client::connect(client_settings(endpoint)).await?;
     let w = client.world(world)?;
     let deadline = Instant::now() + Duration::from_secs(60);
     while w.stats().await.is_err() {
@@ -106,11 +92,11 @@ fn frames_published(stats: &[fleetsim_proto::control::Stats]) -> u64 {
 /// process. At 100 Hz, the target's setting, the states received per second can at most
 /// equal the 1e6 published; 200 Hz shows the headroom beyond it.
 async fn throughput(rec: &mut Record, encoding: &str, hz: u32) -> anyhow::Result<()> {
-    let (n, port) = (10_000, free_port());
+    let n = 10_000;
     let extra =
         format!("publish_hz = {hz}\npublish_states = false\nframe_encoding = \"{encoding}\"");
-    let _server = ServerProcess::start(&config_at("netbench", port, n, hz, &extra), "net")?;
-    let (client, world) = connect(port, "netbench").await?;
+    let server = start_server(&config_at("netbench", port(), n, hz, &extra))?;
+    let (client, world) = connect(&server.endpoint, "netbench").await?;
     let frames = Arc::new(AtomicU64::new(0));
     let bad = Arc::new(AtomicU64::new(0));
     // When each frame arrived, and how many states it carried.
@@ -222,10 +208,10 @@ async fn throughput(rec: &mut Record, encoding: &str, hz: u32) -> anyhow::Result
 /// Command put → first published state that reflects it, in a frame (binary frames,
 /// no per-robot state puts: the way to watch a fleet).
 async fn latency(rec: &mut Record) -> anyhow::Result<()> {
-    let (n, port) = (1_000, free_port());
+    let n = 1_000;
     let extra = "publish_hz = 100\npublish_states = false\nframe_encoding = \"binary\"";
-    let _server = ServerProcess::start(&config("latbench", port, n, extra), "lat")?;
-    let (_client, world) = connect(port, "latbench").await?;
+    let server = start_server(&config("latbench", port(), n, extra))?;
+    let (_client, world) = connect(&server.endpoint, "latbench").await?;
     let robot = world.robot("d0-000")?;
     let mut frames = world.frames().await?;
     let mut lat = Vec::new();

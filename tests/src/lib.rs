@@ -1,30 +1,66 @@
 //! Harness for fleetsim's end-to-end tests: real servers (in-process through
-//! `fleetsim_server::run`, or as processes) and real clients over Zenoh on loopback,
-//! on free ports, with multicast scouting off. Every wait is bounded.
+//! [`fleetsim_server::start`], or as processes) and real clients over Zenoh on loopback,
+//! with multicast scouting off. Every wait is bounded.
+//!
+//! Ports: a test picks one with [`port`] (never bound and released here) and the server
+//! binds it itself; a server that finds its port taken is started again on another one,
+//! at most [`BIND_TRIES`] times, so a [`TestServer`] or [`ServerProcess`] is always one
+//! that is listening.
 
 use fleetsim_client::{Client, World, ZenohSettings};
 use fleetsim_proto::control::ClockMode;
 use fleetsim_proto::{Pose, RobotSpec};
 use fleetsim_server::Config;
+use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::OnceLock;
-use std::time::Duration;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{mpsc, OnceLock};
+use std::time::{Duration, Instant};
 use tokio::sync::oneshot;
 
 /// The longest any test waits for a condition.
 pub const WAIT: Duration = Duration::from_secs(20);
 
-/// A TCP port free on 127.0.0.1 right now.
-pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free loopback port")
+/// How many ports a server is tried on before a bind failure is the test's failure.
+pub const BIND_TRIES: usize = 20;
+
+/// The first and one past the last port [`port`] picks.
+const PORTS: std::ops::Range<u32> = 20_000..60_000;
+
+/// A loopback TCP port for a server of this test to bind: a per-process counter mixed
+/// with the pid, in 20000..60000. Nothing binds it here (a port bound and released would
+/// be free for anyone until the server binds it); a server that finds it taken is
+/// retried on the next one (see [`BIND_TRIES`]).
+pub fn port() -> u16 {
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    let span = PORTS.end - PORTS.start;
+    // Where this process starts (spread by the pid) and a step coprime to the span
+    // (40000 = 2⁶·5⁴), so that one process sees every port before it repeats one.
+    let pid = std::process::id();
+    let start = pid.wrapping_mul(2_654_435_761) % span;
+    let n = NEXT.fetch_add(1, Ordering::Relaxed);
+    let offset = (u64::from(start) + u64::from(n) * 7_919) % u64::from(span);
+    u16::try_from(u64::from(PORTS.start) + offset).expect("ports are below 65536")
 }
 
 pub fn endpoint(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
+}
+
+/// Whether `error` (from Zenoh, a server or its standard error) says that an address
+/// was already in use: Zenoh's "Can not create a new TCP listener bound to …: [… Address
+/// already in use (os error 98) …]".
+pub fn address_in_use(error: &str) -> bool {
+    let e = error.to_ascii_lowercase();
+    e.contains("address already in use") || e.contains("addrinuse") || e.contains("os error 98")
+}
+
+/// `config` with a fresh [`port`] for each of its listen endpoints.
+fn relisten(config: &mut Config) {
+    for l in &mut config.zenoh.listen {
+        *l = endpoint(port());
+    }
 }
 
 /// Log to the test output when `RUST_LOG` is set.
@@ -37,12 +73,12 @@ pub fn init_tracing() {
     }
 }
 
-/// A server config: world `world`, `clock`, listening on a free loopback port, no robots.
+/// A server config: world `world`, `clock`, listening on a loopback [`port`], no robots.
 pub fn config(world: &str, clock: ClockMode) -> Config {
     let mut c = Config::parse("").expect("the empty config is valid");
     c.world.name = world.into();
     c.world.clock = clock;
-    c.zenoh.listen = vec![endpoint(free_port())];
+    c.zenoh.listen = vec![endpoint(port())];
     c.zenoh.connect.clear();
     c.zenoh.multicast_scouting = false;
     c
@@ -59,6 +95,7 @@ pub fn client_settings(endpoint: &str) -> ZenohSettings {
 /// A server running in this process.
 #[derive(Debug)]
 pub struct TestServer {
+    /// The first endpoint it listens on (bound: the server is serving).
     pub endpoint: String,
     pub world: String,
     stop: Option<oneshot::Sender<()>>,
@@ -66,13 +103,31 @@ pub struct TestServer {
 }
 
 impl TestServer {
-    /// Start `config` and wait (bounded) until it answers `stats`.
-    pub async fn start(config: Config) -> anyhow::Result<TestServer> {
+    /// Start `config` ([`fleetsim_server::start`]: its listeners are bound when it
+    /// returns), on another port if its own was taken, serve it on a task and wait
+    /// (bounded) until it answers `stats`.
+    pub async fn start(mut config: Config) -> anyhow::Result<TestServer> {
         init_tracing();
-        let endpoint = config.zenoh.listen.first().cloned().unwrap_or_default();
         let world = config.world.name.clone();
+        let mut tries = 1;
+        let started = loop {
+            match fleetsim_server::start(config.clone()).await {
+                Ok(started) => break started,
+                Err(e) if tries < BIND_TRIES && address_in_use(&format!("{e:#}")) => {
+                    tries += 1;
+                    relisten(&mut config);
+                }
+                Err(e) => {
+                    return Err(e.context(format!(
+                        "starting a server listening on {:?} (try {tries})",
+                        config.zenoh.listen
+                    )))
+                }
+            }
+        };
+        let endpoint = started.listening().first().cloned().unwrap_or_default();
         let (tx, rx) = oneshot::channel::<()>();
-        let task = tokio::spawn(fleetsim_server::run(config, async move {
+        let task = tokio::spawn(started.serve(async move {
             let _ = rx.await;
         }));
         let server = TestServer {
@@ -102,21 +157,106 @@ impl TestServer {
     }
 }
 
+/// The standard output of a child process, line by line: a thread reads it to the end
+/// (so that the child never blocks on a full pipe) and forwards every line here.
+#[derive(Debug)]
+pub struct Lines {
+    rx: mpsc::Receiver<String>,
+}
+
+impl Lines {
+    /// Read `out` on a thread of its own.
+    pub fn spawn(out: impl std::io::Read + Send + 'static) -> Lines {
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(out).lines().map_while(Result::ok) {
+                // Nobody listening any more is no reason to stop draining the pipe.
+                let _ = tx.send(line);
+            }
+        });
+        Lines { rx }
+    }
+
+    /// The next line, waiting at most until `deadline`: `Err(true)` at the end of the
+    /// output, `Err(false)` when the deadline passed first.
+    pub fn next_by(&self, deadline: Instant) -> Result<String, bool> {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match self.rx.recv_timeout(left) {
+            Ok(line) => Ok(line),
+            Err(mpsc::RecvTimeoutError::Disconnected) => Err(true),
+            Err(mpsc::RecvTimeoutError::Timeout) => Err(false),
+        }
+    }
+
+    /// Wait (at most `within`) for a line that satisfies `f`; the lines before it are
+    /// consumed. `None` if the output ended or time ran out first.
+    pub fn wait_for(&self, within: Duration, mut f: impl FnMut(&str) -> bool) -> Option<String> {
+        let deadline = Instant::now() + within;
+        loop {
+            match self.next_by(deadline) {
+                Ok(line) if f(&line) => return Some(line),
+                Ok(_) => {}
+                Err(_) => return None,
+            }
+        }
+    }
+}
+
+/// The endpoints of a server banner's `  listening on       <endpoint>` lines.
+fn banner_endpoint(line: &str) -> Option<&str> {
+    line.strip_prefix("  listening on")
+        .map(str::trim)
+        .filter(|e| !e.is_empty())
+}
+
 /// A real `fleetsim-server` process (the `fleetsim-test-server` binary of this package,
-/// whose path only integration tests know: `env!("CARGO_BIN_EXE_fleetsim-test-server")`).
+/// whose path only integration tests know: `env!("CARGO_BIN_EXE_fleetsim-test-server")`),
+/// known to be listening: [`ServerProcess::start`] returns once it printed its banner.
 /// Killed when dropped.
 #[derive(Debug)]
 pub struct ServerProcess {
     pub child: std::process::Child,
     /// Where its standard error goes.
     pub stderr: PathBuf,
-    /// The config's first listen endpoint.
+    /// The first endpoint its banner says it listens on.
     pub endpoint: String,
+    /// Every endpoint its banner names.
+    pub listening: Vec<String>,
+    /// The banner, and then the rest of its standard output.
+    pub stdout: Lines,
+}
+
+/// How a server process that was started ended up.
+enum Launch {
+    Listening(ServerProcess),
+    /// It exited before its banner, with this standard error.
+    Exited(std::process::ExitStatus, String),
 }
 
 impl ServerProcess {
-    /// Write `config` to a file and start `bin` on it with `args`.
+    /// Write `config` to a file and start `bin` on it with `args`; wait (bounded) for its
+    /// banner. A server that cannot bind its listen endpoint is started again with
+    /// others (at most [`BIND_TRIES`] times); any other failure to start panics.
     pub fn start(bin: &str, config: &Config, args: &[&str]) -> ServerProcess {
+        let mut config = config.clone();
+        for attempt in 1..=BIND_TRIES {
+            match Self::launch(bin, &config, args) {
+                Launch::Listening(p) => return p,
+                Launch::Exited(_, err) if address_in_use(&err) && attempt < BIND_TRIES => {
+                    relisten(&mut config);
+                }
+                Launch::Exited(status, err) => {
+                    panic!(
+                        "{bin} on {:?} exited before listening ({status}, try {attempt}):\n{err}",
+                        config.zenoh.listen
+                    )
+                }
+            }
+        }
+        unreachable!("the last try returns or panics")
+    }
+
+    fn launch(bin: &str, config: &Config, args: &[&str]) -> Launch {
         let dir = std::env::temp_dir().join(format!("fleetsim-proc-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("a temporary directory");
         let stem = format!("{}-{}", config.world.name, config.world.server);
@@ -125,19 +265,47 @@ impl ServerProcess {
         std::fs::write(&path, text).expect("the config is written");
         let stderr = dir.join(format!("{stem}.stderr"));
         let err = std::fs::File::create(&stderr).expect("a stderr file");
-        let child = Command::new(bin)
+        let mut child = Command::new(bin)
             .arg(&path)
             .args(args)
-            .stdout(std::process::Stdio::null())
+            .stdout(std::process::Stdio::piped())
             .stderr(err)
             .spawn()
             .expect("the server binary starts");
-        let endpoint = config.zenoh.listen.first().cloned().unwrap_or_default();
-        ServerProcess {
+        let stdout = Lines::spawn(child.stdout.take().expect("a piped stdout"));
+        let mut proc = ServerProcess {
             child,
             stderr,
-            endpoint,
+            endpoint: String::new(),
+            listening: Vec::new(),
+            stdout,
+        };
+        // The banner is printed once the listeners are bound: its first line, then one
+        // line per endpoint.
+        let deadline = Instant::now() + WAIT;
+        let mut banner = false;
+        loop {
+            match proc.stdout.next_by(deadline) {
+                Ok(line) if line.starts_with("fleetsim server") => banner = true,
+                Ok(line) if banner => match banner_endpoint(&line) {
+                    Some(e) => proc.listening.push(e.to_string()),
+                    None => break,
+                },
+                Ok(_) => {}
+                // The output ended: the process is exiting (or closed its stdout).
+                Err(true) => {
+                    let status = proc.wait(WAIT).expect("a server that closed its stdout exits");
+                    let err = std::fs::read_to_string(&proc.stderr).unwrap_or_default();
+                    return Launch::Exited(status, err);
+                }
+                Err(false) => {
+                    let err = std::fs::read_to_string(&proc.stderr).unwrap_or_default();
+                    panic!("{bin} printed no banner within {WAIT:?}; stderr:\n{err}");
+                }
+            }
         }
+        proc.endpoint = proc.listening.first().cloned().unwrap_or_default();
+        Launch::Listening(proc)
     }
 
     /// Send `signal` (e.g. "TERM", "INT", "STOP") to the process.

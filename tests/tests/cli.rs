@@ -121,7 +121,7 @@ async fn cli_commands_against_a_server() {
     let err = cli(&ep, &w, &["despawn", "ghost"]).await.unwrap_err();
     assert!(err.to_string().contains("unknown_robot"), "{err}");
     let err = cli(
-        &endpoint(free_port()),
+        &endpoint(port()),
         "nobody",
         &["--timeout", "0.5", "list"],
     )

@@ -178,9 +178,10 @@ async fn specs_that_would_poison_the_world_are_refused() {
 async fn server_process(world: &str, robots: Vec<RobotSpec>) -> (ServerProcess, Client, World) {
     let mut cfg = config(world, ClockMode::Realtime);
     cfg.robots = robots;
-    let endpoint = cfg.zenoh.listen[0].clone();
     let proc = ServerProcess::start(env!("CARGO_BIN_EXE_fleetsim-test-server"), &cfg, &[]);
-    let client = Client::connect(client_settings(&endpoint)).await.unwrap();
+    let client = Client::connect(client_settings(&proc.endpoint))
+        .await
+        .unwrap();
     let w = client.world(world).unwrap();
     wait_answers(&w).await.unwrap();
     (proc, client, w)

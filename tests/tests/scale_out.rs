@@ -31,11 +31,13 @@ async fn ids(world: &World) -> Vec<String> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_server_processes_serve_one_world() {
-    let (ea, eb) = (endpoint(free_port()), endpoint(free_port()));
-    let a = start(&server_config("a", &ea), &[]);
-    let b = start(&server_config("b", &eb), &["--connect", &ea]);
+    // Each process binds a port of its own (retried on another if taken); b connects
+    // to the endpoint a is known to listen on.
+    let a = start(&server_config("a", &endpoint(port())), &[]);
+    let b = start(&server_config("b", &endpoint(port())), &["--connect", &a.endpoint]);
+    assert_ne!(a.endpoint, b.endpoint);
 
-    let client = Client::connect(client_settings(&ea)).await.unwrap();
+    let client = Client::connect(client_settings(&a.endpoint)).await.unwrap();
     let world = client.world("scale").unwrap();
     let servers = world.wait_for_servers(2, WAIT).await.unwrap();
     assert_eq!(servers, vec!["a".to_string(), "b".to_string()]);

@@ -595,3 +595,49 @@ async fn binary_frames_carry_the_same_states_as_the_json_reply() {
     assert!(fleetsim_proto::binary::decode_frame(&sample.payload().to_bytes()).is_ok());
     server.stop().await.unwrap();
 }
+
+/// A port held by someone else: [`fleetsim_server::start`] fails with an error the
+/// harness recognises, and [`TestServer::start`] serves on another port instead.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_taken_port_is_a_bind_error_and_the_harness_moves_on() {
+    // Find a port nobody holds and hold it (the listener stays bound to the end).
+    let (taken, _holder) = (0..BIND_TRIES)
+        .find_map(|_| {
+            let p = port();
+            std::net::TcpListener::bind(("127.0.0.1", p))
+                .ok()
+                .map(|l| (p, l))
+        })
+        .expect("a loopback port to hold");
+    let mut cfg = config("taken", ClockMode::Lockstep);
+    cfg.zenoh.listen = vec![endpoint(taken)];
+    let err = fleetsim_server::start(cfg.clone()).await.unwrap_err();
+    let text = format!("{err:#}");
+    assert!(address_in_use(&text), "not recognised as a bind failure: {text}");
+
+    cfg.robots = vec![differential("d")];
+    let server = TestServer::start(cfg.clone()).await.unwrap();
+    assert_ne!(server.endpoint, endpoint(taken));
+    let (_c, world) = server.connect().await.unwrap();
+    assert_eq!(world.robots("").await.unwrap().len(), 1);
+    server.stop().await.unwrap();
+
+    // A server process too: it exits on the bind failure, and is started again.
+    let proc = ServerProcess::start(env!("CARGO_BIN_EXE_fleetsim-test-server"), &cfg, &[]);
+    assert_ne!(proc.endpoint, endpoint(taken));
+    assert_eq!(proc.listening, vec![proc.endpoint.clone()]);
+    let client = fleetsim_client::Client::connect(client_settings(&proc.endpoint))
+        .await
+        .unwrap();
+    let world = client.world("taken").unwrap();
+    wait_answers(&world).await.unwrap();
+    assert_eq!(proc.terminate().code(), Some(0));
+}
+
+/// [`port`] never hands out the same port twice in a row, and stays in its range.
+#[test]
+fn ports_are_distinct_and_in_range() {
+    let ports: std::collections::BTreeSet<u16> = (0..1000).map(|_| port()).collect();
+    assert_eq!(ports.len(), 1000);
+    assert!(ports.iter().all(|p| (20_000..60_000).contains(p)), "{ports:?}");
+}
