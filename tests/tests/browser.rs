@@ -3,19 +3,32 @@
 //! a screenshot taken. Set `FLEETSIM_SCREENSHOT=path.png` to keep the screenshot (this is
 //! how `docs/viewer.png` was made).
 //!
-//! Needs `/usr/bin/chromium`, `node` and `npm install` in `tests/browser/` (`.ci/run` does
-//! all three). Outside CI a machine without them skips this test with a notice; under
-//! CI (`CI` set) their absence fails it.
+//! Needs `chromium` on `PATH`, `node` and `npm install` in `tests/browser/` (`.ci/run`
+//! does all three before it builds). `tests/build.rs` looks for them: without them the
+//! test is ignored, and says why; under CI (`CI` set) it always runs, and their absence
+//! fails it.
 
 #![allow(clippy::unwrap_used)]
 
+use fleetsim_client::Client;
 use fleetsim_tests::*;
+use std::collections::BTreeMap;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+/// Chromium as the build found it (`tests/build.rs`), or `/usr/bin/chromium`.
+fn chromium() -> std::path::PathBuf {
+    option_env!("FLEETSIM_CHROMIUM")
+        .unwrap_or("/usr/bin/chromium")
+        .into()
+}
+
 fn prerequisites() -> Result<(), String> {
-    if !std::path::Path::new("/usr/bin/chromium").exists() {
-        return Err("no /usr/bin/chromium (apt-get install chromium)".into());
+    if !chromium().is_file() {
+        return Err(format!(
+            "no Chromium at {} (apt-get install chromium)",
+            chromium().display()
+        ));
     }
     if !repo()
         .join("tests/browser/node_modules/playwright-core")
@@ -26,52 +39,101 @@ fn prerequisites() -> Result<(), String> {
     Ok(())
 }
 
+/// The demo app serving the web viewer on ports it bound itself: `(web port, the demo
+/// server's endpoint, stop, task)`. Ports found taken are tried again with others.
+async fn serve_demo() -> (
+    u16,
+    String,
+    String,
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<anyhow::Result<()>>,
+) {
+    for attempt in 1..=BIND_TRIES {
+        let listen = endpoint(port());
+        let (web, grpc) = (port(), port());
+        let argv: Vec<std::ffi::OsString> = [
+            "fleetsim-rerun",
+            "--demo",
+            "--serve",
+            "--duration",
+            "240",
+            "-l",
+            &listen,
+            "--web-port",
+            &web.to_string(),
+            "--grpc-port",
+            &grpc.to_string(),
+        ]
+        .iter()
+        .map(Into::into)
+        .collect();
+        let args = fleetsim_rerun::app::parse(argv).unwrap();
+        let url = args.web_url();
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let app = tokio::spawn(fleetsim_rerun::app::run(args, async move {
+            let _ = stopped.await;
+        }));
+        // Until the web viewer answers, or the app gives up (a port it could not bind).
+        let deadline = Instant::now() + WAIT;
+        loop {
+            if app.is_finished() {
+                let err = match app.await.unwrap() {
+                    Ok(()) => panic!("the demo app stopped before serving"),
+                    Err(e) => format!("{e:#}"),
+                };
+                assert!(
+                    address_in_use(&err) && attempt < BIND_TRIES,
+                    "the demo app failed (try {attempt}): {err}"
+                );
+                break;
+            }
+            if std::net::TcpStream::connect(("127.0.0.1", web)).is_ok() {
+                return (web, url, listen, stop, app);
+            }
+            assert!(
+                Instant::now() < deadline,
+                "the web viewer never listened on {web}"
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+    unreachable!("the last try returns or panics")
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[cfg_attr(
+    not(fleetsim_browser),
+    ignore = "needs chromium on PATH and `npm install` in tests/browser (.ci/run installs both)"
+)]
 async fn the_web_viewer_renders_a_mixed_fleet() {
+    // Run (not ignored) only when the build found the tools, or under CI, or when asked
+    // for with `--ignored`: missing tools now are a failure.
     if let Err(missing) = prerequisites() {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "browser test prerequisites: {missing}"
-        );
-        eprintln!("SKIPPED the browser test: {missing}");
-        return;
+        panic!("browser test prerequisites: {missing}");
     }
     // The demo (server, mixed fleet, demo motions) served to the web viewer, every
-    // server on 127.0.0.1 and a free port.
-    let listen = endpoint(free_port());
-    let (web, grpc) = (free_port().to_string(), free_port().to_string());
-    let argv: Vec<std::ffi::OsString> = [
-        "fleetsim-rerun",
-        "--demo",
-        "--serve",
-        "--duration",
-        "240",
-        "-l",
-        &listen,
-        "--web-port",
-        &web,
-        "--grpc-port",
-        &grpc,
-    ]
-    .iter()
-    .map(Into::into)
-    .collect();
-    let args = fleetsim_rerun::app::parse(argv).unwrap();
-    let url = args.web_url();
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let app = tokio::spawn(fleetsim_rerun::app::run(args, async move {
-        let _ = stopped.await;
-    }));
-    let deadline = Instant::now() + WAIT;
-    while std::net::TcpStream::connect(format!("127.0.0.1:{web}")).is_err() {
-        assert!(
-            Instant::now() < deadline,
-            "the web viewer never listened on {web}"
-        );
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    // Let the demo move for a while so that trails show.
-    tokio::time::sleep(Duration::from_secs(5)).await;
+    // server on 127.0.0.1.
+    let (_web, url, listen, stop, app) = serve_demo().await;
+    // Let the demo move until every robot has left a trail: 1 m of path each.
+    let client = Client::connect(client_settings(&listen)).await.unwrap();
+    let world = client.world("demo").unwrap();
+    let mut frames = world.frames().await.unwrap();
+    let mut last: BTreeMap<String, (f64, f64)> = BTreeMap::new();
+    let mut path: BTreeMap<String, f64> = BTreeMap::new();
+    frames
+        .next_where(WAIT, |f| {
+            for s in &f.robots {
+                let (x, y) = (s.pose.x, s.pose.y);
+                if let Some((x0, y0)) = last.insert(s.id.clone(), (x, y)) {
+                    *path.entry(s.id.clone()).or_default() += (x - x0).hypot(y - y0);
+                }
+            }
+            !path.is_empty() && path.len() == f.robots.len() && path.values().all(|&d| d >= 1.0)
+        })
+        .await
+        .unwrap_or_else(|| panic!("the demo robots never moved 1 m each: {path:?}"));
+    drop(frames);
+    let _ = client.close().await;
 
     let shot = std::env::var_os("FLEETSIM_SCREENSHOT")
         .map(std::path::PathBuf::from)
@@ -82,6 +144,7 @@ async fn the_web_viewer_renders_a_mixed_fleet() {
     let shot2 = shot.clone();
     let out = tokio::task::spawn_blocking(move || {
         Command::new("node")
+            .env("CHROMIUM", chromium())
             .arg(script)
             .arg(url)
             .arg(&shot2)

@@ -176,15 +176,19 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     );
     logger.add_specs(std::iter::empty());
 
-    // The demo server, in this process.
+    // The demo server, in this process: started (its listeners bound, an error here if
+    // they cannot be) before anything connects to it.
     let (stop_server, server) = if args.demo {
         let mut config = fleetsim_server::Config::embedded()?;
         config.world.name = args.world.clone();
         config.zenoh = args.zenoh.apply(config.zenoh);
         config.zenoh.connect.clear();
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-        let endpoints = config.zenoh.listen.clone();
-        let task = tokio::spawn(fleetsim_server::run(config, async move {
+        let started = fleetsim_server::start(config)
+            .await
+            .context("starting the demo server")?;
+        let endpoints = started.listening().to_vec();
+        let task = tokio::spawn(started.serve(async move {
             let _ = rx.await;
         }));
         (Some((tx, endpoints)), Some(task))
