@@ -300,14 +300,24 @@ os.kill(os.getpid(), signal.SIGSTOP)
     })
     .await
     .unwrap();
-    // Give the replies time to pile up against the stopped peer.
-    let (s1, t1) = loop {
+    // The peer prints "asked" just before it stops itself: wait until it has stopped,
+    // so that the replies pile up against a peer that no longer reads.
+    let pid = peer.id();
+    eventually("the peer to stop itself", || async move {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+        // `pid (comm) state …`: the state follows the last ')'.
+        let state = stat.rsplit(')').next()?.split_whitespace().next()?.to_string();
+        (state == "T").then_some(())
+    })
+    .await
+    .unwrap();
+    // Then measure over 4 s of sim time (bounded: a stalled loop never gets there).
+    let (s1, t1) = eventually("4 s of sim time with the peer stopped", || async {
         let (s, t) = (stats(&watcher).await, Instant::now());
-        if t - t0 > Duration::from_secs(4) {
-            break (s, t);
-        }
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    };
+        (s.clock.time - s0.clock.time >= 4.0).then_some((s, t))
+    })
+    .await
+    .unwrap();
     let behind = lag(&s0, t0, &s1, t1);
     assert!(
         behind < 0.5,

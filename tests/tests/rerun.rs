@@ -191,7 +191,7 @@ async fn sigterm_flushes_and_closes_the_recording() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    // Wait until the logger is logging (it prints a line), with the robots moving.
+    // Wait until the logger is logging (it prints a line once it has subscribed).
     let stdout = child.stdout.take().unwrap();
     let ready = tokio::task::spawn_blocking(move || {
         use std::io::BufRead;
@@ -204,13 +204,28 @@ async fn sigterm_flushes_and_closes_the_recording() {
         tokio::time::timeout(WAIT, ready).await.unwrap().unwrap(),
         "the logger never started"
     );
+    // Frames published from now on: the logger has subscribed to them too.
+    let mut frames = world.frames().await.unwrap();
     world
         .robot("omni3")
         .unwrap()
         .twist(0.2, 0.0, 0.0)
         .await
         .unwrap();
-    tokio::time::sleep(std::time::Duration::from_secs(2)).await;
+    // Then until 30 frames (of 50 a second) have been published since, the last ones
+    // with the robot moving: at least as many as the recording must hold.
+    let mut ticks = BTreeSet::new();
+    frames
+        .next_where(WAIT, |f| {
+            ticks.insert(f.step);
+            let moving = f
+                .robots
+                .iter()
+                .any(|s| s.id == "omni3" && s.twist.vx > 0.1);
+            ticks.len() >= 30 && moving
+        })
+        .await
+        .expect("30 frames after the logger started, the robot moving");
     let pid = child.id().to_string();
     assert!(Process::new("kill")
         .args(["-TERM", &pid])
@@ -234,6 +249,10 @@ async fn sigterm_flushes_and_closes_the_recording() {
         .iter()
         .map(|r| r["tick"].as_u64().unwrap())
         .collect();
-    assert!(ticks.len() >= 20, "{} frames in 2 s at 50 Hz", ticks.len());
+    assert!(
+        ticks.len() >= 20,
+        "{} frames recorded of the 30 published while it logged",
+        ticks.len()
+    );
     server.stop().await.unwrap();
 }
