@@ -50,8 +50,7 @@ fn main() {
         Some(local.crashes + local.non_finite == 0),
     );
 
-    let port = common::net::port();
-    let mut child = fuzz::start_server(env!("CARGO_BIN_EXE_fleetsim-server"), "fuzz", port, 100.0);
+    let (mut child, port) = fuzz::start_server(env!("CARGO_BIN_EXE_fleetsim-server"), "fuzz", 100.0);
     let rt = tokio::runtime::Runtime::new().expect("a runtime");
     let r = rt.block_on(fuzz::against_server(&mut child, "fuzz", port, n, 2));
     let _ = child.kill();

@@ -12,7 +12,7 @@
 
 mod common;
 
-use common::net::{self, port, rss_kib, session, toml_inline};
+use common::net::{self, rss_kib, session, toml_inline};
 use common::record::Record;
 use fleetsim_proto::codec;
 use fleetsim_proto::control::Stats;
@@ -21,19 +21,21 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-fn start(config: &str, name: &str) -> std::process::Child {
+/// A server process on the config `config(port)` makes, listening (on another port if
+/// the first was taken): the child and its port.
+fn start(config: impl Fn(u16) -> String, name: &str) -> (std::process::Child, u16) {
     let path =
         std::env::temp_dir().join(format!("fleetsim-load-{name}-{}.toml", std::process::id()));
-    std::fs::write(&path, config).expect("config written");
-    std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-server"))
-        .arg(&path)
-        .env(
+    let command = |port: u16| {
+        std::fs::write(&path, config(port)).expect("config written");
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-server"));
+        c.arg(&path).env(
             "RUST_LOG",
             std::env::var("LOAD_LOG").unwrap_or_else(|_| "warn".into()),
-        )
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .expect("the server starts")
+        );
+        c
+    };
+    net::start_server(command, true)
 }
 
 async fn stats(s: &zenoh::Session, keys: &WorldKeys) -> Stats {
@@ -87,13 +89,14 @@ async fn spawn(rec: &mut Record) {
 
 /// One spawn on a fresh server: (seconds to the reply, sim time / wall time).
 async fn spawn_once() -> (f64, f64) {
-    let port = port();
     let world = "load-spawn";
     // The default config but for the endpoint.
-    let config = format!(
-        "[world]\nname = \"{world}\"\n[zenoh]\nlisten = [\"tcp/127.0.0.1:{port}\"]\nmulticast_scouting = false\n"
-    );
-    let mut child = start(&config, "spawn");
+    let config = |port: u16| {
+        format!(
+            "[world]\nname = \"{world}\"\n[zenoh]\nlisten = [\"tcp/127.0.0.1:{port}\"]\nmulticast_scouting = false\n"
+        )
+    };
+    let (mut child, port) = start(config, "spawn");
     let keys = WorldKeys::new(world).expect("world");
     let s = session(port).await;
     let n = 100_000;
@@ -145,15 +148,16 @@ async fn spawn_once() -> (f64, f64) {
 }
 
 async fn soak(rec: &mut Record, seconds: u64) {
-    let port = port();
     let world = "load-soak";
-    let config = format!(
-        "[world]\nname = \"{world}\"\nstep_hz = 100\npublish_hz = 100\ncommand_timeout = 0\n\
-         frame_encoding = \"binary\"\npublish_states = false\npublish_odometry = false\nthreads = 1\n\
-         [zenoh]\nlisten = [\"tcp/127.0.0.1:{port}\"]\nmulticast_scouting = false\n{}",
-        fleets(10_000)
-    );
-    let mut child = start(&config, "soak");
+    let fleet = fleets(10_000);
+    let config = |port: u16| {
+        format!(
+            "[world]\nname = \"{world}\"\nstep_hz = 100\npublish_hz = 100\ncommand_timeout = 0\n\
+             frame_encoding = \"binary\"\npublish_states = false\npublish_odometry = false\nthreads = 1\n\
+             [zenoh]\nlisten = [\"tcp/127.0.0.1:{port}\"]\nmulticast_scouting = false\n{fleet}"
+        )
+    };
+    let (mut child, port) = start(config, "soak");
     let keys = WorldKeys::new(world).expect("world");
     let s = session(port).await;
     let _ = stats(&s, &keys).await;

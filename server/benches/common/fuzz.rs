@@ -329,31 +329,31 @@ pub struct ServerReport {
     pub stats: Option<Stats>,
 }
 
-/// Start the server binary `bin` on a loopback port of its own choosing (port 0 is
-/// not usable for clients, so a port is given), realtime at `step_hz`, a mixed fleet
-/// named `f*`.
-pub fn start_server(bin: &str, world: &str, port: u16, step_hz: f64) -> std::process::Child {
+/// Start the server binary `bin` listening on a loopback port ([`start_server`]: known
+/// to be listening when this returns), realtime at `step_hz`, a mixed fleet named `f*`.
+/// Returns the child and its port.
+pub fn start_server(bin: &str, world: &str, step_hz: f64) -> (std::process::Child, u16) {
     let dir = std::env::temp_dir().join(format!("fleetsim-fuzz-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join(format!("{world}.toml"));
-    let mut text = format!(
-        "[world]\nname = \"{world}\"\nstep_hz = {step_hz}\npublish_hz = 20.0\nthreads = 1\n\
-         [zenoh]\nlisten = [\"tcp/127.0.0.1:{port}\"]\nmulticast_scouting = false\n"
-    );
-    for (i, s) in crate::common::specs(14).into_iter().enumerate() {
-        text.push_str(&format!(
-            "[[robot]]\nid = \"f{i}\"\npose = {{ x = {}, y = 0.0 }}\ndrive = {}\n",
-            i,
-            toml_inline(&serde_json::to_value(s.drive).unwrap())
-        ));
-    }
-    std::fs::write(&path, text).unwrap();
-    std::process::Command::new(bin)
-        .arg(&path)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap()
+    let command = |port: u16| {
+        let mut text = format!(
+            "[world]\nname = \"{world}\"\nstep_hz = {step_hz}\npublish_hz = 20.0\nthreads = 1\n\
+             [zenoh]\nlisten = [\"tcp/127.0.0.1:{port}\"]\nmulticast_scouting = false\n"
+        );
+        for (i, s) in crate::common::specs(14).into_iter().enumerate() {
+            text.push_str(&format!(
+                "[[robot]]\nid = \"f{i}\"\npose = {{ x = {}, y = 0.0 }}\ndrive = {}\n",
+                i,
+                toml_inline(&serde_json::to_value(s.drive).unwrap())
+            ));
+        }
+        std::fs::write(&path, text).unwrap();
+        let mut c = std::process::Command::new(bin);
+        c.arg(&path);
+        c
+    };
+    crate::common::net::start_server(command, false)
 }
 
 /// Put `n` generated inputs on command keys and send a tenth of them as queries to
