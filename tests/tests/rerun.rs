@@ -206,26 +206,31 @@ async fn sigterm_flushes_and_closes_the_recording() {
     );
     // Frames published from now on: the logger has subscribed to them too.
     let mut frames = world.frames().await.unwrap();
+    // The embedded fleet's omnidirectional robot is "omni".
     world
-        .robot("omni3")
+        .robot("omni")
         .unwrap()
         .twist(0.2, 0.0, 0.0)
         .await
         .unwrap();
-    // Then until 30 frames (of 50 a second) have been published since, the last ones
-    // with the robot moving: at least as many as the recording must hold.
-    let mut ticks = BTreeSet::new();
+    // Then until 30 frames (of 50 a second) have been published since, some with the
+    // robot moving (for the command timeout, 0.5 s): more than the recording must hold.
+    let (mut ticks, mut moved) = (BTreeSet::new(), false);
     frames
         .next_where(WAIT, |f| {
             ticks.insert(f.step);
-            let moving = f
+            moved |= f
                 .robots
                 .iter()
-                .any(|s| s.id == "omni3" && s.twist.vx > 0.1);
-            ticks.len() >= 30 && moving
+                .any(|s| s.id == "omni" && s.twist.vx > 0.1);
+            ticks.len() >= 30 && moved
         })
-        .await
-        .expect("30 frames after the logger started, the robot moving");
+        .await;
+    assert!(
+        ticks.len() >= 30 && moved,
+        "{} frames after the logger started, the robot moving: {moved}",
+        ticks.len()
+    );
     let pid = child.id().to_string();
     assert!(Process::new("kill")
         .args(["-TERM", &pid])
