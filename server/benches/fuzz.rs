@@ -50,7 +50,8 @@ fn main() {
         Some(local.crashes + local.non_finite == 0),
     );
 
-    let (mut child, port) = fuzz::start_server(env!("CARGO_BIN_EXE_fleetsim-server"), "fuzz", 100.0);
+    let (mut child, port) =
+        fuzz::start_server(env!("CARGO_BIN_EXE_fleetsim-server"), "fuzz", 100.0);
     let rt = tokio::runtime::Runtime::new().expect("a runtime");
     let r = rt.block_on(fuzz::against_server(&mut child, "fuzz", port, n, 2));
     let _ = child.kill();

@@ -40,7 +40,8 @@ fn ten_thousand_hostile_inputs_crash_nothing_and_poison_nothing() {
 
 #[test]
 fn ten_thousand_hostile_inputs_leave_a_server_process_stepping() {
-    let (mut child, port) = fuzz::start_server(env!("CARGO_BIN_EXE_fleetsim-server"), "fuzzt", 100.0);
+    let (mut child, port) =
+        fuzz::start_server(env!("CARGO_BIN_EXE_fleetsim-server"), "fuzzt", 100.0);
     let rt = tokio::runtime::Runtime::new().unwrap();
     let r = rt.block_on(fuzz::against_server(&mut child, "fuzzt", port, 10_000, 3));
     let _ = child.kill();

@@ -294,7 +294,9 @@ impl ServerProcess {
                 Ok(_) => {}
                 // The output ended: the process is exiting (or closed its stdout).
                 Err(true) => {
-                    let status = proc.wait(WAIT).expect("a server that closed its stdout exits");
+                    let status = proc
+                        .wait(WAIT)
+                        .expect("a server that closed its stdout exits");
                     let err = std::fs::read_to_string(&proc.stderr).unwrap_or_default();
                     return Launch::Exited(status, err);
                 }

@@ -120,13 +120,9 @@ async fn cli_commands_against_a_server() {
     // Server errors come back with their code; no server gives a clear message.
     let err = cli(&ep, &w, &["despawn", "ghost"]).await.unwrap_err();
     assert!(err.to_string().contains("unknown_robot"), "{err}");
-    let err = cli(
-        &endpoint(port()),
-        "nobody",
-        &["--timeout", "0.5", "list"],
-    )
-    .await
-    .unwrap_err();
+    let err = cli(&endpoint(port()), "nobody", &["--timeout", "0.5", "list"])
+        .await
+        .unwrap_err();
     assert!(
         err.to_string().contains("no fleetsim server answered"),
         "{err}"

@@ -306,7 +306,12 @@ os.kill(os.getpid(), signal.SIGSTOP)
     eventually("the peer to stop itself", || async move {
         let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
         // `pid (comm) state …`: the state follows the last ')'.
-        let state = stat.rsplit(')').next()?.split_whitespace().next()?.to_string();
+        let state = stat
+            .rsplit(')')
+            .next()?
+            .split_whitespace()
+            .next()?
+            .to_string();
         (state == "T").then_some(())
     })
     .await

@@ -219,10 +219,7 @@ async fn sigterm_flushes_and_closes_the_recording() {
     frames
         .next_where(WAIT, |f| {
             ticks.insert(f.step);
-            moved |= f
-                .robots
-                .iter()
-                .any(|s| s.id == "omni" && s.twist.vx > 0.1);
+            moved |= f.robots.iter().any(|s| s.id == "omni" && s.twist.vx > 0.1);
             ticks.len() >= 30 && moved
         })
         .await;

@@ -34,7 +34,10 @@ async fn two_server_processes_serve_one_world() {
     // Each process binds a port of its own (retried on another if taken); b connects
     // to the endpoint a is known to listen on.
     let a = start(&server_config("a", &endpoint(port())), &[]);
-    let b = start(&server_config("b", &endpoint(port())), &["--connect", &a.endpoint]);
+    let b = start(
+        &server_config("b", &endpoint(port())),
+        &["--connect", &a.endpoint],
+    );
     assert_ne!(a.endpoint, b.endpoint);
 
     let client = Client::connect(client_settings(&a.endpoint)).await.unwrap();

@@ -613,7 +613,10 @@ async fn a_taken_port_is_a_bind_error_and_the_harness_moves_on() {
     cfg.zenoh.listen = vec![endpoint(taken)];
     let err = fleetsim_server::start(cfg.clone()).await.unwrap_err();
     let text = format!("{err:#}");
-    assert!(address_in_use(&text), "not recognised as a bind failure: {text}");
+    assert!(
+        address_in_use(&text),
+        "not recognised as a bind failure: {text}"
+    );
 
     cfg.robots = vec![differential("d")];
     let server = TestServer::start(cfg.clone()).await.unwrap();
@@ -639,5 +642,8 @@ async fn a_taken_port_is_a_bind_error_and_the_harness_moves_on() {
 fn ports_are_distinct_and_in_range() {
     let ports: std::collections::BTreeSet<u16> = (0..1000).map(|_| port()).collect();
     assert_eq!(ports.len(), 1000);
-    assert!(ports.iter().all(|p| (20_000..60_000).contains(p)), "{ports:?}");
+    assert!(
+        ports.iter().all(|p| (20_000..60_000).contains(p)),
+        "{ports:?}"
+    );
 }
