@@ -466,3 +466,102 @@ pub(crate) fn check_limit(field: &str, values: &[f64], limit: f64) -> Result<(),
         .iter()
         .try_for_each(|v| fleetsim_proto::error::within(field, *v, limit))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fleetsim_proto::spec::*;
+    use std::f64::consts::FRAC_PI_2;
+
+    /// A valid spec of every drive type; the match is exhaustive, so a new registry line
+    /// does not compile until it has one.
+    fn sample(kind: DriveKind) -> DriveSpec {
+        match kind {
+            DriveKind::Differential => DriveSpec::Differential(DifferentialParams {
+                wheel_separation: 0.4,
+                wheel_radius: 0.05,
+                max_wheel_speed: 1.0,
+            }),
+            DriveKind::DiffDynamics => DriveSpec::DiffDynamics(DiffDynamicsParams {
+                wheel_separation: 0.4,
+                wheel_radius: 0.05,
+                mass: 10.0,
+                com_offset: 0.05,
+                inertia: 0.2,
+                wheel_inertia: 0.002,
+                friction: 0.05,
+                max_torque: 0.5,
+            }),
+            DriveKind::Synchronous => DriveSpec::Synchronous(SynchronousParams {
+                wheel_radius: 0.05,
+                max_speed: 1.0,
+                max_steer_rate: 2.0,
+            }),
+            DriveKind::Tricycle => DriveSpec::Tricycle(TricycleParams {
+                wheelbase: 0.5,
+                wheel_radius: 0.08,
+                max_speed: 1.0,
+                max_steer_angle: FRAC_PI_2,
+                rear_track: Some(0.4),
+            }),
+            DriveKind::Ackermann => DriveSpec::Ackermann(AckermannParams {
+                wheelbase: 0.5,
+                track: 0.4,
+                wheel_radius: 0.08,
+                max_speed: 1.0,
+                max_steer_angle: 0.6,
+                max_steer_rate: 1.0,
+            }),
+            DriveKind::Omni3 => DriveSpec::Omni3(Omni3Params {
+                wheel_radius: 0.04,
+                base_radius: 0.2,
+                max_wheel_speed: 1.0,
+            }),
+            DriveKind::Mecanum => DriveSpec::Mecanum(MecanumParams {
+                wheel_radius: 0.05,
+                half_length: 0.2,
+                half_width: 0.15,
+                max_wheel_speed: 1.0,
+            }),
+        }
+    }
+
+    /// Every registry line yields a model whose tables agree: kind, spec, state and its
+    /// binary layout, encoder count and kinematics, demo motion, body.
+    #[test]
+    fn every_registered_drive_is_consistent_across_its_tables() {
+        for &kind in DriveKind::ALL {
+            let spec = sample(kind);
+            assert_eq!(spec.kind(), kind);
+            let mut model = Model::new(&spec).expect("the sample is valid");
+            assert_eq!(model.kind(), kind);
+            assert_eq!(model.spec(), spec);
+            let state = model.report();
+            assert_eq!(state.kind(), kind);
+            let values = state.values();
+            assert_eq!(values.len(), DriveState::value_count(kind), "{kind}");
+            assert_eq!(DriveState::from_values(kind, &values), state, "{kind}");
+            // Encoders: forward kinematics undoes inverse kinematics, no travel past the
+            // drive's encoder count.
+            let n = model.encoder_count();
+            assert!((1..=MAX_ENCODERS).contains(&n), "{kind}");
+            let xi = Twist::new(0.3, if model.holonomic() { 0.1 } else { 0.0 }, 0.2);
+            let d = model.encoder_travel(xi);
+            assert!(d[n..].iter().all(|v| *v == 0.0), "{kind}: {d:?}");
+            let back = model.reckon(&d, xi.omega);
+            for (a, b) in [(back.vx, xi.vx), (back.vy, xi.vy), (back.omega, xi.omega)] {
+                assert!((a - b).abs() < 1e-12, "{kind}: {back:?} for {xi:?}");
+            }
+            assert_eq!(
+                model.steer_sensor() != SteerSensor::None,
+                kind.has_steer_encoder(),
+                "{kind}"
+            );
+            // The demo motion is a command the model takes; the body has wheels.
+            let demo = model.demo(1.0);
+            model.command(&demo).expect("the demo command is accepted");
+            let body = model.body(&state);
+            assert!(body.outline.len() >= 4 && !body.wheels.is_empty() && body.length > 0.0);
+        }
+    }
+}
