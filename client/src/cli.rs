@@ -3,6 +3,7 @@
 
 use crate::goto::{self, Tolerance};
 use crate::{Client, ClientError, World, ZenohArgs, ZenohSettings};
+use anyhow::Context as _;
 use clap::{Parser, Subcommand};
 use fleetsim_proto::control::{ClockMode, RobotInfo};
 use fleetsim_proto::{Command, DriveSpec, Pose, RobotSpec, RobotState};
@@ -133,8 +134,7 @@ fn mode(s: &str) -> anyhow::Result<ClockMode> {
 }
 
 fn parse_command(json: &str) -> anyhow::Result<Command> {
-    fleetsim_proto::codec::decode(json.as_bytes())
-        .map_err(|e| anyhow::anyhow!("bad command {json}: {e}"))
+    fleetsim_proto::codec::decode(json.as_bytes()).with_context(|| format!("bad command {json}"))
 }
 
 fn spec_from_flags(
@@ -209,7 +209,7 @@ async fn lockstep(world: &World) -> Result<bool, ClientError> {
 /// A duration given on the command line, in seconds: finite, not negative, and one a
 /// `Duration` can hold (a clear error, never a panic).
 fn secs(what: &str, s: f64) -> anyhow::Result<Duration> {
-    Duration::try_from_secs_f64(s).map_err(|e| anyhow::anyhow!("{what} = {s} s: {e}"))
+    Duration::try_from_secs_f64(s).with_context(|| format!("{what} = {s} s"))
 }
 
 /// Run one command, writing its output to `out`.
@@ -243,9 +243,10 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
         } => {
             let specs = match (toml, id, drive) {
                 (Some(path), _, _) => {
-                    let text = std::fs::read_to_string(&path)?;
+                    let text = std::fs::read_to_string(&path)
+                        .with_context(|| format!("reading {}", path.display()))?;
                     let file: SpawnFile = ::toml::from_str(&text)
-                        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+                        .with_context(|| format!("in {}", path.display()))?;
                     file.robots
                 }
                 (None, Some(id), Some(drive)) => {

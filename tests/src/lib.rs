@@ -6,6 +6,18 @@
 //! binds it itself; a server that finds its port taken is started again on another one,
 //! at most [`BIND_TRIES`] times, so a [`TestServer`] or [`ServerProcess`] is always one
 //! that is listening.
+//!
+//! # Layout
+//! - [`port`], [`endpoint`], [`config`], [`client_settings`]: a loopback server config
+//!   and the client settings that reach it.
+//! - [`TestServer`]: a server in this process ([`fleetsim_server::start`] then
+//!   `serve`); [`ServerProcess`]: the server binary as a process, started once its
+//!   banner says it listens, with [`Lines`] of its standard output.
+//! - [`wait_answers`], [`eventually`]: bounded waits on a condition ([`WAIT`]).
+//! - [`mixed_specs`], [`differential`]: robots of every drive type.
+//! - [`python`], [`repo`]: a Python with `zenoh` and `rerun`, and the repository root.
+//! - `src/bin/`: the server, the rerun logger and a flooding client as binaries of this
+//!   package, for tests that need real processes.
 
 use fleetsim_client::{Client, World, ZenohSettings};
 use fleetsim_proto::control::ClockMode;

@@ -264,6 +264,7 @@ async fn a_peer_that_stops_reading_neither_stalls_stepping_nor_shutdown() {
     // Big replies: 500 robots (120 kB) listed per `robots` query.
     let robots = (0..500).map(|i| differential(&format!("r{i}"))).collect();
     let (mut server, _c, watcher) = server_process("stall", robots).await;
+    let (s0, t0) = (stats(&watcher).await, Instant::now());
     // A Python peer asks for the list 200 times with congestion control BLOCK, then
     // stops itself (SIGSTOP) without reading the replies.
     let script = r#"
@@ -299,33 +300,15 @@ os.kill(os.getpid(), signal.SIGSTOP)
     })
     .await
     .unwrap();
-    // The peer prints "asked" just before it stops itself: wait until it has stopped,
-    // so that the replies pile up against a peer that no longer reads.
-    let pid = peer.id();
-    eventually("the peer to stop itself", || async move {
-        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-        // `pid (comm) state …`: the state follows the last ')'.
-        let state = stat
-            .rsplit(')')
-            .next()?
-            .split_whitespace()
-            .next()?
-            .to_string();
-        (state == "T").then_some(())
-    })
-    .await
-    .unwrap();
-    // The baseline: requests are served in order, so this answer comes after the
-    // peer's 200 (whose encoding is work, not waiting); from here on their replies pile
-    // up against a peer that reads nothing.
-    let (s0, t0) = (stats(&watcher).await, Instant::now());
-    // Then measure over 4 s of sim time (bounded: a stalled loop never gets there).
-    let (s1, t1) = eventually("4 s of sim time with the peer stopped", || async {
+    // The measurement window: 4 s of wall time with the replies piling up against the
+    // stopped peer (each poll is a stats query; the lag is checked after the window).
+    let (s1, t1) = loop {
         let (s, t) = (stats(&watcher).await, Instant::now());
-        (s.clock.time - s0.clock.time >= 4.0).then_some((s, t))
-    })
-    .await
-    .unwrap();
+        if t - t0 > Duration::from_secs(4) {
+            break (s, t);
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
     let behind = lag(&s0, t0, &s1, t1);
     assert!(
         behind < 0.5,

@@ -150,8 +150,8 @@ pub fn parse(mut argv: Vec<OsString>) -> anyhow::Result<Args> {
 async fn drive_demo(world: World, specs: Vec<RobotSpec>) -> anyhow::Result<()> {
     let mut controllers = Vec::new();
     for s in &specs {
-        let model = fleetsim_sim::Model::new(&s.drive)
-            .map_err(|e| anyhow::anyhow!("robot {:?}: {e}", s.id))?;
+        let model =
+            fleetsim_sim::Model::new(&s.drive).with_context(|| format!("robot {:?}", s.id))?;
         controllers.push((model, world.robot(&s.id)?.control().await?));
     }
     let start = tokio::time::Instant::now();
@@ -233,7 +233,7 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
         .filter(|d| *d > 0.0)
         .map(|d| Duration::try_from_secs_f64(d.min(1e9)))
         .transpose()
-        .map_err(|e| anyhow::anyhow!("--duration: {e}"))?;
+        .context("--duration")?;
     let deadline = async move {
         match duration {
             Some(d) => tokio::time::sleep(d).await,
