@@ -48,8 +48,8 @@ fn drive(i: usize) -> (DriveSpec, Command) {
         ),
         // The rear axle midpoint on a 1 m circle: tan α = d/R; v is the front wheels'
         // speed, so v = 1/cos α gives 1 m/s at the rear axle. The steering reaches α
-        // within a picosecond of the first step (rate limit 1e12 rad/s), as IR-SIM's cars
-        // start already steered.
+        // within half a millisecond (the largest rate a spec may have,
+        // `limits::ANGULAR_RATE`, 1000 rad/s), before the run (see `SETTLE`).
         _ => {
             let alpha = WHEELBASE.atan();
             (
@@ -59,7 +59,7 @@ fn drive(i: usize) -> (DriveSpec, Command) {
                     wheel_radius: 0.08,
                     max_speed: 2.0,
                     max_steer_angle: 0.6,
-                    max_steer_rate: 1e12,
+                    max_steer_rate: fleetsim_proto::limits::ANGULAR_RATE.1,
                 }),
                 Command::Ackermann {
                     v: 1.0 / alpha.cos(),
@@ -69,6 +69,9 @@ fn drive(i: usize) -> (DriveSpec, Command) {
         }
     }
 }
+
+/// How long the cars steer, standing still, before the run (s).
+const SETTLE: f64 = 1e-3;
 
 fn main() {
     let n = arg("--robots", 30);
@@ -98,6 +101,15 @@ fn main() {
             })
             .collect();
         world.spawn(specs.clone(), 0.0, 0.0).expect("a valid fleet");
+        // Steer the cars into place standing still (IR-SIM's cars start already
+        // steered): 1 ms at the steering rate limit covers α; nothing moves meanwhile.
+        for (i, s) in specs.iter().enumerate() {
+            if let Command::Ackermann { steer, .. } = drive(i).1 {
+                let still = Command::Ackermann { v: 0.0, steer };
+                world.command(&s.id, &still, 0.0).expect("a valid command");
+            }
+        }
+        world.step(SETTLE);
         for (i, s) in specs.iter().enumerate() {
             world
                 .command(&s.id, &drive(i).1, 0.0)
@@ -106,7 +118,7 @@ fn main() {
         let t = Instant::now();
         pool.install(|| (0..STEPS).for_each(|_| world.step(DT)));
         rates.push((n * STEPS) as f64 / t.elapsed().as_secs_f64());
-        let time = world.time();
+        let time = world.time() - SETTLE;
         for s in &specs {
             let got = world.state(&s.id).expect("the robot").pose;
             // counter-clockwise about (x₀, y₀ + 1) from θ = 0
