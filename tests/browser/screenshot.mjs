@@ -5,6 +5,11 @@
 // every wait is bounded by TIMEOUT_S. Exits non-zero on failure.
 import { chromium } from 'playwright-core';
 
+// The viewer draws into a <canvas>; a screenshot need not wait for `document.fonts.ready`,
+// which headless Chromium sometimes never resolves (seen in CI: "waiting for fonts to
+// load..." until the 30 s screenshot timeout). Playwright skips that wait with this set.
+process.env.PW_TEST_SCREENSHOT_NO_FONTS_READY = '1';
+
 const [url, out, timeoutArg] = process.argv.slice(2);
 const timeout = 1000 * Number(timeoutArg ?? 150);
 const QUIET_MS = 8000;
