@@ -23,7 +23,7 @@
 //! Random draws come from a per-robot stream (SplitMix64 seeded from the world seed and
 //! the robot id), so runs repeat bit for bit for any thread count.
 
-use super::drive::{Model, SteerSensor as Steer, MAX_ENCODERS as MAX_WHEELS};
+use super::drive::{Model, SteerSensor, MAX_ENCODERS};
 use super::se2;
 use fleetsim_proto::{EncoderCounts, OdomState, OdometrySpec, Pose, Twist};
 use nalgebra::{Isometry2, Translation2};
@@ -69,17 +69,17 @@ pub struct Odometry {
     spec: OdometrySpec,
     /// How many wheels carry an encoder.
     wheels: usize,
-    steer: Steer,
+    steer: SteerSensor,
     /// True wheel radius r (the model's).
     radius: f64,
     /// The radius the odometry assumes per wheel, r·(1 + ε_i).
-    assumed: [f64; MAX_WHEELS],
+    assumed: [f64; MAX_ENCODERS],
     rng: Rng,
     /// Accumulated measured wheel rotations φ_i (rad), slip and noise included.
-    rotation: [f64; MAX_WHEELS],
-    counts: [i64; MAX_WHEELS],
+    rotation: [f64; MAX_ENCODERS],
+    counts: [i64; MAX_ENCODERS],
     /// True rim speeds of the last step, for the acceleration.
-    speed: [f64; MAX_WHEELS],
+    speed: [f64; MAX_ENCODERS],
     /// Synchronous: accumulated steering rotation (rad).
     steer_rotation: f64,
     steer_count: i64,
@@ -96,7 +96,7 @@ impl Odometry {
             model.encoder_radius(),
             model.steer_sensor(),
         );
-        let mut assumed = [radius; MAX_WHEELS];
+        let mut assumed = [radius; MAX_ENCODERS];
         for (i, a) in assumed.iter_mut().enumerate() {
             *a *= 1.0 + spec.radius_error_of(i);
         }
@@ -107,14 +107,14 @@ impl Odometry {
             radius,
             assumed,
             rng: Rng(spec.seed.unwrap_or(seed)),
-            rotation: [0.0; MAX_WHEELS],
-            counts: [0; MAX_WHEELS],
-            speed: [0.0; MAX_WHEELS],
+            rotation: [0.0; MAX_ENCODERS],
+            counts: [0; MAX_ENCODERS],
+            speed: [0.0; MAX_ENCODERS],
             steer_rotation: 0.0,
             steer_count: 0,
             estimate: pose,
         };
-        if o.steer == Steer::Absolute {
+        if o.steer == SteerSensor::Absolute {
             o.steer_count = o.quantise_steer(model.steer_angle());
         }
         o
@@ -149,7 +149,7 @@ impl Odometry {
         let xi = se2::log(&(before.inverse() * *pose));
         let travel = model.encoder_travel(xi);
         let per_count = TAU / f64::from(self.spec.counts_per_rev);
-        let mut measured = [0.0; MAX_WHEELS];
+        let mut measured = [0.0; MAX_ENCODERS];
         for i in 0..self.wheels {
             let s = travel[i];
             let v = s / dt;
@@ -168,7 +168,7 @@ impl Odometry {
             self.counts[i] = n;
         }
         let steer = match self.steer {
-            Steer::Incremental => {
+            SteerSensor::Incremental => {
                 let per = TAU / f64::from(self.spec.steer_counts_per_rev);
                 self.steer_rotation += xi.omega;
                 let n = (self.steer_rotation / per).floor() as i64;
@@ -176,11 +176,11 @@ impl Odometry {
                 self.steer_count = n;
                 d
             }
-            Steer::Absolute => {
+            SteerSensor::Absolute => {
                 self.steer_count = self.quantise_steer(model.steer_angle());
                 0.0
             }
-            Steer::None => 0.0,
+            SteerSensor::None => 0.0,
         };
         se2::compose(
             &mut self.estimate,
@@ -213,7 +213,7 @@ impl Odometry {
         let e = truth.translation.vector - self.estimate.translation.vector;
         let encoders = self.spec.encoders.then(|| EncoderCounts {
             wheels: self.counts[..self.wheels].to_vec(),
-            steer: (self.steer != Steer::None).then_some(self.steer_count),
+            steer: (self.steer != SteerSensor::None).then_some(self.steer_count),
             counts_per_rev: self.spec.counts_per_rev,
             steer_counts_per_rev: self.spec.steer_counts_per_rev,
         });
