@@ -46,12 +46,14 @@ pub async fn start(config: Config) -> anyhow::Result<Started> {
         config.world.robot_liveliness,
     )
     .await?;
+    // What the session listens on: the settings' endpoints, or its Zenoh file's.
+    let listening = config.zenoh.listen_endpoints()?;
     let mut server = Server::new(config.world.clone(), net)?;
-    server.start(config.specs(), &config.zenoh.listen).await?;
+    server.start(config.specs(), &listening).await?;
     Ok(Started {
         server,
         requests,
-        listening: config.zenoh.listen.clone(),
+        listening,
     })
 }
 

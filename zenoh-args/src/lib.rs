@@ -8,13 +8,22 @@
 //! - `process`: [`init_tracing`] and [`shutdown_signal`], the process plumbing every
 //!   binary shares.
 //!
+//! - `certs`: [`certs::generate`], a certificate authority and one TLS identity per role
+//!   for a secured deployment (`examples/secure/`).
+//! - `support`: [`check_supported`], which refuses a Zenoh option this build cannot honour
+//!   (a link, an authentication or a plugin it was built without) instead of ignoring it.
+//!
 //! Defaults are safe for a shared machine: peer mode, multicast scouting **off**, and (for
 //! the server) listening on `tcp/127.0.0.1:7447` only. Clients connect to that endpoint
-//! by default.
+//! by default. A Zenoh json5 file (`--zenoh-config`, or `config` in a `[zenoh]` table)
+//! brings its own mode and endpoints; only the options given alongside it override them.
 
+pub mod certs;
 mod process;
+mod support;
 
 pub use process::{init_tracing, shutdown_signal};
+pub use support::{check_supported, LINK_PROTOCOLS};
 
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -42,12 +51,14 @@ impl Mode {
     }
 }
 
-/// Zenoh settings as written in a fleet config's `[zenoh]` table.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// Zenoh settings as written in a fleet config's `[zenoh]` table. The default is a peer
+/// that neither listens nor connects, multicast scouting off.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ZenohSettings {
-    #[serde(default)]
-    pub mode: Mode,
+    /// The session mode; without it, the config file's mode, or else peer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mode: Option<Mode>,
     /// Endpoints to listen on, e.g. `["tcp/127.0.0.1:7447"]`.
     #[serde(default)]
     pub listen: Vec<String>,
@@ -62,17 +73,6 @@ pub struct ZenohSettings {
     pub config: Option<PathBuf>,
 }
 
-impl Default for ZenohSettings {
-    fn default() -> Self {
-        ZenohSettings {
-            mode: Mode::Peer,
-            listen: Vec::new(),
-            connect: Vec::new(),
-            multicast_scouting: false,
-            config: None,
-        }
-    }
-}
 
 impl ZenohSettings {
     /// A server's default: peer, listening on [`DEFAULT_ENDPOINT`].
@@ -91,7 +91,14 @@ impl ZenohSettings {
         }
     }
 
-    /// Build the Zenoh config.
+    /// The endpoints the session listens on: [`listen`](Self::listen), or else its
+    /// Zenoh file's `listen/endpoints`.
+    pub fn listen_endpoints(&self) -> Result<Vec<String>, ZenohArgsError> {
+        Ok(support::endpoints(&self.to_config()?, "listen/endpoints"))
+    }
+
+    /// Build the Zenoh config, refusing options this build does not support
+    /// ([`check_supported`]).
     pub fn to_config(&self) -> Result<zenoh::Config, ZenohArgsError> {
         let mut c = match &self.config {
             Some(path) => zenoh::Config::from_file(path).map_err(|e| ZenohArgsError::File {
@@ -108,7 +115,11 @@ impl ZenohSettings {
                 })
         };
         let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
-        set(&mut c, "mode", format!("\"{}\"", self.mode.as_str()))?;
+        match (self.mode, &self.config) {
+            (Some(m), _) => set(&mut c, "mode", format!("\"{}\"", m.as_str()))?,
+            (None, None) => set(&mut c, "mode", format!("\"{}\"", Mode::Peer.as_str()))?,
+            (None, Some(_)) => {}
+        }
         if !self.listen.is_empty() || self.config.is_none() {
             set(&mut c, "listen/endpoints", list(&self.listen))?;
         }
@@ -120,6 +131,7 @@ impl ZenohSettings {
             "scouting/multicast/enabled",
             self.multicast_scouting.to_string(),
         )?;
+        check_supported(&c)?;
         Ok(c)
     }
 }
@@ -157,9 +169,19 @@ pub struct ZenohArgs {
 
 impl ZenohArgs {
     /// Apply the command line over `base` (a config file's `[zenoh]` or a default).
+    ///
+    /// A `--zenoh-config` file given over a built-in default (no `[zenoh]` table of
+    /// the user's) brings its own endpoints: the default listen or connect endpoint
+    /// steps aside, and only `--listen`/`--connect` override the file.
     pub fn apply(&self, mut base: ZenohSettings) -> ZenohSettings {
+        if self.config.is_some()
+            && (base == ZenohSettings::server_default() || base == ZenohSettings::client_default())
+        {
+            base.listen.clear();
+            base.connect.clear();
+        }
         if let Some(m) = self.mode {
-            base.mode = m;
+            base.mode = Some(m);
         }
         if !self.connect.is_empty() {
             base.connect = self.connect.clone();
@@ -186,6 +208,9 @@ pub enum ZenohArgsError {
     File { path: PathBuf, message: String },
     #[error("invalid Zenoh setting `{key}`: {message}")]
     Value { key: String, message: String },
+    /// An option this build of fleetsim cannot honour.
+    #[error("unsupported Zenoh setting `{key}`: {message}")]
+    Unsupported { key: String, message: String },
 }
 
 #[cfg(test)]
@@ -210,5 +235,53 @@ mod tests {
         let s = args.apply(ZenohSettings::server_default());
         assert!(s.multicast_scouting);
         assert_eq!(s.listen, vec!["tcp/127.0.0.1:9000".to_string()]);
+    }
+
+    #[test]
+    fn a_config_file_brings_its_own_mode_and_endpoints() {
+        let dir = std::env::temp_dir().join(format!("fleetsim-zenoh-args-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let file = dir.join("router.json5");
+        std::fs::write(
+            &file,
+            r#"{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:9001"] },
+                 connect: { endpoints: ["tcp/127.0.0.1:9002"] } }"#,
+        )
+        .expect("write");
+        let args = ZenohArgs {
+            config: Some(file.clone()),
+            ..ZenohArgs::default()
+        };
+        for base in [
+            ZenohSettings::server_default(),
+            ZenohSettings::client_default(),
+        ] {
+            let c = args.apply(base).to_config().expect("valid");
+            assert_eq!(c.get_json("mode").expect("mode"), "\"router\"");
+            assert_eq!(
+                c.get_json("listen/endpoints").expect("listen"),
+                r#"["tcp/127.0.0.1:9001"]"#
+            );
+            assert_eq!(
+                c.get_json("connect/endpoints").expect("connect"),
+                r#"["tcp/127.0.0.1:9002"]"#
+            );
+        }
+        let args = ZenohArgs {
+            config: Some(file),
+            mode: Some(Mode::Client),
+            connect: vec!["tcp/127.0.0.1:9003".into()],
+            ..ZenohArgs::default()
+        };
+        let c = args
+            .apply(ZenohSettings::client_default())
+            .to_config()
+            .expect("valid");
+        assert_eq!(c.get_json("mode").expect("mode"), "\"client\"");
+        assert_eq!(
+            c.get_json("connect/endpoints").expect("connect"),
+            r#"["tcp/127.0.0.1:9003"]"#
+        );
+        let _ = std::fs::remove_dir_all(dir);
     }
 }
