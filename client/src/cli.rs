@@ -122,6 +122,15 @@ pub enum Cmd {
     Mode { mode: String },
     /// Stats of every server.
     Stats,
+    /// Write TLS material for a secured deployment (`examples/secure/`) into DIR: a
+    /// certificate authority (`ca.pem`), the router's certificate and key, and one
+    /// client certificate and key per role. No session is opened.
+    Certs {
+        dir: PathBuf,
+        /// Roles (certificate common names); default: the example's roles.
+        #[arg(long = "role", value_name = "NAME")]
+        roles: Vec<String>,
+    },
 }
 
 fn mode(s: &str) -> anyhow::Result<ClockMode> {
@@ -212,8 +221,31 @@ fn secs(what: &str, s: f64) -> anyhow::Result<Duration> {
     Duration::try_from_secs_f64(s).with_context(|| format!("{what} = {s} s"))
 }
 
+fn certs(dir: &std::path::Path, roles: &[String], out: &mut dyn Write) -> anyhow::Result<()> {
+    use fleetsim_zenoh_args::certs;
+    let roles: Vec<&str> = if roles.is_empty() {
+        certs::ROLES.to_vec()
+    } else {
+        roles.iter().map(String::as_str).collect()
+    };
+    let w = certs::generate(dir, &roles)?;
+    writeln!(out, "wrote {}", w.ca.display())?;
+    for name in std::iter::once(certs::ROUTER).chain(roles) {
+        writeln!(
+            out,
+            "wrote {} and {}",
+            w.cert(name).display(),
+            w.key(name).display()
+        )?;
+    }
+    Ok(())
+}
+
 /// Run one command, writing its output to `out`.
 pub async fn run(args: Args, out: &mut (dyn Write + Send)) -> anyhow::Result<()> {
+    if let Cmd::Certs { dir, roles } = &args.command {
+        return certs(dir, roles, out);
+    }
     let settings = args.zenoh.apply(ZenohSettings::client_default());
     let client = Client::connect(settings)
         .await?
@@ -372,6 +404,7 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
                 writeln!(out, "{}", serde_json::to_string_pretty(&s)?)?;
             }
         }
+        Cmd::Certs { dir, roles } => certs(&dir, &roles, out)?,
     }
     Ok(())
 }
