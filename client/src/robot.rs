@@ -36,13 +36,16 @@ impl Robot {
         &self.world
     }
 
-    /// Put a command (fire and forget; errors come back on the events key).
+    /// Put a command (fire and forget; errors come back on the events key). It carries
+    /// this session's [tag](World::tag), so it passes the interlock of a robot this
+    /// session controls ([`Robot::control`]).
     pub async fn send(&self, cmd: &Command) -> Result<(), ClientError> {
         cmd.validate().map_err(ClientError::Invalid)?;
         self.world
             .session
             .put(&self.cmd_key, codec::encode(cmd))
             .encoding(Encoding::from(JSON_ENCODING))
+            .attachment(self.world.tag())
             .await?;
         Ok(())
     }
@@ -123,15 +126,16 @@ impl Robot {
         self.world.odometry_of(&self.id).await
     }
 
-    /// Declare this client the robot's controller: while the returned [`Controller`]
-    /// lives, a liveliness token says so; when it is dropped, or this process dies or
-    /// loses its link, the server stops the robot at once.
+    /// Declare this session the robot's controller: while the returned [`Controller`]
+    /// lives, a liveliness token `robot/<id>/controller/<tag>` says so, and the server
+    /// refuses other sessions' commands (`not_controller`); when it is dropped, or this
+    /// process dies or loses its link, the server stops the robot at once.
     pub async fn control(&self) -> Result<Controller, ClientError> {
         let token = self
             .world
             .session
             .liveliness()
-            .declare_token(self.world.keys.robot(&self.id, RobotTopic::Controller))
+            .declare_token(self.world.keys.controller(&self.id, &self.world.tag()))
             .await?;
         Ok(Controller {
             robot: self.clone(),

@@ -54,6 +54,9 @@ pub enum ErrorCode {
     NoOdometry,
     /// A payload, a string or a count above its documented limit (PROTOCOL.md §9).
     TooLarge,
+    /// A command put on a robot that another session controls (a live
+    /// `robot/<id>/controller/<tag>` token whose tag the put's attachment does not carry).
+    NotController,
     /// The server failed internally; the request may be retried.
     Internal,
 }

@@ -106,6 +106,19 @@ impl WorldKeys {
         format!("{}/robot/{id}/{}", self.prefix, topic.as_str())
     }
 
+    /// `fleetsim/<world>/robot/<id>/controller/<tag>`: the controller token a session
+    /// declares, `tag` naming the session (its commands carry the tag as their
+    /// attachment, see PROTOCOL.md).
+    pub fn controller(&self, id: &str, tag: &str) -> String {
+        format!("{}/{tag}", self.robot(id, RobotTopic::Controller))
+    }
+
+    /// `fleetsim/<world>/robot/*/controller/**`: every controller token, with a tag or
+    /// without.
+    pub fn all_controllers(&self) -> String {
+        format!("{}/**", self.all_robots(RobotTopic::Controller))
+    }
+
     /// `fleetsim/<world>/robot/*/<topic>`: that topic of every robot.
     pub fn all_robots(&self, topic: RobotTopic) -> String {
         self.robot("*", topic)
@@ -136,6 +149,15 @@ impl WorldKeys {
         let rest = key.strip_prefix(self.prefix.as_str())?.strip_prefix('/')?;
         let parts: Vec<&str> = rest.split('/').collect();
         match parts.as_slice() {
+            ["robot", id, "controller"] => {
+                validate_id(id).ok()?;
+                Some(Key::Controller { id, tag: None })
+            }
+            ["robot", id, "controller", tag] => {
+                validate_id(id).ok()?;
+                validate_id(tag).ok()?;
+                Some(Key::Controller { id, tag: Some(tag) })
+            }
             ["robot", id, topic] => {
                 let topic: RobotTopic = topic.parse().ok()?;
                 validate_id(id).ok()?;
@@ -156,11 +178,29 @@ impl WorldKeys {
 /// A parsed key of one world.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Key<'k> {
-    Robot { id: &'k str, topic: RobotTopic },
-    Frame { server: &'k str },
-    Events { server: &'k str },
-    Server { server: &'k str },
-    Query { verb: Verb, server: &'k str },
+    /// Any robot topic but the controller's.
+    Robot {
+        id: &'k str,
+        topic: RobotTopic,
+    },
+    /// A controller token, `robot/<id>/controller` or `robot/<id>/controller/<tag>`.
+    Controller {
+        id: &'k str,
+        tag: Option<&'k str>,
+    },
+    Frame {
+        server: &'k str,
+    },
+    Events {
+        server: &'k str,
+    },
+    Server {
+        server: &'k str,
+    },
+    Query {
+        verb: Verb,
+        server: &'k str,
+    },
 }
 
 /// Match an id against a pattern where `*` matches any run of characters (as in the
@@ -204,8 +244,23 @@ mod tests {
         let k = WorldKeys::new("demo").expect("valid world");
         for &topic in RobotTopic::ALL {
             let key = k.robot("r1", topic);
-            assert_eq!(k.parse(&key), Some(Key::Robot { id: "r1", topic }));
+            let want = match topic {
+                RobotTopic::Controller => Key::Controller {
+                    id: "r1",
+                    tag: None,
+                },
+                topic => Key::Robot { id: "r1", topic },
+            };
+            assert_eq!(k.parse(&key), Some(want));
         }
+        assert_eq!(
+            k.parse(&k.controller("r1", "0a1b")),
+            Some(Key::Controller {
+                id: "r1",
+                tag: Some("0a1b")
+            })
+        );
+        assert_eq!(k.parse("fleetsim/demo/robot/r1/controller/a/b"), None);
         for &verb in Verb::ALL {
             let key = k.query(verb, "s0");
             assert_eq!(k.parse(&key), Some(Key::Query { verb, server: "s0" }));

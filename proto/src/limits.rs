@@ -41,6 +41,9 @@ pub const COMMAND_TIMEOUT: f64 = 1e6;
 
 /// Largest payload of a put on `robot/<id>/cmd` (bytes).
 pub const COMMAND_BYTES: usize = 4 * 1024;
+/// Live controller tags kept per robot (`robot/<id>/controller/<tag>` tokens); a
+/// further token of that robot locks nothing more.
+pub const CONTROLLER_TAGS: usize = 8;
 /// Largest payload of a query (bytes): a spawn of [`SPAWN_ROBOTS`] specs fits.
 pub const REQUEST_BYTES: usize = 64 * 1024 * 1024;
 /// Robots one `spawn` request may name.

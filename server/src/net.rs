@@ -99,6 +99,9 @@ struct Pending {
     refused_uncounted: HashMap<ErrorCode, u64>,
     /// Robots whose controller token disappeared.
     controllers_gone: Vec<String>,
+    /// The tags of each robot's live `robot/<id>/controller/<tag>` tokens: while a robot
+    /// has one, only puts whose attachment is one of them pass (the safety interlock).
+    controllers: HashMap<String, Vec<String>>,
 }
 
 /// Everything the server task takes from the callbacks at once.
@@ -120,7 +123,7 @@ struct Shared {
 }
 
 impl Shared {
-    fn command(&self, id: &str, key: &str, payload: &[u8]) {
+    fn command(&self, id: &str, key: &str, payload: &[u8], attachment: Option<&[u8]>) {
         let decoded = if payload.len() > limits::COMMAND_BYTES {
             Err(ProtoError::new(
                 ErrorCode::TooLarge,
@@ -134,6 +137,19 @@ impl Shared {
             codec::decode::<Command>(payload)
         };
         let mut p = lock(&self.pending);
+        let decoded = decoded.and_then(|cmd| match p.controllers.get(id) {
+            Some(tags) if !attachment.is_some_and(|a| tags.iter().any(|t| t.as_bytes() == a)) => {
+                Err(ProtoError::new(
+                    ErrorCode::NotController,
+                    format!(
+                        "robot {id:?} is controlled by another session (token {:?}); \
+                         a put must carry its controller's tag as attachment",
+                        limits::echo(&tags.join(","))
+                    ),
+                ))
+            }
+            _ => Ok(cmd),
+        });
         match decoded {
             Ok(cmd) => {
                 add(&self.counts.commands_received, 1);
@@ -360,7 +376,12 @@ impl Net {
                         Some(Key::Robot {
                             id,
                             topic: RobotTopic::Cmd,
-                        }) => sh.command(id, key, &sample.payload().to_bytes()),
+                        }) => sh.command(
+                            id,
+                            key,
+                            &sample.payload().to_bytes(),
+                            sample.attachment().map(|a| a.to_bytes()).as_deref(),
+                        ),
                         _ => {
                             let error = ProtoError::new(
                                 ErrorCode::BadKey,
@@ -378,20 +399,33 @@ impl Net {
         subscribers.push(
             session
                 .liveliness()
-                .declare_subscriber(keys.all_robots(RobotTopic::Controller))
+                .declare_subscriber(keys.all_controllers())
                 .history(true)
                 .callback(move |sample| {
-                    if sample.kind() != SampleKind::Delete {
+                    let Some(Key::Controller { id, tag }) = k.parse(sample.key_expr().as_str())
+                    else {
+                        return;
+                    };
+                    let mut p = lock(&sh.pending);
+                    if sample.kind() == SampleKind::Put {
+                        if let Some(tag) = tag {
+                            controlled(&mut p.controllers, id, tag);
+                        }
                         return;
                     }
-                    if let Some(Key::Robot { id, .. }) = k.parse(sample.key_expr().as_str()) {
-                        let mut p = lock(&sh.pending);
-                        if p.controllers_gone.len() < PENDING_ROBOTS {
-                            p.controllers_gone.push(id.to_string());
+                    if let Some(tag) = tag {
+                        if let Some(tags) = p.controllers.get_mut(id) {
+                            tags.retain(|t| t != tag);
+                            if tags.is_empty() {
+                                p.controllers.remove(id);
+                            }
                         }
-                        drop(p);
-                        sh.wake.notify_one();
                     }
+                    if p.controllers_gone.len() < PENDING_ROBOTS {
+                        p.controllers_gone.push(id.to_string());
+                    }
+                    drop(p);
+                    sh.wake.notify_one();
                 })
                 .await?,
         );
@@ -534,13 +568,14 @@ impl Net {
 
     /// Take everything the callbacks left.
     pub fn drain(&self) -> Drained {
+        use std::mem::take;
+        // The live controller tags stay: they are state, not news.
         let mut p = lock(&self.shared.pending);
-        let p = std::mem::take(&mut *p);
         Drained {
-            commands: p.commands.into_iter().collect(),
-            refused: p.refused,
-            refused_uncounted: p.refused_uncounted,
-            controllers_gone: p.controllers_gone,
+            commands: take(&mut p.commands).into_iter().collect(),
+            refused: take(&mut p.refused),
+            refused_uncounted: take(&mut p.refused_uncounted),
+            controllers_gone: take(&mut p.controllers_gone),
         }
     }
 
@@ -890,6 +925,18 @@ fn publish(
     }
 }
 
+/// Record a live controller token of robot `id`: at most [`PENDING_ROBOTS`] robots and
+/// [`limits::CONTROLLER_TAGS`] tags per robot (a further token locks nothing more).
+fn controlled(controllers: &mut HashMap<String, Vec<String>>, id: &str, tag: &str) {
+    if !controllers.contains_key(id) && controllers.len() >= PENDING_ROBOTS {
+        return;
+    }
+    let tags = controllers.entry(id.to_string()).or_default();
+    if tags.len() < limits::CONTROLLER_TAGS && !tags.iter().any(|t| t == tag) {
+        tags.push(tag.to_string());
+    }
+}
+
 /// Fetch whole rosters of the servers named on `rx` (deduplicated while one is under way).
 async fn fetch_rosters(
     session: Session,
@@ -933,6 +980,7 @@ async fn fetch_roster(
             lock(&shared.membership).roster(&r.server, r.version, r.robots, Instant::now());
         }
     }
+    lock(&shared.membership).unanswered(server);
 }
 
 /// Declare and undeclare per-robot `robot/<id>/alive` tokens (`robot_liveliness`), off
