@@ -139,8 +139,40 @@ impl World {
         Ok(out)
     }
 
+    /// This session's tag: the last chunk of the controller tokens it declares, and the
+    /// attachment of every command it puts (PROTOCOL.md, `robot/<id>/controller`).
+    pub fn tag(&self) -> String {
+        self.session.zid().to_string()
+    }
+
+    /// One query, its replies collected until it ends (at the latest after `timeout`).
+    async fn ask(
+        &self,
+        selector: &str,
+        payload: Option<Vec<u8>>,
+        timeout: Duration,
+    ) -> Result<Vec<zenoh::query::Reply>, ClientError> {
+        let mut get = self
+            .session
+            .get(selector)
+            .target(QueryTarget::All)
+            .consolidation(ConsolidationMode::None)
+            .timeout(timeout);
+        if let Some(p) = payload {
+            get = get.payload(p);
+        }
+        let replies = get.await?;
+        let mut v = Vec::new();
+        while let Ok(reply) = replies.recv_async().await {
+            v.push(reply);
+        }
+        Ok(v)
+    }
+
     /// Query `<verb>/<server>` (`server` may be `*`) and decode every reply. A server's
-    /// error reply becomes [`ClientError::Server`].
+    /// error reply becomes [`ClientError::Server`]. Replies from a key whose server has
+    /// no `server/<id>` token are not a server's and are ignored (the token list is
+    /// fetched once the query is over).
     async fn query<T: DeserializeOwned + Validate>(
         &self,
         verb: Verb,
@@ -154,21 +186,43 @@ impl World {
         } else {
             format!("{key}?{selector_params}")
         };
-        let mut get = self
-            .session
-            .get(selector)
-            .target(QueryTarget::All)
-            .consolidation(ConsolidationMode::None)
-            .timeout(self.timeout);
-        if let Some(p) = payload {
-            get = get.payload(p);
+        // The token list is asked for after the query, not alongside it: a liveliness
+        // get running concurrently with a query in the same client-mode session made
+        // Zenoh 1.10 end the query at once, routed nowhere (seen over TLS, a few
+        // queries in a hundred; `every_request_over_tls_is_answered`).
+        let received = self.ask(&selector, payload, self.timeout).await?;
+        let servers = self.servers().await;
+        let mut servers = servers?;
+        let replier = |reply: &zenoh::query::Reply| match reply.result() {
+            Ok(sample) => match self.keys.parse(sample.key_expr().as_str()) {
+                Some(Key::Query { server, .. }) => Some(server.to_string()),
+                _ => None,
+            },
+            Err(_) => None,
+        };
+        // A liveliness answer can miss a token now and then; ask once more before a
+        // reply is taken for a stranger's.
+        if received
+            .iter()
+            .filter_map(replier)
+            .any(|s| !servers.contains(&s))
+        {
+            servers = self.servers().await?;
         }
-        let replies = get.await?;
         let mut out = Vec::new();
         let mut error = None;
-        while let Ok(reply) = replies.recv_async().await {
+        tracing::trace!(replies = received.len(), ?servers, "query answered");
+        for reply in received {
             match reply.result() {
-                Ok(sample) => out.push(crate::subscription::decode(sample)?),
+                Ok(sample) => {
+                    let key = sample.key_expr().as_str();
+                    match self.keys.parse(key) {
+                        Some(Key::Query { server, .. }) if servers.iter().any(|s| s == server) => {
+                            out.push(crate::subscription::decode(sample)?)
+                        }
+                        _ => tracing::debug!(key, ?servers, "ignored a reply from no known server"),
+                    }
+                }
                 Err(err) => {
                     // A server's error is a JSON `ProtoError`; anything else is Zenoh's
                     // own (e.g. "Timeout") and means no answer.
@@ -316,6 +370,33 @@ impl World {
         ))
     }
 
+    /// A subscription to a per-server key (`frame/*`, `events/*`) that passes only
+    /// messages of servers with a live `server/<id>` token.
+    async fn subscribe_servers<T: DeserializeOwned + Validate>(
+        &self,
+        key: String,
+    ) -> Result<Subscription<T>, ClientError> {
+        use zenoh::handlers::IntoHandler as _;
+        let live = crate::subscription::LiveServers::declare(self).await?;
+        let admit = live.admit();
+        // Checked as a message arrives, not as it is read: a server's last frame, sent
+        // just before its token goes, still passes.
+        let (deliver, handler) = zenoh::handlers::FifoChannel::default().into_handler();
+        let filter = move |sample: zenoh::sample::Sample| {
+            if admit.admits(sample.key_expr().as_str()) {
+                deliver.call(sample);
+            } else {
+                tracing::debug!(key = %sample.key_expr(), "ignored a message from no live server");
+            }
+        };
+        let sub = self
+            .session
+            .declare_subscriber(key)
+            .with((filter, handler))
+            .await?;
+        Ok(Subscription::new(sub).filtered_by(live))
+    }
+
     /// Every robot's state (`robot/*/state`), from every server.
     pub async fn states(&self) -> Result<Subscription<RobotState>, ClientError> {
         self.subscribe(self.keys.all_robots(RobotTopic::State))
@@ -335,13 +416,15 @@ impl World {
             .await
     }
 
-    /// Every server's frames (`frame/*`).
+    /// Every server's frames (`frame/*`), from servers with a live `server/<id>` token
+    /// only (frames that arrive before the token list are dropped).
     pub async fn frames(&self) -> Result<Subscription<Frame>, ClientError> {
-        self.subscribe(self.keys.frame("*")).await
+        self.subscribe_servers(self.keys.frame("*")).await
     }
 
-    /// Every server's events (`events/*`): rejected puts, spawns, despawns, stops.
+    /// Every server's events (`events/*`): rejected puts, spawns, despawns, stops; from
+    /// servers with a live `server/<id>` token only.
     pub async fn events(&self) -> Result<Subscription<Event>, ClientError> {
-        self.subscribe(self.keys.events("*")).await
+        self.subscribe_servers(self.keys.events("*")).await
     }
 }

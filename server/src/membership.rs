@@ -10,6 +10,12 @@
 //! done. A robot removed less than [`TOMBSTONE`] ago therefore still counts as existing
 //! for the checks of a request. A server also remembers the robots it removed itself for
 //! as long, so that it, the robots' last owner, answers a request that names them again.
+//!
+//! A `server/<id>` token alone does not make a server: any session the ACL lets declare
+//! one could, and a stray token with the smallest id would otherwise become the world's
+//! default server and swallow every unassigned spawn. A token counts once its server's
+//! roster has arrived; a token whose roster query got no answer is *silent* and left out
+//! of the world until a roster from it arrives.
 
 use std::collections::{BTreeSet, HashMap, HashSet};
 use std::time::{Duration, Instant};
@@ -40,6 +46,8 @@ pub struct Membership {
     me: String,
     /// Alive `server/<id>` tokens, this server's included.
     servers: BTreeSet<String>,
+    /// Tokens whose roster query went unanswered.
+    silent: HashSet<String>,
     /// The other servers' rosters.
     hosted: HashMap<String, Hosted>,
     /// Robot id → the other server that hosts it.
@@ -55,6 +63,7 @@ impl Membership {
         Membership {
             me: me.to_string(),
             servers: BTreeSet::from([me.to_string()]),
+            silent: HashSet::new(),
             hosted: HashMap::new(),
             owner: HashMap::new(),
             gone: HashMap::new(),
@@ -75,6 +84,7 @@ impl Membership {
             self.servers.insert(id.to_string());
         } else if id != self.me {
             self.servers.remove(id);
+            self.silent.remove(id);
             if let Some(h) = self.hosted.remove(id) {
                 for r in h.robots {
                     if self.owner.get(&r).is_some_and(|s| s == id) {
@@ -161,14 +171,45 @@ impl Membership {
         recent(&self.removed_here, id, now)
     }
 
-    /// The alive servers, in byte order.
-    pub fn servers(&self) -> &BTreeSet<String> {
-        &self.servers
+    /// Whether `id` answered for its token: this server, or one whose roster arrived.
+    fn verified(&self, id: &str) -> bool {
+        id == self.me || self.hosted.contains_key(id)
     }
 
-    /// The world's default server is the alive server with the smallest id.
+    /// The world's servers, in byte order: alive tokens whose roster arrived, this
+    /// server included.
+    pub fn servers(&self) -> Vec<&str> {
+        self.servers
+            .iter()
+            .filter(|s| self.verified(s))
+            .map(String::as_str)
+            .collect()
+    }
+
+    /// Whether some token is neither a server yet nor silent: its roster is on its way,
+    /// or it is a stray token. A spawn waits for fresh rosters then (bounded).
+    pub fn pending(&self) -> bool {
+        self.servers
+            .iter()
+            .any(|s| !self.verified(s) && !self.silent.contains(s))
+    }
+
+    /// A roster query to `server` (`*`: all) is over: every token it covered that has
+    /// still sent no roster is silent.
+    pub fn unanswered(&mut self, server: &str) {
+        let silent: Vec<String> = self
+            .servers
+            .iter()
+            .filter(|s| (server == "*" || *s == server) && !self.verified(s))
+            .cloned()
+            .collect();
+        self.silent.extend(silent);
+    }
+
+    /// The world's default server is the server with the smallest id
+    /// ([`servers`](Self::servers)).
     pub fn is_default(&self) -> bool {
-        self.servers.first().is_none_or(|s| *s == self.me)
+        self.servers().first().is_none_or(|s| *s == self.me)
     }
 
     /// Whether another server hosts robot `id` now.
@@ -241,6 +282,7 @@ mod tests {
         let t0 = Instant::now();
         let mut m = Membership::new("b");
         m.server("a", true);
+        m.roster("a", 0, vec![], t0);
         assert!(!m.is_default());
         m.change("a", 1, ids(&["x"]), vec![], t0);
         m.server("a", false);
@@ -248,9 +290,29 @@ mod tests {
         assert!(!m.elsewhere("x") && !m.exists_elsewhere("x", t0));
         m.server("b", false);
         assert!(
-            m.servers().contains("b"),
+            m.servers().contains(&"b"),
             "a server never leaves its own roster"
         );
+    }
+
+    #[test]
+    fn a_token_without_a_roster_is_no_server() {
+        let t0 = Instant::now();
+        let mut m = Membership::new("b");
+        m.server("a", true);
+        assert!(
+            m.is_default(),
+            "a stray token does not take over the default"
+        );
+        assert!(m.pending());
+        m.unanswered("*");
+        assert!(!m.pending() && m.is_default() && m.servers() == ["b"]);
+        m.roster("a", 0, vec![], t0);
+        assert!(!m.is_default(), "a roster makes it a server, silent or not");
+        assert_eq!(m.servers(), ["a", "b"]);
+        m.server("a", false);
+        m.server("a", true);
+        assert!(m.pending(), "a token that comes back is asked again");
     }
 
     #[test]

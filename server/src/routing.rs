@@ -29,10 +29,13 @@ impl Server {
     }
 
     /// Whether `req` names a robot that exists nowhere this server knows of, in a world
-    /// of several servers: then it is checked again against fresh rosters before it is
-    /// refused ([`Net::recheck`]).
+    /// of several servers, or is a spawn while a `server/<id>` token has sent no roster
+    /// yet: then it is checked again against fresh rosters ([`Net::recheck`]).
     pub(crate) fn names_unknown(&self, req: &Request) -> bool {
         let ids: Vec<&String> = match &req.body {
+            // A spawn waits for the roster of a token just seen, so that neither a new
+            // server nor a stray token splits or swallows the default.
+            Ok(Body::Spawn(_)) => return self.net.membership().pending(),
             Ok(Body::Despawn(d)) => d.ids.iter().collect(),
             Ok(Body::Control(ControlRequest::Step { commands, .. })) => commands.keys().collect(),
             Ok(Body::Control(ControlRequest::ResetOdometry { ids, .. })) => ids.iter().collect(),

@@ -53,7 +53,7 @@ impl Server {
                     None => {}
                     // Another server's robot: its server answers for it, unless it does
                     // not exist or the request was addressed to this server.
-                    Some(srv) if explicit || !m.servers().contains(srv) => {
+                    Some(srv) if explicit || !m.servers().contains(&srv) => {
                         return Err(Refusal::from(ProtoError::new(
                             ErrorCode::UnknownServer,
                             format!(
@@ -61,7 +61,7 @@ impl Server {
                                 s.id,
                                 echo(srv),
                                 self.cfg.name,
-                                echo_ids(&m.servers().iter().collect::<Vec<_>>())
+                                echo_ids(&m.servers())
                             ),
                         )));
                     }
