@@ -16,8 +16,12 @@
 //! - [`wait_answers`], [`eventually`]: bounded waits on a condition ([`WAIT`]).
 //! - [`mixed_specs`], [`differential`]: robots of every drive type.
 //! - [`python`], [`repo`]: a Python with `zenoh` and `rerun`, and the repository root.
+//! - `secure`: the secured deployment of `examples/secure/` (mutual TLS, access
+//!   control) on a port and with certificates of the test's own.
 //! - `src/bin/`: the server, the rerun logger and a flooding client as binaries of this
 //!   package, for tests that need real processes.
+
+pub mod secure;
 
 use fleetsim_client::{Client, World, ZenohSettings};
 use fleetsim_proto::control::ClockMode;
@@ -118,7 +122,15 @@ impl TestServer {
     /// Start `config` ([`fleetsim_server::start`]: its listeners are bound when it
     /// returns), on another port if its own was taken, serve it on a task and wait
     /// (bounded) until it answers `stats`.
-    pub async fn start(mut config: Config) -> anyhow::Result<TestServer> {
+    pub async fn start(config: Config) -> anyhow::Result<TestServer> {
+        let server = TestServer::start_unchecked(config).await?;
+        let (_client, _world) = server.connect().await?;
+        Ok(server)
+    }
+
+    /// [`start`](Self::start) without the check that a plain client is answered (for a
+    /// server that wants credentials).
+    pub async fn start_unchecked(mut config: Config) -> anyhow::Result<TestServer> {
         init_tracing();
         let world = config.world.name.clone();
         let mut tries = 1;
@@ -137,19 +149,22 @@ impl TestServer {
                 }
             }
         };
+        Ok(TestServer::serve(started, &world))
+    }
+
+    /// Serve a started server of world `world` on a task (no wait).
+    pub fn serve(started: fleetsim_server::Started, world: &str) -> TestServer {
         let endpoint = started.listening().first().cloned().unwrap_or_default();
         let (tx, rx) = oneshot::channel::<()>();
         let task = tokio::spawn(started.serve(async move {
             let _ = rx.await;
         }));
-        let server = TestServer {
+        TestServer {
             endpoint,
-            world,
+            world: world.to_string(),
             stop: Some(tx),
             task,
-        };
-        let (_client, _world) = server.connect().await?;
-        Ok(server)
+        }
     }
 
     /// A new client session and the server's world, once the server answers.

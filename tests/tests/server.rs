@@ -314,6 +314,147 @@ async fn controller_liveliness_loss_stops_the_robot() {
     server.stop().await.unwrap();
 }
 
+/// The safety interlock: while a session holds a robot's controller token, the
+/// commands of other sessions are refused with `not_controller` and counted; the
+/// controller's pass; released, the robot takes anyone's commands again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_controlled_robot_refuses_other_sessions_commands() {
+    let mut cfg = config("lock", ClockMode::Realtime);
+    cfg.world.command_timeout = 0.0;
+    cfg.robots = vec![differential("d")];
+    let server = TestServer::start(cfg).await.unwrap();
+    let (_observer, world) = server.connect().await.unwrap();
+    let mut states = world.robot("d").unwrap().states().await.unwrap();
+    let mut events = world.events().await.unwrap();
+    let (_a, a) = server.connect().await.unwrap();
+    let (_b, b) = server.connect().await.unwrap();
+    let other = b.robot("d").unwrap();
+
+    let ctl = a.robot("d").unwrap().control().await.unwrap();
+    // Once the server has seen the token, the other session's commands bounce.
+    let deadline = tokio::time::Instant::now() + WAIT;
+    let refused = loop {
+        other.wheels(0.1, 0.1).await.unwrap();
+        let e = events
+            .next_where(Duration::from_millis(200), |e| {
+                e.code == Some(ErrorCode::NotController)
+            })
+            .await;
+        match e {
+            Some(e) => break e,
+            None => assert!(
+                tokio::time::Instant::now() < deadline,
+                "no not_controller event"
+            ),
+        }
+    };
+    assert_eq!(refused.robot.as_deref(), Some("d"));
+    assert!(
+        refused.message.contains("controlled by another session"),
+        "{}",
+        refused.message
+    );
+
+    ctl.wheels(0.5, 0.5).await.unwrap();
+    states
+        .next_where(WAIT, |s| s.twist.vx == 0.5)
+        .await
+        .expect("the controller drives");
+    other.stop().await.unwrap();
+    events
+        .next_where(WAIT, |e| e.code == Some(ErrorCode::NotController))
+        .await
+        .expect("the other session's stop is refused");
+    let s = states.next_where(WAIT, |_| true).await.expect("a state");
+    assert_eq!(s.twist.vx, 0.5, "the other session stopped the robot");
+    // A put without the tag, even from the controller's own session, names nobody.
+    a.session()
+        .put(a.keys().robot("d", RobotTopic::Cmd), r#"{"type":"stop"}"#)
+        .await
+        .unwrap();
+    events
+        .next_where(WAIT, |e| e.code == Some(ErrorCode::NotController))
+        .await
+        .expect("an untagged put is refused");
+    let stats = world.stats().await.unwrap();
+    assert!(stats[0]
+        .errors
+        .get(&ErrorCode::NotController)
+        .is_some_and(|n| *n >= 3));
+
+    ctl.release().await.unwrap();
+    states
+        .next_where(WAIT, |s| s.twist.vx == 0.0)
+        .await
+        .expect("released: stopped");
+    eventually("the other session to drive again", || {
+        let (other, world) = (other.clone(), world.clone());
+        async move {
+            other.wheels(0.2, 0.2).await.ok()?;
+            let s = world.robot("d").ok()?.state().await.ok()?;
+            (s.twist.vx == 0.2).then_some(())
+        }
+    })
+    .await
+    .unwrap();
+    server.stop().await.unwrap();
+}
+
+/// A stray `server/<id>` token (no roster behind it) with the smallest id neither
+/// swallows unassigned spawns nor passes for a server; clients ignore replies from
+/// a queryable whose server has no token.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stray_server_token_or_a_fake_reply_deceives_nobody() {
+    let server = TestServer::start(config("stray", ClockMode::Realtime))
+        .await
+        .unwrap();
+    let (stray, world) = server.connect().await.unwrap();
+    let keys = world.keys().clone();
+    let _token = stray
+        .session()
+        .liveliness()
+        .declare_token(keys.server("0-stray"))
+        .await
+        .unwrap();
+    eventually("the client to see the stray token", || {
+        let world = world.clone();
+        async move {
+            world
+                .servers()
+                .await
+                .ok()?
+                .contains(&"0-stray".to_string())
+                .then_some(())
+        }
+    })
+    .await
+    .unwrap();
+    let ids = world.spawn(&[differential("s1")]).await.unwrap();
+    assert_eq!(ids, ["s1"], "the spawn was lost to a stray token");
+    let stats = world.stats().await.unwrap();
+    assert_eq!(stats.len(), 1);
+
+    // A queryable posing as server "fake" (no token) answers `robots`: ignored.
+    let fake = fleetsim_proto::control::RobotsReply {
+        server: "fake".into(),
+        robots: Vec::new(),
+    };
+    let body = codec::encode(&fake);
+    let _q = stray
+        .session()
+        .declare_queryable(keys.query(fleetsim_proto::keys::Verb::Robots, "fake"))
+        .callback(move |q| {
+            let key = q.key_expr().clone();
+            let _ = zenoh::Wait::wait(q.reply(key, body.clone()));
+        })
+        .await
+        .unwrap();
+    let infos = world.robots("").await.unwrap();
+    assert_eq!(infos.len(), 1, "{infos:?}");
+    assert_eq!(infos[0].spec.id, "s1");
+    server.stop().await.unwrap();
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_input_gets_an_error_and_the_server_keeps_serving() {
     let mut cfg = config("bad", ClockMode::Lockstep);

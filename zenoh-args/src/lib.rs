@@ -73,7 +73,6 @@ pub struct ZenohSettings {
     pub config: Option<PathBuf>,
 }
 
-
 impl ZenohSettings {
     /// A server's default: peer, listening on [`DEFAULT_ENDPOINT`].
     pub fn server_default() -> Self {
