@@ -140,7 +140,8 @@ pub fn parse(mut argv: Vec<OsString>) -> anyhow::Result<Args> {
     let cmd = Args::command()
         .mut_arg("zenoh_connect", |a| a.long("zenoh-connect"))
         .mut_arg("bind", |a| a.default_value("127.0.0.1"));
-    let matches = cmd.try_get_matches_from(argv)?;
+    // `--help`, `--version` and usage errors print and exit as clap's own do.
+    let matches = cmd.try_get_matches_from(argv).unwrap_or_else(|e| e.exit());
     let mut args = Args::from_arg_matches(&matches)?;
     args.serve = serve;
     Ok(args)
