@@ -47,6 +47,9 @@ class World:
         self.name = name
         self.prefix = f"fleetsim/{name}"
         self.timeout = timeout
+        # This session's controller tag: the attachment of every command put and the
+        # last chunk of its controller tokens (PROTOCOL.md, robot/<id>/controller/<tag>).
+        self.tag = str(session.zid())
 
     @classmethod
     def connect(cls, endpoint: str, name: str, wait: float = 20.0) -> "World":
@@ -74,10 +77,14 @@ class World:
         replies = self.session.get(selector, target=zenoh.QueryTarget.ALL,
                                    consolidation=zenoh.ConsolidationMode.NONE,
                                    timeout=self.timeout, **kwargs)
+        replies = list(replies)
+        # Only servers with a live server/<id> token count (asked after the query).
+        servers = self.servers()
         out, error = [], None
         for reply in replies:
             if reply.ok is not None:
-                out.append(json.loads(reply.ok.payload.to_string()))
+                if str(reply.ok.key_expr).rsplit("/", 1)[-1] in servers:
+                    out.append(json.loads(reply.ok.payload.to_string()))
             else:
                 try:
                     err = json.loads(reply.err.payload.to_string())
@@ -89,6 +96,12 @@ class World:
         if not out:
             raise TimeoutError(f"no fleetsim server answered {selector}")
         return out
+
+    def servers(self):
+        """The ids of the world's live `server/<id>` tokens."""
+        replies = self.session.liveliness().get(f"{self.prefix}/server/*",
+                                                timeout=self.timeout)
+        return {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
 
     def wait_for_server(self, wait: float):
         deadline = time.monotonic() + wait
@@ -126,7 +139,15 @@ class World:
 
     # -- puts and subscriptions
     def command(self, robot_id: str, command: dict):
-        self.session.put(self.robot_key(robot_id, "cmd"), json.dumps(command))
+        self.session.put(self.robot_key(robot_id, "cmd"), json.dumps(command),
+                         attachment=self.tag)
+
+    def take_control(self, robot_id: str):
+        """Declare this session the robot's controller; keep the returned token. While it
+        lives, other sessions' commands are refused (`not_controller`); undeclaring it,
+        or closing the session, stops the robot."""
+        return self.session.liveliness().declare_token(
+            f"{self.robot_key(robot_id, 'controller')}/{self.tag}")
 
     def subscribe(self, key: str):
         return self.session.declare_subscriber(key)

@@ -129,3 +129,20 @@ async fn python_dead_reckoning_from_encoder_counts_matches_the_server() {
     assert!(drift > 0.005 && drift < 0.2, "{out}");
     server.stop().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn python_exclusive_control_refuses_a_second_session() {
+    let server = mixed_server("py-excl").await;
+    let (ep, w) = (server.endpoint.clone(), server.world.clone());
+    let out = tokio::task::spawn_blocking(move || run_example("exclusive.py", &ep, &w, &[]))
+        .await
+        .unwrap();
+    assert!(out.contains("refused: not_controller diff"), "{out}");
+    assert!(out.contains("owner drives: vx 0.3"), "{out}");
+    assert!(
+        out.contains("released: controller liveliness token disappeared"),
+        "{out}"
+    );
+    assert!(out.contains("other drives: vx 0.2"), "{out}");
+    server.stop().await.unwrap();
+}
