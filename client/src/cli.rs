@@ -166,6 +166,8 @@ fn spec_from_flags(
     }
     let drive: DriveSpec = serde_json::from_value(obj.into())?;
     Ok(RobotSpec {
+        footprint: None,
+        collisions: None,
         id,
         drive,
         pose,

@@ -12,7 +12,7 @@
 //! robots                      u32 count, then per robot:
 //!   id                        u8 length, UTF-8 bytes
 //!   x, y, theta, vx, vy, omega  6 × f64
-//!   flags                     u8, bit 0: saturated
+//!   flags                     u8, bit 0: saturated, bit 1: stalled (contacts are JSON only)
 //!   drive                     u8, index in DriveKind::ALL
 //!   drive state               the drive's numbers in DriveState field order, f64 each
 //! ```
@@ -54,7 +54,7 @@ pub fn encode_frame(frame: &Frame) -> Vec<u8> {
         ] {
             out.extend_from_slice(&v.to_le_bytes());
         }
-        out.push(u8::from(r.saturated));
+        out.push(u8::from(r.saturated) | u8::from(r.stalled) << 1);
         let kind = r.drive.kind();
         let index = DriveKind::ALL.iter().position(|k| *k == kind).unwrap_or(0);
         out.push(index as u8);
@@ -136,7 +136,8 @@ pub fn decode_frame(bytes: &[u8]) -> Result<Frame, ProtoError> {
         for x in &mut v {
             *x = r.f64()?;
         }
-        let saturated = r.u8()? & 1 == 1;
+        let flags = r.u8()?;
+        let (saturated, stalled) = (flags & 1 == 1, flags & 2 == 2);
         let kind = *DriveKind::ALL.get(usize::from(r.u8()?)).ok_or_else(|| {
             ProtoError::new(ErrorCode::Schema, "unknown drive index in a binary frame")
         })?;
@@ -155,6 +156,8 @@ pub fn decode_frame(bytes: &[u8]) -> Result<Frame, ProtoError> {
             },
             twist: Twist::new(v[3], v[4], v[5]),
             saturated,
+            stalled,
+            contacts: Vec::new(),
             drive: DriveState::from_values(kind, &values[..count]),
         });
     }
@@ -232,6 +235,8 @@ mod tests {
                     },
                     twist: Twist::new(0.1, -0.2, 1.0 / 3.0),
                     saturated: i % 2 == 0,
+                    stalled: i % 3 == 0,
+                    contacts: Vec::new(),
                     drive: *d,
                 })
                 .collect(),

@@ -203,6 +203,10 @@ pub struct Stats {
     /// Errors by code.
     pub errors: BTreeMap<ErrorCode, u64>,
     pub errors_total: u64,
+    /// Contacts made (a robot stopping at something new); the `contact` events beyond
+    /// 100 a second are only counted here.
+    #[serde(default)]
+    pub contacts: u64,
 }
 
 /// Counts of inbound traffic and what became of it (PROTOCOL.md §9, queue policies).
@@ -268,6 +272,9 @@ pub enum EventKind {
     /// and the robot stopped (`robots` names them). No accepted spec and command should
     /// do this; it is the last guard.
     NonFiniteState,
+    /// A robot stopped at a contact: `robot` names it, `touching` what it touches (robot
+    /// ids and obstacle ids).
+    Contact,
 }
 
 /// Published on `events/<server>` for bad puts and lifecycle changes.
@@ -288,4 +295,7 @@ pub struct Event {
     /// message only counts them).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub robots: Vec<String>,
+    /// What a `contact` event's robot touches: robot ids and obstacle ids.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub touching: Vec<String>,
 }

@@ -57,6 +57,8 @@ pub enum ErrorCode {
     /// A command put on a robot that another session controls (a live
     /// `robot/<id>/controller/<tag>` token whose tag the put's attachment does not carry).
     NotController,
+    /// A spawn whose footprint, at its pose, would overlap an obstacle or another robot.
+    Occupied,
     /// The server failed internally; the request may be retried.
     Internal,
 }

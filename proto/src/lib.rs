@@ -10,6 +10,7 @@
 //!   whole-fleet [`state::Frame`].
 //! - [`control`]: spawn, despawn, list, control (pause, resume, reset, rates, lockstep
 //!   step) and stats requests and replies, plus the events published on bad input.
+//! - [`geometry`]: static obstacles, robot footprints and the contact setting.
 //! - [`odometry`]: simulated wheel encoders with their error model, and the odometry
 //!   estimate published beside the ground truth.
 //! - [`keys`]: every Zenoh key expression, built and parsed in one place.
@@ -27,6 +28,7 @@ pub mod command;
 pub mod control;
 pub mod drive;
 pub mod error;
+pub mod geometry;
 pub mod keys;
 pub mod limits;
 pub mod odometry;

@@ -63,6 +63,12 @@ pub struct RobotSpec {
     /// Simulated wheel encoders and a dead-reckoning estimate; absent: none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub odometry: Option<crate::OdometrySpec>,
+    /// The robot's outline for contact; absent: its drive's default (PROTOCOL.md §4).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub footprint: Option<crate::geometry::Footprint>,
+    /// Contact for this robot; absent: the world's setting.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub collisions: Option<crate::geometry::Collisions>,
 }
 
 impl RobotSpec {
@@ -76,6 +82,9 @@ impl RobotSpec {
         }
         if let Some(s) = &self.server {
             validate_id(s).map_err(|e| e.at("server"))?;
+        }
+        if let Some(f) = &self.footprint {
+            f.validate()?;
         }
         if let Some(o) = &self.odometry {
             o.validate(self.drive.kind())?;

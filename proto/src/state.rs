@@ -20,6 +20,13 @@ pub struct RobotState {
     /// lateral speed for a non-holonomic robot, or beyond a limit) and was clamped.
     #[serde(default)]
     pub saturated: bool,
+    /// True while the robot stands at a contact it drove into (its wheels stopped), until
+    /// a step moves it free.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub stalled: bool,
+    /// What a stalled robot touches: robot ids and obstacle ids.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub contacts: Vec<String>,
     /// Drive-specific state.
     pub drive: DriveState,
 }

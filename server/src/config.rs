@@ -28,6 +28,9 @@ pub struct Config {
     /// `[[fleet]]` tables: many robots from one template.
     #[serde(default, rename = "fleet")]
     pub fleets: Vec<FleetConfig>,
+    /// `[[obstacle]]` tables: the world's static geometry.
+    #[serde(default, rename = "obstacle", skip_serializing_if = "Vec::is_empty")]
+    pub obstacles: Vec<fleetsim_proto::geometry::Obstacle>,
 }
 
 /// The `[world]` table.
@@ -67,6 +70,10 @@ pub struct WorldConfig {
     /// How frames are encoded: `json` (the default) or `binary`, the compact form for
     /// large fleets at high rates (PROTOCOL.md, "Binary frames").
     pub frame_encoding: fleetsim_proto::codec::FrameEncoding,
+    /// Contact: `off` or `stop`; absent: `stop` when the world has obstacles, else `off`
+    /// (PROTOCOL.md §4, "Contact").
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub collisions: Option<fleetsim_proto::geometry::Collisions>,
 }
 
 impl Default for WorldConfig {
@@ -86,6 +93,7 @@ impl Default for WorldConfig {
             publish_odometry: true,
             frame_odometry: false,
             frame_encoding: fleetsim_proto::codec::FrameEncoding::Json,
+            collisions: None,
         }
     }
 }
@@ -122,6 +130,12 @@ pub struct FleetConfig {
     /// own random stream).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub odometry: Option<fleetsim_proto::OdometrySpec>,
+    /// Every robot's footprint; absent: the drive's default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub footprint: Option<fleetsim_proto::geometry::Footprint>,
+    /// Contact for the fleet's robots; absent: the world's setting.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub collisions: Option<fleetsim_proto::geometry::Collisions>,
 }
 
 /// Where a fleet's robots start.
@@ -216,6 +230,25 @@ impl Config {
             f.validate()
                 .map_err(|e| invalid(line(spans.fleet.get(i)), place, e))?;
         }
+        for (i, o) in config.obstacles.iter().enumerate() {
+            let place = format!(
+                "[[obstacle]] #{}{}",
+                i + 1,
+                o.id().map_or(String::new(), |id| format!(" ({id:?})"))
+            );
+            o.validate()
+                .map_err(|e| invalid(line(spans.obstacle.get(i)), place, e))?;
+        }
+        // Where robots would stand on obstacles or each other: the world's own check, so
+        // that a config fails as a spawn would.
+        let mut world = fleetsim_sim::World::new();
+        world
+            .set_obstacles(&config.obstacles)
+            .map_err(|e| invalid(None, "[[obstacle]]".into(), e))?;
+        world.set_collisions(config.world.collisions);
+        world
+            .check_spawn(&config.specs())
+            .map_err(|e| invalid(None, "the config's robots".into(), e))?;
         Ok(config)
     }
 
@@ -300,6 +333,8 @@ impl FleetConfig {
         rng.set_stream(stream);
         (0..self.count)
             .map(|i| RobotSpec {
+                footprint: self.footprint.clone(),
+                collisions: self.collisions,
                 id: self.id(i),
                 drive: self.drive,
                 pose: self.pose(i, &mut rng),
@@ -372,6 +407,8 @@ struct Spans {
     robot: Vec<toml::Spanned<toml::Value>>,
     #[serde(default)]
     fleet: Vec<toml::Spanned<toml::Value>>,
+    #[serde(default)]
+    obstacle: Vec<toml::Spanned<toml::Value>>,
 }
 
 #[cfg(test)]
@@ -411,6 +448,57 @@ mod tests {
             .to_string();
         assert!(unknown.contains("line 2"), "{unknown}");
         assert!(unknown.contains("nmae"), "{unknown}");
+    }
+
+    #[test]
+    fn the_warehouse_has_walls_and_bad_geometry_names_its_line() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+        let w = Config::load(&dir.join("warehouse.toml")).expect("the warehouse parses");
+        assert_eq!(w.obstacles.len(), 9);
+        assert_eq!(w.specs().len(), 11);
+        let head = "[world]\nname = \"w\"\n\n";
+        for (table, says) in [
+            (
+                "[[obstacle]]\ntype = \"segment\"\na = [1.0, 1.0]\nb = [1.0, 1.0]\n",
+                "edge of 0 m",
+            ),
+            (
+                "[[obstacle]]\ntype = \"polygon\"\npoints = [[0.0, 0.0], [1.0, 0.0]]\n",
+                "at least 3",
+            ),
+            (
+                "[[obstacle]]\ntype = \"circle\"\ncenter = [nan, 0.0]\nradius = 1.0\n",
+                "center",
+            ),
+            (
+                "[[obstacle]]\ntype = \"box\"\ncenter = [0.0, 0.0]\nsize = [1e9, 1.0]\n",
+                "size",
+            ),
+            (
+                "[[obstacle]]\ntype = \"circle\"\ncenter = [0.0, 0.0]\nradius = 0.0\n",
+                "radius",
+            ),
+        ] {
+            let e = Config::parse(&format!("{head}{table}"))
+                .expect_err(table)
+                .to_string();
+            assert!(e.starts_with("line 4:") && e.contains(says), "{table}: {e}");
+        }
+        // Robots placed on a shelf, or on each other, are config errors.
+        let on_shelf = format!(
+            "{head}[[obstacle]]\nid = \"shelf\"\ntype = \"box\"\ncenter = [0.0, 0.0]\nsize = [2.0, 1.0]\n\n[[robot]]\nid = \"r\"\ndrive = {{ type = \"omni3\", wheel_radius = 0.03, base_radius = 0.15 }}\n"
+        );
+        let e = Config::parse(&on_shelf)
+            .expect_err("on a shelf")
+            .to_string();
+        assert!(e.contains("shelf") && e.contains("occupied"), "{e}");
+        let tight = "[world]\ncollisions = \"stop\"\n[[fleet]]\nprefix = \"g\"\ncount = 4\nlayout = { type = \"grid\", spacing = 0.1 }\ndrive = { type = \"omni3\", wheel_radius = 0.03, base_radius = 0.15 }\n";
+        let e = Config::parse(tight)
+            .expect_err("a grid too tight")
+            .to_string();
+        assert!(e.contains("occupied"), "{e}");
+        Config::parse(&tight.replace("spacing = 0.1", "spacing = 1.0"))
+            .expect("a grid wide enough");
     }
 
     #[test]

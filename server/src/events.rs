@@ -5,10 +5,15 @@ use crate::server::Server;
 use fleetsim_proto::codec;
 use fleetsim_proto::control::{Event, EventKind};
 use fleetsim_proto::limits::echo;
+use fleetsim_proto::limits::echo_ids;
 use fleetsim_proto::ProtoError;
 
 /// Error events (refused puts) published per second at most; the rest are counted.
 pub const ERROR_EVENTS_PER_SECOND: u64 = 100;
+
+/// Contact events published per second at most; every contact is counted in
+/// `stats.contacts`.
+pub const CONTACT_EVENTS_PER_SECOND: u64 = 100;
 
 impl Server {
     pub(crate) fn event(&self, ev: Event) {
@@ -25,6 +30,36 @@ impl Server {
             robot: None,
             key: None,
             robots: Vec::new(),
+            touching: Vec::new(),
+        }
+    }
+
+    /// Contacts the last steps made ([`fleetsim_sim::World::take_contacts`]): counted
+    /// in `stats.contacts`, each a `contact` event within [`CONTACT_EVENTS_PER_SECOND`].
+    pub(crate) fn report_contacts(&mut self) {
+        let (news, dropped) = self.world.take_contacts();
+        let n = news.len() as u64 + dropped;
+        if n == 0 {
+            return;
+        }
+        self.counters.contacts += n;
+        let now = std::time::Instant::now();
+        if now.duration_since(self.contact_window.0) >= std::time::Duration::from_secs(1) {
+            self.contact_window = (now, 0);
+        }
+        for (robot, touching) in news {
+            if self.contact_window.1 >= CONTACT_EVENTS_PER_SECOND {
+                self.net.events_dropped(1);
+                continue;
+            }
+            self.contact_window.1 += 1;
+            let mut ev = self.new_event(
+                EventKind::Contact,
+                format!("stopped at {}", echo_ids(&touching)),
+            );
+            ev.robot = Some(robot);
+            ev.touching = touching;
+            self.event(ev);
         }
     }
 

@@ -82,6 +82,7 @@ impl Server {
         }
         self.clock.stepped(t0, t0.elapsed(), self.world.time());
         self.report_non_finite();
+        self.report_contacts();
         if self.clock.mode == ClockMode::Lockstep {
             return;
         }
@@ -123,6 +124,7 @@ impl Server {
             self.clock.stepped(t0, each, self.world.time());
         }
         self.report_non_finite();
+        self.report_contacts();
     }
 
     /// This tick's frame (and what the publisher puts per robot).

@@ -49,6 +49,10 @@ pub async fn start(config: Config) -> anyhow::Result<Started> {
     // What the session listens on: the settings' endpoints, or its Zenoh file's.
     let listening = config.zenoh.listen_endpoints()?;
     let mut server = Server::new(config.world.clone(), net)?;
+    server
+        .world
+        .set_obstacles(&config.obstacles)
+        .context("the config's obstacles")?;
     server.start(config.specs(), &listening).await?;
     Ok(Started {
         server,
@@ -82,6 +86,7 @@ pub(crate) struct Counters {
     pub(crate) commands: u64,
     pub(crate) refused: u64,
     pub(crate) errors: BTreeMap<ErrorCode, u64>,
+    pub(crate) contacts: u64,
 }
 
 /// A once-per-second budget for error events and a summary log line of what went over.
@@ -132,6 +137,8 @@ pub(crate) struct Server {
     pub(crate) pool: Option<rayon::ThreadPool>,
     pub(crate) counters: Counters,
     pub(crate) errors: ErrorLog,
+    /// The contact events' one-second window: its start and the events sent in it.
+    pub(crate) contact_window: (Instant, u64),
     /// How long the last publish tick took the server task (the snapshot).
     pub(crate) publish_cost: Duration,
 }
@@ -144,7 +151,8 @@ impl Server {
             .build()
             .context("building the stepping thread pool")?;
         let clock = Clock::new(cfg.clock, cfg.step_hz, cfg.publish_hz, cfg.realtime_factor);
-        let world = World::with_seed(cfg.seed);
+        let mut world = World::with_seed(cfg.seed);
+        world.set_collisions(cfg.collisions);
         Ok(Server {
             cfg,
             world,
@@ -153,6 +161,7 @@ impl Server {
             pool: Some(pool),
             counters: Counters::default(),
             errors: ErrorLog::new(),
+            contact_window: (Instant::now(), 0),
             publish_cost: Duration::ZERO,
         })
     }

@@ -88,6 +88,8 @@ fn main() {
         let mut world = World::new();
         let specs: Vec<RobotSpec> = (0..n)
             .map(|i| RobotSpec {
+                footprint: None,
+                collisions: None,
                 id: format!("r{i}"),
                 drive: drive(i).0,
                 pose: Pose::new(

@@ -11,10 +11,13 @@
 //!   ([`fleetsim_proto::drives!`]).
 //! - [`odometry`]: simulated wheel encoders with the lecture's error sources and dead
 //!   reckoning through each drive's own encoder kinematics.
+//! - [`collide`]: footprints, static obstacles and where a step's motion first touches
+//!   something (stop at first contact, deterministic, cascades included).
 //! - [`world`]: robots in one columnar store per drive type, addressed by handles; a
 //!   stateless, deterministic step, parallel on rayon with feature `parallel`
 //!   (bit-identical for any thread count).
 
+pub mod collide;
 pub mod drive;
 pub mod odometry;
 pub mod se2;

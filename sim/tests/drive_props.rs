@@ -152,6 +152,8 @@ fn robot_spec() -> impl Strategy<Value = RobotSpec> {
     )
         .prop_map(
             |(id, drive, (x, y, theta), command_timeout, server)| RobotSpec {
+                footprint: None,
+                collisions: None,
                 id,
                 drive,
                 pose: Pose::new(x, y, theta),
@@ -602,6 +604,8 @@ fn bad_value() -> impl Strategy<Value = f64> {
 fn spawn_one(drive: DriveSpec) -> (Result<(), ErrorCode>, usize) {
     let mut w = World::new();
     let spec = RobotSpec {
+        footprint: None,
+        collisions: None,
         id: "r".into(),
         drive,
         pose: Pose::default(),

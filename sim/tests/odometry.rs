@@ -52,6 +52,8 @@ fn drives() -> Vec<(DriveSpec, f64, f64)> {
 
 fn spec(id: &str, drive: DriveSpec, odometry: OdometrySpec) -> RobotSpec {
     RobotSpec {
+        footprint: None,
+        collisions: None,
         id: id.into(),
         drive,
         pose: Pose {

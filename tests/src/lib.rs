@@ -416,6 +416,8 @@ pub fn mixed_specs(prefix: &str) -> Vec<RobotSpec> {
         .into_iter()
         .enumerate()
         .map(|(i, s)| RobotSpec {
+            footprint: None,
+            collisions: None,
             id: format!("{prefix}{}", s.drive.kind()),
             drive: s.drive,
             pose: Pose::new(i as f64, -(i as f64), 0.1 * i as f64),

@@ -34,6 +34,7 @@ impl Server {
             frames_published: self.net.frames_published(),
             errors: self.counters.errors.clone(),
             errors_total: self.counters.errors.values().sum(),
+            contacts: self.counters.contacts,
         }
     }
 }

@@ -70,6 +70,8 @@ pub fn specs_from(start: usize, n: usize) -> Vec<RobotSpec> {
     let drives = drives();
     (start..start + n)
         .map(|i| RobotSpec {
+            footprint: None,
+            collisions: None,
             id: format!("r{i}"),
             drive: drives[i % drives.len()],
             pose: Pose::new(i as f64 * 0.01, 0.0, 0.0),

@@ -19,6 +19,7 @@
 //! step would compute, with no trigonometry and without touching the rest of the robot.
 //! Its wheel angles are rolled forward when they are read.
 
+mod contact;
 mod ids;
 mod store;
 
@@ -128,6 +129,8 @@ pub struct World {
     /// the robots whose command has not expired): [`World::stop_stale`] scans only once
     /// it has passed.
     expiry: f64,
+    /// Obstacles, the contact setting, footprints and stalls.
+    contact: contact::Contact,
 }
 
 impl Default for World {
@@ -144,6 +147,7 @@ impl Default for World {
             seed: 0,
             delta_dt: 0.0,
             expiry: f64::INFINITY,
+            contact: contact::Contact::default(),
         }
     }
 }
@@ -254,7 +258,10 @@ impl World {
     }
 
     fn assemble(&self, at: u32, p: Parts) -> RobotSpec {
+        let touch = self.contact.robots.get(&self.ids.slot(at));
         RobotSpec {
+            footprint: touch.and_then(|t| t.footprint.as_ref().map(|(f, _)| f.clone())),
+            collisions: touch.and_then(|t| t.collisions),
             id: self.ids.get(at).to_string(),
             drive: p.drive,
             pose: p.pose,
@@ -338,6 +345,7 @@ impl World {
             }
             models.push(model);
         }
+        self.check_free(specs, &models)?;
         if !self.ids.can_hold(specs) || self.slots.len() + specs.len() > FREE as usize {
             return Err(ProtoError::new(
                 ErrorCode::OutOfRange,
@@ -403,6 +411,7 @@ impl World {
             };
             let id_at = self.ids.insert(&spec.id, handle.index);
             self.stores[s].id_ats_mut()[dense] = id_at;
+            self.contact.spawned(handle.index, &spec);
             if let Some(server) = spec.server {
                 self.servers.insert(handle.index, server.into_boxed_str());
             }
@@ -424,6 +433,7 @@ impl World {
         }
         self.ids.remove(id);
         self.servers.remove(&index);
+        self.contact.despawned(index);
         let e = &mut self.slots[index as usize];
         e.at = FREE;
         e.generation = e.generation.wrapping_add(1);
@@ -527,7 +537,21 @@ impl World {
     /// bit for bit, as `count` calls of [`World::step`], in one pass over the fleet. Each
     /// run of robots takes all its steps while it is in cache, and the threads meet once
     /// instead of once per step (lockstep requests of many steps).
+    ///
+    /// With contact on ([`World::set_collisions`], or obstacles), the steps are taken
+    /// one at a time, each checked for contact ([`crate::collide`]).
     pub fn step_many(&mut self, dt: f64, count: u64) {
+        if self.contact.active() {
+            for _ in 0..count {
+                self.step_with_contact(dt);
+            }
+        } else {
+            self.step_plain(dt, count);
+        }
+    }
+
+    /// `count` steps without contact.
+    fn step_plain(&mut self, dt: f64, count: u64) {
         let mut left = count;
         while left > 0 {
             let clock = self.clock();
@@ -586,10 +610,19 @@ impl World {
         self.expiry = f64::INFINITY;
         self.time = 0.0;
         self.steps = 0;
+        self.contact.robots.retain(|_, r| {
+            r.stalled.clear();
+            r.footprint.is_some() || r.collisions.is_some()
+        });
     }
 
     fn state_at(&self, s: usize, i: usize) -> RobotState {
-        self.stores[s].state(i, self.id_of(s, i), self.time, self.clock())
+        let mut st = self.stores[s].state(i, self.id_of(s, i), self.time, self.clock());
+        if let Some(touching) = self.stall_of(s, i) {
+            st.stalled = true;
+            st.contacts = touching.to_vec();
+        }
+        st
     }
 
     pub fn state(&self, id: &str) -> Option<RobotState> {
@@ -707,6 +740,8 @@ mod tests {
 
     fn diff(id: String, radius: f64, timeout: Option<f64>) -> RobotSpec {
         RobotSpec {
+            footprint: None,
+            collisions: None,
             id,
             drive: DriveSpec::Differential(DifferentialParams {
                 wheel_separation: 0.4,

@@ -118,6 +118,8 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
         clock: Clock,
     ) -> Result<f64, ProtoError>;
     fn stop(&mut self, i: usize, clock: Clock);
+    /// Put robot `i` at `pose` (a contact's), keeping its state and inputs.
+    fn place(&mut self, i: usize, pose: Isometry2<f64>, clock: Clock);
     /// Stop the robots whose command is older than their timeout; push their id offsets,
     /// and lower `next` to the earliest time another robot's command could expire.
     fn stop_stale(&mut self, now: f64, clock: Clock, out: &mut Vec<u32>, next: &mut f64);
@@ -419,6 +421,8 @@ impl<M: Stored> AnyStore for Store<M> {
             pose: Pose::from_isometry(&self.poses[i]),
             twist: p.forward(&m.state, &m.input),
             saturated: self.flags[i] & SATURATED != 0,
+            stalled: false,
+            contacts: Vec::new(),
             drive: p.report(&m.state, &m.input),
         }
     }
@@ -445,6 +449,11 @@ impl<M: Stored> AnyStore for Store<M> {
         }
         self.stamps[i] = stamp;
         Ok(self.class_of(i).timeout)
+    }
+
+    fn place(&mut self, i: usize, pose: Isometry2<f64>, clock: Clock) {
+        self.unsteady(i, clock);
+        self.poses[i] = pose;
     }
 
     fn stop(&mut self, i: usize, clock: Clock) {

@@ -1,0 +1,490 @@
+//! Contact: robot footprints, a world's static obstacles in a uniform grid, and where each
+//! robot's motion over a step first touches something.
+//!
+//! # Layout
+//! - [`shape`]: convex shapes grown by a radius and the gap between two of them.
+//! - this file: [`Static`] (the obstacles, built once), [`footprint`] and
+//!   [`default_footprint`], and [`resolve`], the stop-at-first-contact pass of a step.
+//!
+//! # How a step's contacts are resolved ([`resolve`])
+//! Every robot first takes its step freely (the world's ordinary step). Its motion over the
+//! step is then the SE(2) geodesic from its start pose to its end pose, pose(s) =
+//! start·exp(s·log(start⁻¹·end)) for s in [0, 1]: exactly the arc it drove when its inputs
+//! were constant over the step (lecture 2.2.1's circular arc), and within the step's
+//! second-order term otherwise. For each robot:
+//! 1. against the static obstacles near its swept box: the path is sampled at spacings of
+//!    half the footprint's thickness (nothing thinner is passed through), and the first
+//!    overlapping sample is bisected down to [`TOLERANCE`] of travel, giving `s_static`;
+//! 2. against every other robot whose swept box meets its own: the pair's common motion
+//!    (both at the same fraction) is checked the same way.
+//!
+//! Each robot advances to the smallest fraction any of its contacts allows. Stopping one
+//! robot early can put it in another's way (a cascade), so pairs are checked again at the
+//! robots' new poses, round after round, each round computed from the last (never from a
+//! half-updated one), until no two overlap. Fractions only ever shrink, and at fraction 0
+//! every robot stands where it started, which overlapped nothing: the rounds end. The
+//! result depends on no order and no thread count.
+
+pub mod shape;
+
+use crate::se2;
+use fleetsim_proto::geometry::{Footprint, Obstacle};
+use fleetsim_proto::{ErrorCode, ProtoError};
+use nalgebra::{Isometry2, Point2, Vector2};
+use shape::{overlap, Aabb, Shape};
+use std::collections::HashMap;
+
+/// A contact stops a robot within this much travel (m) of where it would touch.
+pub const TOLERANCE: f64 = 5e-4;
+
+/// Rounds of cascade resolution before every robot still overlapping is put back where
+/// it started (never reached in the tests; a bound, not a setting).
+const MAX_ROUNDS: usize = 64;
+
+/// What a stopped robot touches.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Touch {
+    /// Another robot, by its index among the movers.
+    Robot(usize),
+    /// An obstacle, by its index in [`Static::names`].
+    Obstacle(u32),
+}
+
+/// A world's static obstacles: their primitives (walls as segments, discs, convex
+/// boxes) in a uniform grid, built once.
+#[derive(Debug, Clone)]
+pub struct Static {
+    prims: Vec<(Shape, u32)>,
+    /// Solid outlines (polygons, boxes, discs): a robot may not be spawned inside one.
+    solids: Vec<(Vec<Point2<f64>>, f64, u32)>,
+    names: Vec<String>,
+    cell: f64,
+    grid: HashMap<(i64, i64), Vec<u32>>,
+}
+
+impl Static {
+    /// The obstacles of a config, each checked ([`Obstacle::validate`]); an obstacle
+    /// without an id is named `obstacle-<n>` (its place, from 0).
+    pub fn new(obstacles: &[Obstacle]) -> Result<Static, ProtoError> {
+        fleetsim_proto::limits::count(
+            "obstacles",
+            obstacles.len(),
+            fleetsim_proto::geometry::OBSTACLES,
+        )?;
+        let mut prims = Vec::new();
+        let mut solids = Vec::new();
+        let mut names = Vec::with_capacity(obstacles.len());
+        let pt = |p: &[f64; 2]| Point2::new(p[0], p[1]);
+        for (n, o) in obstacles.iter().enumerate() {
+            o.validate().map_err(|e| e.at(format!("obstacle {n}")))?;
+            let owner = n as u32;
+            names.push(o.id().map_or_else(|| format!("obstacle-{n}"), String::from));
+            match o {
+                Obstacle::Segment { a, b, .. } => prims.push((Shape::segment(pt(a), pt(b)), owner)),
+                Obstacle::Polyline { points, .. } => {
+                    for w in points.windows(2) {
+                        prims.push((Shape::segment(pt(&w[0]), pt(&w[1])), owner));
+                    }
+                }
+                Obstacle::Polygon { points, .. } => {
+                    let ring: Vec<Point2<f64>> = points.iter().map(pt).collect();
+                    for i in 0..ring.len() {
+                        let (a, b) = (ring[i], ring[(i + 1) % ring.len()]);
+                        if a != b {
+                            prims.push((Shape::segment(a, b), owner));
+                        }
+                    }
+                    solids.push((ring, 0.0, owner));
+                }
+                Obstacle::Circle { center, radius, .. } => {
+                    prims.push((Shape::circle(pt(center), *radius), owner));
+                    solids.push((vec![pt(center)], *radius, owner));
+                }
+                Obstacle::Box {
+                    center,
+                    size,
+                    heading,
+                    ..
+                } => {
+                    let iso = Isometry2::new(Vector2::new(center[0], center[1]), *heading);
+                    let (hx, hy) = (size[0] / 2.0, size[1] / 2.0);
+                    let corners: Vec<Point2<f64>> = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
+                        .iter()
+                        .map(|&(x, y)| iso * Point2::new(x, y))
+                        .collect();
+                    // A box's edges go in the grid (a long box stays cheap); its inside
+                    // only matters for spawning.
+                    for i in 0..4 {
+                        prims.push((Shape::segment(corners[i], corners[(i + 1) % 4]), owner));
+                    }
+                    solids.push((corners, 0.0, owner));
+                }
+            }
+        }
+        let cell = 2.0;
+        let mut grid: HashMap<(i64, i64), Vec<u32>> = HashMap::new();
+        for (k, (shape, _)) in prims.iter().enumerate() {
+            for c in cells(shape, cell) {
+                grid.entry(c).or_default().push(k as u32);
+            }
+        }
+        Ok(Static {
+            prims,
+            solids,
+            names,
+            cell,
+            grid,
+        })
+    }
+
+    /// The obstacles' names, by owner index.
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.prims.is_empty()
+    }
+
+    /// The primitives whose cells meet `b`, each once, in index order.
+    fn near(&self, b: &Aabb, out: &mut Vec<u32>) {
+        out.clear();
+        let (x0, y0) = cell_of(b.min, self.cell);
+        let (x1, y1) = cell_of(b.max, self.cell);
+        for x in x0..=x1 {
+            for y in y0..=y1 {
+                if let Some(v) = self.grid.get(&(x, y)) {
+                    out.extend_from_slice(v);
+                }
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+    }
+
+    /// The obstacles `shape` (in the world frame) overlaps or stands inside, by owner.
+    pub fn touching(&self, shape: &Shape) -> Vec<u32> {
+        let mut near = Vec::new();
+        self.near(&shape.aabb(), &mut near);
+        let mut out: Vec<u32> = near
+            .iter()
+            .filter(|&&k| overlap(shape, &self.prims[k as usize].0))
+            .map(|&k| self.prims[k as usize].1)
+            .collect();
+        let c = centroid(&shape.pts);
+        for (ring, radius, owner) in &self.solids {
+            let inside = if ring.len() == 1 {
+                (c - ring[0]).norm() < *radius
+            } else {
+                inside(&c, ring)
+            };
+            if inside {
+                out.push(*owner);
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+}
+
+fn cell_of(p: Point2<f64>, cell: f64) -> (i64, i64) {
+    ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64)
+}
+
+/// The grid cells a primitive may touch: a segment's cells along it (a walk at a quarter
+/// cell, each sample's cell and its 8 neighbours, so no clipped corner is missed), a
+/// disc's by its box.
+fn cells(shape: &Shape, cell: f64) -> Vec<(i64, i64)> {
+    let mut out = Vec::new();
+    if shape.pts.len() == 2 {
+        let (a, b) = (shape.pts[0], shape.pts[1]);
+        let n = (((b - a).norm() / (cell / 4.0)).ceil() as usize).max(1);
+        for j in 0..=n {
+            let p = a + (b - a) * (j as f64 / n as f64);
+            let (cx, cy) = cell_of(p, cell);
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    out.push((cx + dx, cy + dy));
+                }
+            }
+        }
+    } else {
+        let b = shape.aabb();
+        let (x0, y0) = cell_of(b.min, cell);
+        let (x1, y1) = cell_of(b.max, cell);
+        for x in x0..=x1 {
+            for y in y0..=y1 {
+                out.push((x, y));
+            }
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+fn centroid(pts: &[Point2<f64>]) -> Point2<f64> {
+    let sum = pts.iter().fold(Vector2::zeros(), |s, p| s + p.coords);
+    Point2::from(sum / pts.len() as f64)
+}
+
+/// Even-odd rule: whether `p` is inside the closed ring `ring`.
+fn inside(p: &Point2<f64>, ring: &[Point2<f64>]) -> bool {
+    let mut inside = false;
+    let n = ring.len();
+    for i in 0..n {
+        let (a, b) = (ring[i], ring[(i + n - 1) % n]);
+        if (a.y > p.y) != (b.y > p.y) && p.x < (b.x - a.x) * (p.y - a.y) / (b.y - a.y) + a.x {
+            inside = !inside;
+        }
+    }
+    inside
+}
+
+/// A footprint of a spec as a shape in the body frame.
+pub fn footprint(f: &Footprint) -> Shape {
+    let pt = |p: &[f64; 2]| Point2::new(p[0], p[1]);
+    match f {
+        Footprint::Circle { radius, offset } => Shape::circle(pt(offset), *radius),
+        Footprint::Box {
+            length,
+            width,
+            offset,
+        } => {
+            let (hx, hy) = (length / 2.0, width / 2.0);
+            Shape::hull(
+                &[(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
+                    .map(|(x, y)| Point2::new(offset[0] + x, offset[1] + y)),
+            )
+        }
+        Footprint::Polygon { points } => Shape::hull(&points.iter().map(pt).collect::<Vec<_>>()),
+    }
+}
+
+/// A drive's default footprint: its drawn body outline ([`crate::drive::DriveModel::body`])
+/// as a convex polygon, or a disc where the outline is a round body (synchronous, omni3).
+pub fn default_footprint(model: &crate::Model) -> Shape {
+    let outline = model.body(&model.report()).outline;
+    let pts: Vec<Point2<f64>> = outline.iter().map(|&(x, y)| Point2::new(x, y)).collect();
+    if pts.len() > 8 {
+        let r = pts.iter().map(|p| p.coords.norm()).fold(0.0, f64::max);
+        Shape::circle(Point2::origin(), r)
+    } else {
+        Shape::hull(&pts)
+    }
+}
+
+/// One robot's step as [`resolve`] sees it.
+#[derive(Debug, Clone)]
+pub struct Mover<'a> {
+    pub start: Isometry2<f64>,
+    pub end: Isometry2<f64>,
+    /// Its footprint, body frame.
+    pub shape: &'a Shape,
+}
+
+impl Mover<'_> {
+    /// The step's motion as a body twist over unit time.
+    fn twist(&self) -> fleetsim_proto::Twist {
+        se2::log(&(self.start.inverse() * self.end))
+    }
+
+    fn at(&self, twist: fleetsim_proto::Twist, s: f64) -> Isometry2<f64> {
+        if s >= 1.0 {
+            self.end
+        } else if s <= 0.0 {
+            self.start
+        } else {
+            self.start * se2::exp(twist, s)
+        }
+    }
+
+    /// How far any point of the footprint travels over the whole step (a bound).
+    fn travel(&self, twist: fleetsim_proto::Twist) -> f64 {
+        twist.vx.hypot(twist.vy) + twist.omega.abs() * self.shape.reach()
+    }
+}
+
+/// Where one robot's step ended up: the fraction of the step it kept and what it touches.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stop {
+    pub index: usize,
+    /// In [0, 1): the fraction of its step's motion the robot keeps.
+    pub fraction: f64,
+    pub pose: Isometry2<f64>,
+    pub touching: Vec<Touch>,
+}
+
+/// The stop-at-first-contact pass (see the module documentation): the robots that must
+/// stop short of their step's end, in index order. Robots that do not move still block.
+pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
+    let n = movers.len();
+    let twists: Vec<_> = movers.iter().map(Mover::twist).collect();
+    let swept: Vec<Aabb> = movers
+        .iter()
+        .zip(&twists)
+        .map(|(m, t)| {
+            let a = m.shape.moved(&m.start).aabb();
+            let b = m.shape.moved(&m.end).aabb();
+            // The arc bulges from the chord by at most a quarter of the turn times the travel.
+            a.union(&b).grown(m.travel(*t) * t.omega.abs().min(1.0))
+        })
+        .collect();
+    let mut frac = vec![1.0f64; n];
+    let mut touch: Vec<Vec<Touch>> = vec![Vec::new(); n];
+    // 1. Static obstacles.
+    if let Some(st) = statics.filter(|s| !s.is_empty()) {
+        let mut near = Vec::new();
+        for k in 0..n {
+            st.near(&swept[k], &mut near);
+            if near.is_empty() {
+                continue;
+            }
+            let m = &movers[k];
+            let blocked = |s: f64| -> Vec<u32> {
+                let shape = m.shape.moved(&m.at(twists[k], s));
+                near.iter()
+                    .filter(|&&p| overlap(&shape, &st.prims[p as usize].0))
+                    .map(|&p| st.prims[p as usize].1)
+                    .collect()
+            };
+            if let Some((s, owners)) =
+                first_contact(m.travel(twists[k]), m.shape.thickness(), blocked)
+            {
+                frac[k] = s;
+                touch[k].extend(owners.into_iter().map(Touch::Obstacle));
+            }
+        }
+    }
+    // 2. Pairs whose swept boxes meet (a uniform hash of the boxes).
+    let cell = swept
+        .iter()
+        .map(|b| (b.max.x - b.min.x).max(b.max.y - b.min.y))
+        .fold(1.0f64, f64::max);
+    let mut hash: HashMap<(i64, i64), Vec<u32>> = HashMap::new();
+    for (k, b) in swept.iter().enumerate() {
+        let (x0, y0) = cell_of(b.min, cell);
+        let (x1, y1) = cell_of(b.max, cell);
+        for x in x0..=x1 {
+            for y in y0..=y1 {
+                hash.entry((x, y)).or_default().push(k as u32);
+            }
+        }
+    }
+    let mut pairs: Vec<(u32, u32)> = Vec::new();
+    for v in hash.values() {
+        for (a, &k) in v.iter().enumerate() {
+            for &l in &v[a + 1..] {
+                let (k, l) = (k.min(l), k.max(l));
+                if swept[k as usize].overlaps(&swept[l as usize]) {
+                    pairs.push((k, l));
+                }
+            }
+        }
+    }
+    pairs.sort_unstable();
+    pairs.dedup();
+    // 3. Rounds: each from the fractions of the last, until no pair overlaps.
+    for round in 0.. {
+        let poses: Vec<Isometry2<f64>> = (0..n).map(|k| movers[k].at(twists[k], frac[k])).collect();
+        let mut next = frac.clone();
+        let mut changed = false;
+        for &(k, l) in &pairs {
+            let (k, l) = (k as usize, l as usize);
+            let (mk, ml) = (&movers[k], &movers[l]);
+            if !overlap(&mk.shape.moved(&poses[k]), &ml.shape.moved(&poses[l])) {
+                continue;
+            }
+            changed = true;
+            touch[k].push(Touch::Robot(l));
+            touch[l].push(Touch::Robot(k));
+            if round >= MAX_ROUNDS {
+                next[k] = 0.0;
+                next[l] = 0.0;
+                continue;
+            }
+            // Scale both fractions down together until the pair is free (c = 0: both
+            // where they started, which is free).
+            let (sk, sl) = (frac[k], frac[l]);
+            let travel = mk.travel(twists[k]) * sk + ml.travel(twists[l]) * sl;
+            let thin = mk.shape.thickness().min(ml.shape.thickness());
+            let hit = |c: f64| -> Vec<u32> {
+                let a = mk.shape.moved(&mk.at(twists[k], c * sk));
+                let b = ml.shape.moved(&ml.at(twists[l], c * sl));
+                if overlap(&a, &b) {
+                    vec![0]
+                } else {
+                    Vec::new()
+                }
+            };
+            let c = first_contact(travel, thin, hit).map_or(0.0, |(c, _)| c);
+            next[k] = next[k].min(c * sk);
+            next[l] = next[l].min(c * sl);
+        }
+        frac = next;
+        if !changed {
+            break;
+        }
+    }
+    (0..n)
+        .filter(|&k| frac[k] < 1.0)
+        .map(|k| {
+            let mut t = std::mem::take(&mut touch[k]);
+            t.sort();
+            t.dedup();
+            Stop {
+                index: k,
+                fraction: frac[k],
+                pose: movers[k].at(twists[k], frac[k]),
+                touching: t,
+            }
+        })
+        .collect()
+}
+
+/// The first fraction at which `blocked` reports something over a motion of `travel`
+/// (m, a bound) by a shape `thickness` across: samples every half thickness, then
+/// bisection to [`TOLERANCE`]. Returns the last free fraction and what blocks just past
+/// it, or `None` if the whole motion is free.
+fn first_contact(
+    travel: f64,
+    thickness: f64,
+    blocked: impl Fn(f64) -> Vec<u32>,
+) -> Option<(f64, Vec<u32>)> {
+    let samples = ((travel / (0.5 * thickness.max(TOLERANCE))).ceil() as usize).clamp(1, 1 << 16);
+    let mut lo = 0.0;
+    let mut hit = None;
+    for j in 1..=samples {
+        let s = j as f64 / samples as f64;
+        let b = blocked(s);
+        if !b.is_empty() {
+            hit = Some((s, b));
+            break;
+        }
+        lo = s;
+    }
+    let (mut hi, mut what) = hit?;
+    while (hi - lo) * travel > TOLERANCE {
+        let mid = 0.5 * (lo + hi);
+        let b = blocked(mid);
+        if b.is_empty() {
+            lo = mid;
+        } else {
+            hi = mid;
+            what = b;
+        }
+    }
+    Some((lo, what))
+}
+
+/// `occupied`: a spec's footprint at its pose overlaps `what`.
+pub fn occupied(robot: &str, what: &str) -> ProtoError {
+    ProtoError::new(
+        ErrorCode::Occupied,
+        format!(
+            "robot {:?} would stand on {what}",
+            fleetsim_proto::limits::echo(robot)
+        ),
+    )
+}

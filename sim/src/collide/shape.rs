@@ -1,0 +1,273 @@
+//! Convex shapes with a rounding radius, and the gap between two of them.
+//!
+//! One representation serves every footprint and obstacle: the convex hull of 1 to a few
+//! points (a point, a segment or a convex polygon, counter-clockwise), grown by a radius.
+//! A circle is a point with a radius, a wall a segment with none, a box four points.
+
+use nalgebra::{Isometry2, Point2, Vector2};
+
+/// A convex point set grown by `radius` (the Minkowski sum with a disc).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Shape {
+    /// 1 point, 2 (a segment) or ≥ 3 (a convex polygon, counter-clockwise).
+    pub pts: Vec<Point2<f64>>,
+    pub radius: f64,
+}
+
+/// An axis-aligned box.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Aabb {
+    pub min: Point2<f64>,
+    pub max: Point2<f64>,
+}
+
+impl Aabb {
+    pub fn union(&self, o: &Aabb) -> Aabb {
+        Aabb {
+            min: Point2::new(self.min.x.min(o.min.x), self.min.y.min(o.min.y)),
+            max: Point2::new(self.max.x.max(o.max.x), self.max.y.max(o.max.y)),
+        }
+    }
+
+    pub fn grown(&self, by: f64) -> Aabb {
+        let d = Vector2::new(by, by);
+        Aabb {
+            min: self.min - d,
+            max: self.max + d,
+        }
+    }
+
+    pub fn overlaps(&self, o: &Aabb) -> bool {
+        self.min.x <= o.max.x
+            && o.min.x <= self.max.x
+            && self.min.y <= o.max.y
+            && o.min.y <= self.max.y
+    }
+}
+
+impl Shape {
+    pub fn circle(center: Point2<f64>, radius: f64) -> Shape {
+        Shape {
+            pts: vec![center],
+            radius,
+        }
+    }
+
+    pub fn segment(a: Point2<f64>, b: Point2<f64>) -> Shape {
+        Shape {
+            pts: vec![a, b],
+            radius: 0.0,
+        }
+    }
+
+    /// The convex hull of `pts` (any order; duplicates and collinear points dropped).
+    pub fn hull(pts: &[Point2<f64>]) -> Shape {
+        Shape {
+            pts: convex_hull(pts),
+            radius: 0.0,
+        }
+    }
+
+    /// The shape moved by `iso` (`world_from_robot`).
+    pub fn moved(&self, iso: &Isometry2<f64>) -> Shape {
+        Shape {
+            pts: self.pts.iter().map(|p| iso * p).collect(),
+            radius: self.radius,
+        }
+    }
+
+    pub fn aabb(&self) -> Aabb {
+        let mut min = self.pts[0];
+        let mut max = self.pts[0];
+        for p in &self.pts[1..] {
+            min = Point2::new(min.x.min(p.x), min.y.min(p.y));
+            max = Point2::new(max.x.max(p.x), max.y.max(p.y));
+        }
+        Aabb { min, max }.grown(self.radius)
+    }
+
+    /// The farthest any point of the shape is from the origin of its frame.
+    pub fn reach(&self) -> f64 {
+        self.pts.iter().map(|p| p.coords.norm()).fold(0.0, f64::max) + self.radius
+    }
+
+    /// The smallest width of the shape's bounding box: how far it may move before it
+    /// could pass through something thin.
+    pub fn thickness(&self) -> f64 {
+        let b = self.aabb();
+        (b.max.x - b.min.x).min(b.max.y - b.min.y)
+    }
+
+    fn edges(&self) -> impl Iterator<Item = (Point2<f64>, Point2<f64>)> + '_ {
+        let n = self.pts.len();
+        let count = match n {
+            1 => 1,
+            2 => 1,
+            _ => n,
+        };
+        (0..count).map(move |i| (self.pts[i], self.pts[(i + 1) % n]))
+    }
+}
+
+/// The gap between `a` and `b`: their distance, or a negative number where they
+/// overlap (its size is then no depth).
+pub fn gap(a: &Shape, b: &Shape) -> f64 {
+    if cores_intersect(a, b) {
+        return -(a.radius + b.radius) - 1.0;
+    }
+    let mut d = f64::INFINITY;
+    for p in &a.pts {
+        for (s, t) in b.edges() {
+            d = d.min(point_segment(p, &s, &t));
+        }
+    }
+    for p in &b.pts {
+        for (s, t) in a.edges() {
+            d = d.min(point_segment(p, &s, &t));
+        }
+    }
+    d - a.radius - b.radius
+}
+
+/// Whether `a` and `b` overlap (touching counts as free).
+pub fn overlap(a: &Shape, b: &Shape) -> bool {
+    gap(a, b) < 0.0
+}
+
+fn point_segment(p: &Point2<f64>, a: &Point2<f64>, b: &Point2<f64>) -> f64 {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let t = if len2 > 0.0 {
+        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p - (a + ab * t)).norm()
+}
+
+/// Separating axes: whether the convex hulls of the two point sets intersect.
+fn cores_intersect(a: &Shape, b: &Shape) -> bool {
+    if a.pts.len() == 1 && b.pts.len() == 1 {
+        return a.pts[0] == b.pts[0];
+    }
+    let axes = |s: &Shape| -> Vec<Vector2<f64>> {
+        if s.pts.len() < 2 {
+            return Vec::new();
+        }
+        let mut v: Vec<Vector2<f64>> = s
+            .edges()
+            .map(|(p, q)| {
+                let e = q - p;
+                Vector2::new(-e.y, e.x)
+            })
+            .collect();
+        if s.pts.len() == 2 {
+            v.push(s.pts[1] - s.pts[0]);
+        }
+        v
+    };
+    let proj = |s: &Shape, n: &Vector2<f64>| {
+        s.pts
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                let d = p.coords.dot(n);
+                (lo.min(d), hi.max(d))
+            })
+    };
+    for n in axes(a).iter().chain(axes(b).iter()) {
+        if n.norm_squared() == 0.0 {
+            continue;
+        }
+        let (alo, ahi) = proj(a, n);
+        let (blo, bhi) = proj(b, n);
+        if ahi <= blo || bhi <= alo {
+            return false;
+        }
+    }
+    true
+}
+
+/// Andrew's monotone chain: the hull counter-clockwise, without repeated or collinear
+/// points (1 or 2 points for degenerate input).
+fn convex_hull(pts: &[Point2<f64>]) -> Vec<Point2<f64>> {
+    let mut p: Vec<Point2<f64>> = pts.to_vec();
+    p.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    p.dedup();
+    if p.len() < 3 {
+        return p;
+    }
+    let cross = |o: &Point2<f64>, a: &Point2<f64>, b: &Point2<f64>| {
+        (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x)
+    };
+    let mut hull: Vec<Point2<f64>> = Vec::with_capacity(2 * p.len());
+    for q in &p {
+        while hull.len() >= 2 && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], q) <= 0.0 {
+            hull.pop();
+        }
+        hull.push(*q);
+    }
+    let lower = hull.len() + 1;
+    for q in p.iter().rev().skip(1) {
+        while hull.len() >= lower && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], q) <= 0.0 {
+            hull.pop();
+        }
+        hull.push(*q);
+    }
+    hull.pop();
+    hull
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn p(x: f64, y: f64) -> Point2<f64> {
+        Point2::new(x, y)
+    }
+
+    #[test]
+    fn gaps_are_distances() {
+        let c = Shape::circle(p(0.0, 0.0), 0.5);
+        let wall = Shape::segment(p(2.0, -1.0), p(2.0, 1.0));
+        assert!((gap(&c, &wall) - 1.5).abs() < 1e-12);
+        let c2 = Shape::circle(p(3.0, 0.0), 1.0);
+        assert!((gap(&c, &c2) - 1.5).abs() < 1e-12);
+        let sq = Shape::hull(&[p(-1.0, -1.0), p(1.0, -1.0), p(1.0, 1.0), p(-1.0, 1.0)]);
+        assert_eq!(sq.pts.len(), 4);
+        assert!((gap(&sq, &wall) - 1.0).abs() < 1e-12);
+        assert!((gap(&sq, &Shape::circle(p(3.0, 3.0), 0.5)) - (8f64.sqrt() - 0.5)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn overlaps_are_found() {
+        let sq = Shape::hull(&[p(-1.0, -1.0), p(1.0, -1.0), p(1.0, 1.0), p(-1.0, 1.0)]);
+        assert!(
+            overlap(&sq, &Shape::segment(p(0.0, -5.0), p(0.0, 5.0))),
+            "a wall through it"
+        );
+        assert!(
+            overlap(&sq, &Shape::circle(p(0.0, 0.0), 0.1)),
+            "a circle inside"
+        );
+        assert!(overlap(&sq, &Shape::circle(p(1.5, 0.0), 0.6)));
+        assert!(
+            !overlap(&sq, &Shape::circle(p(1.5, 0.0), 0.5)),
+            "touching is free"
+        );
+        let a = Shape::segment(p(0.0, 0.0), p(2.0, 0.0));
+        assert!(overlap(
+            &Shape {
+                radius: 0.1,
+                ..a.clone()
+            },
+            &Shape::segment(p(1.0, 0.05), p(1.0, 3.0))
+        ));
+        assert!(
+            overlap(&a, &Shape::segment(p(1.0, -1.0), p(1.0, 1.0))),
+            "crossing walls"
+        );
+        assert!(!overlap(&a, &Shape::segment(p(3.0, -1.0), p(3.0, 1.0))));
+        // Zero-width and collinear: touching along a line, free.
+        assert!(!overlap(&a, &Shape::segment(p(1.0, 0.0), p(3.0, 0.0))));
+    }
+}

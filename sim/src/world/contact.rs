@@ -1,0 +1,349 @@
+//! A world's contact: its obstacles, its setting, each robot's footprint, override and
+//! stall, and the step that stops robots at first contact ([`crate::collide`]).
+
+use super::{store::Clock, World};
+use crate::collide::{self, shape::Shape, Mover, Static, Touch};
+use fleetsim_proto::geometry::{Collisions, Footprint, Obstacle};
+use fleetsim_proto::{ProtoError, RobotSpec};
+use nalgebra::Isometry2;
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// One robot's contact data, by handle slot: kept only for a robot whose spec gave a
+/// footprint or a setting, or while it is stalled (a robot costs nothing here
+/// otherwise).
+#[derive(Debug, Clone, Default)]
+pub(super) struct RobotContact {
+    /// The spec's footprint and its shape (body frame), if it gave one.
+    pub footprint: Option<(Footprint, Shape)>,
+    pub collisions: Option<Collisions>,
+    /// What it touches while stalled (names); empty when it is not.
+    pub stalled: Vec<String>,
+}
+
+impl RobotContact {
+    fn is_empty(&self) -> bool {
+        self.footprint.is_none() && self.collisions.is_none() && self.stalled.is_empty()
+    }
+}
+
+/// The world's contact state.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Contact {
+    pub statics: Option<Arc<Static>>,
+    /// The world's setting; `None`: `stop` when the world has obstacles, else `off`.
+    pub mode: Option<Collisions>,
+    pub robots: HashMap<u32, RobotContact>,
+    /// Robots whose spec says `collisions = "stop"`.
+    pub stop_overrides: usize,
+    /// New contacts since the last [`World::take_contacts`]: robot slot and what it
+    /// newly touches (at most [`NEWS_KEPT`]; the rest are counted in `news_dropped`).
+    pub news: Vec<(u32, Vec<String>)>,
+    pub news_dropped: u64,
+}
+
+/// New contacts kept between two [`World::take_contacts`].
+pub const NEWS_KEPT: usize = 4096;
+
+impl Contact {
+    /// The world's effective setting.
+    pub fn mode(&self) -> Collisions {
+        self.mode.unwrap_or(match &self.statics {
+            Some(s) if !s.is_empty() => Collisions::Stop,
+            _ => Collisions::Off,
+        })
+    }
+
+    /// Whether a robot with this override takes part in contact.
+    pub fn takes_part(&self, over: Option<Collisions>) -> bool {
+        over.unwrap_or(self.mode()) == Collisions::Stop
+    }
+
+    /// Whether any robot can touch anything (a step must be checked).
+    pub fn active(&self) -> bool {
+        self.mode() == Collisions::Stop || self.stop_overrides > 0
+    }
+
+    /// A robot's setting, by slot.
+    pub fn over(&self, slot: u32) -> Option<Collisions> {
+        self.robots.get(&slot).and_then(|r| r.collisions)
+    }
+
+    /// Record a spawned robot's overrides.
+    pub fn spawned(&mut self, slot: u32, spec: &RobotSpec) {
+        if spec.collisions == Some(Collisions::Stop) {
+            self.stop_overrides += 1;
+        }
+        let rc = RobotContact {
+            footprint: spec
+                .footprint
+                .as_ref()
+                .map(|f| (f.clone(), collide::footprint(f))),
+            collisions: spec.collisions,
+            stalled: Vec::new(),
+        };
+        if !rc.is_empty() {
+            self.robots.insert(slot, rc);
+        }
+    }
+
+    /// Forget a despawned robot.
+    pub fn despawned(&mut self, slot: u32) {
+        if let Some(rc) = self.robots.remove(&slot) {
+            if rc.collisions == Some(Collisions::Stop) {
+                self.stop_overrides -= 1;
+            }
+        }
+    }
+
+    /// Set a robot's stall (empty: free), dropping entries that hold nothing.
+    fn set_stalled(&mut self, slot: u32, names: Vec<String>) {
+        let rc = self.robots.entry(slot).or_default();
+        rc.stalled = names;
+        if rc.is_empty() {
+            self.robots.remove(&slot);
+        }
+    }
+
+    fn stalled(&self, slot: u32) -> &[String] {
+        self.robots.get(&slot).map_or(&[], |r| r.stalled.as_slice())
+    }
+}
+
+impl World {
+    /// Give the world its static obstacles (replacing any). Robots already standing in
+    /// one are left where they are.
+    pub fn set_obstacles(&mut self, obstacles: &[Obstacle]) -> Result<(), ProtoError> {
+        self.contact.statics = Some(Arc::new(Static::new(obstacles)?));
+        Ok(())
+    }
+
+    /// The world's obstacles, as built.
+    pub fn statics(&self) -> Option<&Static> {
+        self.contact.statics.as_deref()
+    }
+
+    /// The world's contact setting; `None`: `stop` when it has obstacles, else `off`.
+    pub fn set_collisions(&mut self, mode: Option<Collisions>) {
+        self.contact.mode = mode;
+    }
+
+    /// The effective contact setting.
+    pub fn collisions(&self) -> Collisions {
+        self.contact.mode()
+    }
+
+    /// The footprint a spec gets: its own, or its drive's default.
+    fn shape_of(spec: &RobotSpec, model: &crate::Model) -> Shape {
+        spec.footprint
+            .as_ref()
+            .map_or_else(|| collide::default_footprint(model), collide::footprint)
+    }
+
+    /// `occupied` if a batch's robot, at its pose, would overlap an obstacle, a robot of
+    /// the world or an earlier robot of the batch (robots that take part in contact).
+    pub(super) fn check_free(
+        &self,
+        specs: &[RobotSpec],
+        models: &[crate::Model],
+    ) -> Result<(), ProtoError> {
+        let c = &self.contact;
+        if !c.active() {
+            return Ok(());
+        }
+        // Everyone standing, in a hash of boxes, then each new robot as it is placed.
+        let cell = 4.0;
+        let key =
+            |p: nalgebra::Point2<f64>| ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64);
+        let mut placed: Vec<(Shape, String)> = Vec::new();
+        let mut hash: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+        let put = |shape: Shape,
+                   name: String,
+                   placed: &mut Vec<(Shape, String)>,
+                   hash: &mut HashMap<(i64, i64), Vec<usize>>| {
+            let b = shape.aabb();
+            let (x0, y0) = key(b.min);
+            let (x1, y1) = key(b.max);
+            for x in x0..=x1 {
+                for y in y0..=y1 {
+                    hash.entry((x, y)).or_default().push(placed.len());
+                }
+            }
+            placed.push((shape, name));
+        };
+        for (s, i) in self.each() {
+            let slot = self.ids.slot(self.stores[s].id_at(i));
+            if c.takes_part(c.over(slot)) {
+                let shape = self.shape_at(s, i, slot).moved(self.stores[s].pose(i));
+                put(
+                    shape,
+                    format!("robot {:?}", self.id_of(s, i)),
+                    &mut placed,
+                    &mut hash,
+                );
+            }
+        }
+        for (spec, model) in specs.iter().zip(models) {
+            if !c.takes_part(spec.collisions) {
+                continue;
+            }
+            let shape = Self::shape_of(spec, model).moved(&spec.pose.to_isometry());
+            if let Some(st) = &c.statics {
+                if let Some(&o) = st.touching(&shape).first() {
+                    return Err(collide::occupied(
+                        &spec.id,
+                        &format!("obstacle {:?}", st.names()[o as usize]),
+                    ));
+                }
+            }
+            let b = shape.aabb();
+            let (x0, y0) = key(b.min);
+            let (x1, y1) = key(b.max);
+            let mut near: Vec<usize> = Vec::new();
+            for x in x0..=x1 {
+                for y in y0..=y1 {
+                    if let Some(v) = hash.get(&(x, y)) {
+                        near.extend_from_slice(v);
+                    }
+                }
+            }
+            near.sort_unstable();
+            near.dedup();
+            if let Some(&k) = near
+                .iter()
+                .find(|&&k| collide::shape::overlap(&shape, &placed[k].0))
+            {
+                return Err(collide::occupied(&spec.id, &placed[k].1));
+            }
+            put(
+                shape,
+                format!("robot {:?}", spec.id),
+                &mut placed,
+                &mut hash,
+            );
+        }
+        Ok(())
+    }
+
+    /// Robot (store, dense)'s footprint, body frame: its spec's, or its drive's default.
+    fn shape_at(&self, s: usize, i: usize, slot: u32) -> Shape {
+        match self
+            .contact
+            .robots
+            .get(&slot)
+            .and_then(|r| r.footprint.as_ref())
+        {
+            Some((_, shape)) => shape.clone(),
+            None => collide::default_footprint(&self.stores[s].robot(i, self.clock()).model),
+        }
+    }
+
+    /// One step with contact: every robot steps freely, then those whose motion touches
+    /// something go back to their first contact, stop and stall ([`collide::resolve`]).
+    pub(super) fn step_with_contact(&mut self, dt: f64) {
+        let who: Vec<(usize, usize, u32)> = self
+            .each()
+            .filter_map(|(s, i)| {
+                let slot = self.ids.slot(self.stores[s].id_at(i));
+                self.contact
+                    .takes_part(self.contact.over(slot))
+                    .then_some((s, i, slot))
+            })
+            .collect();
+        let shapes: Vec<Shape> = who
+            .iter()
+            .map(|&(s, i, slot)| self.shape_at(s, i, slot))
+            .collect();
+        let start: Vec<Isometry2<f64>> = who
+            .iter()
+            .map(|&(s, i, _)| *self.stores[s].pose(i))
+            .collect();
+        self.step_plain(dt, 1);
+        let clock: Clock = self.clock();
+        let movers: Vec<Mover> = who
+            .iter()
+            .zip(&start)
+            .zip(&shapes)
+            .map(|((&(s, i, _), start), shape)| Mover {
+                start: *start,
+                end: *self.stores[s].pose(i),
+                shape,
+            })
+            .collect();
+        let stops = collide::resolve(&movers, self.contact.statics.as_deref());
+        let moved: Vec<bool> = movers.iter().map(|m| m.start != m.end).collect();
+        drop(movers);
+        let mut stalled = vec![false; who.len()];
+        for stop in stops {
+            let (s, i, slot) = who[stop.index];
+            let stayed = !moved[stop.index];
+            stalled[stop.index] = true;
+            self.stores[s].place(i, stop.pose, clock);
+            self.stores[s].stop(i, clock);
+            let names: Vec<String> = stop
+                .touching
+                .iter()
+                .map(|t| match *t {
+                    Touch::Robot(k) => {
+                        let (s2, i2, _) = who[k];
+                        self.id_of(s2, i2).to_string()
+                    }
+                    Touch::Obstacle(o) => self
+                        .contact
+                        .statics
+                        .as_ref()
+                        .map_or_else(String::new, |st| st.names()[o as usize].clone()),
+                })
+                .collect();
+            // A robot that did not move still touches what it touched.
+            let before = self.contact.stalled(slot).to_vec();
+            let fresh: Vec<String> = names
+                .iter()
+                .filter(|n| !before.contains(n))
+                .cloned()
+                .collect();
+            let mut all = if stayed { before } else { Vec::new() };
+            all.extend(names);
+            all.sort();
+            all.dedup();
+            self.contact.set_stalled(slot, all);
+            if !fresh.is_empty() {
+                if self.contact.news.len() < NEWS_KEPT {
+                    self.contact.news.push((slot, fresh));
+                } else {
+                    self.contact.news_dropped += 1;
+                }
+            }
+        }
+        for (k, &(_, _, slot)) in who.iter().enumerate() {
+            if !stalled[k] && moved[k] && !self.contact.stalled(slot).is_empty() {
+                self.contact.set_stalled(slot, Vec::new());
+            }
+        }
+    }
+
+    /// The contacts made since the last call: each robot (by id) with what it newly
+    /// touches, in the order they happened; and how many more were not kept.
+    pub fn take_contacts(&mut self) -> (Vec<(String, Vec<String>)>, u64) {
+        let news = std::mem::take(&mut self.contact.news);
+        let dropped = std::mem::take(&mut self.contact.news_dropped);
+        let out = news
+            .into_iter()
+            .filter_map(|(slot, what)| {
+                let e = self.slots.get(slot as usize)?;
+                if e.at == super::FREE {
+                    return None;
+                }
+                let (s, i) = super::split(e.at);
+                Some((self.id_of(s, i).to_string(), what))
+            })
+            .collect();
+        (out, dropped)
+    }
+
+    /// Whether robot (store, dense) is stalled, and what it touches.
+    pub(super) fn stall_of(&self, s: usize, i: usize) -> Option<&[String]> {
+        let slot = self.ids.slot(self.stores[s].id_at(i));
+        Some(self.contact.stalled(slot)).filter(|v| !v.is_empty())
+    }
+}

@@ -1,0 +1,345 @@
+//! Contact against closed forms: a robot stops at first contact with a wall or another
+//! robot (within 1 mm), stalls, is freed by a command that moves it away; corners,
+//! doorways, cascades; spawning into occupied space; bit-identity across thread counts.
+
+mod common;
+
+use common::{diff_p, robot, DT};
+use fleetsim_proto::geometry::{Collisions, Footprint, Obstacle};
+use fleetsim_proto::{Command, DriveSpec, ErrorCode, Pose, RobotSpec};
+use fleetsim_sim::World;
+
+const R: f64 = 0.25;
+
+/// A differential robot with a disc footprint of radius [`R`] at (x, y) heading θ.
+fn disc(id: &str, x: f64, y: f64, theta: f64) -> RobotSpec {
+    let mut s = robot(id, DriveSpec::Differential(diff_p()), Pose { x, y, theta });
+    s.footprint = Some(Footprint::Circle {
+        radius: R,
+        offset: [0.0, 0.0],
+    });
+    s
+}
+
+fn wall(id: &str, a: [f64; 2], b: [f64; 2]) -> Obstacle {
+    Obstacle::Segment {
+        id: Some(id.into()),
+        a,
+        b,
+    }
+}
+
+fn forward(world: &mut World, id: &str, v: f64) {
+    world
+        .command(id, &Command::Wheels { left: v, right: v }, 0.0)
+        .expect("command");
+}
+
+fn x_of(world: &World, id: &str) -> f64 {
+    world.state(id).expect("robot").pose.x
+}
+
+/// Step until `id` stalls (at most `limit` steps); the step count.
+fn until_stalled(world: &mut World, id: &str, limit: usize) -> usize {
+    for n in 1..=limit {
+        world.step(DT);
+        if world.state(id).expect("robot").stalled {
+            return n;
+        }
+    }
+    panic!("{id} never stalled in {limit} steps");
+}
+
+#[test]
+fn a_robot_stops_at_a_wall_after_the_closed_form_time() {
+    let (d, v) = (3.0, 0.47);
+    let mut world = World::new();
+    world
+        .set_obstacles(&[wall("east", [d, -5.0], [d, 5.0])])
+        .expect("obstacles");
+    world
+        .spawn(vec![disc("r", 0.0, 0.0, 0.0)], 0.0, 0.0)
+        .expect("spawn");
+    forward(&mut world, "r", v);
+    let steps = until_stalled(&mut world, "r", 10_000);
+    // The contact falls within the step that reaches (d − r)/v.
+    let t_contact = (d - R) / v;
+    assert_eq!(
+        steps,
+        (t_contact / DT).ceil() as usize,
+        "stalled in the wrong step"
+    );
+    let x = x_of(&world, "r");
+    assert!(
+        x <= d - R && x > d - R - 1e-3,
+        "stopped at {x}, contact at {}",
+        d - R
+    );
+    let s = world.state("r").expect("robot");
+    assert_eq!(s.contacts, ["east"]);
+    assert_eq!(s.twist.vx, 0.0, "its wheels stopped");
+    // Driving on does not push it through; it stays stalled.
+    forward(&mut world, "r", v);
+    for _ in 0..100 {
+        world.step(DT);
+    }
+    let x2 = x_of(&world, "r");
+    assert!(x2 <= d - R && x2 >= x - 1e-12, "moved to {x2}");
+    assert!(world.state("r").expect("robot").stalled);
+    // A reverse command frees it.
+    forward(&mut world, "r", -v);
+    world.step(DT);
+    let s = world.state("r").expect("robot");
+    assert!(!s.stalled && s.contacts.is_empty(), "{s:?}");
+    assert!((s.pose.x - (x2 - v * DT)).abs() < 1e-12);
+}
+
+#[test]
+fn two_robots_head_on_stop_touching() {
+    let mut world = World::new();
+    world.set_collisions(Some(Collisions::Stop));
+    world
+        .spawn(
+            vec![
+                disc("a", 0.0, 0.0, 0.0),
+                disc("b", 4.0, 0.0, std::f64::consts::PI),
+            ],
+            0.0,
+            0.0,
+        )
+        .expect("spawn");
+    forward(&mut world, "a", 0.5);
+    forward(&mut world, "b", 0.3);
+    until_stalled(&mut world, "a", 10_000);
+    let (xa, xb) = (x_of(&world, "a"), x_of(&world, "b"));
+    let gap = xb - xa - 2.0 * R;
+    assert!((0.0..1e-3).contains(&gap), "gap {gap}");
+    // They met where the closed form says: a covers 0.5/0.8 of the free distance.
+    let free = 4.0 - 2.0 * R;
+    assert!((xa - free * 0.5 / 0.8).abs() < 1e-3, "a at {xa}");
+    let (sa, sb) = (world.state("a").expect("a"), world.state("b").expect("b"));
+    assert!(sa.stalled && sb.stalled);
+    assert_eq!(sa.contacts, ["b"]);
+    assert_eq!(sb.contacts, ["a"]);
+}
+
+#[test]
+fn a_robot_stopped_in_the_way_stops_the_one_behind() {
+    let mut world = World::new();
+    world
+        .set_obstacles(&[wall("east", [5.0, -5.0], [5.0, 5.0])])
+        .expect("obstacles");
+    world
+        .spawn(
+            vec![disc("lead", 3.0, 0.0, 0.0), disc("tail", 1.0, 0.0, 0.0)],
+            0.0,
+            0.0,
+        )
+        .expect("spawn");
+    forward(&mut world, "lead", 1.0);
+    forward(&mut world, "tail", 1.0);
+    until_stalled(&mut world, "tail", 10_000);
+    let (xl, xt) = (x_of(&world, "lead"), x_of(&world, "tail"));
+    assert!(xl <= 5.0 - R && xl > 5.0 - R - 1e-3, "lead at {xl}");
+    let gap = xl - xt - 2.0 * R;
+    assert!((0.0..1e-3).contains(&gap), "gap {gap}");
+    assert_eq!(
+        world.state("lead").expect("lead").contacts,
+        ["east", "tail"]
+    );
+    assert_eq!(world.state("tail").expect("tail").contacts, ["lead"]);
+}
+
+#[test]
+fn a_corner_stops_a_diagonal_approach_and_a_doorway_admits_only_the_narrow() {
+    let mut world = World::new();
+    world
+        .set_obstacles(&[
+            Obstacle::Polyline {
+                id: Some("corner".into()),
+                points: vec![[4.0, -4.0], [4.0, 4.0], [-4.0, 4.0]],
+            },
+            // A wall at x = 10 with a 0.6 m doorway at y ∈ [-0.3, 0.3].
+            wall("upper", [10.0, 0.3], [10.0, 5.0]),
+            wall("lower", [10.0, -5.0], [10.0, -0.3]),
+        ])
+        .expect("obstacles");
+    world
+        .spawn(
+            vec![disc("c", 0.0, 0.0, std::f64::consts::FRAC_PI_4)],
+            0.0,
+            0.0,
+        )
+        .expect("spawn");
+    forward(&mut world, "c", 1.0);
+    until_stalled(&mut world, "c", 10_000);
+    let p = world.state("c").expect("c").pose;
+    // It touches both walls at once at the corner, 1 mm at most short of each.
+    assert!(
+        (4.0 - R - p.x) < 1e-3 && (4.0 - R - p.y) < 1e-3 && p.x <= 4.0 - R,
+        "{p:?}"
+    );
+
+    let mut wide = disc("wide", 7.0, 0.0, 0.0);
+    wide.footprint = Some(Footprint::Circle {
+        radius: 0.35,
+        offset: [0.0, 0.0],
+    });
+    world.spawn(vec![wide], 0.0, 0.0).expect("spawn");
+    forward(&mut world, "wide", 1.0);
+    until_stalled(&mut world, "wide", 10_000);
+    let x = x_of(&world, "wide");
+    // It stops against the door's edges: 0.35 from the edge points at y = ±0.3.
+    let expect = 10.0 - (0.35f64.powi(2) - 0.3f64.powi(2)).sqrt();
+    assert!(
+        x <= expect && x > expect - 1e-3,
+        "wide at {x}, contact at {expect}"
+    );
+    world.despawn("wide");
+    let mut narrow = disc("narrow", 7.0, 0.0, 0.0);
+    narrow.footprint = Some(Footprint::Circle {
+        radius: 0.2,
+        offset: [0.0, 0.0],
+    });
+    world.spawn(vec![narrow], 0.0, 0.0).expect("spawn");
+    forward(&mut world, "narrow", 1.0);
+    for _ in 0..600 {
+        world.step(DT);
+    }
+    assert!(x_of(&world, "narrow") > 12.0, "the narrow one passed");
+    assert!(!world.state("narrow").expect("narrow").stalled);
+}
+
+#[test]
+fn spawning_into_occupied_space_is_refused() {
+    let mut world = World::new();
+    world
+        .set_obstacles(&[Obstacle::Box {
+            id: Some("shelf".into()),
+            center: [5.0, 0.0],
+            size: [2.0, 1.0],
+            heading: 0.0,
+        }])
+        .expect("obstacles");
+    let e = world
+        .spawn(vec![disc("inside", 5.0, 0.0, 0.0)], 0.0, 0.0)
+        .expect_err("inside a box");
+    assert_eq!(e.code, ErrorCode::Occupied);
+    assert!(e.message.contains("shelf"), "{}", e.message);
+    let e = world
+        .spawn(vec![disc("edge", 3.9, 0.0, 0.0)], 0.0, 0.0)
+        .expect_err("across its edge");
+    assert_eq!(e.code, ErrorCode::Occupied);
+    world
+        .spawn(vec![disc("a", 0.0, 0.0, 0.0)], 0.0, 0.0)
+        .expect("free");
+    let e = world
+        .spawn(vec![disc("b", 0.3, 0.0, 0.0)], 0.0, 0.0)
+        .expect_err("on a robot");
+    assert_eq!(e.code, ErrorCode::Occupied);
+    assert!(e.message.contains("\"a\""), "{}", e.message);
+    let e = world
+        .spawn(
+            vec![disc("c", 0.0, 2.0, 0.0), disc("d", 0.0, 2.1, 0.0)],
+            0.0,
+            0.0,
+        )
+        .expect_err("on each other");
+    assert_eq!(e.code, ErrorCode::Occupied);
+    assert!(world.state("c").is_none(), "a refused batch spawns nothing");
+    // A robot with contact off goes anywhere.
+    let mut ghost = disc("ghost", 5.0, 0.0, 0.0);
+    ghost.collisions = Some(Collisions::Off);
+    world.spawn(vec![ghost], 0.0, 0.0).expect("contact off");
+}
+
+/// A crowd of robots driving into each other and into walls, on `threads` threads.
+fn crowd(threads: usize) -> Vec<fleetsim_proto::RobotState> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("pool");
+    pool.install(|| {
+        let mut world = World::new();
+        world
+            .set_obstacles(&[Obstacle::Polyline {
+                id: Some("pen".into()),
+                points: vec![
+                    [-1.0, -1.0],
+                    [21.0, -1.0],
+                    [21.0, 21.0],
+                    [-1.0, 21.0],
+                    [-1.0, -1.0],
+                ],
+            }])
+            .expect("obstacles");
+        let mut specs = Vec::new();
+        for i in 0..20 {
+            for j in 0..20 {
+                let theta = ((i * 7 + j * 13) % 16) as f64 * std::f64::consts::TAU / 16.0;
+                specs.push(disc(&format!("r{i}_{j}"), i as f64, j as f64, theta));
+            }
+        }
+        world.set_collisions(Some(Collisions::Stop));
+        let ids: Vec<String> = specs.iter().map(|s| s.id.clone()).collect();
+        world.spawn(specs, 0.0, 0.0).expect("spawn");
+        for (k, id) in ids.iter().enumerate() {
+            let (l, r) = (0.3 + 0.05 * (k % 5) as f64, 0.3 + 0.07 * (k % 3) as f64);
+            world
+                .command(id, &Command::Wheels { left: l, right: r }, 0.0)
+                .expect("cmd");
+        }
+        for _ in 0..300 {
+            world.step(DT);
+        }
+        world.states()
+    })
+}
+
+#[test]
+fn contacts_are_bit_identical_on_any_thread_count() {
+    let one = crowd(1);
+    let stalled = one.iter().filter(|s| s.stalled).count();
+    assert!(
+        stalled > 50,
+        "only {stalled} robots in contact: the test tests little"
+    );
+    let two = crowd(2);
+    for (a, b) in one.iter().zip(&two) {
+        assert_eq!(a.pose.x.to_bits(), b.pose.x.to_bits(), "{}", a.id);
+        assert_eq!(a.pose.y.to_bits(), b.pose.y.to_bits(), "{}", a.id);
+        assert_eq!(a.contacts, b.contacts, "{}", a.id);
+    }
+    // And no two robots overlap, nor any robot the pen's walls.
+    for (k, a) in one.iter().enumerate() {
+        assert!(
+            a.pose.x > -1.0 + R - 1e-9 && a.pose.x < 21.0 - R + 1e-9,
+            "{a:?}"
+        );
+        for b in &one[k + 1..] {
+            let d = (a.pose.x - b.pose.x).hypot(a.pose.y - b.pose.y);
+            assert!(d >= 2.0 * R - 1e-9, "{} and {} overlap: {d}", a.id, b.id);
+        }
+    }
+}
+
+#[test]
+fn a_default_footprint_is_the_drawn_body() {
+    // A differential drive's default footprint is its body outline: 0.8 D long, centred
+    // on the axle (D = 0.4 m: its front edge 0.16 m ahead).
+    let mut world = World::new();
+    world
+        .set_obstacles(&[wall("east", [2.0, -5.0], [2.0, 5.0])])
+        .expect("obstacles");
+    world
+        .spawn(
+            vec![robot("d", DriveSpec::Differential(diff_p()), Pose::default())],
+            0.0,
+            0.0,
+        )
+        .expect("spawn");
+    forward(&mut world, "d", 0.5);
+    until_stalled(&mut world, "d", 10_000);
+    let x = x_of(&world, "d");
+    assert!(x <= 2.0 - 0.16 && x > 2.0 - 0.16 - 1e-3, "stopped at {x}");
+}

@@ -1,0 +1,79 @@
+//! Walls and contact over the wire: a server with obstacles stops a robot at first
+//! contact and says so in its state, a `contact` event and its stats; a spawn into
+//! occupied space is refused with `occupied`.
+
+use fleetsim_client::ClientError;
+use fleetsim_proto::control::{ClockMode, EventKind};
+use fleetsim_proto::geometry::{Footprint, Obstacle};
+use fleetsim_proto::{Command, ErrorCode};
+use fleetsim_tests::{config, differential, TestServer, WAIT};
+use std::collections::BTreeMap;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_stops_at_a_wall_and_the_server_says_so() -> anyhow::Result<()> {
+    let mut cfg = config("walls", ClockMode::Lockstep);
+    cfg.obstacles = vec![Obstacle::Segment {
+        id: Some("east".into()),
+        a: [2.0, -3.0],
+        b: [2.0, 3.0],
+    }];
+    let mut robot = differential("d");
+    robot.footprint = Some(Footprint::Circle {
+        radius: 0.3,
+        offset: [0.0, 0.0],
+    });
+    cfg.robots = vec![robot];
+    let server = TestServer::start(cfg).await?;
+    let (_c, world) = server.connect().await?;
+    let mut events = world.events().await?;
+
+    // 1.7 m to contact at 0.5 m/s: 3.4 s, 340 steps; 400 steps reach it.
+    let go = BTreeMap::from([(
+        "d".to_string(),
+        Command::Wheels {
+            left: 0.5,
+            right: 0.5,
+        },
+    )]);
+    let states = world.step_states(400, go).await?;
+    let s = &states[0];
+    assert!(s.stalled, "{s:?}");
+    assert_eq!(s.contacts, ["east"]);
+    assert!(
+        s.pose.x <= 1.7 && s.pose.x > 1.7 - 1e-3,
+        "stopped at {}",
+        s.pose.x
+    );
+    let ev = events
+        .next_where(WAIT, |e| e.kind == EventKind::Contact)
+        .await
+        .expect("a contact event");
+    assert_eq!(ev.robot.as_deref(), Some("d"));
+    assert_eq!(ev.touching, ["east"]);
+    assert_eq!(world.stats().await?[0].contacts, 1);
+
+    // A spawn into the wall is refused, naming it.
+    let mut on_wall = differential("w");
+    on_wall.pose.x = 2.0;
+    match world.spawn(&[on_wall]).await {
+        Err(ClientError::Server(e)) => {
+            assert_eq!(e.code, ErrorCode::Occupied);
+            assert!(e.message.contains("east"), "{}", e.message);
+        }
+        other => panic!("spawned onto a wall: {other:?}"),
+    }
+    // Backing off frees it.
+    let back = BTreeMap::from([(
+        "d".to_string(),
+        Command::Wheels {
+            left: -0.5,
+            right: -0.5,
+        },
+    )]);
+    let s = &world.step_states(10, back).await?[0];
+    assert!(
+        !s.stalled && s.contacts.is_empty() && s.pose.x < 1.65,
+        "{s:?}"
+    );
+    server.stop().await
+}
