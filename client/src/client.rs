@@ -356,6 +356,11 @@ impl World {
         self.query(Verb::Stats, "*", "", None).await
     }
 
+    /// Every server's static geometry (`map/*`).
+    pub async fn map(&self) -> Result<Vec<fleetsim_proto::control::MapReply>, ClientError> {
+        self.query(Verb::Map, "*", "", None).await
+    }
+
     /// A handle on robot `id` (no network traffic yet).
     pub fn robot(&self, id: &str) -> Result<Robot, ClientError> {
         Robot::new(self.clone(), id)

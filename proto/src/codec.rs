@@ -95,6 +95,7 @@ impl Validate for crate::control::Stats {}
 impl Validate for crate::control::Event {}
 impl Validate for crate::control::RosterReply {}
 impl Validate for crate::control::RosterDelta {}
+impl Validate for crate::control::MapReply {}
 impl Validate for crate::odometry::OdomState {}
 impl Validate for crate::odometry::OdometryReset {}
 impl Validate for ProtoError {}

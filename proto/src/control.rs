@@ -299,3 +299,14 @@ pub struct Event {
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub touching: Vec<String>,
 }
+
+/// The reply to `map/<server>`: the static obstacles this server steps against, as its
+/// config gave them (obstacles without an id are named `obstacle-<n>`, their place).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapReply {
+    pub server: String,
+    /// `off` or `stop`: the world's effective contact setting.
+    pub collisions: crate::geometry::Collisions,
+    pub obstacles: Vec<crate::geometry::Obstacle>,
+}

@@ -31,6 +31,8 @@ pub enum Verb {
     Stats,
     /// The ids a server hosts (`roster/<server>`); the same key carries its changes.
     Roster,
+    /// The world's static geometry as this server has it (`map/<server>`).
+    Map,
 }
 
 impl Verb {

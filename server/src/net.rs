@@ -194,6 +194,7 @@ pub enum Body {
     Robots(Vec<(String, String)>),
     Stats,
     Roster,
+    Map,
 }
 
 /// A query for the server task: its verb, whether it named this server (not a
@@ -805,6 +806,7 @@ fn decode_body(
         Verb::Robots => Body::Robots(params),
         Verb::Stats => Body::Stats,
         Verb::Roster => Body::Roster,
+        Verb::Map => Body::Map,
     })
 }
 

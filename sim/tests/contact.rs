@@ -333,7 +333,11 @@ fn a_default_footprint_is_the_drawn_body() {
         .expect("obstacles");
     world
         .spawn(
-            vec![robot("d", DriveSpec::Differential(diff_p()), Pose::default())],
+            vec![robot(
+                "d",
+                DriveSpec::Differential(diff_p()),
+                Pose::default(),
+            )],
             0.0,
             0.0,
         )

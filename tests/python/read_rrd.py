@@ -1,6 +1,8 @@
 """Print what an .rrd recording holds as JSON lines, read back with rerun-sdk's own
-reader: every robot position logged, {"entity", "tick", "id", "x", "y"}, and every
-odometry drift value logged with a tick, {"entity", "tick", "value"}."""
+reader: every robot position logged, {"entity", "tick", "id", "x", "y"}, every
+odometry drift value logged with a tick, {"entity", "tick", "value"}, the static
+obstacles, {"entity", "labels"}, and each tick with stalled robots, {"entity", "tick",
+"stalled"}."""
 
 import json
 import sys
@@ -14,6 +16,15 @@ for chunk in RrdReader(sys.argv[1]).stream():
     if path.startswith("/odometry/") and "tick" in batch.schema.names:
         for tick, values in zip(column("tick"), column("Scalars:scalars")):
             print(json.dumps({"entity": path, "tick": tick, "value": values[0]}))
+        continue
+    if path == "/world/map/obstacles":
+        for labels in column("LineStrips2D:labels"):
+            print(json.dumps({"entity": path, "labels": labels}))
+        continue
+    if path == "/world/robots/stalled":
+        for tick, positions in zip(column("tick"), column("Points2D:positions")):
+            if positions:
+                print(json.dumps({"entity": path, "tick": tick, "stalled": len(positions)}))
         continue
     if not (path.startswith("/world/robots/") and path.endswith("/position")):
         continue

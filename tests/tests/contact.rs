@@ -51,6 +51,13 @@ async fn a_robot_stops_at_a_wall_and_the_server_says_so() -> anyhow::Result<()> 
     assert_eq!(ev.robot.as_deref(), Some("d"));
     assert_eq!(ev.touching, ["east"]);
     assert_eq!(world.stats().await?[0].contacts, 1);
+    let map = world.map().await?;
+    assert_eq!(
+        map[0].collisions,
+        fleetsim_proto::geometry::Collisions::Stop
+    );
+    assert_eq!(map[0].obstacles.len(), 1);
+    assert_eq!(map[0].obstacles[0].id(), Some("east"));
 
     // A spawn into the wall is refused, naming it.
     let mut on_wall = differential("w");

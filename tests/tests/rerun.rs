@@ -258,3 +258,75 @@ async fn sigterm_flushes_and_closes_the_recording() {
     );
     server.stop().await.unwrap();
 }
+
+/// The logger draws a world's obstacles once, as static data, and rings stalled robots.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_logger_draws_obstacles_and_stalled_robots() {
+    let mut cfg = config("walls-rrd", ClockMode::Lockstep);
+    cfg.obstacles = vec![
+        fleetsim_proto::geometry::Obstacle::Segment {
+            id: Some("east".into()),
+            a: [1.0, -2.0],
+            b: [1.0, 2.0],
+        },
+        fleetsim_proto::geometry::Obstacle::Box {
+            id: Some("shelf".into()),
+            center: [-3.0, 0.0],
+            size: [1.0, 1.0],
+            heading: 0.3,
+        },
+    ];
+    cfg.robots = vec![differential("d")];
+    let server = TestServer::start(cfg).await.unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    let dir = std::env::temp_dir().join(format!("fleetsim-rrd-walls-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("walls.rrd");
+    let argv: Vec<std::ffi::OsString> = [
+        "fleetsim-rerun",
+        "--world",
+        "walls-rrd",
+        "--zenoh-connect",
+        &server.endpoint,
+        "--hz",
+        "0",
+        "--frames",
+        "20",
+        "--save",
+        rrd.to_str().unwrap(),
+    ]
+    .iter()
+    .map(Into::into)
+    .collect();
+    let args = fleetsim_rerun::app::parse(argv).unwrap();
+    let logger = tokio::spawn(fleetsim_rerun::app::run(args, std::future::pending()));
+    let go = BTreeMap::from([(
+        "d".to_string(),
+        Command::Wheels {
+            left: 1.0,
+            right: 1.0,
+        },
+    )]);
+    let mut k = 0;
+    while !logger.is_finished() {
+        assert!(k < 5000, "the logger never logged 20 frames");
+        // 10 steps a frame at 1 m/s: the robot meets the wall within the first 10 frames.
+        world.step(10, go.clone()).await.unwrap();
+        k += 1;
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    logger.await.unwrap().unwrap();
+    let rows = read_rrd(&rrd);
+    let maps: Vec<_> = rows
+        .iter()
+        .filter(|r| r["entity"] == "/world/map/obstacles")
+        .collect();
+    assert_eq!(maps.len(), 1, "the obstacles are logged once: {maps:?}");
+    assert_eq!(maps[0]["labels"], serde_json::json!(["east", "shelf"]));
+    assert!(
+        rows.iter()
+            .any(|r| r["entity"] == "/world/robots/stalled" && r["stalled"] == 1),
+        "the stalled robot is ringed"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -212,6 +212,11 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
         .filter(|s| glob(&args.robots, &s.id))
         .collect();
     logger.add_specs(specs.clone());
+    // The static geometry, once (a server without obstacles sends none).
+    match world.map().await {
+        Ok(maps) => logger.log_map(&maps)?,
+        Err(e) => tracing::warn!(error = %e, "no map"),
+    }
     let mut frames = world.frames().await?;
     let mut events = world.events().await?;
     let mut odometry = world.odometry_of("*").await?;

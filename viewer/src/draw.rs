@@ -65,3 +65,44 @@ pub fn shape(spec: &DriveSpec, state: &RobotState) -> Shape {
         arrow: (world((0.0, 0.0)), [heading.x as f32, heading.y as f32]),
     }
 }
+
+/// An obstacle's outline in the world frame, as one line strip (closed for polygons,
+/// boxes and circles; a circle as a 32-gon).
+pub fn obstacle(o: &fleetsim_proto::geometry::Obstacle) -> Vec<[f32; 2]> {
+    use fleetsim_proto::geometry::Obstacle;
+    let f = |p: &[f64; 2]| [p[0] as f32, p[1] as f32];
+    let closed = |mut v: Vec<[f32; 2]>| {
+        if let Some(first) = v.first().copied() {
+            v.push(first);
+        }
+        v
+    };
+    match o {
+        Obstacle::Segment { a, b, .. } => vec![f(a), f(b)],
+        Obstacle::Polyline { points, .. } => points.iter().map(f).collect(),
+        Obstacle::Polygon { points, .. } => closed(points.iter().map(f).collect()),
+        Obstacle::Circle { center, radius, .. } => closed(
+            (0..32)
+                .map(|i| {
+                    let a = std::f64::consts::TAU * f64::from(i) / 32.0;
+                    f(&[center[0] + radius * a.cos(), center[1] + radius * a.sin()])
+                })
+                .collect(),
+        ),
+        Obstacle::Box {
+            center,
+            size,
+            heading,
+            ..
+        } => {
+            let (s, c) = heading.sin_cos();
+            let (hx, hy) = (size[0] / 2.0, size[1] / 2.0);
+            closed(
+                [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
+                    .iter()
+                    .map(|&(x, y)| f(&[center[0] + c * x - s * y, center[1] + s * x + c * y]))
+                    .collect(),
+            )
+        }
+    }
+}

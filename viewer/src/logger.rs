@@ -5,6 +5,8 @@
 //! - `world/robots/<drive>/body`, `.../wheels`: `LineStrips2D` (outlines, wheels);
 //! - `world/robots/<drive>/heading`: `Arrows2D`;
 //! - `world/trails/<drive>`: `LineStrips2D`, the last positions of every robot;
+//! - `world/map/obstacles`: `LineStrips2D`, the static obstacles (logged once, static);
+//! - `world/robots/stalled`: `Points2D`, a red ring on every robot stalled at a contact;
 //! - `world/odometry/<id>/{estimate,trail}`: the dead-reckoning estimate (a hollow
 //!   point with a heading arrow, and its own trail) beside the ground truth;
 //! - `plots/<id>/{vx,vy,omega,steer}`: `Scalars` for the first robots (bounded);
@@ -119,8 +121,43 @@ impl Logger {
     }
 
     /// Log one frame.
+    /// The servers' static obstacles (`map/*`), once, as static data.
+    pub fn log_map(&self, maps: &[fleetsim_proto::control::MapReply]) -> anyhow::Result<()> {
+        let strips: Vec<Vec<[f32; 2]>> = maps
+            .iter()
+            .flat_map(|m| m.obstacles.iter().map(draw::obstacle))
+            .collect();
+        if strips.is_empty() {
+            return Ok(());
+        }
+        let labels: Vec<String> = maps
+            .iter()
+            .flat_map(|m| m.obstacles.iter().map(|o| o.id().unwrap_or("").to_string()))
+            .collect();
+        self.rec.log_static(
+            "world/map/obstacles",
+            &rerun::LineStrips2D::new(strips)
+                .with_labels(labels)
+                .with_colors([rerun::Color::from_rgb(90, 90, 90)])
+                .with_radii([0.02]),
+        )?;
+        Ok(())
+    }
+
     pub fn log_frame(&mut self, frame: &Frame) -> anyhow::Result<()> {
         self.time(frame);
+        let stalled: Vec<[f32; 2]> = frame
+            .robots
+            .iter()
+            .filter(|r| r.stalled)
+            .map(|r| [r.pose.x as f32, r.pose.y as f32])
+            .collect();
+        self.rec.log(
+            "world/robots/stalled",
+            &rerun::Points2D::new(stalled)
+                .with_colors([rerun::Color::from_rgb(229, 57, 53)])
+                .with_radii([0.12]),
+        )?;
         let mut by_kind: BTreeMap<DriveKind, Vec<&fleetsim_proto::RobotState>> = BTreeMap::new();
         for r in &frame.robots {
             by_kind.entry(r.drive.kind()).or_default().push(r);
@@ -276,7 +313,7 @@ impl Logger {
     pub fn log_event(&self, ev: &Event) -> anyhow::Result<()> {
         self.rec.set_duration_secs("sim_time", ev.time);
         let level = match ev.kind {
-            EventKind::Error => rerun::TextLogLevel::WARN,
+            EventKind::Error | EventKind::Contact => rerun::TextLogLevel::WARN,
             _ => rerun::TextLogLevel::INFO,
         };
         let mut text = format!("[{}] {:?}", ev.server, ev.kind);
@@ -287,6 +324,9 @@ impl Logger {
             text.push_str(&format!(" {robot}"));
         }
         text.push_str(&format!(": {}", ev.message));
+        if !ev.touching.is_empty() {
+            text.push_str(&format!(" ({})", ev.touching.join(", ")));
+        }
         self.rec
             .log("events", &rerun::TextLog::new(text).with_level(level))?;
         Ok(())

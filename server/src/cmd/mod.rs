@@ -55,6 +55,7 @@ impl Server {
             Ok(Body::Control(req)) => self.control(req),
             Ok(Body::Stats) => Ok(Some(codec::encode(&self.stats()))),
             Ok(Body::Roster) => Ok(Some(self.roster())),
+            Ok(Body::Map) => Ok(Some(codec::encode(&self.map()))),
         };
         self.answer(verb, answers, result, reply);
     }

@@ -1,7 +1,7 @@
-//! `stats`: the clock status and the server's counters.
+//! `stats`: the clock status and the server's counters; `map`: its static geometry.
 
 use crate::server::Server;
-use fleetsim_proto::control::{ClockStatus, Stats};
+use fleetsim_proto::control::{ClockStatus, MapReply, Stats};
 
 impl Server {
     pub(crate) fn status(&self) -> ClockStatus {
@@ -35,6 +35,18 @@ impl Server {
             errors: self.counters.errors.clone(),
             errors_total: self.counters.errors.values().sum(),
             contacts: self.counters.contacts,
+        }
+    }
+
+    pub(crate) fn map(&self) -> MapReply {
+        MapReply {
+            server: self.cfg.server.clone(),
+            collisions: self.world.collisions(),
+            obstacles: self
+                .world
+                .statics()
+                .map(|s| s.obstacles())
+                .unwrap_or_default(),
         }
     }
 }

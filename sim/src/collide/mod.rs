@@ -54,6 +54,8 @@ pub enum Touch {
 /// boxes) in a uniform grid, built once.
 #[derive(Debug, Clone)]
 pub struct Static {
+    /// The obstacles as given.
+    obstacles: Vec<Obstacle>,
     prims: Vec<(Shape, u32)>,
     /// Solid outlines (polygons, boxes, discs): a robot may not be spawned inside one.
     solids: Vec<(Vec<Point2<f64>>, f64, u32)>,
@@ -129,12 +131,32 @@ impl Static {
             }
         }
         Ok(Static {
+            obstacles: obstacles.to_vec(),
             prims,
             solids,
             names,
             cell,
             grid,
         })
+    }
+
+    /// The obstacles as given, each named (`obstacle-<n>` where it had no id).
+    pub fn obstacles(&self) -> Vec<Obstacle> {
+        self.obstacles
+            .iter()
+            .zip(&self.names)
+            .map(|(o, name)| {
+                let mut o = o.clone();
+                match &mut o {
+                    Obstacle::Segment { id, .. }
+                    | Obstacle::Polyline { id, .. }
+                    | Obstacle::Polygon { id, .. }
+                    | Obstacle::Circle { id, .. }
+                    | Obstacle::Box { id, .. } => *id = Some(name.clone()),
+                }
+                o
+            })
+            .collect()
     }
 
     /// The obstacles' names, by owner index.
