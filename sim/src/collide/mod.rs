@@ -57,11 +57,45 @@ pub struct Static {
     /// The obstacles as given.
     obstacles: Vec<Obstacle>,
     prims: Vec<(Shape, u32)>,
+    /// Each primitive's box.
+    boxes: Vec<Aabb>,
     /// Solid outlines (polygons, boxes, discs): a robot may not be spawned inside one.
     solids: Vec<(Vec<Point2<f64>>, f64, u32)>,
     names: Vec<String>,
     cell: f64,
-    grid: HashMap<(i64, i64), Vec<u32>>,
+    grid: HashMap<(i64, i64), Vec<u32>, CellHash>,
+}
+
+/// A fast hash for grid cells (Fx-style multiply-rotate; the keys are not adversarial:
+/// they come from the world's own geometry).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct CellHash;
+
+impl std::hash::BuildHasher for CellHash {
+    type Hasher = CellHasher;
+    fn build_hasher(&self) -> CellHasher {
+        CellHasher(0)
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct CellHasher(u64);
+
+impl std::hash::Hasher for CellHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.write_u64(u64::from(*b));
+        }
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    fn write_i64(&mut self, v: i64) {
+        self.write_u64(v as u64);
+    }
+    fn finish(&self) -> u64 {
+        self.0
+    }
 }
 
 impl Static {
@@ -124,7 +158,7 @@ impl Static {
             }
         }
         let cell = 2.0;
-        let mut grid: HashMap<(i64, i64), Vec<u32>> = HashMap::new();
+        let mut grid: HashMap<(i64, i64), Vec<u32>, CellHash> = HashMap::default();
         for (k, (shape, _)) in prims.iter().enumerate() {
             for c in cells(shape, cell) {
                 grid.entry(c).or_default().push(k as u32);
@@ -132,6 +166,7 @@ impl Static {
         }
         Ok(Static {
             obstacles: obstacles.to_vec(),
+            boxes: prims.iter().map(|(p, _)| p.aabb()).collect(),
             prims,
             solids,
             names,
@@ -208,6 +243,11 @@ impl Static {
         out.dedup();
         out
     }
+}
+
+/// One u64 per grid cell (both coordinates' low 32 bits).
+fn cell_key(x: i64, y: i64) -> u64 {
+    ((x as u32 as u64) << 32) | (y as u32 as u64)
 }
 
 fn cell_of(p: Point2<f64>, cell: f64) -> (i64, i64) {
@@ -342,15 +382,19 @@ pub struct Stop {
 /// stop short of their step's end, in index order. Robots that do not move still block.
 pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
     let n = movers.len();
-    let twists: Vec<_> = movers.iter().map(Mover::twist).collect();
+    // Swept boxes from the two positions alone (no shape is moved for a robot that
+    // meets nothing): the footprint's reach around both, and half the chord for the arc's
+    // bulge (|Δθ| < π over a step).
     let swept: Vec<Aabb> = movers
         .iter()
-        .zip(&twists)
-        .map(|(m, t)| {
-            let a = m.shape.moved(&m.start).aabb();
-            let b = m.shape.moved(&m.end).aabb();
-            // The arc bulges from the chord by at most a quarter of the turn times the travel.
-            a.union(&b).grown(m.travel(*t) * t.omega.abs().min(1.0))
+        .map(|m| {
+            let (a, b) = (m.start.translation.vector, m.end.translation.vector);
+            let chord = (b - a).norm();
+            Aabb {
+                min: Point2::new(a.x.min(b.x), a.y.min(b.y)),
+                max: Point2::new(a.x.max(b.x), a.y.max(b.y)),
+            }
+            .grown(m.shape.reach() + 0.5 * chord)
         })
         .collect();
     let mut frac = vec![1.0f64; n];
@@ -360,62 +404,80 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
         let mut near = Vec::new();
         for k in 0..n {
             st.near(&swept[k], &mut near);
+            near.retain(|&p| st.boxes[p as usize].overlaps(&swept[k]));
             if near.is_empty() {
                 continue;
             }
             let m = &movers[k];
+            let twist = m.twist();
             let blocked = |s: f64| -> Vec<u32> {
-                let shape = m.shape.moved(&m.at(twists[k], s));
+                let shape = m.shape.moved(&m.at(twist, s));
                 near.iter()
                     .filter(|&&p| overlap(&shape, &st.prims[p as usize].0))
                     .map(|&p| st.prims[p as usize].1)
                     .collect()
             };
-            if let Some((s, owners)) =
-                first_contact(m.travel(twists[k]), m.shape.thickness(), blocked)
+            if let Some((s, owners)) = first_contact(m.travel(twist), m.shape.thickness(), blocked)
             {
                 frac[k] = s;
                 touch[k].extend(owners.into_iter().map(Touch::Obstacle));
             }
         }
     }
-    // 2. Pairs whose swept boxes meet (a uniform hash of the boxes).
+    // 2. Pairs whose swept boxes meet: each box under the cells it covers, sorted by cell.
     let cell = swept
         .iter()
         .map(|b| (b.max.x - b.min.x).max(b.max.y - b.min.y))
         .fold(1.0f64, f64::max);
-    let mut hash: HashMap<(i64, i64), Vec<u32>> = HashMap::new();
+    let mut keyed: Vec<(u64, u32)> = Vec::with_capacity(n + n / 2);
     for (k, b) in swept.iter().enumerate() {
         let (x0, y0) = cell_of(b.min, cell);
         let (x1, y1) = cell_of(b.max, cell);
         for x in x0..=x1 {
             for y in y0..=y1 {
-                hash.entry((x, y)).or_default().push(k as u32);
+                keyed.push((cell_key(x, y), k as u32));
             }
         }
     }
+    keyed.sort_unstable();
     let mut pairs: Vec<(u32, u32)> = Vec::new();
-    for v in hash.values() {
-        for (a, &k) in v.iter().enumerate() {
-            for &l in &v[a + 1..] {
-                let (k, l) = (k.min(l), k.max(l));
+    let mut a = 0;
+    while a < keyed.len() {
+        let mut b = a + 1;
+        while b < keyed.len() && keyed[b].0 == keyed[a].0 {
+            b += 1;
+        }
+        for i in a..b {
+            for j in i + 1..b {
+                let (k, l) = (keyed[i].1, keyed[j].1);
                 if swept[k as usize].overlaps(&swept[l as usize]) {
-                    pairs.push((k, l));
+                    pairs.push((k.min(l), k.max(l)));
                 }
             }
         }
+        a = b;
     }
     pairs.sort_unstable();
     pairs.dedup();
+    // The steps' twists, for the robots of some pair (the others need none).
+    let mut twists = vec![fleetsim_proto::Twist::new(0.0, 0.0, 0.0); n];
+    for &(k, l) in &pairs {
+        for i in [k as usize, l as usize] {
+            twists[i] = movers[i].twist();
+        }
+    }
     // 3. Rounds: each from the fractions of the last, until no pair overlaps.
     for round in 0.. {
-        let poses: Vec<Isometry2<f64>> = (0..n).map(|k| movers[k].at(twists[k], frac[k])).collect();
+        if pairs.is_empty() {
+            break;
+        }
         let mut next = frac.clone();
         let mut changed = false;
         for &(k, l) in &pairs {
             let (k, l) = (k as usize, l as usize);
             let (mk, ml) = (&movers[k], &movers[l]);
-            if !overlap(&mk.shape.moved(&poses[k]), &ml.shape.moved(&poses[l])) {
+            let (pk, pl) = (mk.at(twists[k], frac[k]), ml.at(twists[l], frac[l]));
+            if !overlap(&mk.shape.moved(&pk), &ml.shape.moved(&pl)) {
                 continue;
             }
             changed = true;
@@ -458,7 +520,7 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
             Stop {
                 index: k,
                 fraction: frac[k],
-                pose: movers[k].at(twists[k], frac[k]),
+                pose: movers[k].at(movers[k].twist(), frac[k]),
                 touching: t,
             }
         })

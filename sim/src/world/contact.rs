@@ -36,6 +36,10 @@ pub(super) struct Contact {
     pub robots: HashMap<u32, RobotContact>,
     /// Robots whose spec says `collisions = "stop"`.
     pub stop_overrides: usize,
+    /// Each robot's footprint by slot (shared: one per footprint or drive spec).
+    pub shapes: Vec<Option<Arc<Shape>>>,
+    /// The default footprints made so far, by drive spec.
+    defaults: HashMap<String, Arc<Shape>>,
     /// New contacts since the last [`World::take_contacts`]: robot slot and what it
     /// newly touches (at most [`NEWS_KEPT`]; the rest are counted in `news_dropped`).
     pub news: Vec<(u32, Vec<String>)>,
@@ -69,8 +73,21 @@ impl Contact {
         self.robots.get(&slot).and_then(|r| r.collisions)
     }
 
-    /// Record a spawned robot's overrides.
-    pub fn spawned(&mut self, slot: u32, spec: &RobotSpec) {
+    /// Record a spawned robot's footprint and overrides.
+    pub fn spawned(&mut self, slot: u32, spec: &RobotSpec, model: &crate::Model) {
+        let shape = match &spec.footprint {
+            Some(f) => Arc::new(collide::footprint(f)),
+            None => self
+                .defaults
+                .entry(format!("{:?}", spec.drive))
+                .or_insert_with(|| Arc::new(collide::default_footprint(model)))
+                .clone(),
+        };
+        let at = slot as usize;
+        if self.shapes.len() <= at {
+            self.shapes.resize(at + 1, None);
+        }
+        self.shapes[at] = Some(shape);
         if spec.collisions == Some(Collisions::Stop) {
             self.stop_overrides += 1;
         }
@@ -89,6 +106,9 @@ impl Contact {
 
     /// Forget a despawned robot.
     pub fn despawned(&mut self, slot: u32) {
+        if let Some(s) = self.shapes.get_mut(slot as usize) {
+            *s = None;
+        }
         if let Some(rc) = self.robots.remove(&slot) {
             if rc.collisions == Some(Collisions::Stop) {
                 self.stop_overrides -= 1;
@@ -226,15 +246,17 @@ impl World {
     }
 
     /// Robot (store, dense)'s footprint, body frame: its spec's, or its drive's default.
-    fn shape_at(&self, s: usize, i: usize, slot: u32) -> Shape {
+    fn shape_at(&self, s: usize, i: usize, slot: u32) -> Arc<Shape> {
         match self
             .contact
-            .robots
-            .get(&slot)
-            .and_then(|r| r.footprint.as_ref())
+            .shapes
+            .get(slot as usize)
+            .and_then(Option::as_ref)
         {
-            Some((_, shape)) => shape.clone(),
-            None => collide::default_footprint(&self.stores[s].robot(i, self.clock()).model),
+            Some(shape) => shape.clone(),
+            None => Arc::new(collide::default_footprint(
+                &self.stores[s].robot(i, self.clock()).model,
+            )),
         }
     }
 
@@ -250,7 +272,7 @@ impl World {
                     .then_some((s, i, slot))
             })
             .collect();
-        let shapes: Vec<Shape> = who
+        let shapes: Vec<Arc<Shape>> = who
             .iter()
             .map(|&(s, i, slot)| self.shape_at(s, i, slot))
             .collect();

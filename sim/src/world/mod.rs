@@ -411,7 +411,7 @@ impl World {
             };
             let id_at = self.ids.insert(&spec.id, handle.index);
             self.stores[s].id_ats_mut()[dense] = id_at;
-            self.contact.spawned(handle.index, &spec);
+            self.contact.spawned(handle.index, &spec, &model);
             if let Some(server) = spec.server {
                 self.servers.insert(handle.index, server.into_boxed_str());
             }

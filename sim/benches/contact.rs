@@ -1,0 +1,161 @@
+//! Contact figures for `docs/bench.md`: the benchmark's mixed fleet spread over a
+//! 1 km × 1 km world with 10,000 wall segments, contact on, stepped once about 1 % of the
+//! robots stand stalled; and the same fleet with contact off, for the ratio. Medians of
+//! alternating runs in one process. Writes `target/bench/contact.json`.
+//!
+//! `cargo bench -p fleetsim-sim --features parallel --bench contact [-- --robots N]`
+
+mod common;
+
+use common::record::{stats, Record};
+use common::{recommand, specs};
+use fleetsim_proto::geometry::{Collisions, Obstacle};
+use fleetsim_proto::Pose;
+use fleetsim_sim::World;
+use rand::{Rng, SeedableRng};
+use std::time::Instant;
+
+const DT: f64 = 0.01;
+const SIDE: f64 = 1000.0;
+const WALLS: usize = 10_000;
+
+fn pool(threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool")
+}
+
+/// 10,000 walls of 2–6 m at random places and headings (seeded).
+fn walls() -> Vec<Obstacle> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    (0..WALLS)
+        .map(|i| {
+            let (x, y) = (rng.gen_range(0.0..SIDE), rng.gen_range(0.0..SIDE));
+            let (len, a) = (
+                rng.gen_range(2.0..6.0),
+                rng.gen_range(0.0..std::f64::consts::TAU),
+            );
+            Obstacle::Segment {
+                id: Some(format!("w{i}")),
+                a: [x, y],
+                b: [x + len * f64::cos(a), y + len * f64::sin(a)],
+            }
+        })
+        .collect()
+}
+
+/// `n` robots on a grid over the world, each moved along its row until it is free of
+/// every wall, contact `mode`.
+fn world(n: usize, mode: Collisions) -> World {
+    let mut w = World::new();
+    w.set_obstacles(&walls()).expect("walls");
+    w.set_collisions(Some(mode));
+    let cols = (n as f64).sqrt().ceil() as usize;
+    let spacing = SIDE / cols as f64;
+    let mut placed = Vec::with_capacity(n);
+    for (i, mut s) in specs(n).into_iter().enumerate() {
+        let (r, c) = (i / cols, i % cols);
+        let heading = (i as f64 * 2.399_963).rem_euclid(std::f64::consts::TAU);
+        s.pose = Pose::new(
+            (c as f64 + 0.5) * spacing,
+            (r as f64 + 0.5) * spacing,
+            heading,
+        );
+        // Nudge off any wall it was put on: up to 0.9 m from its grid place, well
+        // inside its cell.
+        let (x0, y0) = (s.pose.x, s.pose.y);
+        for k in 0..10 {
+            let (r, a) = (0.1 * k as f64, 2.4 * k as f64);
+            s.pose.x = x0 + r * a.cos();
+            s.pose.y = y0 + r * a.sin();
+            if w.check_spawn(std::slice::from_ref(&s)).is_ok() {
+                break;
+            }
+        }
+        placed.push(s);
+    }
+    w.spawn(placed, 0.0, 0.0).expect("a free fleet");
+    recommand(&mut w, 0);
+    w
+}
+
+fn stalled(w: &World) -> usize {
+    w.states().iter().filter(|s| s.stalled).count()
+}
+
+fn rate(w: &mut World, pool: &rayon::ThreadPool, reps: usize) -> f64 {
+    let t = Instant::now();
+    pool.install(|| (0..reps).for_each(|_| w.step(DT)));
+    w.len() as f64 * reps as f64 / t.elapsed().as_secs_f64()
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let n = args
+        .iter()
+        .position(|a| a == "--robots")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(100_000usize);
+    let pools = [pool(1), pool(2)];
+    let mut on = world(n, Collisions::Stop);
+    let mut off = world(n, Collisions::Off);
+    // Drive until about 1 % of the fleet stands at a contact (bounded: 60 s of sim time).
+    let mut t = 0;
+    while stalled(&on) * 100 < n && t < 6000 {
+        pools[1].install(|| on.step(DT));
+        off.step(DT);
+        t += 1;
+    }
+    let in_contact = stalled(&on) as f64 / n as f64;
+    println!(
+        "contact: {n} robots, {WALLS} walls, {:.2} % stalled after {:.2} s",
+        100.0 * in_contact,
+        t as f64 * DT
+    );
+    let reps = 10;
+    let mut rec = Record::new();
+    let (mut on1, mut on2, mut off2, mut ratio) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..7 {
+        on1.push(rate(&mut on, &pools[0], reps));
+        let a = rate(&mut on, &pools[1], reps);
+        let b = rate(&mut off, &pools[1], reps);
+        on2.push(a);
+        off2.push(b);
+        ratio.push(a / b);
+    }
+    let on2s = stats(on2);
+    rec.figure(
+        &format!(
+            "contact on, {n} robots, {WALLS} walls, {:.1} % stalled, 2 threads",
+            100.0 * in_contact
+        ),
+        Some("≥ 5e7"),
+        on2s,
+        "robot-steps/s",
+        Some(on2s.0 >= 5e7),
+    );
+    rec.figure(
+        "contact on, 1 thread",
+        None,
+        stats(on1),
+        "robot-steps/s",
+        None,
+    );
+    rec.figure(
+        "contact off (same fleet and walls), 2 threads",
+        None,
+        stats(off2),
+        "robot-steps/s",
+        None,
+    );
+    rec.figure(
+        "contact on / off, 2 threads",
+        None,
+        stats(ratio),
+        "ratio",
+        None,
+    );
+    rec.write("contact");
+}
