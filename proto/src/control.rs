@@ -309,4 +309,7 @@ pub struct MapReply {
     /// `off` or `stop`: the world's effective contact setting.
     pub collisions: crate::geometry::Collisions,
     pub obstacles: Vec<crate::geometry::Obstacle>,
+    /// The occupancy grid (a `[map]`), if the world has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grid: Option<crate::geometry::Grid>,
 }

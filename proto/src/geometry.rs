@@ -146,6 +146,93 @@ fn points_ok(field: &str, points: &[Point], least: usize) -> Result<(), ProtoErr
     Ok(())
 }
 
+/// An occupancy grid (a ROS map_server map): `width` × `height` square cells of
+/// `resolution` metres, the lower-left cell's corner at `origin` = [x, y, θ].
+///
+/// `runs` are the cells row by row from the bottom row up, each row left to right, as
+/// run lengths that alternate free and occupied, starting with free (a grid whose
+/// first cell is occupied starts with a run of 0). Unknown cells count as free.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Grid {
+    pub origin: [f64; 3],
+    pub resolution: f64,
+    pub width: u32,
+    pub height: u32,
+    pub runs: Vec<u32>,
+}
+
+/// Most cells of a grid (4096 × 4096).
+pub const GRID_CELLS: u64 = 4096 * 4096;
+
+impl Grid {
+    /// A grid from its cells, row by row from the bottom (`true`: occupied).
+    pub fn from_cells(origin: [f64; 3], resolution: f64, width: u32, cells: &[bool]) -> Grid {
+        let mut runs = Vec::new();
+        let mut current = false;
+        let mut n = 0u32;
+        for &c in cells {
+            if c != current {
+                runs.push(n);
+                n = 0;
+                current = c;
+            }
+            n += 1;
+        }
+        runs.push(n);
+        Grid {
+            origin,
+            resolution,
+            width,
+            height: if width == 0 {
+                0
+            } else {
+                (cells.len() / width as usize) as u32
+            },
+            runs,
+        }
+    }
+
+    /// The cells, row by row from the bottom (`true`: occupied).
+    pub fn cells(&self) -> Vec<bool> {
+        let mut out = Vec::with_capacity(self.width as usize * self.height as usize);
+        for (k, &n) in self.runs.iter().enumerate() {
+            out.extend(std::iter::repeat_n(k % 2 == 1, n as usize));
+        }
+        out
+    }
+
+    /// Finite origin within ±10⁶ m, resolution 10⁻⁶ – 10³ m, at most [`GRID_CELLS`]
+    /// cells, runs that add up to width × height.
+    pub fn validate(&self) -> Result<(), ProtoError> {
+        point("map.origin", &[self.origin[0], self.origin[1]])?;
+        limits::between(
+            "map.origin",
+            self.origin[2],
+            (-limits::HEADING, limits::HEADING),
+        )?;
+        limits::between("map.resolution", self.resolution, (MIN_EDGE, 1e3))?;
+        let cells = u64::from(self.width) * u64::from(self.height);
+        if cells == 0 || cells > GRID_CELLS {
+            return Err(ProtoError::new(
+                ErrorCode::TooLarge,
+                format!(
+                    "map: {} × {} cells; 1 to {GRID_CELLS}",
+                    self.width, self.height
+                ),
+            ));
+        }
+        let total: u64 = self.runs.iter().map(|&n| u64::from(n)).sum();
+        if total != cells {
+            return Err(ProtoError::new(
+                ErrorCode::Schema,
+                format!("map: runs cover {total} cells of {cells}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// A robot's footprint in its body frame (`footprint = { … }` in a spec).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]

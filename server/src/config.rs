@@ -31,6 +31,12 @@ pub struct Config {
     /// `[[obstacle]]` tables: the world's static geometry.
     #[serde(default, rename = "obstacle", skip_serializing_if = "Vec::is_empty")]
     pub obstacles: Vec<fleetsim_proto::geometry::Obstacle>,
+    /// `[map]`: an occupancy grid from a ROS map_server map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub map: Option<crate::map::MapConfig>,
+    /// The `[map]`'s grid, read by [`Config::parse`].
+    #[serde(skip)]
+    pub grid: Option<fleetsim_proto::geometry::Grid>,
 }
 
 /// The `[world]` table.
@@ -196,13 +202,19 @@ impl Config {
             path: path.display().to_string(),
             source,
         })?;
-        Config::parse(&text)
+        Config::parse_at(&text, path.parent())
     }
 
     /// Parse and validate; errors name the line of the offending table (from the TOML
     /// parser's spans).
     pub fn parse(text: &str) -> Result<Config, ConfigError> {
-        let config: Config = toml::from_str(text)?;
+        Config::parse_at(text, None)
+    }
+
+    /// [`Config::parse`] for a config in directory `dir`: a relative `[map] yaml` is
+    /// read from there (without one, from the current directory).
+    pub fn parse_at(text: &str, dir: Option<&Path>) -> Result<Config, ConfigError> {
+        let mut config: Config = toml::from_str(text)?;
         // The same text again, keeping where each table is: it parsed once, so it does
         // again; no spans only means no line numbers.
         let spans: Spans = toml::from_str(text).unwrap_or_default();
@@ -239,11 +251,21 @@ impl Config {
             o.validate()
                 .map_err(|e| invalid(line(spans.obstacle.get(i)), place, e))?;
         }
+        if let Some(m) = &config.map {
+            let mut m = m.clone();
+            if let Some(dir) = dir.filter(|_| m.yaml.is_relative()) {
+                m.yaml = dir.join(&m.yaml);
+            }
+            let grid = m
+                .load()
+                .map_err(|e| invalid(line(spans.map.as_ref()), "[map]".into(), e))?;
+            config.grid = Some(grid);
+        }
         // Where robots would stand on obstacles or each other: the world's own check, so
         // that a config fails as a spawn would.
         let mut world = fleetsim_sim::World::new();
         world
-            .set_obstacles(&config.obstacles)
+            .set_geometry(&config.obstacles, config.grid.as_ref())
             .map_err(|e| invalid(None, "[[obstacle]]".into(), e))?;
         world.set_collisions(config.world.collisions);
         world
@@ -409,6 +431,8 @@ struct Spans {
     fleet: Vec<toml::Spanned<toml::Value>>,
     #[serde(default)]
     obstacle: Vec<toml::Spanned<toml::Value>>,
+    #[serde(default)]
+    map: Option<toml::Spanned<toml::Value>>,
 }
 
 #[cfg(test)]
@@ -433,6 +457,9 @@ mod tests {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
         let big = Config::load(&dir.join("fleet-10k.toml")).expect("10k example parses");
         assert_eq!(big.specs().len(), 10_000);
+        let mapped = Config::load(&dir.join("mapped.toml")).expect("the mapped example parses");
+        let grid = mapped.grid.expect("its map");
+        assert_eq!((grid.width, grid.height), (200, 120));
     }
 
     #[test]

@@ -7,14 +7,15 @@
 //! - `run_loop`: the step loop — a step when one is due, then one batch of inbound work;
 //!   publishing, lockstep steps, the shutdown.
 //! - `cmd/`: one file per request verb (`spawn`, `despawn`, `robots`, `control` with the
-//!   lockstep `step`, `stats`, `roster`) and `commands` for the `robot/<id>/cmd` puts.
+//!   lockstep `step`, `stats` with `map`, `roster`) and `commands` for the `robot/<id>/cmd` puts.
 //! - `routing`: which server of a world answers for a robot or a request.
 //! - `membership`: the world's servers and the other servers' rosters, with tombstones.
 //! - `events`: events, and the counted, rate-limited refusals of bad puts.
 //! - `net`: the only Zenoh code — session, subscribers, publishers, queryables,
 //!   liveliness — handing the loop typed [`net::Request`]s through bounded queues.
-//! - `config`: the TOML fleet config (world, Zenoh, robots, fleets with layouts) and
-//!   the embedded default.
+//! - `config`: the TOML fleet config (world, Zenoh, robots, fleets with layouts,
+//!   obstacles) and the embedded default; `map`: a `[map]` (ROS map_server YAML and
+//!   image) read into an occupancy grid.
 //! - `clock`: the realtime / fast / lockstep schedule and the stats it keeps.
 //! - `cli`: the binary's arguments → [`run`].
 //!
@@ -26,6 +27,7 @@ pub mod clock;
 mod cmd;
 pub mod config;
 mod events;
+pub mod map;
 pub mod membership;
 pub mod net;
 mod routing;

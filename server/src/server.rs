@@ -51,7 +51,7 @@ pub async fn start(config: Config) -> anyhow::Result<Started> {
     let mut server = Server::new(config.world.clone(), net)?;
     server
         .world
-        .set_obstacles(&config.obstacles)
+        .set_geometry(&config.obstacles, config.grid.as_ref())
         .context("the config's obstacles")?;
     server.start(config.specs(), &listening).await?;
     Ok(Started {

@@ -347,3 +347,66 @@ fn a_default_footprint_is_the_drawn_body() {
     let x = x_of(&world, "d");
     assert!(x <= 2.0 - 0.16 && x > 2.0 - 0.16 - 1e-3, "stopped at {x}");
 }
+
+#[test]
+fn a_map_cell_blocks_exactly_its_square() {
+    use fleetsim_proto::geometry::Grid;
+    // 20 × 20 cells of 0.1 m from (-1, -1); one occupied cell: column 15, row 10, the
+    // square [0.5, 0.6] × [0.0, 0.1].
+    let mut cells = vec![false; 400];
+    cells[10 * 20 + 15] = true;
+    let grid = Grid::from_cells([-1.0, -1.0, 0.0], 0.1, 20, &cells);
+    assert_eq!(grid.cells(), cells);
+    let r = 0.05;
+    let disc_at = |id: &str, y: f64| {
+        let mut s = robot(
+            id,
+            DriveSpec::Differential(diff_p()),
+            Pose {
+                x: -0.5,
+                y,
+                theta: 0.0,
+            },
+        );
+        s.footprint = Some(Footprint::Circle {
+            radius: r,
+            offset: [0.0, 0.0],
+        });
+        s
+    };
+    for (y, blocked) in [(0.05, true), (0.14, true), (0.16, false), (-0.06, false)] {
+        let mut world = World::new();
+        world.set_geometry(&[], Some(&grid)).expect("map");
+        world.spawn(vec![disc_at("d", y)], 0.0, 0.0).expect("spawn");
+        forward(&mut world, "d", 0.5);
+        for _ in 0..400 {
+            world.step(DT);
+        }
+        let s = world.state("d").expect("robot");
+        if blocked {
+            // The disc meets the square's left edge (or its corner, off centre).
+            let dy = (y - 0.05).abs() - 0.05;
+            let reach = if dy > 0.0 {
+                (r * r - dy * dy).sqrt()
+            } else {
+                r
+            };
+            let expect = 0.5 - reach;
+            assert!(s.stalled && s.contacts == ["map"], "y = {y}: {s:?}");
+            assert!(
+                s.pose.x <= expect && s.pose.x > expect - 1e-3,
+                "y = {y}: at {}, contact at {expect}",
+                s.pose.x
+            );
+        } else {
+            assert!(!s.stalled && s.pose.x > 1.0, "y = {y}: {s:?}");
+        }
+    }
+    // Spawning on the cell is refused.
+    let mut world = World::new();
+    world.set_geometry(&[], Some(&grid)).expect("map");
+    let mut on = disc_at("on", 0.05);
+    on.pose.x = 0.55;
+    let e = world.spawn(vec![on], 0.0, 0.0).expect_err("on the cell");
+    assert_eq!(e.code, ErrorCode::Occupied);
+}

@@ -84,3 +84,39 @@ async fn a_robot_stops_at_a_wall_and_the_server_says_so() -> anyhow::Result<()> 
     );
     server.stop().await
 }
+
+/// The shipped ROS map (`examples/mapped.toml`): its wall cells stop a robot, its grey
+/// (below `occupied_thresh`) cells do not, and `map/*` hands out the grid.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ros_map_stops_robots_at_its_walls() -> anyhow::Result<()> {
+    let mut cfg =
+        fleetsim_server::Config::load(&fleetsim_tests::repo().join("examples/mapped.toml"))?;
+    let base = config("mapped", ClockMode::Lockstep);
+    cfg.world.name = base.world.name.clone();
+    cfg.world.clock = ClockMode::Lockstep;
+    cfg.zenoh = base.zenoh.clone();
+    let server = TestServer::start(cfg).await?;
+    let (_c, world) = server.connect().await?;
+    let map = world.map().await?;
+    let grid = map[0].grid.as_ref().expect("the grid");
+    assert_eq!((grid.width, grid.height), (200, 120));
+    // "diff" starts at (-4, -2) on grey (free) cells and drives east to the frame's inner
+    // edge at x = 5 − 0.15; its box footprint reaches 0.16 m ahead of the axle.
+    let go = BTreeMap::from([(
+        "diff".to_string(),
+        Command::Wheels {
+            left: 1.0,
+            right: 1.0,
+        },
+    )]);
+    let states = world.step_states(1000, go).await?;
+    let s = states.iter().find(|s| s.id == "diff").expect("diff");
+    let wall = 5.0 - 0.15 - 0.16;
+    assert!(s.stalled && s.contacts == ["map"], "{s:?}");
+    assert!(
+        s.pose.x <= wall && s.pose.x > wall - 1e-3,
+        "stopped at {}",
+        s.pose.x
+    );
+    server.stop().await
+}

@@ -106,3 +106,39 @@ pub fn obstacle(o: &fleetsim_proto::geometry::Obstacle) -> Vec<[f32; 2]> {
         }
     }
 }
+
+/// An occupancy grid's occupied cells as closed outlines in the world frame, one per run
+/// of occupied cells in a row.
+pub fn grid(g: &fleetsim_proto::geometry::Grid) -> Vec<Vec<[f32; 2]>> {
+    let (s, c) = g.origin[2].sin_cos();
+    let world = |x: f64, y: f64| {
+        [
+            (g.origin[0] + c * x - s * y) as f32,
+            (g.origin[1] + s * x + c * y) as f32,
+        ]
+    };
+    let r = g.resolution;
+    let mut out = Vec::new();
+    let mut at = 0u64;
+    for (k, &n) in g.runs.iter().enumerate() {
+        let mut left = u64::from(n);
+        while k % 2 == 1 && left > 0 {
+            // A run may continue onto the next rows: split it at the row ends.
+            let (row, col) = (at / u64::from(g.width), at % u64::from(g.width));
+            let take = left.min(u64::from(g.width) - col);
+            let (x0, x1) = (col as f64 * r, (col + take) as f64 * r);
+            let (y0, y1) = (row as f64 * r, (row + 1) as f64 * r);
+            out.push(vec![
+                world(x0, y0),
+                world(x1, y0),
+                world(x1, y1),
+                world(x0, y1),
+                world(x0, y0),
+            ]);
+            at += take;
+            left -= take;
+        }
+        at += left;
+    }
+    out
+}

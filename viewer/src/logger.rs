@@ -6,6 +6,8 @@
 //! - `world/robots/<drive>/heading`: `Arrows2D`;
 //! - `world/trails/<drive>`: `LineStrips2D`, the last positions of every robot;
 //! - `world/map/obstacles`: `LineStrips2D`, the static obstacles (logged once, static);
+//! - `world/map/grid`: `LineStrips2D`, the occupancy grid's occupied cells, a rectangle
+//!   per run of a row (static);
 //! - `world/robots/stalled`: `Points2D`, a red ring on every robot stalled at a contact;
 //! - `world/odometry/<id>/{estimate,trail}`: the dead-reckoning estimate (a hollow
 //!   point with a heading arrow, and its own trail) beside the ground truth;
@@ -123,6 +125,19 @@ impl Logger {
     /// Log one frame.
     /// The servers' static obstacles (`map/*`), once, as static data.
     pub fn log_map(&self, maps: &[fleetsim_proto::control::MapReply]) -> anyhow::Result<()> {
+        let cells: Vec<Vec<[f32; 2]>> = maps
+            .iter()
+            .filter_map(|m| m.grid.as_ref())
+            .flat_map(draw::grid)
+            .collect();
+        if !cells.is_empty() {
+            self.rec.log_static(
+                "world/map/grid",
+                &rerun::LineStrips2D::new(cells)
+                    .with_colors([rerun::Color::from_rgb(60, 60, 60)])
+                    .with_radii([0.01]),
+            )?;
+        }
         let strips: Vec<Vec<[f32; 2]>> = maps
             .iter()
             .flat_map(|m| m.obstacles.iter().map(draw::obstacle))

@@ -47,6 +47,7 @@ impl Server {
                 .statics()
                 .map(|s| s.obstacles())
                 .unwrap_or_default(),
+            grid: self.world.statics().and_then(|s| s.map().cloned()),
         }
     }
 }

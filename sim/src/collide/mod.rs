@@ -64,6 +64,67 @@ pub struct Static {
     names: Vec<String>,
     cell: f64,
     grid: HashMap<(i64, i64), Vec<u32>, CellHash>,
+    /// An occupancy grid, named `map` (the last name).
+    map: Option<MapCells>,
+}
+
+/// An occupancy grid's cells in its own frame.
+#[derive(Debug, Clone)]
+struct MapCells {
+    /// `world_from_map`: the lower-left corner of cell (0, 0), x along the rows.
+    origin: Isometry2<f64>,
+    resolution: f64,
+    width: i64,
+    height: i64,
+    occupied: Vec<bool>,
+    owner: u32,
+    grid: fleetsim_proto::geometry::Grid,
+}
+
+impl MapCells {
+    /// Whether `shape` (world frame) overlaps an occupied cell.
+    fn blocks(&self, shape: &Shape) -> bool {
+        let local = shape.moved(&self.origin.inverse());
+        let b = local.aabb();
+        let r = self.resolution;
+        let i0 = ((b.min.x / r).floor() as i64).max(0);
+        let j0 = ((b.min.y / r).floor() as i64).max(0);
+        let i1 = ((b.max.x / r).floor() as i64).min(self.width - 1);
+        let j1 = ((b.max.y / r).floor() as i64).min(self.height - 1);
+        for j in j0..=j1 {
+            for i in i0..=i1 {
+                if !self.occupied[(j * self.width + i) as usize] {
+                    continue;
+                }
+                let (x, y) = (i as f64 * r, j as f64 * r);
+                let cell = Shape::hull(&[
+                    Point2::new(x, y),
+                    Point2::new(x + r, y),
+                    Point2::new(x + r, y + r),
+                    Point2::new(x, y + r),
+                ]);
+                if overlap(&local, &cell) {
+                    return true;
+                }
+            }
+        }
+        false
+    }
+
+    /// The grid's box in the world frame.
+    fn aabb(&self) -> Aabb {
+        let (w, h) = (
+            self.width as f64 * self.resolution,
+            self.height as f64 * self.resolution,
+        );
+        Shape::hull(&[
+            self.origin * Point2::new(0.0, 0.0),
+            self.origin * Point2::new(w, 0.0),
+            self.origin * Point2::new(w, h),
+            self.origin * Point2::new(0.0, h),
+        ])
+        .aabb()
+    }
 }
 
 /// A fast hash for grid cells (Fx-style multiply-rotate; the keys are not adversarial:
@@ -101,7 +162,10 @@ impl std::hash::Hasher for CellHasher {
 impl Static {
     /// The obstacles of a config, each checked ([`Obstacle::validate`]); an obstacle
     /// without an id is named `obstacle-<n>` (its place, from 0).
-    pub fn new(obstacles: &[Obstacle]) -> Result<Static, ProtoError> {
+    pub fn new(
+        obstacles: &[Obstacle],
+        map: Option<&fleetsim_proto::geometry::Grid>,
+    ) -> Result<Static, ProtoError> {
         fleetsim_proto::limits::count(
             "obstacles",
             obstacles.len(),
@@ -164,7 +228,24 @@ impl Static {
                 grid.entry(c).or_default().push(k as u32);
             }
         }
+        let map = match map {
+            Some(g) => {
+                g.validate()?;
+                names.push("map".to_string());
+                Some(MapCells {
+                    origin: Isometry2::new(Vector2::new(g.origin[0], g.origin[1]), g.origin[2]),
+                    resolution: g.resolution,
+                    width: i64::from(g.width),
+                    height: i64::from(g.height),
+                    occupied: g.cells(),
+                    owner: (names.len() - 1) as u32,
+                    grid: g.clone(),
+                })
+            }
+            None => None,
+        };
         Ok(Static {
+            map,
             obstacles: obstacles.to_vec(),
             boxes: prims.iter().map(|(p, _)| p.aabb()).collect(),
             prims,
@@ -200,7 +281,12 @@ impl Static {
     }
 
     pub fn is_empty(&self) -> bool {
-        self.prims.is_empty()
+        self.prims.is_empty() && self.map.is_none()
+    }
+
+    /// The occupancy grid, as given.
+    pub fn map(&self) -> Option<&fleetsim_proto::geometry::Grid> {
+        self.map.as_ref().map(|m| &m.grid)
     }
 
     /// The primitives whose cells meet `b`, each once, in index order.
@@ -228,6 +314,11 @@ impl Static {
             .filter(|&&k| overlap(shape, &self.prims[k as usize].0))
             .map(|&k| self.prims[k as usize].1)
             .collect();
+        if let Some(m) = &self.map {
+            if m.blocks(shape) {
+                out.push(m.owner);
+            }
+        }
         let c = centroid(&shape.pts);
         for (ring, radius, owner) in &self.solids {
             let inside = if ring.len() == 1 {
@@ -405,17 +496,25 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
         for k in 0..n {
             st.near(&swept[k], &mut near);
             near.retain(|&p| st.boxes[p as usize].overlaps(&swept[k]));
-            if near.is_empty() {
+            let map = st.map.as_ref().filter(|m| m.aabb().overlaps(&swept[k]));
+            if near.is_empty() && map.is_none() {
                 continue;
             }
             let m = &movers[k];
             let twist = m.twist();
             let blocked = |s: f64| -> Vec<u32> {
                 let shape = m.shape.moved(&m.at(twist, s));
-                near.iter()
+                let mut v: Vec<u32> = near
+                    .iter()
                     .filter(|&&p| overlap(&shape, &st.prims[p as usize].0))
                     .map(|&p| st.prims[p as usize].1)
-                    .collect()
+                    .collect();
+                if let Some(g) = map {
+                    if g.blocks(&shape) {
+                        v.push(g.owner);
+                    }
+                }
+                v
             };
             if let Some((s, owners)) = first_contact(m.travel(twist), m.shape.thickness(), blocked)
             {

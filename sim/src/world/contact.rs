@@ -134,7 +134,16 @@ impl World {
     /// Give the world its static obstacles (replacing any). Robots already standing in
     /// one are left where they are.
     pub fn set_obstacles(&mut self, obstacles: &[Obstacle]) -> Result<(), ProtoError> {
-        self.contact.statics = Some(Arc::new(Static::new(obstacles)?));
+        self.set_geometry(obstacles, None)
+    }
+
+    /// Give the world its static obstacles and occupancy grid (replacing any).
+    pub fn set_geometry(
+        &mut self,
+        obstacles: &[Obstacle],
+        map: Option<&fleetsim_proto::geometry::Grid>,
+    ) -> Result<(), ProtoError> {
+        self.contact.statics = Some(Arc::new(Static::new(obstacles, map)?));
         Ok(())
     }
 

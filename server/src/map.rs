@@ -1,0 +1,193 @@
+//! A `[map]` table: a ROS map_server map (a YAML file and its PGM or PNG image) read into
+//! an occupancy grid ([`fleetsim_proto::geometry::Grid`]).
+//!
+//! The YAML is the flat form map_server writes: `key: value` lines (`#` comments), keys
+//! `image`, `resolution`, `origin` ([x, y, θ]), `negate` (0 or 1), `occupied_thresh`,
+//! `free_thresh` and optionally `mode` (`trinary` or `scale`; both read the same here).
+//! `image` is relative to the YAML's directory. A pixel's occupancy is (255 − v)/255
+//! (v/255 with `negate: 1`); above `occupied_thresh` the cell is occupied; every other
+//! cell (free or unknown) is free.
+
+use fleetsim_proto::geometry::{Grid, GRID_CELLS};
+use fleetsim_proto::{ErrorCode, ProtoError};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Largest map image file read.
+pub const MAP_IMAGE_BYTES: u64 = 64 * 1024 * 1024;
+
+/// The `[map]` table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapConfig {
+    /// The map's YAML file (relative to the config file's directory).
+    pub yaml: PathBuf,
+}
+
+fn bad(message: impl Into<String>) -> ProtoError {
+    ProtoError::new(ErrorCode::OutOfRange, message)
+}
+
+impl MapConfig {
+    /// Read the YAML and its image into a grid.
+    pub fn load(&self) -> Result<Grid, ProtoError> {
+        let text = std::fs::read_to_string(&self.yaml)
+            .map_err(|e| bad(format!("map.yaml {:?}: {e}", self.yaml)))?;
+        let dir = self.yaml.parent().unwrap_or(Path::new("."));
+        let m = RosMap::parse(&text).map_err(|e| e.at(format!("map.yaml {:?}", self.yaml)))?;
+        m.grid(&dir.join(&m.image))
+    }
+}
+
+/// The fields of a map_server YAML.
+#[derive(Debug, Clone, PartialEq)]
+struct RosMap {
+    image: PathBuf,
+    resolution: f64,
+    origin: [f64; 3],
+    negate: bool,
+    occupied_thresh: f64,
+}
+
+impl RosMap {
+    fn parse(text: &str) -> Result<RosMap, ProtoError> {
+        let (mut image, mut resolution, mut origin, mut negate, mut occupied) =
+            (None, None, None, false, 0.65);
+        let mut free = 0.196;
+        for (n, raw) in text.lines().enumerate() {
+            let line = raw.split('#').next().unwrap_or("").trim();
+            if line.is_empty() {
+                continue;
+            }
+            let at = |e: String| bad(format!("line {}: {e}", n + 1));
+            let (key, value) = line
+                .split_once(':')
+                .ok_or_else(|| at(format!("{line:?} is not `key: value`")))?;
+            let value = value.trim().trim_matches(|c| c == '"' || c == '\'');
+            let number = |v: &str| -> Result<f64, ProtoError> {
+                v.trim()
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| at(format!("`{}` = {v:?} is not a finite number", key.trim())))
+            };
+            match key.trim() {
+                "image" => image = Some(PathBuf::from(value)),
+                "resolution" => resolution = Some(number(value)?),
+                "origin" => {
+                    let inner = value.trim_start_matches('[').trim_end_matches(']');
+                    let v: Vec<f64> = inner.split(',').map(number).collect::<Result<_, _>>()?;
+                    let [x, y, th] = v[..] else {
+                        return Err(at(format!("`origin` = {value:?}: three numbers [x, y, θ]")));
+                    };
+                    origin = Some([x, y, th]);
+                }
+                "negate" => negate = number(value)? != 0.0,
+                "occupied_thresh" => occupied = number(value)?,
+                "free_thresh" => free = number(value)?,
+                "mode" if value == "trinary" || value == "scale" => {}
+                "mode" => return Err(at(format!("`mode` = {value:?}: trinary or scale"))),
+                other => return Err(at(format!("unknown key `{other}`"))),
+            }
+        }
+        if !(0.0..=1.0).contains(&free) || !(0.0..=1.0).contains(&occupied) || free > occupied {
+            return Err(bad(format!(
+                "thresholds: free_thresh {free} ≤ occupied_thresh {occupied}, both in [0, 1]"
+            )));
+        }
+        Ok(RosMap {
+            image: image.ok_or_else(|| bad("no `image`"))?,
+            resolution: resolution.ok_or_else(|| bad("no `resolution`"))?,
+            origin: origin.ok_or_else(|| bad("no `origin`"))?,
+            negate,
+            occupied_thresh: occupied,
+        })
+    }
+
+    fn grid(&self, image: &Path) -> Result<Grid, ProtoError> {
+        let what = |e: &dyn std::fmt::Display| bad(format!("map image {image:?}: {e}"));
+        let size = std::fs::metadata(image).map_err(|e| what(&e))?.len();
+        if size > MAP_IMAGE_BYTES {
+            return Err(ProtoError::new(
+                ErrorCode::TooLarge,
+                format!("map image {image:?}: {size} bytes; at most {MAP_IMAGE_BYTES}"),
+            ));
+        }
+        let reader = image::ImageReader::open(image)
+            .and_then(|r| r.with_guessed_format())
+            .map_err(|e| what(&e))?;
+        let (w, h) = reader.into_dimensions().map_err(|e| what(&e))?;
+        if u64::from(w) * u64::from(h) > GRID_CELLS {
+            return Err(ProtoError::new(
+                ErrorCode::TooLarge,
+                format!("map image {image:?}: {w} × {h} pixels; at most {GRID_CELLS}"),
+            ));
+        }
+        let img = image::ImageReader::open(image)
+            .and_then(|r| r.with_guessed_format())
+            .map_err(|e| what(&e))?
+            .decode()
+            .map_err(|e| what(&e))?
+            .to_luma8();
+        let mut cells = Vec::with_capacity(w as usize * h as usize);
+        // Image rows run top down; grid rows bottom up.
+        for row in (0..h).rev() {
+            for col in 0..w {
+                let v = f64::from(img.get_pixel(col, row).0[0]) / 255.0;
+                let p = if self.negate { v } else { 1.0 - v };
+                cells.push(p > self.occupied_thresh);
+            }
+        }
+        let grid = Grid::from_cells(self.origin, self.resolution, w, &cells);
+        grid.validate()?;
+        Ok(grid)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_map_reads_as_its_image_says() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/maps");
+        let g = MapConfig {
+            yaml: dir.join("small.yaml"),
+        }
+        .load()
+        .expect("the shipped map loads");
+        assert_eq!((g.width, g.height), (200, 120));
+        assert_eq!(g.resolution, 0.05);
+        let cells = g.cells();
+        // The border is occupied, the middle free (the picture: black frame, white floor).
+        assert!(cells[0] && cells[199] && cells[119 * 200]);
+        assert!(!cells[60 * 200 + 20]);
+    }
+
+    #[test]
+    fn bad_yaml_is_an_error_naming_the_line() {
+        for (text, says) in [
+            ("image: a.pgm\nresolution: -\norigin: [0, 0, 0]\n", "line 2"),
+            (
+                "image: a.pgm\nresolution: 0.05\norigin: [0, 0]\n",
+                "three numbers",
+            ),
+            (
+                "image: a.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nmode: raw\n",
+                "trinary",
+            ),
+            (
+                "image: a.pgm\nresolution: 0.05\norigin: [0, 0, 0]\ncolour: red\n",
+                "unknown key",
+            ),
+            ("resolution: 0.05\norigin: [0, 0, 0]\n", "no `image`"),
+        ] {
+            let e = RosMap::parse(text).expect_err(text).to_string();
+            assert!(e.contains(says), "{text}: {e}");
+        }
+        let missing = MapConfig {
+            yaml: PathBuf::from("/nonexistent/map.yaml"),
+        };
+        assert!(missing.load().is_err());
+    }
+}
