@@ -173,6 +173,34 @@ pub enum Layout {
     Random { min: [f64; 2], max: [f64; 2] },
 }
 
+/// How many poses a `random` layout draws for one robot before it gives up on free space
+/// (the config then fails with `occupied`).
+pub const RANDOM_TRIES: usize = 1000;
+
+/// Whether `spec` (contact on) stands free of everything `placer` holds.
+fn free(placer: &fleetsim_sim::collide::Placer, spec: &RobotSpec) -> bool {
+    if spec.collisions == Some(fleetsim_proto::geometry::Collisions::Off) {
+        return true;
+    }
+    match Model::new(&spec.drive) {
+        Ok(m) => placer
+            .blocker(&fleetsim_sim::World::shape_of(spec, &m).moved(&spec.pose.to_isometry()))
+            .is_none(),
+        Err(_) => true,
+    }
+}
+
+/// Add `spec`'s footprint to `placer` (contact on).
+fn place(placer: &mut fleetsim_sim::collide::Placer, spec: &RobotSpec) {
+    if spec.collisions == Some(fleetsim_proto::geometry::Collisions::Off) {
+        return;
+    }
+    if let Ok(m) = Model::new(&spec.drive) {
+        let shape = fleetsim_sim::World::shape_of(spec, &m).moved(&spec.pose.to_isometry());
+        placer.put(shape, format!("robot {:?}", spec.id));
+    }
+}
+
 /// An error in a fleet config, pointing at the line and field where possible.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -274,11 +302,25 @@ impl Config {
         Ok(config)
     }
 
-    /// Every robot of the config, fleets expanded, in file order.
+    /// Every robot of the config, fleets expanded, in file order. With contact on, a
+    /// `random` layout draws each robot's pose again (at most [`RANDOM_TRIES`] times)
+    /// until its footprint is free of the obstacles and of the robots before it.
     pub fn specs(&self) -> Vec<RobotSpec> {
-        let mut out = self.robots.clone();
+        let statics = fleetsim_sim::collide::Static::new(&self.obstacles, self.grid.as_ref()).ok();
+        let on = self.world.collisions.unwrap_or(match &statics {
+            Some(s) if !s.is_empty() => fleetsim_proto::geometry::Collisions::Stop,
+            _ => fleetsim_proto::geometry::Collisions::Off,
+        }) == fleetsim_proto::geometry::Collisions::Stop;
+        let mut placer = on.then(|| fleetsim_sim::collide::Placer::new(statics.as_ref()));
+        let mut out = Vec::new();
+        for r in &self.robots {
+            if let Some(p) = placer.as_mut() {
+                place(p, r);
+            }
+            out.push(r.clone());
+        }
         for (i, f) in self.fleets.iter().enumerate() {
-            out.extend(f.specs(self.world.seed, i as u64));
+            out.extend(f.specs_placed(self.world.seed, i as u64, placer.as_mut()));
         }
         out
     }
@@ -351,20 +393,47 @@ impl FleetConfig {
 
     /// The fleet's robots; `stream` separates the random draws of different fleets.
     pub fn specs(&self, seed: u64, stream: u64) -> Vec<RobotSpec> {
+        self.specs_placed(seed, stream, None)
+    }
+
+    /// [`FleetConfig::specs`], each robot placed with `placer` (a `random` layout draws
+    /// again where the footprint is not free).
+    pub fn specs_placed(
+        &self,
+        seed: u64,
+        stream: u64,
+        mut placer: Option<&mut fleetsim_sim::collide::Placer>,
+    ) -> Vec<RobotSpec> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(stream);
+        let random = matches!(self.layout, Layout::Random { .. });
         (0..self.count)
-            .map(|i| RobotSpec {
-                footprint: self.footprint.clone(),
-                collisions: self.collisions,
-                id: self.id(i),
-                drive: self.drive,
-                pose: self.pose(i, &mut rng),
-                command_timeout: self.command_timeout,
-                server: None,
-                odometry: self.odometry.clone(),
+            .map(|i| {
+                let mut spec = self.spec(i, &mut rng);
+                if let Some(p) = placer.as_deref_mut() {
+                    let mut tries = 1;
+                    while random && tries < RANDOM_TRIES && !free(p, &spec) {
+                        spec.pose = self.pose(i, &mut rng);
+                        tries += 1;
+                    }
+                    place(p, &spec);
+                }
+                spec
             })
             .collect()
+    }
+
+    fn spec(&self, i: usize, rng: &mut impl Rng) -> RobotSpec {
+        RobotSpec {
+            footprint: self.footprint.clone(),
+            collisions: self.collisions,
+            id: self.id(i),
+            drive: self.drive,
+            pose: self.pose(i, rng),
+            command_timeout: self.command_timeout,
+            server: None,
+            odometry: self.odometry.clone(),
+        }
     }
 
     fn pose(&self, i: usize, rng: &mut impl Rng) -> Pose {
@@ -526,6 +595,28 @@ mod tests {
         assert!(e.contains("occupied"), "{e}");
         Config::parse(&tight.replace("spacing = 0.1", "spacing = 1.0"))
             .expect("a grid wide enough");
+    }
+
+    #[test]
+    fn a_random_layout_draws_free_space_only() {
+        // 100 discs in a 10 m × 10 m square half filled by a box: none lands on the box or
+        // on another robot.
+        let text = "[world]\nseed = 3\n[[obstacle]]\nid = \"block\"\ntype = \"box\"\ncenter = [2.5, 5.0]\nsize = [5.0, 10.0]\n[[fleet]]\nprefix = \"r\"\ncount = 100\nlayout = { type = \"random\", min = [0.0, 0.0], max = [10.0, 10.0] }\nfootprint = { type = \"circle\", radius = 0.2 }\ndrive = { type = \"omni3\", wheel_radius = 0.03, base_radius = 0.15 }\n";
+        let c = Config::parse(text).expect("free space found for every robot");
+        let specs = c.specs();
+        assert_eq!(specs, c.specs(), "the same draws each time");
+        for (k, a) in specs.iter().enumerate() {
+            assert!(
+                a.pose.x > 5.0 + 0.2 - 1e-9,
+                "{} on the block: {:?}",
+                a.id,
+                a.pose
+            );
+            for b in &specs[k + 1..] {
+                let d = (a.pose.x - b.pose.x).hypot(a.pose.y - b.pose.y);
+                assert!(d >= 0.4, "{} and {} overlap", a.id, b.id);
+            }
+        }
     }
 
     #[test]

@@ -661,6 +661,67 @@ fn first_contact(
     Some((lo, what))
 }
 
+/// Robots placed one after another, each checked against the obstacles and the robots
+/// placed before it (a hash of their boxes): how spawns and layouts find free space.
+#[derive(Debug)]
+pub struct Placer<'a> {
+    statics: Option<&'a Static>,
+    placed: Vec<(Shape, String)>,
+    hash: HashMap<(i64, i64), Vec<usize>, CellHash>,
+}
+
+/// The cell of [`Placer`]'s hash (m).
+const PLACER_CELL: f64 = 4.0;
+
+impl<'a> Placer<'a> {
+    pub fn new(statics: Option<&'a Static>) -> Placer<'a> {
+        Placer {
+            statics,
+            placed: Vec::new(),
+            hash: HashMap::default(),
+        }
+    }
+
+    /// What `shape` (world frame) would stand on: `obstacle "<id>"` or the name a placed
+    /// robot was given; `None` when it is free.
+    pub fn blocker(&self, shape: &Shape) -> Option<String> {
+        if let Some(st) = self.statics {
+            if let Some(&o) = st.touching(shape).first() {
+                return Some(format!("obstacle {:?}", st.names()[o as usize]));
+            }
+        }
+        let b = shape.aabb();
+        let (x0, y0) = cell_of(b.min, PLACER_CELL);
+        let (x1, y1) = cell_of(b.max, PLACER_CELL);
+        let mut near: Vec<usize> = Vec::new();
+        for x in x0..=x1 {
+            for y in y0..=y1 {
+                if let Some(v) = self.hash.get(&(x, y)) {
+                    near.extend_from_slice(v);
+                }
+            }
+        }
+        near.sort_unstable();
+        near.dedup();
+        near.iter()
+            .find(|&&k| overlap(shape, &self.placed[k].0))
+            .map(|&k| self.placed[k].1.clone())
+    }
+
+    /// Place `shape` (world frame) under `name`.
+    pub fn put(&mut self, shape: Shape, name: String) {
+        let b = shape.aabb();
+        let (x0, y0) = cell_of(b.min, PLACER_CELL);
+        let (x1, y1) = cell_of(b.max, PLACER_CELL);
+        for x in x0..=x1 {
+            for y in y0..=y1 {
+                self.hash.entry((x, y)).or_default().push(self.placed.len());
+            }
+        }
+        self.placed.push((shape, name));
+    }
+}
+
 /// `occupied`: a spec's footprint at its pose overlaps `what`.
 pub fn occupied(robot: &str, what: &str) -> ProtoError {
     ProtoError::new(

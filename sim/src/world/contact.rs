@@ -163,7 +163,7 @@ impl World {
     }
 
     /// The footprint a spec gets: its own, or its drive's default.
-    fn shape_of(spec: &RobotSpec, model: &crate::Model) -> Shape {
+    pub fn shape_of(spec: &RobotSpec, model: &crate::Model) -> Shape {
         spec.footprint
             .as_ref()
             .map_or_else(|| collide::default_footprint(model), collide::footprint)
@@ -180,36 +180,13 @@ impl World {
         if !c.active() {
             return Ok(());
         }
-        // Everyone standing, in a hash of boxes, then each new robot as it is placed.
-        let cell = 4.0;
-        let key =
-            |p: nalgebra::Point2<f64>| ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64);
-        let mut placed: Vec<(Shape, String)> = Vec::new();
-        let mut hash: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
-        let put = |shape: Shape,
-                   name: String,
-                   placed: &mut Vec<(Shape, String)>,
-                   hash: &mut HashMap<(i64, i64), Vec<usize>>| {
-            let b = shape.aabb();
-            let (x0, y0) = key(b.min);
-            let (x1, y1) = key(b.max);
-            for x in x0..=x1 {
-                for y in y0..=y1 {
-                    hash.entry((x, y)).or_default().push(placed.len());
-                }
-            }
-            placed.push((shape, name));
-        };
+        // Everyone standing, then each new robot as it is placed.
+        let mut placer = collide::Placer::new(c.statics.as_deref());
         for (s, i) in self.each() {
             let slot = self.ids.slot(self.stores[s].id_at(i));
             if c.takes_part(c.over(slot)) {
                 let shape = self.shape_at(s, i, slot).moved(self.stores[s].pose(i));
-                put(
-                    shape,
-                    format!("robot {:?}", self.id_of(s, i)),
-                    &mut placed,
-                    &mut hash,
-                );
+                placer.put(shape, format!("robot {:?}", self.id_of(s, i)));
             }
         }
         for (spec, model) in specs.iter().zip(models) {
@@ -217,39 +194,10 @@ impl World {
                 continue;
             }
             let shape = Self::shape_of(spec, model).moved(&spec.pose.to_isometry());
-            if let Some(st) = &c.statics {
-                if let Some(&o) = st.touching(&shape).first() {
-                    return Err(collide::occupied(
-                        &spec.id,
-                        &format!("obstacle {:?}", st.names()[o as usize]),
-                    ));
-                }
+            if let Some(what) = placer.blocker(&shape) {
+                return Err(collide::occupied(&spec.id, &what));
             }
-            let b = shape.aabb();
-            let (x0, y0) = key(b.min);
-            let (x1, y1) = key(b.max);
-            let mut near: Vec<usize> = Vec::new();
-            for x in x0..=x1 {
-                for y in y0..=y1 {
-                    if let Some(v) = hash.get(&(x, y)) {
-                        near.extend_from_slice(v);
-                    }
-                }
-            }
-            near.sort_unstable();
-            near.dedup();
-            if let Some(&k) = near
-                .iter()
-                .find(|&&k| collide::shape::overlap(&shape, &placed[k].0))
-            {
-                return Err(collide::occupied(&spec.id, &placed[k].1));
-            }
-            put(
-                shape,
-                format!("robot {:?}", spec.id),
-                &mut placed,
-                &mut hash,
-            );
+            placer.put(shape, format!("robot {:?}", spec.id));
         }
         Ok(())
     }
