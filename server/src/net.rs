@@ -16,11 +16,11 @@ use crate::membership::{Applied, Membership};
 use anyhow::Context as _;
 use fleetsim_proto::codec::{self, FrameEncoding, JSON_ENCODING};
 use fleetsim_proto::control::{
-    ControlRequest, DespawnRequest, InboundStats, RosterDelta, RosterReply,
+    ControlRequest, DespawnRequest, InboundStats, RobotsReply, RosterDelta, RosterReply,
 };
 use fleetsim_proto::keys::{Key, RobotTopic, Verb, WorldKeys};
 use fleetsim_proto::limits;
-use fleetsim_proto::{Command, ErrorCode, Frame, OdomState, ProtoError, RobotSpec};
+use fleetsim_proto::{Command, ErrorCode, Frame, OdomState, Pose, ProtoError, RobotSpec};
 use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -113,9 +113,22 @@ pub struct Drained {
     pub controllers_gone: Vec<String>,
 }
 
+/// The other servers' robots as their latest frames show them, and the specs fetched for
+/// them (their footprints): moving obstacles for contact, one publish period late.
+#[derive(Debug, Default)]
+struct Foreign {
+    /// Server → its latest frame's robots (id and pose).
+    frames: HashMap<String, Vec<(String, Pose)>>,
+    /// Robot id → its spec, from the owner's `robots` reply.
+    specs: HashMap<String, RobotSpec>,
+    /// When each server's robots were last asked for.
+    asked: HashMap<String, Instant>,
+}
+
 /// State shared by the callbacks and the server task.
 #[derive(Debug)]
 struct Shared {
+    foreign: Mutex<Foreign>,
     pending: Mutex<Pending>,
     wake: Notify,
     membership: Mutex<Membership>,
@@ -359,6 +372,7 @@ impl Net {
         robot_liveliness: bool,
     ) -> ZResult<(Net, mpsc::Receiver<Request>)> {
         let shared = Arc::new(Shared {
+            foreign: Mutex::new(Foreign::default()),
             pending: Mutex::new(Pending::default()),
             wake: Notify::new(),
             membership: Mutex::new(Membership::new(&server)),
@@ -444,6 +458,9 @@ impl Net {
                     if let Some(Key::Server { server }) = k.parse(sample.key_expr().as_str()) {
                         let alive = sample.kind() == SampleKind::Put;
                         lock(&sh.membership).server(server, alive);
+                        if !alive {
+                            lock(&sh.foreign).frames.remove(server);
+                        }
                         if alive {
                             let _ = ftx.send(server.to_string());
                         }
@@ -478,6 +495,49 @@ impl Net {
             keys.clone(),
             shared.clone(),
             fetch_rx,
+        ));
+
+        // Other servers' frames: their robots are obstacles here (contact on). A frame
+        // with robots whose specs are unknown asks their server for them (at most once a
+        // second per server, on a task of its own).
+        let (spec_tx, spec_rx) = mpsc::unbounded_channel::<String>();
+        let (k, sh, me) = (keys.clone(), shared.clone(), server.clone());
+        subscribers.push(
+            session
+                .declare_subscriber(keys.frame("*"))
+                .callback(move |sample| {
+                    let Some(Key::Frame { server }) = k.parse(sample.key_expr().as_str()) else {
+                        return;
+                    };
+                    if server == me {
+                        return;
+                    }
+                    let encoding = sample.encoding().to_string();
+                    let Ok(frame) =
+                        codec::decode_as::<Frame>(&sample.payload().to_bytes(), &encoding)
+                    else {
+                        return;
+                    };
+                    let mut f = lock(&sh.foreign);
+                    let unknown = frame.robots.iter().any(|r| !f.specs.contains_key(&r.id));
+                    let robots = frame.robots.into_iter().map(|r| (r.id, r.pose)).collect();
+                    f.frames.insert(server.to_string(), robots);
+                    let now = Instant::now();
+                    let due = f.asked.get(server).is_none_or(|t| {
+                        now.saturating_duration_since(*t) >= Duration::from_secs(1)
+                    });
+                    if unknown && due {
+                        f.asked.insert(server.to_string(), now);
+                        let _ = spec_tx.send(server.to_string());
+                    }
+                })
+                .await?,
+        );
+        tokio::spawn(fetch_specs(
+            session.clone(),
+            keys.clone(),
+            shared.clone(),
+            spec_rx,
         ));
 
         // Queries: a bounded queue to the decoder task, which feeds the server task.
@@ -578,6 +638,17 @@ impl Net {
             refused_uncounted: take(&mut p.refused_uncounted),
             controllers_gone: take(&mut p.controllers_gone),
         }
+    }
+
+    /// The other servers' robots, as their latest frames show them: id, pose and spec
+    /// (`None` until fetched).
+    pub fn foreign(&self) -> Vec<(String, Pose, Option<RobotSpec>)> {
+        let f = lock(&self.shared.foreign);
+        f.frames
+            .values()
+            .flatten()
+            .map(|(id, pose)| (id.clone(), *pose, f.specs.get(id).cloned()))
+            .collect()
     }
 
     /// The world's servers and the other servers' robots.
@@ -936,6 +1007,34 @@ fn controlled(controllers: &mut HashMap<String, Vec<String>>, id: &str, tag: &st
     let tags = controllers.entry(id.to_string()).or_default();
     if tags.len() < limits::CONTROLLER_TAGS && !tags.iter().any(|t| t == tag) {
         tags.push(tag.to_string());
+    }
+}
+
+/// Fetch the specs of the robots of the servers named on `rx` (`robots/<server>`).
+async fn fetch_specs(
+    session: Session,
+    keys: WorldKeys,
+    shared: Arc<Shared>,
+    mut rx: mpsc::UnboundedReceiver<String>,
+) {
+    while let Some(server) = rx.recv().await {
+        let Ok(replies) = session
+            .get(keys.query(Verb::Robots, &server))
+            .allowed_destination(zenoh::sample::Locality::Remote)
+            .timeout(NETWORK_TIMEOUT)
+            .await
+        else {
+            continue;
+        };
+        while let Ok(reply) = replies.recv_async().await {
+            let Ok(sample) = reply.result() else { continue };
+            if let Ok(r) = codec::decode::<RobotsReply>(&sample.payload().to_bytes()) {
+                let mut f = lock(&shared.foreign);
+                for info in r.robots {
+                    f.specs.insert(info.spec.id.clone(), info.spec);
+                }
+            }
+        }
     }
 }
 

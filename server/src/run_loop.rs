@@ -72,7 +72,42 @@ impl Server {
         }
     }
 
+    /// The other servers' robots, from their latest frames, as obstacles for this
+    /// server's next steps (contact on): one publish period late, documented.
+    pub(crate) fn update_foreign(&mut self) {
+        if !self.world.contact_on() {
+            return;
+        }
+        let mut robots = Vec::new();
+        for (id, pose, spec) in self.net.foreign() {
+            let Some(spec) = spec else { continue };
+            if self.world.contains(&id) {
+                continue;
+            }
+            let shape = self
+                .foreign_shapes
+                .entry(id.clone())
+                .or_insert_with(|| {
+                    let shape = fleetsim_sim::Model::new(&spec.drive)
+                        .map(|m| fleetsim_sim::World::shape_of(&spec, &m))
+                        .unwrap_or_else(|_| {
+                            fleetsim_sim::collide::footprint(
+                                &fleetsim_proto::geometry::Footprint::Circle {
+                                    radius: 0.1,
+                                    offset: [0.0, 0.0],
+                                },
+                            )
+                        });
+                    std::sync::Arc::new(shape)
+                })
+                .clone();
+            robots.push((id, pose.to_isometry(), shape));
+        }
+        self.world.set_foreign(robots);
+    }
+
     pub(crate) fn step_once(&mut self) {
+        self.update_foreign();
         let t0 = Instant::now();
         let dt = self.clock.dt();
         let world = &mut self.world;
@@ -112,6 +147,7 @@ impl Server {
         if steps == 0 {
             return;
         }
+        self.update_foreign();
         let t0 = Instant::now();
         let dt = self.clock.dt();
         let world = &mut self.world;

@@ -139,6 +139,9 @@ pub(crate) struct Server {
     pub(crate) errors: ErrorLog,
     /// The contact events' one-second window: its start and the events sent in it.
     pub(crate) contact_window: (Instant, u64),
+    /// Footprints of other servers' robots, by id.
+    pub(crate) foreign_shapes:
+        std::collections::HashMap<String, std::sync::Arc<fleetsim_sim::collide::shape::Shape>>,
     /// How long the last publish tick took the server task (the snapshot).
     pub(crate) publish_cost: Duration,
 }
@@ -162,6 +165,7 @@ impl Server {
             counters: Counters::default(),
             errors: ErrorLog::new(),
             contact_window: (Instant::now(), 0),
+            foreign_shapes: std::collections::HashMap::new(),
             publish_cost: Duration::ZERO,
         })
     }

@@ -132,3 +132,69 @@ async fn two_server_processes_serve_one_world() {
     assert_eq!(ids(&world).await.len(), 8);
     assert_eq!(a.terminate().code(), Some(0));
 }
+
+/// Two server processes whose robots meet head on: each server takes the other's robot
+/// from its frames (one publish period late) and stops its own at contact.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn robots_of_two_servers_stop_at_each_other() {
+    use fleetsim_proto::geometry::{Collisions, Footprint};
+    let one = |id: &str, x: f64, theta: f64| {
+        let mut c = config("meet", ClockMode::Realtime);
+        c.world.server = id.into();
+        c.world.command_timeout = 0.0;
+        c.world.publish_hz = 20.0;
+        c.world.collisions = Some(Collisions::Stop);
+        let mut r = differential(&format!("{id}-bot"));
+        r.pose = fleetsim_proto::Pose::new(x, 0.0, theta);
+        r.footprint = Some(Footprint::Circle {
+            radius: 0.3,
+            offset: [0.0, 0.0],
+        });
+        c.robots = vec![r];
+        c
+    };
+    let a = start(&one("a", 0.0, 0.0), &[]);
+    let b = start(
+        &one("b", 4.0, std::f64::consts::PI),
+        &["--connect", &a.endpoint],
+    );
+    let client = Client::connect(client_settings(&a.endpoint)).await.unwrap();
+    let world = client.world("meet").unwrap();
+    world.wait_for_servers(2, WAIT).await.unwrap();
+    // Both servers know the other's robot (spec and pose) before they drive.
+    eventually("both robots listed", || async {
+        (ids(&world).await.len() == 2).then_some(())
+    })
+    .await
+    .unwrap();
+    let go = fleetsim_proto::Command::Wheels {
+        left: 0.5,
+        right: 0.5,
+    };
+    let mut states = world.states().await.unwrap();
+    let mut last: std::collections::BTreeMap<String, fleetsim_proto::RobotState> =
+        std::collections::BTreeMap::new();
+    let deadline = tokio::time::Instant::now() + WAIT;
+    while !(last.len() == 2 && last.values().all(|s| s.stalled)) {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "they never both stalled: {last:?}"
+        );
+        for id in ["a-bot", "b-bot"] {
+            world.robot(id).unwrap().send(&go).await.unwrap();
+        }
+        if let Some(s) = states
+            .next_where(std::time::Duration::from_millis(100), |_| true)
+            .await
+        {
+            last.insert(s.id.clone(), s);
+        }
+    }
+    let (sa, sb) = (&last["a-bot"], &last["b-bot"]);
+    assert_eq!(sa.contacts, ["b-bot"]);
+    assert_eq!(sb.contacts, ["a-bot"]);
+    // Each saw the other up to one publish period (50 ms at 0.5 m/s: 25 mm) late.
+    let gap = sb.pose.x - sa.pose.x - 0.6;
+    assert!(gap > -0.06 && gap < 0.06, "gap {gap}: {sa:?} {sb:?}");
+    drop((a, b));
+}

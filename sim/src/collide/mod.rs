@@ -516,6 +516,11 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
                 }
                 v
             };
+            // A robot that already overlaps something where it starts (an obstacle set
+            // under it, another server's robot that drove into it) is not held by it.
+            if !blocked(0.0).is_empty() {
+                continue;
+            }
             if let Some((s, owners)) = first_contact(m.travel(twist), m.shape.thickness(), blocked)
             {
                 frac[k] = s;
@@ -577,6 +582,22 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
             let (mk, ml) = (&movers[k], &movers[l]);
             let (pk, pl) = (mk.at(twists[k], frac[k]), ml.at(twists[l], frac[l]));
             if !overlap(&mk.shape.moved(&pk), &ml.shape.moved(&pl)) {
+                continue;
+            }
+            // Overlapping where both started (another server's robot, seen a step late,
+            // came too near): a motion that takes them apart goes on, one that brings
+            // them closer is held where it started.
+            if overlap(&mk.shape.moved(&mk.start), &ml.shape.moved(&ml.start)) {
+                let apart = |a: &Isometry2<f64>, b: &Isometry2<f64>| {
+                    (a.translation.vector - b.translation.vector).norm()
+                };
+                if apart(&pk, &pl) < apart(&mk.start, &ml.start) {
+                    changed |= next[k] > 0.0 || next[l] > 0.0;
+                    next[k] = 0.0;
+                    next[l] = 0.0;
+                    touch[k].push(Touch::Robot(l));
+                    touch[l].push(Touch::Robot(k));
+                }
                 continue;
             }
             changed = true;

@@ -40,6 +40,9 @@ pub(super) struct Contact {
     pub shapes: Vec<Option<Arc<Shape>>>,
     /// The default footprints made so far, by drive spec.
     defaults: HashMap<String, Arc<Shape>>,
+    /// Robots of other servers: id, pose and footprint; they block, and do not move
+    /// within a step ([`World::set_foreign`]).
+    pub foreign: Vec<(String, Isometry2<f64>, Arc<Shape>)>,
     /// New contacts since the last [`World::take_contacts`]: robot slot and what it
     /// newly touches (at most [`NEWS_KEPT`]; the rest are counted in `news_dropped`).
     pub news: Vec<(u32, Vec<String>)>,
@@ -157,6 +160,18 @@ impl World {
         self.contact.mode = mode;
     }
 
+    /// Robots of other servers as obstacles for the next steps (a server takes them
+    /// from their frames): each blocks this world's robots where it stands.
+    pub fn set_foreign(&mut self, robots: Vec<(String, Isometry2<f64>, Arc<Shape>)>) {
+        self.contact.foreign = robots;
+    }
+
+    /// Whether steps are checked for contact (the world's setting is `stop`, or some
+    /// robot's is).
+    pub fn contact_on(&self) -> bool {
+        self.contact.active()
+    }
+
     /// The effective contact setting.
     pub fn collisions(&self) -> Collisions {
         self.contact.mode()
@@ -248,9 +263,16 @@ impl World {
                 end: *self.stores[s].pose(i),
                 shape,
             })
+            .chain(self.contact.foreign.iter().map(|(_, pose, shape)| Mover {
+                start: *pose,
+                end: *pose,
+                shape,
+            }))
             .collect();
+        let local = who.len();
         let stops = collide::resolve(&movers, self.contact.statics.as_deref());
         let moved: Vec<bool> = movers.iter().map(|m| m.start != m.end).collect();
+        let stops: Vec<collide::Stop> = stops.into_iter().filter(|s| s.index < local).collect();
         drop(movers);
         let mut stalled = vec![false; who.len()];
         for stop in stops {
@@ -263,6 +285,7 @@ impl World {
                 .touching
                 .iter()
                 .map(|t| match *t {
+                    Touch::Robot(k) if k >= local => self.contact.foreign[k - local].0.clone(),
                     Touch::Robot(k) => {
                         let (s2, i2, _) = who[k];
                         self.id_of(s2, i2).to_string()
