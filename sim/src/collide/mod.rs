@@ -154,6 +154,9 @@ impl std::hash::Hasher for CellHasher {
     fn write_i64(&mut self, v: i64) {
         self.write_u64(v as u64);
     }
+    fn write_u32(&mut self, v: u32) {
+        self.write_u64(u64::from(v));
+    }
     fn finish(&self) -> u64 {
         self.0
     }
@@ -292,6 +295,7 @@ impl Static {
     /// The primitives whose cells meet `b`, each once, in index order.
     fn near(&self, b: &Aabb, out: &mut Vec<u32>) {
         out.clear();
+        let b = b.grown(1e-9 * self.cell);
         let (x0, y0) = cell_of(b.min, self.cell);
         let (x1, y1) = cell_of(b.max, self.cell);
         for x in x0..=x1 {
@@ -351,16 +355,38 @@ fn cell_of(p: Point2<f64>, cell: f64) -> (i64, i64) {
 fn cells(shape: &Shape, cell: f64) -> Vec<(i64, i64)> {
     let mut out = Vec::new();
     if shape.pts.len() == 2 {
+        // The cells the segment passes through (Amanatides and Woo's walk), and at each
+        // crossing both cells beside it, so that a crossing exactly at a corner misses none.
         let (a, b) = (shape.pts[0], shape.pts[1]);
-        let n = (((b - a).norm() / (cell / 4.0)).ceil() as usize).max(1);
-        for j in 0..=n {
-            let p = a + (b - a) * (j as f64 / n as f64);
-            let (cx, cy) = cell_of(p, cell);
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    out.push((cx + dx, cy + dy));
-                }
+        let (mut x, mut y) = cell_of(a, cell);
+        let end = cell_of(b, cell);
+        let d = b - a;
+        let axis = |p: f64, v: f64, c: i64| -> (i64, f64, f64) {
+            if v > 0.0 {
+                (1, ((c + 1) as f64 * cell - p) / v, cell / v)
+            } else if v < 0.0 {
+                (-1, (c as f64 * cell - p) / v, -cell / v)
+            } else {
+                (0, f64::INFINITY, f64::INFINITY)
             }
+        };
+        let (sx, mut tx, dtx) = axis(a.x, d.x, x);
+        let (sy, mut ty, dty) = axis(a.y, d.y, y);
+        let limit = (end.0 - x).abs() + (end.1 - y).abs() + 2;
+        for _ in 0..=limit {
+            out.push((x, y));
+            if (x, y) == end {
+                break;
+            }
+            if tx < ty {
+                tx += dtx;
+                x += sx;
+            } else {
+                ty += dty;
+                y += sy;
+            }
+            out.push((x - sx, y));
+            out.push((x, y - sy));
         }
     } else {
         let b = shape.aabb();
@@ -490,18 +516,19 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
         .collect();
     let mut frac = vec![1.0f64; n];
     let mut touch: Vec<Vec<Touch>> = vec![Vec::new(); n];
-    // 1. Static obstacles.
+    // 1. Static obstacles, robot by robot (in parallel with feature `parallel`: each
+    // robot's answer is its own, so the result is the same on any thread count).
     if let Some(st) = statics.filter(|s| !s.is_empty()) {
-        let mut near = Vec::new();
-        for k in 0..n {
-            st.near(&swept[k], &mut near);
+        let one = |k: usize, near: &mut Vec<u32>| -> Option<(f64, Vec<u32>)> {
+            st.near(&swept[k], near);
             near.retain(|&p| st.boxes[p as usize].overlaps(&swept[k]));
             let map = st.map.as_ref().filter(|m| m.aabb().overlaps(&swept[k]));
             if near.is_empty() && map.is_none() {
-                continue;
+                return None;
             }
             let m = &movers[k];
             let twist = m.twist();
+            let near = &*near;
             let blocked = |s: f64| -> Vec<u32> {
                 let shape = m.shape.moved(&m.at(twist, s));
                 let mut v: Vec<u32> = near
@@ -519,10 +546,25 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
             // A robot that already overlaps something where it starts (an obstacle set
             // under it, another server's robot that drove into it) is not held by it.
             if !blocked(0.0).is_empty() {
-                continue;
+                return None;
             }
-            if let Some((s, owners)) = first_contact(m.travel(twist), m.shape.thickness(), blocked)
-            {
+            first_contact(m.travel(twist), m.shape.thickness(), blocked)
+        };
+        #[cfg(feature = "parallel")]
+        let found: Vec<Option<(f64, Vec<u32>)>> = {
+            use rayon::prelude::*;
+            (0..n)
+                .into_par_iter()
+                .map_init(Vec::new, |near, k| one(k, near))
+                .collect()
+        };
+        #[cfg(not(feature = "parallel"))]
+        let found: Vec<Option<(f64, Vec<u32>)>> = {
+            let mut near = Vec::new();
+            (0..n).map(|k| one(k, &mut near)).collect()
+        };
+        for (k, f) in found.into_iter().enumerate() {
+            if let Some((s, owners)) = f {
                 frac[k] = s;
                 touch[k].extend(owners.into_iter().map(Touch::Obstacle));
             }
@@ -543,6 +585,9 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
             }
         }
     }
+    #[cfg(feature = "parallel")]
+    rayon::slice::ParallelSliceMut::par_sort_unstable(&mut keyed[..]);
+    #[cfg(not(feature = "parallel"))]
     keyed.sort_unstable();
     let mut pairs: Vec<(u32, u32)> = Vec::new();
     let mut a = 0;

@@ -33,7 +33,7 @@ pub(super) struct Contact {
     pub statics: Option<Arc<Static>>,
     /// The world's setting; `None`: `stop` when the world has obstacles, else `off`.
     pub mode: Option<Collisions>,
-    pub robots: HashMap<u32, RobotContact>,
+    pub robots: HashMap<u32, RobotContact, collide::CellHash>,
     /// Robots whose spec says `collisions = "stop"`.
     pub stop_overrides: usize,
     /// Each robot's footprint by slot (shared: one per footprint or drive spec).
