@@ -190,4 +190,25 @@ mod tests {
         };
         assert!(missing.load().is_err());
     }
+
+    #[test]
+    fn corrupt_and_oversized_images_are_errors() {
+        let dir = std::env::temp_dir().join(format!("fleetsim-map-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let yaml = dir.join("m.yaml");
+        std::fs::write(&yaml, "image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n").expect("yaml");
+        let map = MapConfig { yaml };
+        // A header that promises more pixels than the limit: refused before decoding.
+        std::fs::write(dir.join("m.pgm"), b"P5\n5000 5000\n255\n").expect("pgm");
+        let e = map.load().expect_err("oversized");
+        assert_eq!(e.code, ErrorCode::TooLarge, "{e}");
+        // A header with too few pixels behind it.
+        std::fs::write(dir.join("m.pgm"), b"P5\n10 10\n255\nabc").expect("pgm");
+        let e = map.load().expect_err("corrupt").to_string();
+        assert!(e.contains("m.pgm"), "{e}");
+        // Not an image at all.
+        std::fs::write(dir.join("m.pgm"), b"hello").expect("pgm");
+        assert!(map.load().is_err());
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }

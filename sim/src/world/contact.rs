@@ -195,8 +195,12 @@ impl World {
         if !c.active() {
             return Ok(());
         }
-        // Everyone standing, then each new robot as it is placed.
+        // Everyone standing (other servers' robots too, where they were last seen), then
+        // each new robot as it is placed.
         let mut placer = collide::Placer::new(c.statics.as_deref());
+        for (id, pose, shape) in &c.foreign {
+            placer.put(shape.moved(pose), format!("robot {id:?}"));
+        }
         for (s, i) in self.each() {
             let slot = self.ids.slot(self.stores[s].id_at(i));
             if c.takes_part(c.over(slot)) {
