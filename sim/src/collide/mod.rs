@@ -63,9 +63,97 @@ pub struct Static {
     solids: Vec<(Vec<Point2<f64>>, f64, u32)>,
     names: Vec<String>,
     cell: f64,
-    grid: HashMap<(i64, i64), Vec<u32>, CellHash>,
+    grid: Cells,
     /// An occupancy grid, named `map` (the last name).
     map: Option<MapCells>,
+}
+
+/// The primitives by grid cell: a dense table over the primitives' box (cell (x, y) at
+/// `(y − y0)·w + (x − x0)`, its primitives `items[start[i]..start[i + 1]]`), or, for a
+/// box of more than [`DENSE_CELLS`] cells, a hash.
+#[derive(Debug, Clone)]
+enum Cells {
+    Dense {
+        x0: i64,
+        y0: i64,
+        w: i64,
+        h: i64,
+        start: Vec<u32>,
+        items: Vec<u32>,
+    },
+    Hashed(HashMap<(i64, i64), Vec<u32>, CellHash>),
+}
+
+/// Most cells of a dense primitive table (16 M: 64 MiB of offsets).
+const DENSE_CELLS: i64 = 1 << 24;
+
+impl Cells {
+    fn build(per: Vec<((i64, i64), u32)>) -> Cells {
+        let (mut x0, mut y0, mut x1, mut y1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+        for &((x, y), _) in &per {
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+        }
+        if per.is_empty() {
+            return Cells::Hashed(HashMap::default());
+        }
+        let (w, h) = (x1 - x0 + 1, y1 - y0 + 1);
+        if w.saturating_mul(h) > DENSE_CELLS {
+            let mut map: HashMap<(i64, i64), Vec<u32>, CellHash> = HashMap::default();
+            for (c, k) in per {
+                map.entry(c).or_default().push(k);
+            }
+            return Cells::Hashed(map);
+        }
+        let index = |(x, y): (i64, i64)| ((y - y0) * w + (x - x0)) as usize;
+        let mut count = vec![0u32; (w * h) as usize + 1];
+        for &(c, _) in &per {
+            count[index(c) + 1] += 1;
+        }
+        for i in 1..count.len() {
+            count[i] += count[i - 1];
+        }
+        let mut fill = count.clone();
+        let mut items = vec![0u32; per.len()];
+        for (c, k) in per {
+            let i = index(c);
+            items[fill[i] as usize] = k;
+            fill[i] += 1;
+        }
+        Cells::Dense {
+            x0,
+            y0,
+            w,
+            h,
+            start: count,
+            items,
+        }
+    }
+
+    /// Append the primitives of cell (x, y).
+    fn of(&self, x: i64, y: i64, out: &mut Vec<u32>) {
+        match self {
+            Cells::Dense {
+                x0,
+                y0,
+                w,
+                h,
+                start,
+                items,
+            } => {
+                let (i, j) = (x - x0, y - y0);
+                if i < 0 || j < 0 || i >= *w || j >= *h {
+                    return;
+                }
+                let c = (j * w + i) as usize;
+                out.extend_from_slice(&items[start[c] as usize..start[c + 1] as usize]);
+            }
+            Cells::Hashed(map) => {
+                if let Some(v) = map.get(&(x, y)) {
+                    out.extend_from_slice(v);
+                }
+            }
+        }
+    }
 }
 
 /// An occupancy grid's cells in its own frame.
@@ -225,12 +313,12 @@ impl Static {
             }
         }
         let cell = 2.0;
-        let mut grid: HashMap<(i64, i64), Vec<u32>, CellHash> = HashMap::default();
-        for (k, (shape, _)) in prims.iter().enumerate() {
-            for c in cells(shape, cell) {
-                grid.entry(c).or_default().push(k as u32);
-            }
-        }
+        let per: Vec<((i64, i64), u32)> = prims
+            .iter()
+            .enumerate()
+            .flat_map(|(k, (shape, _))| cells(shape, cell).into_iter().map(move |c| (c, k as u32)))
+            .collect();
+        let grid = Cells::build(per);
         let map = match map {
             Some(g) => {
                 g.validate()?;
@@ -298,15 +386,15 @@ impl Static {
         let b = b.grown(1e-9 * self.cell);
         let (x0, y0) = cell_of(b.min, self.cell);
         let (x1, y1) = cell_of(b.max, self.cell);
-        for x in x0..=x1 {
-            for y in y0..=y1 {
-                if let Some(v) = self.grid.get(&(x, y)) {
-                    out.extend_from_slice(v);
-                }
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                self.grid.of(x, y, out);
             }
         }
-        out.sort_unstable();
-        out.dedup();
+        if out.len() > 1 {
+            out.sort_unstable();
+            out.dedup();
+        }
     }
 
     /// The obstacles `shape` (in the world frame) overlaps or stands inside, by owner.
