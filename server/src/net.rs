@@ -117,6 +117,11 @@ pub struct Drained {
 /// them (their footprints): moving obstacles for contact, one publish period late.
 #[derive(Debug, Default)]
 struct Foreign {
+    /// Whether this server's world checks contact: other servers' frames are decoded
+    /// only then ([`Net::set_contact`]).
+    contact: bool,
+    /// Bumped by every frame and spec that arrives (and every server that leaves).
+    version: u64,
     /// Server → its latest frame's robots (id and pose).
     frames: HashMap<String, Vec<(String, Pose)>>,
     /// Robot id → its spec, from the owner's `robots` reply.
@@ -459,7 +464,9 @@ impl Net {
                         let alive = sample.kind() == SampleKind::Put;
                         lock(&sh.membership).server(server, alive);
                         if !alive {
-                            lock(&sh.foreign).frames.remove(server);
+                            let mut f = lock(&sh.foreign);
+                            f.frames.remove(server);
+                            f.version += 1;
                         }
                         if alive {
                             let _ = ftx.send(server.to_string());
@@ -509,7 +516,7 @@ impl Net {
                     let Some(Key::Frame { server }) = k.parse(sample.key_expr().as_str()) else {
                         return;
                     };
-                    if server == me {
+                    if server == me || !lock(&sh.foreign).contact {
                         return;
                     }
                     let encoding = sample.encoding().to_string();
@@ -522,6 +529,7 @@ impl Net {
                     let unknown = frame.robots.iter().any(|r| !f.specs.contains_key(&r.id));
                     let robots = frame.robots.into_iter().map(|r| (r.id, r.pose)).collect();
                     f.frames.insert(server.to_string(), robots);
+                    f.version += 1;
                     let now = Instant::now();
                     let due = f.asked.get(server).is_none_or(|t| {
                         now.saturating_duration_since(*t) >= Duration::from_secs(1)
@@ -640,15 +648,32 @@ impl Net {
         }
     }
 
+    /// Whether this server's world checks contact: only then are other servers' frames
+    /// decoded for their robots ([`Net::foreign`]).
+    pub fn set_contact(&self, on: bool) {
+        let mut f = lock(&self.shared.foreign);
+        if f.contact && !on {
+            f.frames.clear();
+            f.version += 1;
+        }
+        f.contact = on;
+    }
+
     /// The other servers' robots, as their latest frames show them: id, pose and spec
-    /// (`None` until fetched).
-    pub fn foreign(&self) -> Vec<(String, Pose, Option<RobotSpec>)> {
+    /// (`None` until fetched), with the version they are at; `None` while nothing
+    /// changed since version `seen`.
+    pub fn foreign(&self, seen: u64) -> Option<(Vec<(String, Pose, Option<RobotSpec>)>, u64)> {
         let f = lock(&self.shared.foreign);
-        f.frames
+        if f.version == seen {
+            return None;
+        }
+        let robots = f
+            .frames
             .values()
             .flatten()
             .map(|(id, pose)| (id.clone(), *pose, f.specs.get(id).cloned()))
-            .collect()
+            .collect();
+        Some((robots, f.version))
     }
 
     /// The world's servers and the other servers' robots.
@@ -1010,6 +1035,32 @@ fn controlled(controllers: &mut HashMap<String, Vec<String>>, id: &str, tag: &st
     }
 }
 
+/// Ask the other servers `verb` on `server` (`*`: all; replies from this process are
+/// not wanted) and hand each reply that decodes as `T` to `each`.
+async fn ask_others<T: serde::de::DeserializeOwned + codec::Validate>(
+    session: &Session,
+    keys: &WorldKeys,
+    verb: Verb,
+    server: &str,
+    timeout: Duration,
+    mut each: impl FnMut(T),
+) {
+    let Ok(replies) = session
+        .get(keys.query(verb, server))
+        .allowed_destination(zenoh::sample::Locality::Remote)
+        .timeout(timeout)
+        .await
+    else {
+        return;
+    };
+    while let Ok(reply) = replies.recv_async().await {
+        let Ok(sample) = reply.result() else { continue };
+        if let Ok(r) = codec::decode::<T>(&sample.payload().to_bytes()) {
+            each(r);
+        }
+    }
+}
+
 /// Fetch the specs of the robots of the servers named on `rx` (`robots/<server>`).
 async fn fetch_specs(
     session: Session,
@@ -1018,23 +1069,21 @@ async fn fetch_specs(
     mut rx: mpsc::UnboundedReceiver<String>,
 ) {
     while let Some(server) = rx.recv().await {
-        let Ok(replies) = session
-            .get(keys.query(Verb::Robots, &server))
-            .allowed_destination(zenoh::sample::Locality::Remote)
-            .timeout(NETWORK_TIMEOUT)
-            .await
-        else {
-            continue;
-        };
-        while let Ok(reply) = replies.recv_async().await {
-            let Ok(sample) = reply.result() else { continue };
-            if let Ok(r) = codec::decode::<RobotsReply>(&sample.payload().to_bytes()) {
+        ask_others(
+            &session,
+            &keys,
+            Verb::Robots,
+            &server,
+            NETWORK_TIMEOUT,
+            |r: RobotsReply| {
                 let mut f = lock(&shared.foreign);
                 for info in r.robots {
                     f.specs.insert(info.spec.id.clone(), info.spec);
                 }
-            }
-        }
+                f.version += 1;
+            },
+        )
+        .await;
     }
 }
 
@@ -1067,20 +1116,17 @@ async fn fetch_roster(
     server: &str,
     timeout: Duration,
 ) {
-    let Ok(replies) = session
-        .get(keys.query(Verb::Roster, server))
-        .allowed_destination(zenoh::sample::Locality::Remote)
-        .timeout(timeout)
-        .await
-    else {
-        return;
-    };
-    while let Ok(reply) = replies.recv_async().await {
-        let Ok(sample) = reply.result() else { continue };
-        if let Ok(r) = codec::decode::<RosterReply>(&sample.payload().to_bytes()) {
+    ask_others(
+        session,
+        keys,
+        Verb::Roster,
+        server,
+        timeout,
+        |r: RosterReply| {
             lock(&shared.membership).roster(&r.server, r.version, r.robots, Instant::now());
-        }
-    }
+        },
+    )
+    .await;
     lock(&shared.membership).unanswered(server);
 }
 

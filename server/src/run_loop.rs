@@ -75,11 +75,18 @@ impl Server {
     /// The other servers' robots, from their latest frames, as obstacles for this
     /// server's next steps (contact on): one publish period late, documented.
     pub(crate) fn update_foreign(&mut self) {
-        if !self.world.contact_on() {
+        // Contact can come on with a spawned robot's own setting: the flag follows.
+        let on = self.world.contact_on();
+        self.net.set_contact(on);
+        if !on {
             return;
         }
+        let Some((foreign, version)) = self.net.foreign(self.foreign_seen) else {
+            return; // nothing new since the last step
+        };
+        self.foreign_seen = version;
         let mut robots = Vec::new();
-        for (id, pose, spec) in self.net.foreign() {
+        for (id, pose, spec) in foreign {
             let Some(spec) = spec else { continue };
             if self.world.contains(&id) {
                 continue;

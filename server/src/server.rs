@@ -139,6 +139,8 @@ pub(crate) struct Server {
     pub(crate) errors: ErrorLog,
     /// The contact events' one-second window: its start and the events sent in it.
     pub(crate) contact_window: (Instant, u64),
+    /// The version of the other servers' robots last handed to the world.
+    pub(crate) foreign_seen: u64,
     /// Footprints of other servers' robots, by id.
     pub(crate) foreign_shapes:
         std::collections::HashMap<String, std::sync::Arc<fleetsim_sim::collide::shape::Shape>>,
@@ -165,6 +167,7 @@ impl Server {
             counters: Counters::default(),
             errors: ErrorLog::new(),
             contact_window: (Instant::now(), 0),
+            foreign_seen: 0,
             foreign_shapes: std::collections::HashMap::new(),
             publish_cost: Duration::ZERO,
         })
