@@ -30,6 +30,35 @@ fn read_rrd(rrd: &std::path::Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// Start the logger on world `world` at `endpoint`: every frame (`--hz 0`) until it has
+/// logged `frames`, saved to `rrd`.
+fn record(
+    world: &str,
+    endpoint: &str,
+    frames: u32,
+    rrd: &std::path::Path,
+) -> tokio::task::JoinHandle<anyhow::Result<()>> {
+    let frames = frames.to_string();
+    let argv: Vec<std::ffi::OsString> = [
+        "fleetsim-rerun",
+        "--world",
+        world,
+        "--zenoh-connect",
+        endpoint,
+        "--hz",
+        "0",
+        "--frames",
+        &frames,
+        "--save",
+        rrd.to_str().unwrap(),
+    ]
+    .iter()
+    .map(Into::into)
+    .collect();
+    let args = fleetsim_rerun::app::parse(argv).unwrap();
+    tokio::spawn(fleetsim_rerun::app::run(args, std::future::pending()))
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_recorded_run_holds_the_servers_poses() {
     let mut cfg = config("rec", ClockMode::Lockstep);
@@ -52,24 +81,7 @@ async fn a_recorded_run_holds_the_servers_poses() {
     let dir = std::env::temp_dir().join(format!("fleetsim-rrd-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let rrd = dir.join("run.rrd");
-    let argv: Vec<std::ffi::OsString> = [
-        "fleetsim-rerun",
-        "--world",
-        "rec",
-        "--zenoh-connect",
-        &server.endpoint,
-        "--hz",
-        "0",
-        "--frames",
-        "40",
-        "--save",
-        rrd.to_str().unwrap(),
-    ]
-    .iter()
-    .map(Into::into)
-    .collect();
-    let args = fleetsim_rerun::app::parse(argv).unwrap();
-    let logger = tokio::spawn(fleetsim_rerun::app::run(args, std::future::pending()));
+    let logger = record("rec", &server.endpoint, 40, &rrd);
 
     // Step (each step publishes a frame) until the logger has logged its 40 frames.
     let mut frames: BTreeMap<u64, Frame> = BTreeMap::new();
@@ -282,24 +294,7 @@ async fn the_logger_draws_obstacles_and_stalled_robots() {
     let dir = std::env::temp_dir().join(format!("fleetsim-rrd-walls-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let rrd = dir.join("walls.rrd");
-    let argv: Vec<std::ffi::OsString> = [
-        "fleetsim-rerun",
-        "--world",
-        "walls-rrd",
-        "--zenoh-connect",
-        &server.endpoint,
-        "--hz",
-        "0",
-        "--frames",
-        "20",
-        "--save",
-        rrd.to_str().unwrap(),
-    ]
-    .iter()
-    .map(Into::into)
-    .collect();
-    let args = fleetsim_rerun::app::parse(argv).unwrap();
-    let logger = tokio::spawn(fleetsim_rerun::app::run(args, std::future::pending()));
+    let logger = record("walls-rrd", &server.endpoint, 20, &rrd);
     let go = BTreeMap::from([(
         "d".to_string(),
         Command::Wheels {

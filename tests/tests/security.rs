@@ -28,6 +28,16 @@ async fn received(world: &World) -> anyhow::Result<u64> {
     Ok(world.stats().await?[0].inbound.commands_received)
 }
 
+/// How many of `n` twist puts on robot `id` from `world`'s session the server counted
+/// (a fence: that session's own stats query after its puts).
+async fn counted(world: &World, id: &str, n: usize) -> anyhow::Result<u64> {
+    let before = received(world).await?;
+    for _ in 0..n {
+        world.robot(id)?.twist(0.5, 0.0, 0.0).await?;
+    }
+    Ok(received(world).await? - before)
+}
+
 async fn x_of(world: &World, id: &str) -> anyhow::Result<f64> {
     Ok(world.robot(id)?.state().await?.pose.x)
 }
@@ -119,14 +129,10 @@ async fn a_viewer_reads_but_cannot_pause_command_or_pose_as_a_server() -> anyhow
 
     // Commands: the router drops them; the viewer's own stats query, after its puts on
     // the same link, finds none counted and the robot where it was.
-    let before = received(&viewer).await?;
     let x0 = x_of(&viewer, "team-a-1").await?;
-    for _ in 0..5 {
-        viewer.robot("team-a-1")?.twist(0.5, 0.0, 0.0).await?;
-    }
     assert_eq!(
-        received(&viewer).await?,
-        before,
+        counted(&viewer, "team-a-1", 5).await?,
+        0,
         "a viewer's command reached the server"
     );
     assert_eq!(x_of(&viewer, "team-a-1").await?, x0);
@@ -221,19 +227,14 @@ async fn a_driver_drives_but_cannot_despawn_and_team_a_drives_only_its_own() -> 
 
     // Team A's driver: its own robots only.
     let (_t, team) = d.client("team-a").await?;
-    let before = received(&team).await?;
-    for _ in 0..5 {
-        team.robot("team-b-1")?.twist(0.5, 0.0, 0.0).await?;
-    }
     assert_eq!(
-        received(&team).await?,
-        before,
+        counted(&team, "team-b-1", 5).await?,
+        0,
         "team A drove team B's robot"
     );
-    team.robot("team-a-1")?.twist(0.5, 0.0, 0.0).await?;
     assert_eq!(
-        received(&team).await?,
-        before + 1,
+        counted(&team, "team-a-1", 1).await?,
+        1,
         "team A cannot drive its own robot"
     );
     d.stop().await
