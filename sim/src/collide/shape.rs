@@ -22,13 +22,6 @@ pub struct Aabb {
 }
 
 impl Aabb {
-    pub fn union(&self, o: &Aabb) -> Aabb {
-        Aabb {
-            min: Point2::new(self.min.x.min(o.min.x), self.min.y.min(o.min.y)),
-            max: Point2::new(self.max.x.max(o.max.x), self.max.y.max(o.max.y)),
-        }
-    }
-
     pub fn grown(&self, by: f64) -> Aabb {
         let d = Vector2::new(by, by);
         Aabb {

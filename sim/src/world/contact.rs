@@ -14,8 +14,8 @@ use std::sync::Arc;
 /// otherwise).
 #[derive(Debug, Clone, Default)]
 pub(super) struct RobotContact {
-    /// The spec's footprint and its shape (body frame), if it gave one.
-    pub footprint: Option<(Footprint, Shape)>,
+    /// The spec's footprint, if it gave one (its shape is in [`Contact::shapes`]).
+    pub footprint: Option<Footprint>,
     pub collisions: Option<Collisions>,
     /// What it touches while stalled (names); empty when it is not.
     pub stalled: Vec<String>,
@@ -95,10 +95,7 @@ impl Contact {
             self.stop_overrides += 1;
         }
         let rc = RobotContact {
-            footprint: spec
-                .footprint
-                .as_ref()
-                .map(|f| (f.clone(), collide::footprint(f))),
+            footprint: spec.footprint.clone(),
             collisions: spec.collisions,
             stalled: Vec::new(),
         };

@@ -260,7 +260,7 @@ impl World {
     fn assemble(&self, at: u32, p: Parts) -> RobotSpec {
         let touch = self.contact.robots.get(&self.ids.slot(at));
         RobotSpec {
-            footprint: touch.and_then(|t| t.footprint.as_ref().map(|(f, _)| f.clone())),
+            footprint: touch.and_then(|t| t.footprint.clone()),
             collisions: touch.and_then(|t| t.collisions),
             id: self.ids.get(at).to_string(),
             drive: p.drive,
