@@ -130,6 +130,10 @@ struct Foreign {
     asked: HashMap<String, Instant>,
 }
 
+/// Another server's robot: its id, its pose in that server's latest frame, its spec once
+/// fetched.
+pub type ForeignRobot = (String, Pose, Option<RobotSpec>);
+
 /// State shared by the callbacks and the server task.
 #[derive(Debug)]
 struct Shared {
@@ -662,7 +666,7 @@ impl Net {
     /// The other servers' robots, as their latest frames show them: id, pose and spec
     /// (`None` until fetched), with the version they are at; `None` while nothing
     /// changed since version `seen`.
-    pub fn foreign(&self, seen: u64) -> Option<(Vec<(String, Pose, Option<RobotSpec>)>, u64)> {
+    pub fn foreign(&self, seen: u64) -> Option<(Vec<ForeignRobot>, u64)> {
         let f = lock(&self.shared.foreign);
         if f.version == seen {
             return None;
