@@ -18,6 +18,10 @@ use std::time::Duration;
 use zenoh::query::{ConsolidationMode, QueryTarget};
 use zenoh::Session;
 
+/// How many times a query that got no reply at all, or the token list that does not name
+/// a replying server, is asked again (see `World::query`).
+const QUERY_RETRIES: u32 = 4;
+
 /// How long a request waits for replies unless told otherwise.
 pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(5);
 
@@ -189,10 +193,29 @@ impl World {
         // The token list is asked for after the query, not alongside it: a liveliness
         // get running concurrently with a query in the same client-mode session made
         // Zenoh 1.10 end the query at once, routed nowhere (seen over TLS, a few
-        // queries in a hundred; `every_request_over_tls_is_answered`).
-        let received = self.ask(&selector, payload, self.timeout).await?;
-        let servers = self.servers().await;
-        let mut servers = servers?;
+        // queries in a hundred; `every_request_over_tls_is_answered`). Asked one after
+        // the other it still happened, rarely (once in a CI run of the security tests):
+        // a query that got no reply at all is asked again, at most [`QUERY_RETRIES`]
+        // times, 5, 10, 20 and 40 ms apart, within the timeout. A server that acts on a
+        // request answers it (PROTOCOL.md §2), so a query nobody answered did nothing
+        // and asking again repeats nothing.
+        let deadline = tokio::time::Instant::now() + self.timeout;
+        let mut pause = Duration::from_millis(5);
+        let mut tries = 0;
+        let received = loop {
+            let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+            let received = self.ask(&selector, payload.clone(), left).await?;
+            tries += 1;
+            if !received.is_empty()
+                || tries > QUERY_RETRIES
+                || tokio::time::Instant::now() + pause >= deadline
+            {
+                break received;
+            }
+            tokio::time::sleep(pause).await;
+            pause *= 2;
+        };
+        let mut servers = self.servers().await?;
         let replier = |reply: &zenoh::query::Reply| match reply.result() {
             Ok(sample) => match self.keys.parse(sample.key_expr().as_str()) {
                 Some(Key::Query { server, .. }) => Some(server.to_string()),
@@ -200,13 +223,20 @@ impl World {
             },
             Err(_) => None,
         };
-        // A liveliness answer can miss a token now and then; ask once more before a
-        // reply is taken for a stranger's.
-        if received
-            .iter()
-            .filter_map(replier)
-            .any(|s| !servers.contains(&s))
-        {
+        // A liveliness answer can miss a token now and then: ask again (up to
+        // [`QUERY_RETRIES`] times, 5 ms and more apart) before a reply is taken for a
+        // stranger's. The query itself is not repeated: a server answered it.
+        let mut pause = Duration::from_millis(5);
+        for _ in 0..QUERY_RETRIES {
+            let strangers = received
+                .iter()
+                .filter_map(replier)
+                .any(|s| !servers.contains(&s));
+            if !strangers {
+                break;
+            }
+            tokio::time::sleep(pause).await;
+            pause *= 2;
             servers = self.servers().await?;
         }
         let mut out = Vec::new();
