@@ -7,7 +7,8 @@
 //!   [`default_footprint`], and [`resolve`], the stop-at-first-contact pass of a step.
 //!
 //! # How a step's contacts are resolved ([`resolve`])
-//! Every robot first takes its step freely (the world's ordinary step). Its motion over the
+//! Every robot first takes its step freely (the world's ordinary step); the world hands
+//! [`resolve`] only the robots its claims cannot clear (`world::contact`). Each one's motion over the
 //! step is then the SE(2) geodesic from its start pose to its end pose, pose(s) =
 //! start·exp(s·log(start⁻¹·end)) for s in [0, 1]: exactly the arc it drove when its inputs
 //! were constant over the step (lecture 2.2.1's circular arc), and within the step's
@@ -131,6 +132,12 @@ impl Cells {
 
     /// Append the primitives of cell (x, y).
     fn of(&self, x: i64, y: i64, out: &mut Vec<u32>) {
+        self.visit(x, y, |k| out.push(k));
+    }
+
+    /// Call `f` with each primitive of cell (x, y).
+    #[inline]
+    fn visit(&self, x: i64, y: i64, mut f: impl FnMut(u32)) {
         match self {
             Cells::Dense {
                 x0,
@@ -145,11 +152,13 @@ impl Cells {
                     return;
                 }
                 let c = (j * w + i) as usize;
-                out.extend_from_slice(&items[start[c] as usize..start[c + 1] as usize]);
+                items[start[c] as usize..start[c + 1] as usize]
+                    .iter()
+                    .for_each(|&k| f(k));
             }
             Cells::Hashed(map) => {
                 if let Some(v) = map.get(&(x, y)) {
-                    out.extend_from_slice(v);
+                    v.iter().for_each(|&k| f(k));
                 }
             }
         }
@@ -165,11 +174,90 @@ struct MapCells {
     width: i64,
     height: i64,
     occupied: Vec<bool>,
+    /// Each cell's chamfer distance (weights 8 and 11 per cell step and diagonal) from
+    /// the centre of the nearest occupied cell, saturating.
+    dist: Vec<u16>,
     owner: u32,
     grid: fleetsim_proto::geometry::Grid,
 }
 
+/// The chamfer metric of [`MapCells::dist`] overstates a Euclidean distance by at most
+/// √(1 + 0.375²) = 1.068.
+const CHAMFER_OVER: f64 = 1.07;
+
+/// Two-pass chamfer distance transform (weights 8 across, 11 diagonal) of a `w`×`h` grid.
+fn chamfer(occupied: &[bool], w: usize, h: usize) -> Vec<u16> {
+    let mut d: Vec<u16> = occupied
+        .iter()
+        .map(|&o| if o { 0 } else { u16::MAX })
+        .collect();
+    let at = |x: usize, y: usize| y * w + x;
+    for y in 0..h {
+        for x in 0..w {
+            let mut v = d[at(x, y)];
+            let mut take = |n: u16, add: u16| v = v.min(n.saturating_add(add));
+            if x > 0 {
+                take(d[at(x - 1, y)], 8);
+            }
+            if y > 0 {
+                take(d[at(x, y - 1)], 8);
+                if x > 0 {
+                    take(d[at(x - 1, y - 1)], 11);
+                }
+                if x + 1 < w {
+                    take(d[at(x + 1, y - 1)], 11);
+                }
+            }
+            d[at(x, y)] = v;
+        }
+    }
+    for y in (0..h).rev() {
+        for x in (0..w).rev() {
+            let mut v = d[at(x, y)];
+            let mut take = |n: u16, add: u16| v = v.min(n.saturating_add(add));
+            if x + 1 < w {
+                take(d[at(x + 1, y)], 8);
+            }
+            if y + 1 < h {
+                take(d[at(x, y + 1)], 8);
+                if x + 1 < w {
+                    take(d[at(x + 1, y + 1)], 11);
+                }
+                if x > 0 {
+                    take(d[at(x - 1, y + 1)], 11);
+                }
+            }
+            d[at(x, y)] = v;
+        }
+    }
+    d
+}
+
 impl MapCells {
+    /// A lower bound on the distance from `p` (world frame) to an occupied cell, at most
+    /// `cap`.
+    fn clearance(&self, p: &Point2<f64>, cap: f64) -> f64 {
+        let q = self.origin.inverse_transform_point(p);
+        let r = self.resolution;
+        let (w, h) = (self.width as f64 * r, self.height as f64 * r);
+        let outside = (-q.x)
+            .max(q.x - w)
+            .max(0.0)
+            .hypot((-q.y).max(q.y - h).max(0.0));
+        if outside > 0.0 {
+            // Beyond the grid: as far as its edge, where a cell may be occupied.
+            return outside.min(cap);
+        }
+        let i = ((q.x / r).floor() as i64).clamp(0, self.width - 1);
+        let j = ((q.y / r).floor() as i64).clamp(0, self.height - 1);
+        let d = self.dist[(j * self.width + i) as usize];
+        if d == u16::MAX {
+            return cap;
+        }
+        // From centre to centre, less half a diagonal at each end.
+        (f64::from(d) / 8.0 * r / CHAMFER_OVER - std::f64::consts::SQRT_2 * r).min(cap)
+    }
+
     /// Whether `shape` (world frame) overlaps an occupied cell.
     fn blocks(&self, shape: &Shape) -> bool {
         let local = shape.moved(&self.origin.inverse());
@@ -328,6 +416,10 @@ impl Static {
                     resolution: g.resolution,
                     width: i64::from(g.width),
                     height: i64::from(g.height),
+                    dist: {
+                        let occupied = g.cells();
+                        chamfer(&occupied, g.width as usize, g.height as usize)
+                    },
                     occupied: g.cells(),
                     owner: (names.len() - 1) as u32,
                     grid: g.clone(),
@@ -395,6 +487,31 @@ impl Static {
             out.sort_unstable();
             out.dedup();
         }
+    }
+
+    /// The gap between `shape` (world frame; its reference point `at`, its reach
+    /// `reach`) and the nearest obstacle, or `cap` if none is nearer. Near the occupancy
+    /// grid it is a lower bound: the grid's clearance of `at` less the reach.
+    pub fn gap(&self, shape: &Shape, at: &Point2<f64>, reach: f64, cap: f64) -> f64 {
+        let mut d = cap;
+        let sb = shape.aabb();
+        let b = sb.grown(cap);
+        let (x0, y0) = cell_of(b.min, self.cell);
+        let (x1, y1) = cell_of(b.max, self.cell);
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                self.grid.visit(x, y, |k| {
+                    // Only a primitive whose box comes nearer than the best so far.
+                    if self.boxes[k as usize].overlaps(&sb.grown(d)) {
+                        d = d.min(shape::gap(shape, &self.prims[k as usize].0));
+                    }
+                });
+            }
+        }
+        if let Some(m) = &self.map {
+            d = d.min(m.clearance(at, d + reach) - reach);
+        }
+        d
     }
 
     /// The obstacles `shape` (in the world frame) overlaps or stands inside, by owner.
@@ -583,24 +700,26 @@ pub struct Stop {
     pub touching: Vec<Touch>,
 }
 
+/// The box a footprint of `reach` sweeps moving from `start` to `end`, from the two
+/// positions alone (no shape is moved for a robot that meets nothing): the reach around
+/// both, and half the chord for the arc's bulge (|Δθ| < π over a step).
+pub fn swept(start: &Isometry2<f64>, end: &Isometry2<f64>, reach: f64) -> Aabb {
+    let (a, b) = (start.translation.vector, end.translation.vector);
+    let chord = (b - a).norm();
+    Aabb {
+        min: Point2::new(a.x.min(b.x), a.y.min(b.y)),
+        max: Point2::new(a.x.max(b.x), a.y.max(b.y)),
+    }
+    .grown(reach + 0.5 * chord)
+}
+
 /// The stop-at-first-contact pass (see the module documentation): the robots that must
 /// stop short of their step's end, in index order. Robots that do not move still block.
 pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
     let n = movers.len();
-    // Swept boxes from the two positions alone (no shape is moved for a robot that
-    // meets nothing): the footprint's reach around both, and half the chord for the arc's
-    // bulge (|Δθ| < π over a step).
     let swept: Vec<Aabb> = movers
         .iter()
-        .map(|m| {
-            let (a, b) = (m.start.translation.vector, m.end.translation.vector);
-            let chord = (b - a).norm();
-            Aabb {
-                min: Point2::new(a.x.min(b.x), a.y.min(b.y)),
-                max: Point2::new(a.x.max(b.x), a.y.max(b.y)),
-            }
-            .grown(m.shape.reach() + 0.5 * chord)
-        })
+        .map(|m| swept(&m.start, &m.end, m.shape.reach()))
         .collect();
     let mut frac = vec![1.0f64; n];
     let mut touch: Vec<Vec<Touch>> = vec![Vec::new(); n];
@@ -638,19 +757,22 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
             }
             first_contact(m.travel(twist), m.shape.thickness(), blocked)
         };
+        let serial = || {
+            let mut near = Vec::new();
+            (0..n).map(|k| one(k, &mut near)).collect()
+        };
         #[cfg(feature = "parallel")]
-        let found: Vec<Option<(f64, Vec<u32>)>> = {
+        let found: Vec<Option<(f64, Vec<u32>)>> = if n > 64 {
             use rayon::prelude::*;
             (0..n)
                 .into_par_iter()
                 .map_init(Vec::new, |near, k| one(k, near))
                 .collect()
+        } else {
+            serial()
         };
         #[cfg(not(feature = "parallel"))]
-        let found: Vec<Option<(f64, Vec<u32>)>> = {
-            let mut near = Vec::new();
-            (0..n).map(|k| one(k, &mut near)).collect()
-        };
+        let found: Vec<Option<(f64, Vec<u32>)>> = serial();
         for (k, f) in found.into_iter().enumerate() {
             if let Some((s, owners)) = f {
                 frac[k] = s;
@@ -674,7 +796,11 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
         }
     }
     #[cfg(feature = "parallel")]
-    rayon::slice::ParallelSliceMut::par_sort_unstable(&mut keyed[..]);
+    if keyed.len() > 1 << 14 {
+        rayon::slice::ParallelSliceMut::par_sort_unstable(&mut keyed[..]);
+    } else {
+        keyed.sort_unstable();
+    }
     #[cfg(not(feature = "parallel"))]
     keyed.sort_unstable();
     let mut pairs: Vec<(u32, u32)> = Vec::new();

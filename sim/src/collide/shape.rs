@@ -91,6 +91,31 @@ impl Shape {
         (b.max.x - b.min.x).min(b.max.y - b.min.y)
     }
 
+    /// The distance from `p` to the shape: negative inside it (its size is then no
+    /// depth).
+    pub fn distance(&self, p: &Point2<f64>) -> f64 {
+        let d = match self.pts.len() {
+            1 => (p - self.pts[0]).norm(),
+            _ => {
+                let d = self
+                    .edges()
+                    .map(|(a, b)| point_segment(p, &a, &b))
+                    .fold(f64::INFINITY, f64::min);
+                let inside = self.pts.len() > 2
+                    && self.edges().all(|(a, b)| {
+                        let (e, q) = (b - a, p - a);
+                        e.x * q.y - e.y * q.x > 0.0
+                    });
+                if inside {
+                    -d
+                } else {
+                    d
+                }
+            }
+        };
+        d - self.radius
+    }
+
     fn edges(&self) -> impl Iterator<Item = (Point2<f64>, Point2<f64>)> + '_ {
         let n = self.pts.len();
         let count = match n {
@@ -143,22 +168,6 @@ fn cores_intersect(a: &Shape, b: &Shape) -> bool {
     if a.pts.len() == 1 && b.pts.len() == 1 {
         return a.pts[0] == b.pts[0];
     }
-    let axes = |s: &Shape| -> Vec<Vector2<f64>> {
-        if s.pts.len() < 2 {
-            return Vec::new();
-        }
-        let mut v: Vec<Vector2<f64>> = s
-            .edges()
-            .map(|(p, q)| {
-                let e = q - p;
-                Vector2::new(-e.y, e.x)
-            })
-            .collect();
-        if s.pts.len() == 2 {
-            v.push(s.pts[1] - s.pts[0]);
-        }
-        v
-    };
     let proj = |s: &Shape, n: &Vector2<f64>| {
         s.pts
             .iter()
@@ -167,13 +176,25 @@ fn cores_intersect(a: &Shape, b: &Shape) -> bool {
                 (lo.min(d), hi.max(d))
             })
     };
-    for n in axes(a).iter().chain(axes(b).iter()) {
+    let apart = |n: Vector2<f64>| {
         if n.norm_squared() == 0.0 {
+            return false;
+        }
+        let (alo, ahi) = proj(a, &n);
+        let (blo, bhi) = proj(b, &n);
+        ahi <= blo || bhi <= alo
+    };
+    for s in [a, b] {
+        if s.pts.len() < 2 {
             continue;
         }
-        let (alo, ahi) = proj(a, n);
-        let (blo, bhi) = proj(b, n);
-        if ahi <= blo || bhi <= alo {
+        // Each edge's normal, and a segment's own direction.
+        if s.edges()
+            .any(|(p, q)| apart(Vector2::new(p.y - q.y, q.x - p.x)))
+        {
+            return false;
+        }
+        if s.pts.len() == 2 && apart(s.pts[1] - s.pts[0]) {
             return false;
         }
     }

@@ -187,6 +187,15 @@ impl DriveModel for DiffDynamics {
         }
     }
 
+    /// A contact stops the wheels: their rates go to 0 at once (the lecture's model has
+    /// no wall; an impact is outside it), their angles hold.
+    fn halted(&self, s: &State) -> State {
+        State {
+            wheel_rates: [0.0, 0.0],
+            wheel_angles: s.wheel_angles,
+        }
+    }
+
     fn forward(&self, s: &State, _: &Torques) -> Twist {
         self.body_twist(s.wheel_rates)
     }

@@ -80,6 +80,13 @@ pub trait DriveModel: Copy {
         Self::Input::default()
     }
 
+    /// The state of a robot stopped dead by a contact: whatever moves of it (wheel
+    /// rates) at rest, angles kept. A kinematic drive's inputs are its motion: its state
+    /// is kept.
+    fn halted(&self, state: &Self::State) -> Self::State {
+        *state
+    }
+
     /// Forward kinematics: the body twist the inputs produce in this state.
     fn forward(&self, state: &Self::State, input: &Self::Input) -> Twist;
 

@@ -1,13 +1,40 @@
 //! A world's contact: its obstacles, its setting, each robot's footprint, override and
 //! stall, and the step that stops robots at first contact ([`crate::collide`]).
+//!
+//! # Which robots a step checks
+//! Each robot taking part claims a disc around itself ([`super::claims`]) that meets no
+//! obstacle and no other robot's claim, and gets a budget: how far its reference point
+//! may travel before its footprint could leave the disc (the disc's radius less the
+//! footprint's reach). The step itself spends each robot's budget by the chord it moved
+//! ([`super::store::Guard`]); a robot whose budget holds cannot have touched anything. The
+//! contact pass then looks only at the robots that breached their budget and the robots
+//! whose claims their swept boxes meet: [`collide::resolve`] stops those at first
+//! contact, and each of them claims a fresh disc where it ended. A robot too near
+//! something to claim room beyond its footprint (a stalled one, say) gets a budget of 0:
+//! it may stand still unchecked, and any motion is checked.
+//!
+//! A change the claims cannot follow (obstacles, the setting, a reset) makes every robot
+//! claim afresh at the next step; a spawned robot, or another server's robot seen
+//! somewhere new, makes the robots whose claims it meets claim afresh.
 
+use super::claims::{disc_meets, CenterGrid, Claim, Claims, Fresh};
 use super::{store::Clock, World};
 use crate::collide::{self, shape::Shape, Mover, Static, Touch};
 use fleetsim_proto::geometry::{Collisions, Footprint, Obstacle};
 use fleetsim_proto::{ProtoError, RobotSpec};
-use nalgebra::Isometry2;
+use nalgebra::{Isometry2, Point2};
 use std::collections::HashMap;
 use std::sync::Arc;
+
+/// A claim's radius exceeds its robot's footprint reach by at most this (m).
+const CLAIM_SLACK: f64 = 1.0;
+
+/// Fewer robots than this are checked on the calling thread (a pool costs more).
+#[cfg(feature = "parallel")]
+const PARALLEL_FROM: usize = 128;
+
+/// Kept off a claim's budget for the rounding of the distances it was made from (m).
+const CLAIM_MARGIN: f64 = 1e-6;
 
 /// One robot's contact data, by handle slot: kept only for a robot whose spec gave a
 /// footprint or a setting, or while it is stalled (a robot costs nothing here
@@ -36,8 +63,12 @@ pub(super) struct Contact {
     pub robots: HashMap<u32, RobotContact, collide::CellHash>,
     /// Robots whose spec says `collisions = "stop"`.
     pub stop_overrides: usize,
+    /// Robots whose spec gives `collisions` at all.
+    overrides: usize,
     /// Each robot's footprint by slot (shared: one per footprint or drive spec).
     pub shapes: Vec<Option<Arc<Shape>>>,
+    /// Each footprint's reach, by slot.
+    reaches: Vec<f64>,
     /// The default footprints made so far, by drive spec.
     defaults: HashMap<String, Arc<Shape>>,
     /// Robots of other servers: id, pose and footprint; they block, and do not move
@@ -47,6 +78,19 @@ pub(super) struct Contact {
     /// newly touches (at most [`NEWS_KEPT`]; the rest are counted in `news_dropped`).
     pub news: Vec<(u32, Vec<String>)>,
     pub news_dropped: u64,
+    /// The robots' claims, while the stores keep guards.
+    claims: Claims,
+    guards: bool,
+    /// Every robot must claim afresh at the next step.
+    dirty: bool,
+    /// Discs (centre, radius) that a claim met must be claimed afresh at the next step.
+    pending: Vec<(Point2<f64>, f64)>,
+    /// The robots a step checks are marked with its number, by slot.
+    mark: Vec<u32>,
+    generation: u32,
+    /// The other servers' robots by position, and their largest reach.
+    foreign_grid: CenterGrid,
+    foreign_reach: f64,
 }
 
 /// New contacts kept between two [`World::take_contacts`].
@@ -73,6 +117,9 @@ impl Contact {
 
     /// A robot's setting, by slot.
     pub fn over(&self, slot: u32) -> Option<Collisions> {
+        if self.overrides == 0 {
+            return None;
+        }
         self.robots.get(&slot).and_then(|r| r.collisions)
     }
 
@@ -89,10 +136,20 @@ impl Contact {
         let at = slot as usize;
         if self.shapes.len() <= at {
             self.shapes.resize(at + 1, None);
+            self.reaches.resize(at + 1, 0.0);
+        }
+        self.reaches[at] = shape.reach();
+        // Robots whose claims it stands in must look again.
+        if self.guards {
+            let p = spec.pose.to_isometry().translation.vector;
+            self.pending.push((Point2::from(p), shape.reach()));
         }
         self.shapes[at] = Some(shape);
         if spec.collisions == Some(Collisions::Stop) {
             self.stop_overrides += 1;
+        }
+        if spec.collisions.is_some() {
+            self.overrides += 1;
         }
         let rc = RobotContact {
             footprint: spec.footprint.clone(),
@@ -106,12 +163,16 @@ impl Contact {
 
     /// Forget a despawned robot.
     pub fn despawned(&mut self, slot: u32) {
+        self.claims.remove(slot);
         if let Some(s) = self.shapes.get_mut(slot as usize) {
             *s = None;
         }
         if let Some(rc) = self.robots.remove(&slot) {
             if rc.collisions == Some(Collisions::Stop) {
                 self.stop_overrides -= 1;
+            }
+            if rc.collisions.is_some() {
+                self.overrides -= 1;
             }
         }
     }
@@ -127,6 +188,69 @@ impl Contact {
 
     fn stalled(&self, slot: u32) -> &[String] {
         self.robots.get(&slot).map_or(&[], |r| r.stalled.as_slice())
+    }
+
+    /// Every robot claims afresh at the next step (a change the claims cannot follow).
+    pub fn invalidate(&mut self) {
+        self.dirty = true;
+    }
+
+    /// Robot `slot`'s footprint, body frame.
+    fn shape(&self, slot: u32) -> Option<&Shape> {
+        self.shapes.get(slot as usize).and_then(Option::as_deref)
+    }
+
+    /// The largest budget robot `slot` may claim with footprint `shape` (world frame) at
+    /// `p`, its reach `reach`: at most [`CLAIM_SLACK`]; no more than the distance of its
+    /// bounding disc from another server's robot's; against every other claim, no more
+    /// than the gap between the footprints less that claim's budget; and against each
+    /// robot claiming in this same step (`fresh`, at its new pose), half the gap.
+    fn room(&self, slot: u32, p: &Point2<f64>, shape: &Shape, reach: f64, fresh: &Fresh) -> f64 {
+        let mut b = CLAIM_SLACK;
+        let at = collide::shape::Aabb { min: *p, max: *p };
+        self.foreign_grid
+            .visit(&at.grown(reach + b + self.foreign_reach), |k| {
+                let (_, pose, other) = &self.foreign[k as usize];
+                let d = (pose.translation.vector - p.coords).norm();
+                b = b.min(d - reach - other.reach());
+            });
+        let gen = self.generation;
+        self.claims.near(&at, reach + b, |c| {
+            // The footprints are at least this far apart: only a nearer claim can limit.
+            let apart = (c.center - p).norm() - reach - f64::from(c.reach);
+            if apart - f64::from(c.budget) >= b || c.slot == slot {
+                return;
+            }
+            // A robot claiming now is in `fresh`.
+            if self.mark.get(c.slot as usize) == Some(&gen) {
+                return;
+            }
+            if let (Some(full), Some(other)) = (self.claims.get(c.slot), self.shape(c.slot)) {
+                let gap = collide::shape::gap(shape, &other.moved(&full.pose));
+                b = b.min(gap - full.budget);
+            }
+        });
+        fresh.near(&at, reach + b, |k, pose, r| {
+            let apart = (pose.translation.vector - p.coords).norm() - reach - r;
+            if 0.5 * apart >= b || k == slot {
+                return;
+            }
+            if let Some(other) = self.shape(k) {
+                b = b.min(0.5 * collide::shape::gap(shape, &other.moved(pose)));
+            }
+        });
+        b
+    }
+
+    /// Mark robot `slot` as checked this step; `false` if it already was.
+    fn mark(&mut self, slot: u32) -> bool {
+        let at = slot as usize;
+        if self.mark.len() <= at {
+            self.mark.resize(at + 1, 0);
+        }
+        let fresh = self.mark[at] != self.generation;
+        self.mark[at] = self.generation;
+        fresh
     }
 }
 
@@ -144,6 +268,7 @@ impl World {
         map: Option<&fleetsim_proto::geometry::Grid>,
     ) -> Result<(), ProtoError> {
         self.contact.statics = Some(Arc::new(Static::new(obstacles, map)?));
+        self.contact.invalidate();
         Ok(())
     }
 
@@ -155,12 +280,32 @@ impl World {
     /// The world's contact setting; `None`: `stop` when it has obstacles, else `off`.
     pub fn set_collisions(&mut self, mode: Option<Collisions>) {
         self.contact.mode = mode;
+        self.contact.invalidate();
     }
 
     /// Robots of other servers as obstacles for the next steps (a server takes them
     /// from their frames): each blocks this world's robots where it stands.
     pub fn set_foreign(&mut self, robots: Vec<(String, Isometry2<f64>, Arc<Shape>)>) {
-        self.contact.foreign = robots;
+        let c = &mut self.contact;
+        // A robot seen somewhere new (or first seen) may stand in a claim.
+        for (k, (id, pose, shape)) in robots.iter().enumerate() {
+            let same = c
+                .foreign
+                .get(k)
+                .is_some_and(|(i, p, s)| i == id && p == pose && Arc::ptr_eq(s, shape));
+            if !same && c.guards {
+                c.pending
+                    .push((Point2::from(pose.translation.vector), shape.reach()));
+            }
+        }
+        c.foreign_grid.clear();
+        c.foreign_reach = 0.0;
+        for (k, (_, pose, shape)) in robots.iter().enumerate() {
+            c.foreign_grid
+                .insert(k as u32, &Point2::from(pose.translation.vector));
+            c.foreign_reach = c.foreign_reach.max(shape.reach());
+        }
+        c.foreign = robots;
     }
 
     /// Whether steps are checked for contact (the world's setting is `stop`, or some
@@ -233,41 +378,168 @@ impl World {
         }
     }
 
-    /// One step with contact: every robot steps freely, then those whose motion touches
-    /// something go back to their first contact, stop and stall ([`collide::resolve`]).
+    /// Ready the guards for a contact step: on (all breached) if they were off; every
+    /// guard breached after a change the claims cannot follow; the guards of robots whose
+    /// claims a new robot meets, breached.
+    fn arm(&mut self) {
+        let c = &mut self.contact;
+        if !c.guards {
+            self.stores.iter_mut().for_each(|st| st.set_guarded(true));
+            c.guards = true;
+            c.dirty = true;
+        }
+        if c.generation == u32::MAX {
+            // Marks and claims of 2³² steps ago would pass for this step's.
+            c.generation = 0;
+            c.mark.fill(0);
+            c.dirty = true;
+        }
+        if c.dirty {
+            self.stores.iter_mut().for_each(|st| st.breach_all());
+            c.claims.clear();
+            c.pending.clear();
+            c.dirty = false;
+            return;
+        }
+        let mut hit: Vec<u32> = Vec::new();
+        for (p, r) in std::mem::take(&mut c.pending) {
+            let b = collide::shape::Aabb { min: p, max: p }.grown(r);
+            c.claims.near(&b, 0.0, |claim| {
+                if (claim.center - p).norm() <= claim.radius() + r {
+                    hit.push(claim.slot);
+                }
+            });
+        }
+        for k in hit {
+            if let Some(e) = self.slots.get(k as usize).filter(|e| e.at != super::FREE) {
+                let (s, i) = super::split(e.at);
+                self.stores[s].set_budget(i, -1.0, 0.0);
+            }
+        }
+    }
+
+    /// Drop the guards (contact went off).
+    pub(super) fn disarm(&mut self) {
+        if self.contact.guards {
+            self.stores.iter_mut().for_each(|st| st.set_guarded(false));
+            self.contact.guards = false;
+            self.contact.claims.clear();
+        }
+    }
+
+    /// One step with contact: every robot steps freely, then those whose step breached
+    /// their guard, and those whose claims such a step reaches, are checked: where their
+    /// motion touches something they go back to their first contact, stop and stall
+    /// ([`collide::resolve`]), and each claims a fresh disc.
     pub(super) fn step_with_contact(&mut self, dt: f64) {
-        let who: Vec<(usize, usize, u32)> = self
-            .each()
-            .filter_map(|(s, i)| {
+        self.arm();
+        self.step_plain(dt, 1);
+        let clock: Clock = self.clock();
+        self.contact.generation += 1;
+        // The robots that breached, then those whose claims their swept boxes meet.
+        let mut who: Vec<(usize, usize, u32)> = Vec::new();
+        let mut at = Vec::new();
+        for s in 0..self.stores.len() {
+            at.clear();
+            self.stores[s].take_breaches(&mut at);
+            for &i in &at {
                 let slot = self.ids.slot(self.stores[s].id_at(i));
-                self.contact
-                    .takes_part(self.contact.over(slot))
-                    .then_some((s, i, slot))
-            })
-            .collect();
+                if self.contact.takes_part(self.contact.over(slot)) {
+                    self.contact.mark(slot);
+                    who.push((s, i, slot));
+                } else {
+                    // It touches nothing: it never needs a check.
+                    self.stores[s].set_budget(i, f64::INFINITY, 0.0);
+                }
+            }
+        }
+        if who.is_empty() {
+            return;
+        }
+        // Each breached robot's swept box: the claims and other servers' robots it meets
+        // (in parallel: reads only).
+        let this = &*self;
+        let one = |&(s, i, slot): &(usize, usize, u32)| -> (Vec<u32>, Vec<u32>) {
+            let st = &this.stores[s];
+            let end = st.pose(i);
+            let start = st.guard(i).map_or(*end, |g| g.before);
+            let reach = this
+                .contact
+                .reaches
+                .get(slot as usize)
+                .copied()
+                .unwrap_or(0.0);
+            let b = collide::swept(&start, end, reach);
+            let c = &this.contact;
+            let mut near = Vec::new();
+            c.claims.near(&b, 0.0, |claim| {
+                if claim.slot != slot && disc_meets(&claim.center, claim.radius(), &b) {
+                    near.push(claim.slot);
+                }
+            });
+            let mut foreign = Vec::new();
+            if !c.foreign.is_empty() {
+                c.foreign_grid.visit(&b.grown(c.foreign_reach), |f| {
+                    let (_, pose, shape) = &c.foreign[f as usize];
+                    if disc_meets(&Point2::from(pose.translation.vector), shape.reach(), &b) {
+                        foreign.push(f);
+                    }
+                });
+            }
+            (near, foreign)
+        };
+        #[cfg(feature = "parallel")]
+        let found: Vec<(Vec<u32>, Vec<u32>)> = {
+            use rayon::prelude::*;
+            if who.len() > PARALLEL_FROM {
+                who.par_iter().map(one).collect()
+            } else {
+                who.iter().map(one).collect()
+            }
+        };
+        #[cfg(not(feature = "parallel"))]
+        let found: Vec<(Vec<u32>, Vec<u32>)> = who.iter().map(one).collect();
+        let mut foreign: Vec<u32> = Vec::new();
+        for (near, f) in found {
+            foreign.extend(f);
+            for j in near {
+                if !self.contact.mark(j) {
+                    continue;
+                }
+                match self.slots.get(j as usize).filter(|e| e.at != super::FREE) {
+                    Some(e) => {
+                        let (s2, i2) = super::split(e.at);
+                        who.push((s2, i2, j));
+                    }
+                    None => self.contact.claims.remove(j),
+                }
+            }
+        }
+        who.sort_unstable();
+        foreign.sort_unstable();
+        foreign.dedup();
         let shapes: Vec<Arc<Shape>> = who
             .iter()
             .map(|&(s, i, slot)| self.shape_at(s, i, slot))
             .collect();
-        let start: Vec<Isometry2<f64>> = who
-            .iter()
-            .map(|&(s, i, _)| *self.stores[s].pose(i))
-            .collect();
-        self.step_plain(dt, 1);
-        let clock: Clock = self.clock();
         let movers: Vec<Mover> = who
             .iter()
-            .zip(&start)
             .zip(&shapes)
-            .map(|((&(s, i, _), start), shape)| Mover {
-                start: *start,
-                end: *self.stores[s].pose(i),
-                shape,
+            .map(|(&(s, i, _), shape)| {
+                let end = *self.stores[s].pose(i);
+                Mover {
+                    start: self.stores[s].guard(i).map_or(end, |g| g.before),
+                    end,
+                    shape,
+                }
             })
-            .chain(self.contact.foreign.iter().map(|(_, pose, shape)| Mover {
-                start: *pose,
-                end: *pose,
-                shape,
+            .chain(foreign.iter().map(|&f| {
+                let (_, pose, shape) = &self.contact.foreign[f as usize];
+                Mover {
+                    start: *pose,
+                    end: *pose,
+                    shape,
+                }
             }))
             .collect();
         let local = who.len();
@@ -281,12 +553,14 @@ impl World {
             let stayed = !moved[stop.index];
             stalled[stop.index] = true;
             self.stores[s].place(i, stop.pose, clock);
-            self.stores[s].stop(i, clock);
+            self.stores[s].halt(i, clock);
             let names: Vec<String> = stop
                 .touching
                 .iter()
                 .map(|t| match *t {
-                    Touch::Robot(k) if k >= local => self.contact.foreign[k - local].0.clone(),
+                    Touch::Robot(k) if k >= local => {
+                        self.contact.foreign[foreign[k - local] as usize].0.clone()
+                    }
                     Touch::Robot(k) => {
                         let (s2, i2, _) = who[k];
                         self.id_of(s2, i2).to_string()
@@ -323,6 +597,70 @@ impl World {
                 self.contact.set_stalled(slot, Vec::new());
             }
         }
+        self.claim(&who);
+    }
+
+    /// The checked robots claim fresh discs where they ended: first each stands in the
+    /// grid with a disc of its reach, then each takes the room it has ([`Contact::room`],
+    /// in parallel: every robot's answer depends on the others' poses only), then the
+    /// claims and budgets are written.
+    fn claim(&mut self, who: &[(usize, usize, u32)]) {
+        let c = &self.contact;
+        let stores = &self.stores;
+        let reach = |slot: u32| c.reaches.get(slot as usize).copied().unwrap_or(0.0);
+        let fresh = Fresh::new(
+            who.iter()
+                .map(|&(s, i, slot)| (slot, *stores[s].pose(i), reach(slot)))
+                .collect(),
+        );
+        // The budget: room among the claims, and no more than the footprint's gap to the
+        // nearest obstacle (every point of it moves at most the budget).
+        let one = |&(s, i, slot): &(usize, usize, u32)| -> f64 {
+            let Some(body) = c.shape(slot) else {
+                return 0.0;
+            };
+            let pose = stores[s].pose(i);
+            let p = Point2::from(pose.translation.vector);
+            let shape = body.moved(pose);
+            let b = c.room(slot, &p, &shape, reach(slot), &fresh);
+            match &c.statics {
+                Some(st) if b > 0.0 => b.min(st.gap(&shape, &p, reach(slot), b)),
+                _ => b,
+            }
+        };
+        #[cfg(feature = "parallel")]
+        let rooms: Vec<f64> = {
+            use rayon::prelude::*;
+            if who.len() > PARALLEL_FROM {
+                who.par_iter().map(one).collect()
+            } else {
+                who.iter().map(one).collect()
+            }
+        };
+        #[cfg(not(feature = "parallel"))]
+        let rooms: Vec<f64> = who.iter().map(one).collect();
+        for (&(s, i, slot), room) in who.iter().zip(rooms) {
+            let spare = room - CLAIM_MARGIN;
+            // A stalled robot is checked as soon as it moves.
+            let budget = if spare > 0.0 && self.contact.stalled(slot).is_empty() {
+                spare
+            } else {
+                0.0
+            };
+            let reach = self
+                .contact
+                .reaches
+                .get(slot as usize)
+                .copied()
+                .unwrap_or(0.0);
+            let claim = Claim {
+                pose: *self.stores[s].pose(i),
+                reach,
+                budget,
+            };
+            self.contact.claims.set(slot, claim);
+            self.stores[s].set_budget(i, budget, reach);
+        }
     }
 
     /// The contacts made since the last call: each robot (by id) with what it newly
@@ -348,5 +686,190 @@ impl World {
     pub(super) fn stall_of(&self, s: usize, i: usize) -> Option<&[String]> {
         let slot = self.ids.slot(self.stores[s].id_at(i));
         Some(self.contact.stalled(slot)).filter(|v| !v.is_empty())
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use fleetsim_proto::spec::{
+        AckermannParams, DiffDynamicsParams, DifferentialParams, MecanumParams,
+    };
+    use fleetsim_proto::{Command, DriveSpec, Pose, Twist};
+    use rand::{Rng, SeedableRng};
+
+    fn drives() -> [DriveSpec; 4] {
+        [
+            DriveSpec::Differential(DifferentialParams {
+                wheel_separation: 0.4,
+                wheel_radius: 0.05,
+                max_wheel_speed: 1.0,
+            }),
+            DriveSpec::DiffDynamics(DiffDynamicsParams {
+                wheel_separation: 0.5,
+                wheel_radius: 0.1,
+                mass: 10.0,
+                com_offset: 0.05,
+                inertia: 0.5,
+                wheel_inertia: 0.01,
+                friction: 0.2,
+                max_torque: 2.0,
+            }),
+            DriveSpec::Ackermann(AckermannParams {
+                wheelbase: 0.5,
+                track: 0.3,
+                wheel_radius: 0.08,
+                max_speed: 1.5,
+                max_steer_angle: 0.6,
+                max_steer_rate: 1.0,
+            }),
+            DriveSpec::Mecanum(MecanumParams {
+                wheel_radius: 0.05,
+                half_length: 0.2,
+                half_width: 0.15,
+                max_wheel_speed: 2.0,
+            }),
+        ]
+    }
+
+    fn spec(id: String, drive: DriveSpec, x: f64, y: f64, theta: f64) -> RobotSpec {
+        RobotSpec {
+            id,
+            drive,
+            pose: Pose { x, y, theta },
+            footprint: None,
+            collisions: None,
+            command_timeout: None,
+            server: None,
+            odometry: None,
+        }
+    }
+
+    /// Robots at random free places in a pen with random walls.
+    fn robots(world: &World, rng: &mut impl Rng, n: usize, tag: &str) -> Vec<RobotSpec> {
+        let mut out: Vec<RobotSpec> = Vec::new();
+        let drives = drives();
+        for _ in 0..100 * n {
+            if out.len() == n {
+                break;
+            }
+            let s = spec(
+                format!("{tag}{}", out.len()),
+                drives[rng.gen_range(0..drives.len())],
+                rng.gen_range(1.0..29.0),
+                rng.gen_range(1.0..29.0),
+                rng.gen_range(0.0..std::f64::consts::TAU),
+            );
+            let mut batch = out.clone();
+            batch.push(s.clone());
+            if world.check_spawn(&batch).is_ok() {
+                out.push(s);
+            }
+        }
+        assert_eq!(out.len(), n, "no room for {n} robots");
+        out
+    }
+
+    fn twist(rng: &mut impl Rng) -> Command {
+        Command::twist(Twist::new(
+            rng.gen_range(-0.6..1.0),
+            rng.gen_range(-0.3..0.3),
+            rng.gen_range(-1.0..1.0),
+        ))
+    }
+
+    /// The claims change which robots a step looks at, never where any robot ends: a
+    /// world that checks every robot at every step (its claims dropped before each) goes
+    /// through the same states, bit for bit, while robots collide, are commanded anew,
+    /// spawned, despawned, and other servers' robots move.
+    #[test]
+    fn claims_change_nothing_but_the_work() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut walls: Vec<Obstacle> = vec![Obstacle::Polyline {
+            id: Some("pen".into()),
+            points: vec![
+                [0.0, 0.0],
+                [30.0, 0.0],
+                [30.0, 30.0],
+                [0.0, 30.0],
+                [0.0, 0.0],
+            ],
+        }];
+        for i in 0..40 {
+            let (x, y, a) = (
+                rng.gen_range(2.0..28.0),
+                rng.gen_range(2.0..28.0),
+                rng.gen_range(0.0..std::f64::consts::PI),
+            );
+            walls.push(Obstacle::Segment {
+                id: Some(format!("w{i}")),
+                a: [x, y],
+                b: [x + 2.0 * a.cos(), y + 2.0 * a.sin()],
+            });
+        }
+        let mut lazy = World::new();
+        lazy.set_obstacles(&walls).unwrap();
+        let first = robots(&lazy, &mut rng, 160, "r");
+        lazy.spawn(first, 0.0, 0.0).unwrap();
+        let mut full = World::new();
+        full.set_obstacles(&walls).unwrap();
+        full.spawn(lazy.specs(), 0.0, 0.0).unwrap();
+        let ids: Vec<String> = lazy.ids().map(String::from).collect();
+        let mut checked = 0;
+        let mut stalls = 0;
+        for step in 0..400 {
+            if step % 60 == 0 {
+                for id in &ids {
+                    if rng.gen_bool(0.5) {
+                        let cmd = twist(&mut rng);
+                        let _ = lazy.command(id, &cmd, 0.0);
+                        let _ = full.command(id, &cmd, 0.0);
+                    }
+                }
+            }
+            if step == 200 {
+                let more = robots(&lazy, &mut rng, 20, "late");
+                lazy.spawn(more.clone(), 0.0, 0.0).unwrap();
+                full.spawn(more, 0.0, 0.0).unwrap();
+                for id in ["late0", "late1", "r3", "r4"] {
+                    lazy.despawn(id);
+                    full.despawn(id);
+                }
+            }
+            if step % 25 == 0 {
+                // Two robots of another server, somewhere new each time.
+                let shape = Arc::new(Shape::circle(Point2::origin(), 0.3));
+                let foreign: Vec<(String, Isometry2<f64>, Arc<Shape>)> = (0..2)
+                    .map(|k| {
+                        let p = nalgebra::Vector2::new(
+                            rng.gen_range(1.0..29.0),
+                            rng.gen_range(1.0..29.0),
+                        );
+                        (format!("b/{k}"), Isometry2::new(p, 0.0), shape.clone())
+                    })
+                    .collect();
+                lazy.set_foreign(foreign.clone());
+                full.set_foreign(foreign);
+            }
+            full.contact.invalidate();
+            lazy.step(0.05);
+            full.step(0.05);
+            let (a, b) = (lazy.states(), full.states());
+            for (a, b) in a.iter().zip(&b) {
+                assert_eq!(a.id, b.id);
+                assert_eq!(a.pose.x.to_bits(), b.pose.x.to_bits(), "{} at {step}", a.id);
+                assert_eq!(a.pose.y.to_bits(), b.pose.y.to_bits(), "{} at {step}", a.id);
+                assert_eq!(a.pose.theta.to_bits(), b.pose.theta.to_bits(), "{}", a.id);
+                assert_eq!(a.contacts, b.contacts, "{} at {step}", a.id);
+            }
+            stalls += a.iter().filter(|s| s.stalled).count();
+            checked += a.len();
+        }
+        assert!(
+            stalls * 20 > checked,
+            "only {stalls} of {checked} robot-steps stalled: the test tests little"
+        );
+        assert_eq!(lazy.take_contacts(), full.take_contacts());
     }
 }

@@ -19,6 +19,7 @@
 //! step would compute, with no trigonometry and without touching the rest of the robot.
 //! Its wheel angles are rolled forward when they are read.
 
+mod claims;
 mod contact;
 mod ids;
 mod store;
@@ -546,6 +547,7 @@ impl World {
                 self.step_with_contact(dt);
             }
         } else {
+            self.disarm();
             self.step_plain(dt, count);
         }
     }
@@ -610,6 +612,7 @@ impl World {
         self.expiry = f64::INFINITY;
         self.time = 0.0;
         self.steps = 0;
+        self.contact.invalidate();
         self.contact.robots.retain(|_, r| {
             r.stalled.clear();
             r.footprint.is_some() || r.collisions.is_some()

@@ -17,6 +17,55 @@ const EXPIRED: u8 = 4;
 /// A step would have made the robot's pose or twist non-finite: it was undone and the
 /// robot stopped (reported once by [`AnyStore::take_non_finite`]).
 const NON_FINITE: u8 = 8;
+/// A guarded step moved the robot further than its contact budget allows: the world's
+/// contact pass must check this step (see [`Guard`]).
+const BREACH: u8 = 16;
+
+/// A robot's contact guard, kept while the world checks contact: where the robot stood
+/// before its last step, and how much farther (m) its reference point may travel before
+/// it could leave the disc it has claimed (`crate::world::contact`). A budget below 0
+/// makes every step a breach; 0 lets the robot stand still unchecked.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Guard {
+    pub(super) before: Isometry2<f64>,
+    pub(super) budget: f64,
+    /// The footprint's reach: how far its farthest point is from the reference point.
+    pub(super) lever: f64,
+}
+
+impl Guard {
+    /// A guard that breaches at the next step, whatever the robot does.
+    pub(super) fn breached(pose: Isometry2<f64>) -> Guard {
+        Guard {
+            before: pose,
+            budget: -1.0,
+            lever: 0.0,
+        }
+    }
+
+    /// Spend a step that moved the reference point by `chord` (m) and turned the robot
+    /// by `turn` (|Δ(cos θ, sin θ)|): no point of the footprint moved farther from where
+    /// it was than `chord + turn·lever` (a chord of its own arc), nor strayed farther
+    /// along the arc. `true` if the budget did not suffice (a breach). The budget
+    /// shrinks by a few ulps more, so rounding never lets a robot creep past it.
+    #[inline]
+    fn spend(&mut self, chord: f64, turn: f64) -> bool {
+        let d = chord + turn * self.lever;
+        if self.budget < d {
+            self.budget = -1.0;
+            return true;
+        }
+        self.budget = (self.budget - d) * (1.0 - 4.0 * f64::EPSILON);
+        false
+    }
+}
+
+/// |Δ(cos θ, sin θ)| between two rotations.
+#[inline]
+fn turn(a: &nalgebra::UnitComplex<f64>, b: &nalgebra::UnitComplex<f64>) -> f64 {
+    let (x, y) = (a.re - b.re, a.im - b.im);
+    (x * x + y * y).sqrt()
+}
 
 /// The parameters and command timeout shared by robots of one store.
 #[derive(Debug, Clone, Copy)]
@@ -118,6 +167,8 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
         clock: Clock,
     ) -> Result<f64, ProtoError>;
     fn stop(&mut self, i: usize, clock: Clock);
+    /// Stop robot `i` dead (a contact): its inputs stopped and its wheels at rest.
+    fn halt(&mut self, i: usize, clock: Clock);
     /// Put robot `i` at `pose` (a contact's), keeping its state and inputs.
     fn place(&mut self, i: usize, pose: Isometry2<f64>, clock: Clock);
     /// Stop the robots whose command is older than their timeout; push their id offsets,
@@ -141,6 +192,16 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
     /// The same, as tasks of at most [`CHUNK`] robots each, pushed to `out`.
     #[cfg(feature = "parallel")]
     fn step_tasks<'s>(&'s mut self, steps: Steps, out: &mut Vec<Task<'s>>);
+    /// Keep a [`Guard`] per robot (every step then records where each robot stood and
+    /// flags a breach of its budget), or drop the guards. Turning them on breaches all.
+    fn set_guarded(&mut self, on: bool);
+    /// Every guard breached (at the next step).
+    fn breach_all(&mut self);
+    fn guard(&self, i: usize) -> Option<&Guard>;
+    fn set_budget(&mut self, i: usize, budget: f64, lever: f64);
+    /// Push the indices of the robots whose last step breached their guard, clearing
+    /// the flag.
+    fn take_breaches(&mut self, out: &mut Vec<usize>);
 }
 
 /// A store's columns.
@@ -165,6 +226,9 @@ struct Store<M: Stored> {
     /// Offset of the robot's id in the world's id arena.
     id_at: Vec<u32>,
     odometry: Vec<Odometry>,
+    /// Empty, or one per robot while the world checks contact.
+    guard: Vec<Guard>,
+    guarded: bool,
     classes: Vec<Class<M>>,
     free_classes: Vec<u32>,
     /// The class given last (a fleet's robots arrive together).
@@ -189,6 +253,9 @@ macro_rules! every_column {
         if $store.odometric {
             $store.odometry.$method($($arg),*);
         }
+        if $store.guarded {
+            $store.guard.$method($($arg),*);
+        }
     }};
 }
 
@@ -209,6 +276,8 @@ impl<M: Stored> Store<M> {
             spawn: Vec::new(),
             id_at: Vec::new(),
             odometry: Vec::new(),
+            guard: Vec::new(),
+            guarded: false,
             classes: Vec::new(),
             free_classes: Vec::new(),
             last_class: 0,
@@ -312,6 +381,7 @@ impl<M: Stored> Store<M> {
             class,
             rolled,
             odometry,
+            guard,
             classes,
             alarm,
             ..
@@ -324,6 +394,7 @@ impl<M: Stored> Store<M> {
             class,
             rolled,
             odometry,
+            guard,
             alarm,
         };
         (cols, classes)
@@ -368,6 +439,9 @@ impl<M: Stored> AnyStore for Store<M> {
         self.spawn.push(e.pose);
         self.id_at.push(u32::MAX);
         self.odometry.extend(e.odometry);
+        if self.guarded {
+            self.guard.push(Guard::breached(e.pose.to_isometry()));
+        }
         Ok(())
     }
 
@@ -464,6 +538,13 @@ impl<M: Stored> AnyStore for Store<M> {
         self.flags[i] = (self.flags[i] & !SATURATED) | EXPIRED;
     }
 
+    fn halt(&mut self, i: usize, clock: Clock) {
+        self.stop(i, clock);
+        let p = self.class_of(i).params;
+        let m = &mut self.motion[i];
+        m.state = p.halted(&m.state);
+    }
+
     fn stop_stale(&mut self, now: f64, clock: Clock, out: &mut Vec<u32>, next: &mut f64) {
         for i in 0..self.len() {
             if self.flags[i] & EXPIRED != 0 {
@@ -524,6 +605,7 @@ impl<M: Stored> AnyStore for Store<M> {
             + bytes(&self.spawn)
             + bytes(&self.id_at);
         out.odometry += bytes(&self.odometry);
+        out.pose += bytes(&self.guard);
         out.classes += bytes(&self.classes) + bytes(&self.free_classes);
     }
 
@@ -561,6 +643,44 @@ impl<M: Stored> AnyStore for Store<M> {
             rest = tail;
         }
     }
+
+    fn set_guarded(&mut self, on: bool) {
+        self.guarded = on;
+        self.guard = if on {
+            self.poses.iter().map(|&p| Guard::breached(p)).collect()
+        } else {
+            Vec::new()
+        };
+        for f in &mut self.flags {
+            *f &= !BREACH;
+        }
+    }
+
+    fn breach_all(&mut self) {
+        for g in &mut self.guard {
+            g.budget = -1.0;
+        }
+    }
+
+    fn guard(&self, i: usize) -> Option<&Guard> {
+        self.guard.get(i)
+    }
+
+    fn set_budget(&mut self, i: usize, budget: f64, lever: f64) {
+        if let Some(g) = self.guard.get_mut(i) {
+            g.budget = budget;
+            g.lever = lever;
+        }
+    }
+
+    fn take_breaches(&mut self, out: &mut Vec<usize>) {
+        for (i, f) in self.flags.iter_mut().enumerate() {
+            if *f & BREACH != 0 {
+                *f &= !BREACH;
+                out.push(i);
+            }
+        }
+    }
 }
 
 /// Robots per rayon task: large enough to amortise scheduling, small enough to balance.
@@ -581,6 +701,8 @@ struct Cols<'a, M: Stored> {
     rolled: &'a mut [u32],
     /// Empty, or one per robot.
     odometry: &'a mut [Odometry],
+    /// Empty, or one per robot.
+    guard: &'a mut [Guard],
     alarm: &'a std::sync::atomic::AtomicBool,
 }
 
@@ -599,6 +721,11 @@ impl<'a, M: Stored> Cols<'a, M> {
         } else {
             self.odometry.split_at_mut(at)
         };
+        let (g0, g1) = if self.guard.is_empty() {
+            (Default::default(), Default::default())
+        } else {
+            self.guard.split_at_mut(at)
+        };
         (
             Cols {
                 poses: p0,
@@ -608,6 +735,7 @@ impl<'a, M: Stored> Cols<'a, M> {
                 class: c0,
                 rolled: r0,
                 odometry: o0,
+                guard: g0,
                 alarm: self.alarm,
             },
             Cols {
@@ -618,6 +746,7 @@ impl<'a, M: Stored> Cols<'a, M> {
                 class: c1,
                 rolled: r1,
                 odometry: o1,
+                guard: g1,
                 alarm: self.alarm,
             },
         )
@@ -628,14 +757,36 @@ impl<'a, M: Stored> Cols<'a, M> {
     /// neighbouring robots overlap in the CPU. (Robot by robot, each compose would wait
     /// for the one before.) The result is the same, bit for bit, as taking each step
     /// across the whole fleet.
+    ///
+    /// With guards (contact on), each robot's guard records where it stood and spends
+    /// the step's chord, the straight distance its reference point moved, flagging a
+    /// breach: along the step's arc the point stays within one chord of where it began.
     #[inline]
     fn step(self, classes: &[Class<M>], steps: Steps) {
+        if self.guard.is_empty() {
+            self.run::<false>(classes, steps);
+        } else {
+            self.run::<true>(classes, steps);
+        }
+    }
+
+    #[inline]
+    fn run<const GUARD: bool>(self, classes: &[Class<M>], steps: Steps) {
         let dt = steps.dt;
         for j in 0..steps.count {
             let mark = steps.first.wrapping_add(j);
             for k in 0..self.poses.len() {
                 let pose = &mut self.poses[k];
                 if self.flags[k] & STEADY != 0 {
+                    if GUARD {
+                        let g = &mut self.guard[k];
+                        g.before = *pose;
+                        let d = &self.deltas[k];
+                        let identity = nalgebra::UnitComplex::identity();
+                        if g.spend(d.translation.vector.norm(), turn(&d.rotation, &identity)) {
+                            self.flags[k] |= BREACH;
+                        }
+                    }
                     crate::se2::compose(pose, &self.deltas[k]);
                     continue;
                 }
@@ -678,6 +829,14 @@ impl<'a, M: Stored> Cols<'a, M> {
                             });
                             o.observe(&model, &before, pose, dt);
                         }
+                    }
+                }
+                if GUARD {
+                    let g = &mut self.guard[k];
+                    g.before = before;
+                    let chord = (pose.translation.vector - before.translation.vector).norm();
+                    if g.spend(chord, turn(&pose.rotation, &before.rotation)) {
+                        self.flags[k] |= BREACH;
                     }
                 }
                 self.rolled[k] = mark;
