@@ -69,6 +69,13 @@ impl Shape {
         }
     }
 
+    /// The shape moved by `iso`, written into `out` (its points reused).
+    pub fn moved_into(&self, iso: &Isometry2<f64>, out: &mut Shape) {
+        out.pts.clear();
+        out.pts.extend(self.pts.iter().map(|p| iso * p));
+        out.radius = self.radius;
+    }
+
     pub fn aabb(&self) -> Aabb {
         let mut min = self.pts[0];
         let mut max = self.pts[0];

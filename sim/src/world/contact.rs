@@ -93,6 +93,24 @@ pub(super) struct Contact {
     foreign_reach: f64,
 }
 
+/// What a [`Contact::room`] query reuses from one robot to the next.
+#[derive(Debug)]
+struct Scratch {
+    /// Bound, slot, pose, and budget (< 0: claiming now) of each claim that may limit.
+    candidates: Vec<(f64, u32, Isometry2<f64>, f64)>,
+    /// A footprint moved to its pose.
+    shape: Shape,
+}
+
+impl Default for Scratch {
+    fn default() -> Self {
+        Scratch {
+            candidates: Vec::new(),
+            shape: Shape::circle(Point2::origin(), 0.0),
+        }
+    }
+}
+
 /// New contacts kept between two [`World::take_contacts`].
 pub const NEWS_KEPT: usize = 4096;
 
@@ -205,7 +223,18 @@ impl Contact {
     /// bounding disc from another server's robot's; against every other claim, no more
     /// than the gap between the footprints less that claim's budget; and against each
     /// robot claiming in this same step (`fresh`, at its new pose), half the gap.
-    fn room(&self, slot: u32, p: &Point2<f64>, shape: &Shape, reach: f64, fresh: &Fresh) -> f64 {
+    ///
+    /// The candidates are taken nearest first (by the bound their bounding discs give),
+    /// so that the first exact gaps leave the rest out.
+    fn room(
+        &self,
+        slot: u32,
+        p: &Point2<f64>,
+        shape: &Shape,
+        reach: f64,
+        fresh: &Fresh,
+        scratch: &mut Scratch,
+    ) -> f64 {
         let mut b = CLAIM_SLACK;
         let at = collide::shape::Aabb { min: *p, max: *p };
         self.foreign_grid
@@ -215,30 +244,42 @@ impl Contact {
                 b = b.min(d - reach - other.reach());
             });
         let gen = self.generation;
+        let cand = &mut scratch.candidates;
+        cand.clear();
         self.claims.near(&at, reach + b, |c| {
             // The footprints are at least this far apart: only a nearer claim can limit.
             let apart = (c.center - p).norm() - reach - f64::from(c.reach);
-            if apart - f64::from(c.budget) >= b || c.slot == slot {
-                return;
-            }
-            // A robot claiming now is in `fresh`.
-            if self.mark.get(c.slot as usize) == Some(&gen) {
-                return;
-            }
-            if let (Some(full), Some(other)) = (self.claims.get(c.slot), self.shape(c.slot)) {
-                let gap = collide::shape::gap(shape, &other.moved(&full.pose));
-                b = b.min(gap - full.budget);
+            let bound = apart - f64::from(c.budget);
+            // A robot claiming now (marked) is in `fresh`.
+            if bound < b && c.slot != slot && self.mark.get(c.slot as usize) != Some(&gen) {
+                if let Some(full) = self.claims.get(c.slot) {
+                    cand.push((bound, c.slot, full.pose, full.budget));
+                }
             }
         });
         fresh.near(&at, reach + b, |k, pose, r| {
             let apart = (pose.translation.vector - p.coords).norm() - reach - r;
-            if 0.5 * apart >= b || k == slot {
-                return;
-            }
-            if let Some(other) = self.shape(k) {
-                b = b.min(0.5 * collide::shape::gap(shape, &other.moved(pose)));
+            if 0.5 * apart < b && k != slot {
+                // Half the gap: a budget of −1 marks it.
+                cand.push((0.5 * apart, k, *pose, -1.0));
             }
         });
+        cand.sort_unstable_by(|x, y| x.0.total_cmp(&y.0));
+        for &(bound, k, pose, budget) in cand.iter() {
+            if bound >= b {
+                break;
+            }
+            let Some(other) = self.shape(k) else {
+                continue;
+            };
+            other.moved_into(&pose, &mut scratch.shape);
+            let gap = collide::shape::gap(shape, &scratch.shape);
+            b = b.min(if budget < 0.0 {
+                0.5 * gap
+            } else {
+                gap - budget
+            });
+        }
         b
     }
 
@@ -615,30 +656,32 @@ impl World {
         );
         // The budget: room among the claims, and no more than the footprint's gap to the
         // nearest obstacle (every point of it moves at most the budget).
-        let one = |&(s, i, slot): &(usize, usize, u32)| -> f64 {
+        let one = |scratch: &mut Scratch, &(s, i, slot): &(usize, usize, u32)| -> f64 {
             let Some(body) = c.shape(slot) else {
                 return 0.0;
             };
             let pose = stores[s].pose(i);
             let p = Point2::from(pose.translation.vector);
             let shape = body.moved(pose);
-            let b = c.room(slot, &p, &shape, reach(slot), &fresh);
+            let b = c.room(slot, &p, &shape, reach(slot), &fresh, scratch);
             match &c.statics {
                 Some(st) if b > 0.0 => b.min(st.gap(&shape, &p, reach(slot), b)),
                 _ => b,
             }
         };
+        let serial = || {
+            let mut scratch = Scratch::default();
+            who.iter().map(|w| one(&mut scratch, w)).collect()
+        };
         #[cfg(feature = "parallel")]
-        let rooms: Vec<f64> = {
+        let rooms: Vec<f64> = if who.len() > PARALLEL_FROM {
             use rayon::prelude::*;
-            if who.len() > PARALLEL_FROM {
-                who.par_iter().map(one).collect()
-            } else {
-                who.iter().map(one).collect()
-            }
+            who.par_iter().map_init(Scratch::default, one).collect()
+        } else {
+            serial()
         };
         #[cfg(not(feature = "parallel"))]
-        let rooms: Vec<f64> = who.iter().map(one).collect();
+        let rooms: Vec<f64> = serial();
         for (&(s, i, slot), room) in who.iter().zip(rooms) {
             let spare = room - CLAIM_MARGIN;
             // A stalled robot is checked as soon as it moves.
