@@ -113,17 +113,21 @@ impl Fresh {
     }
 }
 
-/// A claim as a grid cell lists it: enough to tell whether it can matter (its
-/// lengths rounded up), in 32 bytes.
+/// A claim as a grid cell lists it: its pose, and its lengths rounded up (which only
+/// ever makes a claim look larger), in 48 bytes.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Brief {
     pub slot: u32,
-    pub center: Point2<f64>,
     pub reach: f32,
     pub budget: f32,
+    pub pose: Isometry2<f64>,
 }
 
 impl Brief {
+    pub fn center(&self) -> Point2<f64> {
+        Point2::from(self.pose.translation.vector)
+    }
+
     /// The radius of a disc about the centre that holds the claim.
     pub fn radius(&self) -> f64 {
         f64::from(self.reach) + f64::from(self.budget)
@@ -145,7 +149,8 @@ fn up(v: f64) -> f32 {
 /// its centre.
 #[derive(Debug, Clone, Default)]
 pub(super) struct Claims {
-    by_slot: Vec<Option<((i64, i64), Claim)>>,
+    /// The cell each robot's claim is listed under.
+    by_slot: Vec<Option<(i64, i64)>>,
     cells: HashMap<(i64, i64), Vec<Brief>, CellHash>,
     /// No listed claim's radius exceeds this.
     pub big: f64,
@@ -156,13 +161,6 @@ impl Claims {
         self.by_slot.clear();
         self.cells.clear();
         self.big = 0.0;
-    }
-
-    pub fn get(&self, slot: u32) -> Option<&Claim> {
-        self.by_slot
-            .get(slot as usize)
-            .and_then(Option::as_ref)
-            .map(|(_, c)| c)
     }
 
     fn unlist(&mut self, slot: u32, c: (i64, i64)) {
@@ -185,12 +183,12 @@ impl Claims {
         let cell = cell_of(&claim.center());
         let brief = Brief {
             slot,
-            center: claim.center(),
             reach: up(claim.reach),
             budget: up(claim.budget),
+            pose: claim.pose,
         };
         self.big = self.big.max(brief.radius());
-        let old = self.by_slot[at].replace((cell, claim)).map(|(c, _)| c);
+        let old = self.by_slot[at].replace(cell);
         if old == Some(cell) {
             if let Some(e) = self
                 .cells
@@ -208,7 +206,7 @@ impl Claims {
     }
 
     pub fn remove(&mut self, slot: u32) {
-        if let Some((c, _)) = self.by_slot.get_mut(slot as usize).and_then(Option::take) {
+        if let Some(c) = self.by_slot.get_mut(slot as usize).and_then(Option::take) {
             self.unlist(slot, c);
         }
     }

@@ -93,6 +93,13 @@ pub(super) struct Contact {
     foreign_reach: f64,
 }
 
+/// What a [`Contact::room`] query knows of this step: the robots claiming in it, and
+/// where any robot stands now with the budget it has left.
+struct ThisStep<'a> {
+    fresh: &'a Fresh,
+    now: &'a (dyn Fn(u32) -> Option<(Isometry2<f64>, f64)> + Sync),
+}
+
 /// What a [`Contact::room`] query reuses from one robot to the next.
 #[derive(Debug)]
 struct Scratch {
@@ -232,9 +239,10 @@ impl Contact {
         p: &Point2<f64>,
         shape: &Shape,
         reach: f64,
-        fresh: &Fresh,
+        step: &ThisStep,
         scratch: &mut Scratch,
     ) -> f64 {
+        let (fresh, now) = (step.fresh, step.now);
         let mut b = CLAIM_SLACK;
         let at = collide::shape::Aabb { min: *p, max: *p };
         self.foreign_grid
@@ -248,13 +256,11 @@ impl Contact {
         cand.clear();
         self.claims.near(&at, reach + b, |c| {
             // The footprints are at least this far apart: only a nearer claim can limit.
-            let apart = (c.center - p).norm() - reach - f64::from(c.reach);
+            let apart = (c.center() - p).norm() - reach - f64::from(c.reach);
             let bound = apart - f64::from(c.budget);
             // A robot claiming now (marked) is in `fresh`.
             if bound < b && c.slot != slot && self.mark.get(c.slot as usize) != Some(&gen) {
-                if let Some(full) = self.claims.get(c.slot) {
-                    cand.push((bound, c.slot, full.pose, full.budget));
-                }
+                cand.push((bound, c.slot, c.pose, f64::from(c.budget)));
             }
         });
         fresh.near(&at, reach + b, |k, pose, r| {
@@ -271,6 +277,15 @@ impl Contact {
             }
             let Some(other) = self.shape(k) else {
                 continue;
+            };
+            // A claim shrinks as its robot spends its budget: its footprint now, grown by
+            // what is left, lies inside it (no point of the footprint moved farther than
+            // was spent).
+            let (pose, budget) = match now(k) {
+                Some((pose, left)) if budget >= 0.0 && (0.0..=budget).contains(&left) => {
+                    (pose, left)
+                }
+                _ => (pose, budget),
             };
             other.moved_into(&pose, &mut scratch.shape);
             let gap = collide::shape::gap(shape, &scratch.shape);
@@ -446,7 +461,7 @@ impl World {
         for (p, r) in std::mem::take(&mut c.pending) {
             let b = collide::shape::Aabb { min: p, max: p }.grown(r);
             c.claims.near(&b, 0.0, |claim| {
-                if (claim.center - p).norm() <= claim.radius() + r {
+                if (claim.center() - p).norm() <= claim.radius() + r {
                     hit.push(claim.slot);
                 }
             });
@@ -500,60 +515,73 @@ impl World {
         // Each breached robot's swept box: the claims and other servers' robots it meets
         // (in parallel: reads only).
         let this = &*self;
-        let one = |&(s, i, slot): &(usize, usize, u32)| -> (Vec<u32>, Vec<u32>) {
-            let st = &this.stores[s];
-            let end = st.pose(i);
-            let start = st.guard(i).map_or(*end, |g| g.before);
-            let reach = this
-                .contact
-                .reaches
-                .get(slot as usize)
-                .copied()
-                .unwrap_or(0.0);
-            let b = collide::swept(&start, end, reach);
-            let c = &this.contact;
-            let mut near = Vec::new();
-            c.claims.near(&b, 0.0, |claim| {
-                if claim.slot != slot && disc_meets(&claim.center, claim.radius(), &b) {
-                    near.push(claim.slot);
-                }
-            });
-            let mut foreign = Vec::new();
-            if !c.foreign.is_empty() {
-                c.foreign_grid.visit(&b.grown(c.foreign_reach), |f| {
-                    let (_, pose, shape) = &c.foreign[f as usize];
-                    if disc_meets(&Point2::from(pose.translation.vector), shape.reach(), &b) {
-                        foreign.push(f);
+        let one =
+            |near: &mut Vec<u32>, foreign: &mut Vec<u32>, &(s, i, slot): &(usize, usize, u32)| {
+                let st = &this.stores[s];
+                let end = st.pose(i);
+                let start = st.guard(i).map_or(*end, |g| g.before);
+                let reach = this
+                    .contact
+                    .reaches
+                    .get(slot as usize)
+                    .copied()
+                    .unwrap_or(0.0);
+                let b = collide::swept(&start, end, reach);
+                let c = &this.contact;
+                c.claims.near(&b, 0.0, |claim| {
+                    if claim.slot != slot && disc_meets(&claim.center(), claim.radius(), &b) {
+                        near.push(claim.slot);
                     }
                 });
-            }
+                if !c.foreign.is_empty() {
+                    c.foreign_grid.visit(&b.grown(c.foreign_reach), |f| {
+                        let (_, pose, shape) = &c.foreign[f as usize];
+                        if disc_meets(&Point2::from(pose.translation.vector), shape.reach(), &b) {
+                            foreign.push(f);
+                        }
+                    });
+                }
+            };
+        let serial = || {
+            let (mut near, mut foreign) = (Vec::new(), Vec::new());
+            who.iter().for_each(|w| one(&mut near, &mut foreign, w));
             (near, foreign)
         };
         #[cfg(feature = "parallel")]
-        let found: Vec<(Vec<u32>, Vec<u32>)> = {
+        let (near, mut foreign): (Vec<u32>, Vec<u32>) = if who.len() > PARALLEL_FROM {
             use rayon::prelude::*;
-            if who.len() > PARALLEL_FROM {
-                who.par_iter().map(one).collect()
-            } else {
-                who.iter().map(one).collect()
-            }
+            // In order: each run's finds, the runs joined as they stand.
+            who.par_iter()
+                .fold(
+                    || (Vec::new(), Vec::new()),
+                    |(mut n, mut f), w| {
+                        one(&mut n, &mut f, w);
+                        (n, f)
+                    },
+                )
+                .reduce(
+                    || (Vec::new(), Vec::new()),
+                    |(mut n, mut f), (n2, f2)| {
+                        n.extend(n2);
+                        f.extend(f2);
+                        (n, f)
+                    },
+                )
+        } else {
+            serial()
         };
         #[cfg(not(feature = "parallel"))]
-        let found: Vec<(Vec<u32>, Vec<u32>)> = who.iter().map(one).collect();
-        let mut foreign: Vec<u32> = Vec::new();
-        for (near, f) in found {
-            foreign.extend(f);
-            for j in near {
-                if !self.contact.mark(j) {
-                    continue;
+        let (near, mut foreign): (Vec<u32>, Vec<u32>) = serial();
+        for j in near {
+            if !self.contact.mark(j) {
+                continue;
+            }
+            match self.slots.get(j as usize).filter(|e| e.at != super::FREE) {
+                Some(e) => {
+                    let (s2, i2) = super::split(e.at);
+                    who.push((s2, i2, j));
                 }
-                match self.slots.get(j as usize).filter(|e| e.at != super::FREE) {
-                    Some(e) => {
-                        let (s2, i2) = super::split(e.at);
-                        who.push((s2, i2, j));
-                    }
-                    None => self.contact.claims.remove(j),
-                }
+                None => self.contact.claims.remove(j),
             }
         }
         who.sort_unstable();
@@ -656,6 +684,14 @@ impl World {
         );
         // The budget: room among the claims, and no more than the footprint's gap to the
         // nearest obstacle (every point of it moves at most the budget).
+        let slots = &self.slots;
+        // Where a robot stands now, and the budget it has left.
+        let now = |k: u32| -> Option<(Isometry2<f64>, f64)> {
+            let e = slots.get(k as usize).filter(|e| e.at != super::FREE)?;
+            let (s, i) = super::split(e.at);
+            let g = stores[s].guard(i)?;
+            Some((*stores[s].pose(i), g.budget))
+        };
         let one = |scratch: &mut Scratch, &(s, i, slot): &(usize, usize, u32)| -> f64 {
             let Some(body) = c.shape(slot) else {
                 return 0.0;
@@ -663,7 +699,11 @@ impl World {
             let pose = stores[s].pose(i);
             let p = Point2::from(pose.translation.vector);
             let shape = body.moved(pose);
-            let b = c.room(slot, &p, &shape, reach(slot), &fresh, scratch);
+            let step = ThisStep {
+                fresh: &fresh,
+                now: &now,
+            };
+            let b = c.room(slot, &p, &shape, reach(slot), &step, scratch);
             match &c.statics {
                 Some(st) if b > 0.0 => b.min(st.gap(&shape, &p, reach(slot), b)),
                 _ => b,
