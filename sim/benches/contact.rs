@@ -114,7 +114,7 @@ fn main() {
         100.0 * in_contact,
         t as f64 * DT
     );
-    let reps = 10;
+    let reps = 25;
     let mut rec = Record::new();
     let (mut on1, mut on2, mut off2, mut ratio) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..7 {
