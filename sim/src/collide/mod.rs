@@ -287,6 +287,50 @@ impl MapCells {
         false
     }
 
+    /// Where a ray (world frame) first enters an occupied cell within `max`.
+    fn cast(&self, origin: &Point2<f64>, dir: &Vector2<f64>, max: f64) -> Option<f64> {
+        let o = self.origin.inverse_transform_point(origin);
+        let d = self.origin.inverse_transform_vector(dir);
+        let r = self.resolution;
+        let (w, h) = (self.width as f64 * r, self.height as f64 * r);
+        // Where the ray is within the grid's box (slabs).
+        let (mut t0, mut t1) = (0.0f64, max);
+        for (p, v, hi) in [(o.x, d.x, w), (o.y, d.y, h)] {
+            if v == 0.0 {
+                if p < 0.0 || p >= hi {
+                    return None;
+                }
+            } else {
+                let (a, b) = ((0.0 - p) / v, (hi - p) / v);
+                t0 = t0.max(a.min(b));
+                t1 = t1.min(a.max(b));
+            }
+        }
+        if t0 > t1 {
+            return None;
+        }
+        // Walk from where it enters, a hair inside.
+        let start = o + d * t0;
+        let mut walk = Walk::new(&start, &d, r);
+        let mut enter = t0;
+        loop {
+            let (i, j) = (walk.x, walk.y);
+            if i >= 0 && j >= 0 && i < self.width && j < self.height {
+                if self.occupied[(j * self.width + i) as usize] {
+                    return Some(enter);
+                }
+            } else if enter > t0 {
+                return None;
+            }
+            let exit = t0 + walk.exit();
+            if exit > t1 {
+                return None;
+            }
+            enter = exit;
+            walk.advance();
+        }
+    }
+
     /// The grid's box in the world frame.
     fn aabb(&self) -> Aabb {
         let (w, h) = (
@@ -300,6 +344,61 @@ impl MapCells {
             self.origin * Point2::new(0.0, h),
         ])
         .aabb()
+    }
+}
+
+/// A ray's walk through square cells of side `cell`: the cell it is in, and the
+/// distances along it at which it crosses the next vertical and horizontal lines.
+struct Walk {
+    x: i64,
+    y: i64,
+    sx: i64,
+    sy: i64,
+    tx: f64,
+    ty: f64,
+    dtx: f64,
+    dty: f64,
+}
+
+impl Walk {
+    fn new(origin: &Point2<f64>, dir: &Vector2<f64>, cell: f64) -> Walk {
+        let (x, y) = cell_of(*origin, cell);
+        let axis = |p: f64, v: f64, c: i64| -> (i64, f64, f64) {
+            if v > 0.0 {
+                (1, ((c + 1) as f64 * cell - p) / v, cell / v)
+            } else if v < 0.0 {
+                (-1, (c as f64 * cell - p) / v, -cell / v)
+            } else {
+                (0, f64::INFINITY, f64::INFINITY)
+            }
+        };
+        let (sx, tx, dtx) = axis(origin.x, dir.x, x);
+        let (sy, ty, dty) = axis(origin.y, dir.y, y);
+        Walk {
+            x,
+            y,
+            sx,
+            sy,
+            tx,
+            ty,
+            dtx,
+            dty,
+        }
+    }
+
+    /// How far along the ray it leaves the current cell.
+    fn exit(&self) -> f64 {
+        self.tx.min(self.ty)
+    }
+
+    fn advance(&mut self) {
+        if self.tx < self.ty {
+            self.x += self.sx;
+            self.tx += self.dtx;
+        } else {
+            self.y += self.sy;
+            self.ty += self.dty;
+        }
     }
 }
 
@@ -512,6 +611,40 @@ impl Static {
             d = d.min(m.clearance(at, d + reach) - reach);
         }
         d
+    }
+
+    /// Where the ray from `origin` along the unit vector `dir` first meets an obstacle no
+    /// farther than `max`: the distance and the obstacle's index in [`Static::names`].
+    /// The ray walks the grid cell by cell (Amanatides and Woo) and stops at the first
+    /// cell that holds a hit nearer than the cell's far side; the occupancy grid is walked
+    /// cell by cell the same way. A ray that starts inside an obstacle meets it at 0.
+    pub fn cast(&self, origin: &Point2<f64>, dir: &Vector2<f64>, max: f64) -> Option<(f64, u32)> {
+        let mut best: Option<(f64, u32)> = None;
+        let take = |best: &mut Option<(f64, u32)>, t: f64, owner: u32| {
+            if t <= max && best.is_none_or(|(b, _)| t < b) {
+                *best = Some((t, owner));
+            }
+        };
+        let mut walk = Walk::new(origin, dir, self.cell);
+        loop {
+            self.grid.visit(walk.x, walk.y, |k| {
+                let (prim, owner) = &self.prims[k as usize];
+                if let Some(t) = shape::ray(prim, origin, dir) {
+                    take(&mut best, t, *owner);
+                }
+            });
+            let exit = walk.exit();
+            if best.is_some_and(|(b, _)| b <= exit) || exit > max {
+                break;
+            }
+            walk.advance();
+        }
+        if let Some(m) = &self.map {
+            if let Some(t) = m.cast(origin, dir, max) {
+                take(&mut best, t, m.owner);
+            }
+        }
+        best
     }
 
     /// The obstacles `shape` (in the world frame) overlaps or stands inside, by owner.

@@ -154,6 +154,87 @@ pub fn gap(a: &Shape, b: &Shape) -> f64 {
     d - a.radius - b.radius
 }
 
+/// Where the ray `origin + t·dir` (`dir` a unit vector, t ≥ 0) first meets `shape`: the
+/// smallest such t, 0 if `origin` is inside it, `None` if it never does. Exact for
+/// points, segments and convex polygons grown by a radius (a ray meets such a shape first
+/// on one of its edges moved out by the radius, or on a corner's disc).
+pub fn ray(shape: &Shape, origin: &Point2<f64>, dir: &Vector2<f64>) -> Option<f64> {
+    if shape.distance(origin) <= 0.0 {
+        return Some(0.0);
+    }
+    let r = shape.radius;
+    let mut best: Option<f64> = None;
+    let mut take = |t: Option<f64>| {
+        if let Some(t) = t {
+            best = Some(best.map_or(t, |b: f64| b.min(t)));
+        }
+    };
+    if r > 0.0 {
+        for p in &shape.pts {
+            take(ray_circle(origin, dir, p, r));
+        }
+    }
+    if shape.pts.len() >= 2 {
+        for (a, b) in shape.edges() {
+            let e = b - a;
+            let len = e.norm();
+            if len == 0.0 {
+                continue;
+            }
+            let n = Vector2::new(-e.y, e.x) / len * r;
+            take(ray_segment(origin, dir, &(a + n), &(b + n)));
+            if r > 0.0 {
+                take(ray_segment(origin, dir, &(a - n), &(b - n)));
+            }
+        }
+    }
+    best
+}
+
+/// Where the ray meets the segment `a`–`b` (t ≥ 0), if it does.
+pub fn ray_segment(
+    o: &Point2<f64>,
+    d: &Vector2<f64>,
+    a: &Point2<f64>,
+    b: &Point2<f64>,
+) -> Option<f64> {
+    let e = b - a;
+    let cross = |u: &Vector2<f64>, v: &Vector2<f64>| u.x * v.y - u.y * v.x;
+    let denom = cross(d, &e);
+    let ao = a - o;
+    if denom == 0.0 {
+        // Parallel: it meets the segment only along it, first at its nearer end.
+        if cross(&ao, d) != 0.0 {
+            return None;
+        }
+        let (ta, tb) = (ao.dot(d), (b - o).dot(d));
+        return match (ta >= 0.0, tb >= 0.0) {
+            (true, true) => Some(ta.min(tb)),
+            (false, false) => None,
+            _ => Some(0.0),
+        };
+    }
+    let t = cross(&ao, &e) / denom;
+    let u = cross(&ao, d) / denom;
+    (t >= 0.0 && (0.0..=1.0).contains(&u)).then_some(t)
+}
+
+/// Where the ray meets the circle of centre `c` and radius `r` from outside (t ≥ 0).
+pub fn ray_circle(o: &Point2<f64>, d: &Vector2<f64>, c: &Point2<f64>, r: f64) -> Option<f64> {
+    let oc = o - c;
+    let b = d.dot(&oc);
+    let cc = oc.norm_squared() - r * r;
+    if cc <= 0.0 {
+        return Some(0.0);
+    }
+    let disc = b * b - cc;
+    if disc < 0.0 || b > 0.0 {
+        return None;
+    }
+    // The nearer root, in the form that loses no digits: cc / (−b + √disc).
+    Some(cc / (-b + disc.sqrt()))
+}
+
 /// Whether `a` and `b` overlap (touching counts as free).
 pub fn overlap(a: &Shape, b: &Shape) -> bool {
     gap(a, b) < 0.0
