@@ -69,8 +69,9 @@ pub(super) struct Contact {
     pub shapes: Vec<Option<Arc<Shape>>>,
     /// Each footprint's reach, by slot.
     reaches: Vec<f64>,
-    /// The default footprints made so far, by drive spec.
-    defaults: HashMap<String, Arc<Shape>>,
+    /// The default footprints made last, by drive spec (the last one used first; at
+    /// most [`DEFAULTS_KEPT`]).
+    defaults: Vec<(fleetsim_proto::DriveSpec, Arc<Shape>)>,
     /// Robots of other servers: id, pose and footprint; they block, and do not move
     /// within a step ([`World::set_foreign`]).
     pub foreign: Vec<(String, Isometry2<f64>, Arc<Shape>)>,
@@ -118,6 +119,10 @@ impl Default for Scratch {
     }
 }
 
+/// Default footprints kept for reuse (a world of many differing drive specs makes each
+/// robot its own).
+const DEFAULTS_KEPT: usize = 16;
+
 /// New contacts kept between two [`World::take_contacts`].
 pub const NEWS_KEPT: usize = 4096;
 
@@ -152,11 +157,21 @@ impl Contact {
     pub fn spawned(&mut self, slot: u32, spec: &RobotSpec, model: &crate::Model) {
         let shape = match &spec.footprint {
             Some(f) => Arc::new(collide::footprint(f)),
-            None => self
-                .defaults
-                .entry(format!("{:?}", spec.drive))
-                .or_insert_with(|| Arc::new(collide::default_footprint(model)))
-                .clone(),
+            None => match self.defaults.iter().position(|(d, _)| *d == spec.drive) {
+                Some(k) => {
+                    // A fleet's robots come together: keep the last one used first.
+                    self.defaults.swap(0, k);
+                    self.defaults[0].1.clone()
+                }
+                None => {
+                    let shape = Arc::new(collide::default_footprint(model));
+                    self.defaults.truncate(DEFAULTS_KEPT - 1);
+                    self.defaults.push((spec.drive, shape.clone()));
+                    let last = self.defaults.len() - 1;
+                    self.defaults.swap(0, last);
+                    shape
+                }
+            },
         };
         let at = slot as usize;
         if self.shapes.len() <= at {
