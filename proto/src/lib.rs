@@ -13,6 +13,7 @@
 //! - [`geometry`]: static obstacles, robot footprints and the contact setting.
 //! - [`odometry`]: simulated wheel encoders with their error model, and the odometry
 //!   estimate published beside the ground truth.
+//! - [`sensor`]: range sensors (a planar lidar) a robot may carry.
 //! - [`keys`]: every Zenoh key expression, built and parsed in one place.
 //! - [`codec`]: the one place that turns messages into bytes and back (JSON), with
 //!   [`binary`], the compact encoding of frames for large fleets.
@@ -32,6 +33,7 @@ pub mod geometry;
 pub mod keys;
 pub mod limits;
 pub mod odometry;
+pub mod sensor;
 pub mod spec;
 pub mod state;
 

@@ -13,6 +13,8 @@
 //!   reckoning through each drive's own encoder kinematics.
 //! - [`collide`]: footprints, static obstacles and where a step's motion first touches
 //!   something (stop at first contact, deterministic, cascades included).
+//! - [`sense`]: range sensors: a planar lidar's scan, ray by ray, against obstacles and
+//!   other robots' footprints.
 //! - [`world`]: robots in one columnar store per drive type, addressed by handles; a
 //!   stateless, deterministic step, parallel on rayon with feature `parallel`
 //!   (bit-identical for any thread count).
@@ -20,7 +22,9 @@
 pub mod collide;
 pub mod drive;
 pub mod odometry;
+mod rng;
 pub mod se2;
+pub mod sense;
 pub mod world;
 
 pub use drive::{Body, DriveModel, Ik, Model, WheelAt};

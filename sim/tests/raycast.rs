@@ -1,10 +1,12 @@
-//! Ray casting against closed forms (the range sensor's core, issue 15): a wall at
+//! Ray casting and lidar scans against closed forms (the range sensor's core, issue 15): a wall at
 //! distance d is met at d / cos φ, a disc at its analytic chord distance, a map cell at
 //! its edge; nearer obstacles occlude farther ones; a ray from inside meets at 0.
 
 use fleetsim_proto::geometry::{Grid, Obstacle};
+use fleetsim_proto::sensor::{LidarNoise, LidarSpec};
 use fleetsim_sim::collide::shape::{ray, Shape};
 use fleetsim_sim::collide::Static;
+use fleetsim_sim::sense::scan;
 use nalgebra::{Point2, Vector2};
 
 fn dir(phi: f64) -> Vector2<f64> {
@@ -130,4 +132,143 @@ fn a_map_cell_is_met_at_its_edge() {
     assert!((t - 2.6).abs() < 1e-12, "{t}");
     // A row with nothing in it.
     assert!(st.cast(&Point2::new(-2.0, 0.55), &dir(0.0), 10.0).is_none());
+}
+
+fn lidar(beams: u32, fov: f64) -> LidarSpec {
+    LidarSpec {
+        id: "front".into(),
+        pose: [0.0, 0.0, 0.0],
+        fov,
+        beams,
+        range_min: 0.1,
+        range_max: 20.0,
+        rate_hz: 10.0,
+        noise: None,
+    }
+}
+
+fn east_wall(d: f64) -> Static {
+    Static::new(
+        &[Obstacle::Segment {
+            id: Some("east".into()),
+            a: [d, -100.0],
+            b: [d, 100.0],
+        }],
+        None,
+    )
+    .expect("a wall")
+}
+
+#[test]
+fn a_scan_reads_d_over_cos_phi_from_its_mount_and_clamps_its_limits() {
+    let d = 4.0;
+    let st = east_wall(d);
+    // Mounted 0.3 m ahead of the reference point, the robot at (−0.3, 0) facing +x.
+    let mut spec = lidar(91, std::f64::consts::FRAC_PI_2);
+    spec.pose = [0.3, 0.0, 0.0];
+    let robot = nalgebra::Isometry2::new(Vector2::new(-0.3, 0.0), 0.0);
+    let ranges = scan(&spec, &robot, Some(&st), &[], 0);
+    let (first, step) = spec.angles();
+    assert_eq!(ranges.len(), 91);
+    for (k, r) in ranges.iter().enumerate() {
+        let phi = first + k as f64 * step;
+        let want = (d / phi.cos()) as f32;
+        assert_eq!(*r, want, "beam {k} at φ = {phi}");
+    }
+    // Beyond range_max: no return (+∞); nearer than range_min: −∞.
+    let one_beam = |wall: f64| {
+        let at = nalgebra::Isometry2::identity();
+        scan(&lidar(1, 1.0), &at, Some(&east_wall(wall)), &[], 0)
+    };
+    assert_eq!(one_beam(25.0), [f32::INFINITY]);
+    assert_eq!(one_beam(0.05), [f32::NEG_INFINITY]);
+}
+
+#[test]
+fn a_nearer_robot_occludes_the_wall() {
+    let st = east_wall(10.0);
+    let other = Shape::circle(Point2::new(3.0, 0.0), 0.5);
+    let ranges = scan(
+        &lidar(3, 0.2),
+        &nalgebra::Isometry2::identity(),
+        Some(&st),
+        &[other],
+        0,
+    );
+    // At 3 m the disc of 0.5 spans ±0.167 rad: all three beams (−0.1, 0, 0.1) meet it at
+    // the chord distance, short of the wall.
+    for (k, r) in ranges.iter().enumerate() {
+        let phi = -0.1 + k as f64 * 0.1;
+        let s = 0.25 - (3.0 * f64::sin(phi)).powi(2);
+        let want = 3.0 * phi.cos() - s.sqrt();
+        assert!(
+            (f64::from(*r) - want).abs() < 1e-6,
+            "beam {k}: {r} vs {want}"
+        );
+    }
+}
+
+#[test]
+fn scan_noise_has_the_configured_deviation_and_dropout_and_repeats_by_seed() {
+    let d = 5.0;
+    let st = east_wall(d);
+    let mut spec = lidar(1, 1.0);
+    spec.noise = Some(LidarNoise {
+        std: 0.02,
+        dropout: 0.1,
+    });
+    let pose = nalgebra::Isometry2::identity();
+    let n = 20_000;
+    let (mut sum, mut sq, mut kept) = (0.0, 0.0, 0usize);
+    for seed in 0..n {
+        let r = scan(&spec, &pose, Some(&st), &[], seed)[0];
+        if r.is_finite() {
+            let e = f64::from(r) - d;
+            sum += e;
+            sq += e * e;
+            kept += 1;
+        }
+    }
+    let mean = sum / kept as f64;
+    let sd = (sq / kept as f64 - mean * mean).sqrt();
+    let lost = 1.0 - kept as f64 / n as f64;
+    // Standard errors: mean 0.02/√18000 ≈ 1.5e-4; sd ≈ 1e-4; dropout ≈ 2.1e-3.
+    assert!(mean.abs() < 1e-3, "mean error {mean}");
+    assert!((sd - 0.02).abs() < 1e-3, "deviation {sd}");
+    assert!((lost - 0.1).abs() < 0.01, "dropout {lost}");
+    // The same seed, the same scan, bit for bit.
+    let a = scan(&lidar(360, std::f64::consts::TAU), &pose, Some(&st), &[], 7);
+    let b = scan(&lidar(360, std::f64::consts::TAU), &pose, Some(&st), &[], 7);
+    assert_eq!(
+        a.iter().map(|r| r.to_bits()).collect::<Vec<_>>(),
+        b.iter().map(|r| r.to_bits()).collect::<Vec<_>>()
+    );
+}
+
+#[test]
+fn a_bad_lidar_spec_is_refused_by_field() {
+    let ok = lidar(360, std::f64::consts::TAU);
+    assert!(ok.validate().is_ok());
+    let bad = |f: &dyn Fn(&mut LidarSpec), what: &str| {
+        let mut s = ok.clone();
+        f(&mut s);
+        let e = s.validate().expect_err(what);
+        assert!(e.to_string().contains(what), "{what}: {e}");
+    };
+    bad(&|s| s.beams = 0, "beams");
+    bad(&|s| s.beams = 5000, "beams");
+    bad(&|s| s.range_max = 0.05, "range_max");
+    bad(&|s| s.range_max = f64::NAN, "range_max");
+    bad(&|s| s.fov = 7.0, "fov");
+    bad(&|s| s.rate_hz = 0.0, "rate_hz");
+    bad(&|s| s.id = "a b".into(), "id");
+    bad(
+        &|s| {
+            s.noise = Some(LidarNoise {
+                std: 0.0,
+                dropout: 1.5,
+            })
+        },
+        "dropout",
+    );
 }
