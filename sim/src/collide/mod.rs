@@ -347,8 +347,9 @@ impl MapCells {
     }
 }
 
-/// A ray's walk through square cells of side `cell`: the cell it is in, and the
-/// distances along it at which it crosses the next vertical and horizontal lines.
+/// A ray's walk through square cells of side `cell` (Amanatides and Woo): the cell it is
+/// in, and the distances along it (in units of its direction's length) at which it
+/// crosses the next vertical and horizontal lines.
 struct Walk {
     x: i64,
     y: i64,
@@ -696,35 +697,17 @@ fn cells(shape: &Shape, cell: f64) -> Vec<(i64, i64)> {
         // The cells the segment passes through (Amanatides and Woo's walk), and at each
         // crossing both cells beside it, so that a crossing exactly at a corner misses none.
         let (a, b) = (shape.pts[0], shape.pts[1]);
-        let (mut x, mut y) = cell_of(a, cell);
+        let mut walk = Walk::new(&a, &(b - a), cell);
         let end = cell_of(b, cell);
-        let d = b - a;
-        let axis = |p: f64, v: f64, c: i64| -> (i64, f64, f64) {
-            if v > 0.0 {
-                (1, ((c + 1) as f64 * cell - p) / v, cell / v)
-            } else if v < 0.0 {
-                (-1, (c as f64 * cell - p) / v, -cell / v)
-            } else {
-                (0, f64::INFINITY, f64::INFINITY)
-            }
-        };
-        let (sx, mut tx, dtx) = axis(a.x, d.x, x);
-        let (sy, mut ty, dty) = axis(a.y, d.y, y);
-        let limit = (end.0 - x).abs() + (end.1 - y).abs() + 2;
+        let limit = (end.0 - walk.x).abs() + (end.1 - walk.y).abs() + 2;
         for _ in 0..=limit {
-            out.push((x, y));
-            if (x, y) == end {
+            out.push((walk.x, walk.y));
+            if (walk.x, walk.y) == end {
                 break;
             }
-            if tx < ty {
-                tx += dtx;
-                x += sx;
-            } else {
-                ty += dty;
-                y += sy;
-            }
-            out.push((x - sx, y));
-            out.push((x, y - sy));
+            walk.advance();
+            out.push((walk.x - walk.sx, walk.y));
+            out.push((walk.x, walk.y - walk.sy));
         }
     } else {
         let b = shape.aabb();

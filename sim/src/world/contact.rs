@@ -235,6 +235,11 @@ impl Contact {
         self.dirty = true;
     }
 
+    /// Robot `slot`'s footprint reach (m from its reference point).
+    fn reach(&self, slot: u32) -> f64 {
+        self.reaches.get(slot as usize).copied().unwrap_or(0.0)
+    }
+
     /// Robot `slot`'s footprint, body frame.
     fn shape(&self, slot: u32) -> Option<&Shape> {
         self.shapes.get(slot as usize).and_then(Option::as_deref)
@@ -691,7 +696,7 @@ impl World {
     fn claim(&mut self, who: &[(usize, usize, u32)]) {
         let c = &self.contact;
         let stores = &self.stores;
-        let reach = |slot: u32| c.reaches.get(slot as usize).copied().unwrap_or(0.0);
+        let reach = |slot: u32| c.reach(slot);
         let fresh = Fresh::new(
             who.iter()
                 .map(|&(s, i, slot)| (slot, *stores[s].pose(i), reach(slot)))
