@@ -187,10 +187,17 @@ async fn server_process(world: &str, robots: Vec<RobotSpec>) -> (ServerProcess, 
     (proc, client, w)
 }
 
-/// The sim time the server's clock fell behind the wall clock between two stats.
+/// The share of wall time between two stats that the server's clock lost (0 when sim
+/// time kept up, 1 when it stood still). A loop that waits on the network loses nearly
+/// all of it (the old server managed 0.5 steps/s at 100 Hz); a shared, busy machine
+/// loses a few per cent, so the tests allow a quarter.
 fn lag(a: &Stats, at_a: Instant, b: &Stats, at_b: Instant) -> f64 {
-    (at_b - at_a).as_secs_f64() - (b.clock.time - a.clock.time)
+    let wall = (at_b - at_a).as_secs_f64();
+    (wall - (b.clock.time - a.clock.time)) / wall
 }
+
+/// The share of wall time a server may lose while it is flooded or jammed.
+const LAG_ALLOWED: f64 = 0.25;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_flood_of_bad_puts_neither_stops_stepping_nor_floods_events() {
@@ -232,8 +239,9 @@ async fn a_flood_of_bad_puts_neither_stops_stepping_nor_floods_events() {
     // (a stalled loop drops the steps it missed; the old server managed 0.5 steps/s).
     let behind = lag(&s0, t0, &s1, t1);
     assert!(
-        behind < 0.5,
-        "sim time fell {behind:.3} s behind during a {sent}-put flood"
+        behind < LAG_ALLOWED,
+        "sim time lost {:.0} % of wall time during a {sent}-put flood",
+        100.0 * behind
     );
     // Refused puts are counted (in `errors` and `inbound`), logged once a second.
     let s = eventually("the flood counted", || async {
@@ -264,7 +272,6 @@ async fn a_peer_that_stops_reading_neither_stalls_stepping_nor_shutdown() {
     // Big replies: 500 robots (120 kB) listed per `robots` query.
     let robots = (0..500).map(|i| differential(&format!("r{i}"))).collect();
     let (mut server, _c, watcher) = server_process("stall", robots).await;
-    let (s0, t0) = (stats(&watcher).await, Instant::now());
     // A Python peer asks for the list 200 times with congestion control BLOCK, then
     // stops itself (SIGSTOP) without reading the replies.
     let script = r#"
@@ -302,17 +309,25 @@ os.kill(os.getpid(), signal.SIGSTOP)
     .unwrap();
     // The measurement window: 4 s of wall time with the replies piling up against the
     // stopped peer (each poll is a stats query; the lag is checked after the window).
+    // It opens once the peer has asked, so that Python's start-up is not in it. A reply
+    // to another client can wait in Zenoh behind the stopped peer's (seen: 4.8 s), so
+    // the window ends when the last poll was *sent*: the server answered it after that,
+    // and the sim time in the answer is a lower bound on what it stepped until then.
+    let patient = watcher.clone().with_timeout(Duration::from_secs(20));
+    let (s0, t0) = (stats(&patient).await, Instant::now());
     let (s1, t1) = loop {
-        let (s, t) = (stats(&watcher).await, Instant::now());
-        if t - t0 > Duration::from_secs(4) {
-            break (s, t);
+        let asked = Instant::now();
+        let s = stats(&patient).await;
+        if asked - t0 > Duration::from_secs(4) {
+            break (s, asked);
         }
         tokio::time::sleep(Duration::from_millis(200)).await;
     };
     let behind = lag(&s0, t0, &s1, t1);
     assert!(
-        behind < 0.5,
-        "sim time fell {behind:.3} s behind with a stopped peer"
+        behind < LAG_ALLOWED,
+        "sim time lost {:.0} % of wall time with a stopped peer",
+        100.0 * behind
     );
     // SIGINT with the stopped peer still connected: a prompt, clean exit.
     let asked = Instant::now();
