@@ -234,7 +234,9 @@ async fn a_flood_of_bad_puts_neither_stops_stepping_nor_floods_events() {
     .unwrap();
     assert!(out.status.success(), "{out:?}");
     let sent: u64 = String::from_utf8_lossy(&out.stdout).trim().parse().unwrap();
-    let (s1, t1) = (stats(&watcher).await, Instant::now());
+    // The window ends when the stats query is sent: the server answers it after that.
+    let t1 = Instant::now();
+    let s1 = stats(&watcher).await;
     // The clock kept its rate: sim time kept up with the wall clock through the flood
     // (a stalled loop drops the steps it missed; the old server managed 0.5 steps/s).
     let behind = lag(&s0, t0, &s1, t1);
