@@ -166,6 +166,7 @@ fn spec_from_flags(
     }
     let drive: DriveSpec = serde_json::from_value(obj.into())?;
     Ok(RobotSpec {
+        sensors: Vec::new(),
         footprint: None,
         collisions: None,
         id,

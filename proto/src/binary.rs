@@ -168,6 +168,7 @@ pub fn decode_frame(bytes: &[u8]) -> Result<Frame, ProtoError> {
         ));
     }
     Ok(Frame {
+        scans: Vec::new(),
         server,
         step,
         time,
@@ -219,6 +220,7 @@ mod tests {
             }),
         ];
         Frame {
+            scans: Vec::new(),
             server: "s0".into(),
             step: 42,
             time: 0.42,

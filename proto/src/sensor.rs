@@ -120,3 +120,144 @@ impl LidarSpec {
 fn out_of_range(msg: &str) -> ProtoError {
     ProtoError::new(ErrorCode::OutOfRange, msg.to_string())
 }
+
+/// Most sensors on one robot.
+pub const SENSORS_PER_ROBOT: usize = 8;
+
+/// A sensor a robot carries (`sensors = [...]` in its spec), tagged by `type`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum SensorSpec {
+    Lidar(LidarSpec),
+}
+
+impl SensorSpec {
+    /// The sensor's name on its robot.
+    pub fn id(&self) -> &str {
+        match self {
+            SensorSpec::Lidar(l) => &l.id,
+        }
+    }
+
+    /// Scans per second.
+    pub fn rate_hz(&self) -> f64 {
+        match self {
+            SensorSpec::Lidar(l) => l.rate_hz,
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), ProtoError> {
+        match self {
+            SensorSpec::Lidar(l) => l.validate(),
+        }
+    }
+}
+
+/// A robot's sensors: at most [`SENSORS_PER_ROBOT`], each valid, ids unique. Errors
+/// name the sensor (`sensors[<n>].<field>`).
+pub fn validate_sensors(sensors: &[SensorSpec]) -> Result<(), ProtoError> {
+    limits::count("sensors", sensors.len(), SENSORS_PER_ROBOT)?;
+    for (n, s) in sensors.iter().enumerate() {
+        s.validate().map_err(|e| e.at(format!("sensors[{n}]")))?;
+        if sensors[..n].iter().any(|o| o.id() == s.id()) {
+            return Err(ProtoError::new(
+                ErrorCode::DuplicateId,
+                format!("sensors[{n}]: a second sensor named {:?}", s.id()),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// One scan of a lidar as published on `robot/<id>/scan/<sensor>`: sensor_msgs/LaserScan
+/// with the robot, the sensor and where it stood. Ranges follow REP 117: +∞ where
+/// nothing was within `range_max` (JSON: `null`), −∞ where the first thing was nearer
+/// than `range_min` (JSON: `-1`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaserScan {
+    pub robot: String,
+    pub sensor: String,
+    /// Sim time of the scan (s): every beam is cast at once, at the end of a step.
+    pub time: f64,
+    /// `world_from_sensor` when it scanned.
+    pub pose: crate::Pose,
+    /// First beam's angle, in the sensor frame (rad).
+    pub angle_min: f64,
+    /// Last beam's angle (rad).
+    pub angle_max: f64,
+    /// Angle between beams (rad).
+    pub angle_increment: f64,
+    /// Time between beams (s): 0, all at once.
+    pub time_increment: f64,
+    /// Time between scans (s): 1 / `rate_hz`.
+    pub scan_time: f64,
+    pub range_min: f64,
+    pub range_max: f64,
+    #[serde(with = "json_ranges")]
+    pub ranges: Vec<f32>,
+    /// Never filled by this simulator (no reflectivity model); kept for LaserScan.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub intensities: Option<Vec<f32>>,
+}
+
+impl LaserScan {
+    /// The message for `ranges` (one per beam) taken by `spec` at `time` from `pose`.
+    pub fn new(
+        robot: &str,
+        spec: &LidarSpec,
+        time: f64,
+        pose: crate::Pose,
+        ranges: Vec<f32>,
+    ) -> Self {
+        let (first, step) = spec.angles();
+        LaserScan {
+            robot: robot.to_string(),
+            sensor: spec.id.clone(),
+            time,
+            pose,
+            angle_min: first,
+            angle_max: first + f64::from(spec.beams.saturating_sub(1)) * step,
+            angle_increment: step,
+            time_increment: 0.0,
+            scan_time: 1.0 / spec.rate_hz,
+            range_min: spec.range_min,
+            range_max: spec.range_max,
+            ranges,
+            intensities: None,
+        }
+    }
+}
+
+/// Ranges in JSON: numbers, `null` for +∞ (no return), `-1` for −∞ (too near).
+mod json_ranges {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(ranges: &[f32], s: S) -> Result<S::Ok, S::Error> {
+        let out: Vec<Option<f32>> = ranges
+            .iter()
+            .map(|&r| {
+                if r == f32::INFINITY || r.is_nan() {
+                    None
+                } else if r == f32::NEG_INFINITY {
+                    Some(-1.0)
+                } else {
+                    Some(r)
+                }
+            })
+            .collect();
+        out.serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f32>, D::Error> {
+        let raw: Vec<Option<f32>> = Vec::deserialize(d)?;
+        Ok(raw
+            .into_iter()
+            .map(|r| match r {
+                None => f32::INFINITY,
+                Some(v) if v < 0.0 => f32::NEG_INFINITY,
+                Some(v) => v,
+            })
+            .collect())
+    }
+}

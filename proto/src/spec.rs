@@ -69,6 +69,9 @@ pub struct RobotSpec {
     /// Contact for this robot; absent: the world's setting.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub collisions: Option<crate::geometry::Collisions>,
+    /// Range sensors the robot carries (PROTOCOL.md, `robot/<id>/scan/<sensor>`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sensors: Vec<crate::sensor::SensorSpec>,
 }
 
 impl RobotSpec {
@@ -89,7 +92,7 @@ impl RobotSpec {
         if let Some(o) = &self.odometry {
             o.validate(self.drive.kind())?;
         }
-        Ok(())
+        crate::sensor::validate_sensors(&self.sensors)
     }
 }
 

@@ -46,4 +46,8 @@ pub struct Frame {
     /// in frames (`world.frame_odometry`); absent otherwise.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub odometry: Vec<crate::OdomState>,
+    /// The latest scans of the robots a lockstep `step` asked for (`scans`); absent in
+    /// published frames (scans have keys of their own).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub scans: Vec<crate::sensor::LaserScan>,
 }

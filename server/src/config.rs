@@ -425,6 +425,7 @@ impl FleetConfig {
 
     fn spec(&self, i: usize, rng: &mut impl Rng) -> RobotSpec {
         RobotSpec {
+            sensors: Vec::new(),
             footprint: self.footprint.clone(),
             collisions: self.collisions,
             id: self.id(i),

@@ -179,6 +179,7 @@ impl Server {
             Vec::new()
         };
         let frame = Frame {
+            scans: Vec::new(),
             server: self.cfg.server.clone(),
             step: self.world.steps(),
             time: self.world.time(),

@@ -88,6 +88,7 @@ fn main() {
         let mut world = World::new();
         let specs: Vec<RobotSpec> = (0..n)
             .map(|i| RobotSpec {
+                sensors: Vec::new(),
                 footprint: None,
                 collisions: None,
                 id: format!("r{i}"),

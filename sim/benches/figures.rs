@@ -303,6 +303,7 @@ fn frames(rec: &mut Record) {
         None,
     );
     let frame = fleetsim_proto::Frame {
+        scans: Vec::new(),
         server: "s0".into(),
         step: world.steps(),
         time: world.time(),

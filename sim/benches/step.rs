@@ -37,6 +37,7 @@ fn encoding(c: &mut Criterion) {
     for n in [1_000usize, 10_000] {
         let world = fleet(n);
         let frame = fleetsim_proto::Frame {
+            scans: Vec::new(),
             server: "s0".into(),
             step: 1,
             time: 0.01,

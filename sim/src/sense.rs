@@ -1,16 +1,16 @@
 //! Range sensors: a planar lidar's scan, each beam cast against the static obstacles
-//! ([`Static::cast`]) and the footprints of other robots ([`shape::ray`]), with the
+//! ([`Static::cast`]) and the footprints of other robots ([`Bodies::cast`]), with the
 //! spec's noise drawn from a seeded stream.
 
-use crate::collide::shape::{self, Shape};
-use crate::collide::Static;
+use crate::collide::{Bodies, Static};
 use crate::rng::Rng;
 use fleetsim_proto::sensor::LidarSpec;
 use nalgebra::{Isometry2, Point2, Vector2};
 
 /// One scan of `spec` mounted on a robot at `world_from_robot`, as LaserScan ranges
 /// (REP 117): the distance along each beam to the first obstacle or footprint in
-/// `others` (world frame), +∞ where nothing is within `range_max` or the return dropped
+/// `bodies` (world frame; those owned by the given number, the robot's own, are not
+/// seen), +∞ where nothing is within `range_max` or the return dropped
 /// out, −∞ where the first thing is nearer than `range_min`. Noise (a normal error per
 /// return, then dropout) comes from a stream seeded by `seed`: the same seed gives the
 /// same scan, bit for bit.
@@ -18,7 +18,7 @@ pub fn scan(
     spec: &LidarSpec,
     world_from_robot: &Isometry2<f64>,
     statics: Option<&Static>,
-    others: &[Shape],
+    bodies: Option<(&Bodies, u32)>,
     seed: u64,
 ) -> Vec<f32> {
     let mount = Isometry2::new(Vector2::new(spec.pose[0], spec.pose[1]), spec.pose[2]);
@@ -33,8 +33,9 @@ pub fn scan(
             let mut range = statics
                 .and_then(|st| st.cast(&origin, &dir, spec.range_max))
                 .map_or(f64::INFINITY, |(t, _)| t);
-            for s in others {
-                if let Some(t) = shape::ray(s, &origin, &dir) {
+            if let Some((b, own)) = bodies {
+                let max = range.min(spec.range_max);
+                if let Some((t, _)) = b.cast(&origin, &dir, max, own) {
                     range = range.min(t);
                 }
             }

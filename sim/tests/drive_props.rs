@@ -152,6 +152,7 @@ fn robot_spec() -> impl Strategy<Value = RobotSpec> {
     )
         .prop_map(
             |(id, drive, (x, y, theta), command_timeout, server)| RobotSpec {
+                sensors: Vec::new(),
                 footprint: None,
                 collisions: None,
                 id,
@@ -604,6 +605,7 @@ fn bad_value() -> impl Strategy<Value = f64> {
 fn spawn_one(drive: DriveSpec) -> (Result<(), ErrorCode>, usize) {
     let mut w = World::new();
     let spec = RobotSpec {
+        sensors: Vec::new(),
         footprint: None,
         collisions: None,
         id: "r".into(),

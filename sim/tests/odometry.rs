@@ -52,6 +52,7 @@ fn drives() -> Vec<(DriveSpec, f64, f64)> {
 
 fn spec(id: &str, drive: DriveSpec, odometry: OdometrySpec) -> RobotSpec {
     RobotSpec {
+        sensors: Vec::new(),
         footprint: None,
         collisions: None,
         id: id.into(),

@@ -5,7 +5,7 @@
 use fleetsim_proto::geometry::{Grid, Obstacle};
 use fleetsim_proto::sensor::{LidarNoise, LidarSpec};
 use fleetsim_sim::collide::shape::{ray, Shape};
-use fleetsim_sim::collide::Static;
+use fleetsim_sim::collide::{Bodies, Static};
 use fleetsim_sim::sense::scan;
 use nalgebra::{Point2, Vector2};
 
@@ -167,7 +167,7 @@ fn a_scan_reads_d_over_cos_phi_from_its_mount_and_clamps_its_limits() {
     let mut spec = lidar(91, std::f64::consts::FRAC_PI_2);
     spec.pose = [0.3, 0.0, 0.0];
     let robot = nalgebra::Isometry2::new(Vector2::new(-0.3, 0.0), 0.0);
-    let ranges = scan(&spec, &robot, Some(&st), &[], 0);
+    let ranges = scan(&spec, &robot, Some(&st), None, 0);
     let (first, step) = spec.angles();
     assert_eq!(ranges.len(), 91);
     for (k, r) in ranges.iter().enumerate() {
@@ -178,7 +178,7 @@ fn a_scan_reads_d_over_cos_phi_from_its_mount_and_clamps_its_limits() {
     // Beyond range_max: no return (+∞); nearer than range_min: −∞.
     let one_beam = |wall: f64| {
         let at = nalgebra::Isometry2::identity();
-        scan(&lidar(1, 1.0), &at, Some(&east_wall(wall)), &[], 0)
+        scan(&lidar(1, 1.0), &at, Some(&east_wall(wall)), None, 0)
     };
     assert_eq!(one_beam(25.0), [f32::INFINITY]);
     assert_eq!(one_beam(0.05), [f32::NEG_INFINITY]);
@@ -187,12 +187,16 @@ fn a_scan_reads_d_over_cos_phi_from_its_mount_and_clamps_its_limits() {
 #[test]
 fn a_nearer_robot_occludes_the_wall() {
     let st = east_wall(10.0);
-    let other = Shape::circle(Point2::new(3.0, 0.0), 0.5);
+    // The robot's own footprint (owner 0) is not seen; the other's (owner 1) is.
+    let bodies = Bodies::new(vec![
+        (Shape::circle(Point2::new(0.0, 0.0), 0.3), 0),
+        (Shape::circle(Point2::new(3.0, 0.0), 0.5), 1),
+    ]);
     let ranges = scan(
         &lidar(3, 0.2),
         &nalgebra::Isometry2::identity(),
         Some(&st),
-        &[other],
+        Some((&bodies, 0)),
         0,
     );
     // At 3 m the disc of 0.5 spans ±0.167 rad: all three beams (−0.1, 0, 0.1) meet it at
@@ -221,7 +225,7 @@ fn scan_noise_has_the_configured_deviation_and_dropout_and_repeats_by_seed() {
     let n = 20_000;
     let (mut sum, mut sq, mut kept) = (0.0, 0.0, 0usize);
     for seed in 0..n {
-        let r = scan(&spec, &pose, Some(&st), &[], seed)[0];
+        let r = scan(&spec, &pose, Some(&st), None, seed)[0];
         if r.is_finite() {
             let e = f64::from(r) - d;
             sum += e;
@@ -237,8 +241,20 @@ fn scan_noise_has_the_configured_deviation_and_dropout_and_repeats_by_seed() {
     assert!((sd - 0.02).abs() < 1e-3, "deviation {sd}");
     assert!((lost - 0.1).abs() < 0.01, "dropout {lost}");
     // The same seed, the same scan, bit for bit.
-    let a = scan(&lidar(360, std::f64::consts::TAU), &pose, Some(&st), &[], 7);
-    let b = scan(&lidar(360, std::f64::consts::TAU), &pose, Some(&st), &[], 7);
+    let a = scan(
+        &lidar(360, std::f64::consts::TAU),
+        &pose,
+        Some(&st),
+        None,
+        7,
+    );
+    let b = scan(
+        &lidar(360, std::f64::consts::TAU),
+        &pose,
+        Some(&st),
+        None,
+        7,
+    );
     assert_eq!(
         a.iter().map(|r| r.to_bits()).collect::<Vec<_>>(),
         b.iter().map(|r| r.to_bits()).collect::<Vec<_>>()

@@ -416,6 +416,7 @@ pub fn mixed_specs(prefix: &str) -> Vec<RobotSpec> {
         .into_iter()
         .enumerate()
         .map(|(i, s)| RobotSpec {
+            sensors: Vec::new(),
             footprint: None,
             collisions: None,
             id: format!("{prefix}{}", s.drive.kind()),

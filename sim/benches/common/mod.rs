@@ -70,6 +70,7 @@ pub fn specs_from(start: usize, n: usize) -> Vec<RobotSpec> {
     let drives = drives();
     (start..start + n)
         .map(|i| RobotSpec {
+            sensors: Vec::new(),
             footprint: None,
             collisions: None,
             id: format!("r{i}"),

@@ -403,6 +403,93 @@ impl Walk {
     }
 }
 
+/// Where the ray from `origin` along the unit vector `dir` first meets one of `prims`
+/// (in `grid`, cells of side `cell`) no farther than `max`, skipping those owned by
+/// `skip`: the distance and the owner. The walk stops at the first cell that holds a hit
+/// nearer than the cell's far side.
+fn walk_cast(
+    grid: &Cells,
+    prims: &[(Shape, u32)],
+    cell: f64,
+    origin: &Point2<f64>,
+    dir: &Vector2<f64>,
+    max: f64,
+    skip: Option<u32>,
+) -> Option<(f64, u32)> {
+    let mut best: Option<(f64, u32)> = None;
+    let mut walk = Walk::new(origin, dir, cell);
+    loop {
+        grid.visit(walk.x, walk.y, |k| {
+            let (prim, owner) = &prims[k as usize];
+            if Some(*owner) == skip {
+                return;
+            }
+            if let Some(t) = shape::ray(prim, origin, dir) {
+                if t <= max && best.is_none_or(|(b, _)| t < b) {
+                    best = Some((t, *owner));
+                }
+            }
+        });
+        let exit = walk.exit();
+        if best.is_some_and(|(b, _)| b <= exit) || exit > max {
+            return best;
+        }
+        walk.advance();
+    }
+}
+
+/// Shapes in a uniform grid for casting rays at, each with an owner: the robots'
+/// footprints as a lidar sees them, rebuilt for each round of scans.
+#[derive(Debug, Clone)]
+pub struct Bodies {
+    prims: Vec<(Shape, u32)>,
+    cell: f64,
+    grid: Cells,
+}
+
+impl Bodies {
+    /// Side of a body grid's cells (m): a few robots wide.
+    pub const CELL: f64 = 1.0;
+
+    /// `prims` (world frame) by owner.
+    pub fn new(prims: Vec<(Shape, u32)>) -> Bodies {
+        let cell = Bodies::CELL;
+        let per: Vec<((i64, i64), u32)> = prims
+            .iter()
+            .enumerate()
+            .flat_map(|(k, (shape, _))| cells(shape, cell).into_iter().map(move |c| (c, k as u32)))
+            .collect();
+        Bodies {
+            grid: Cells::build(per),
+            prims,
+            cell,
+        }
+    }
+
+    /// [`Static::cast`] against the bodies, skipping those owned by `skip` (the
+    /// sensor's own robot).
+    pub fn cast(
+        &self,
+        origin: &Point2<f64>,
+        dir: &Vector2<f64>,
+        max: f64,
+        skip: u32,
+    ) -> Option<(f64, u32)> {
+        if self.prims.is_empty() {
+            return None;
+        }
+        walk_cast(
+            &self.grid,
+            &self.prims,
+            self.cell,
+            origin,
+            dir,
+            max,
+            Some(skip),
+        )
+    }
+}
+
 /// A fast hash for grid cells (Fx-style multiply-rotate; the keys are not adversarial:
 /// they come from the world's own geometry).
 #[derive(Debug, Clone, Copy, Default)]
@@ -620,29 +707,12 @@ impl Static {
     /// cell that holds a hit nearer than the cell's far side; the occupancy grid is walked
     /// cell by cell the same way. A ray that starts inside an obstacle meets it at 0.
     pub fn cast(&self, origin: &Point2<f64>, dir: &Vector2<f64>, max: f64) -> Option<(f64, u32)> {
-        let mut best: Option<(f64, u32)> = None;
-        let take = |best: &mut Option<(f64, u32)>, t: f64, owner: u32| {
-            if t <= max && best.is_none_or(|(b, _)| t < b) {
-                *best = Some((t, owner));
-            }
-        };
-        let mut walk = Walk::new(origin, dir, self.cell);
-        loop {
-            self.grid.visit(walk.x, walk.y, |k| {
-                let (prim, owner) = &self.prims[k as usize];
-                if let Some(t) = shape::ray(prim, origin, dir) {
-                    take(&mut best, t, *owner);
-                }
-            });
-            let exit = walk.exit();
-            if best.is_some_and(|(b, _)| b <= exit) || exit > max {
-                break;
-            }
-            walk.advance();
-        }
+        let mut best = walk_cast(&self.grid, &self.prims, self.cell, origin, dir, max, None);
         if let Some(m) = &self.map {
             if let Some(t) = m.cast(origin, dir, max) {
-                take(&mut best, t, m.owner);
+                if best.is_none_or(|(b, _)| t < b) {
+                    best = Some((t, m.owner));
+                }
             }
         }
         best

@@ -838,6 +838,7 @@ mod tests {
 
     fn spec(id: String, drive: DriveSpec, x: f64, y: f64, theta: f64) -> RobotSpec {
         RobotSpec {
+            sensors: Vec::new(),
             id,
             drive,
             pose: Pose { x, y, theta },

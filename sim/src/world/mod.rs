@@ -22,7 +22,10 @@
 mod claims;
 mod contact;
 mod ids;
+mod sensing;
 mod store;
+
+pub use sensing::Scan;
 
 use super::drive::Model;
 use super::odometry::{robot_seed, Odometry};
@@ -132,6 +135,8 @@ pub struct World {
     expiry: f64,
     /// Obstacles, the contact setting, footprints and stalls.
     contact: contact::Contact,
+    /// The robots' sensors and their latest scans.
+    sensors: sensing::Sensors,
 }
 
 impl Default for World {
@@ -149,6 +154,7 @@ impl Default for World {
             delta_dt: 0.0,
             expiry: f64::INFINITY,
             contact: contact::Contact::default(),
+            sensors: sensing::Sensors::default(),
         }
     }
 }
@@ -261,6 +267,7 @@ impl World {
     fn assemble(&self, at: u32, p: Parts) -> RobotSpec {
         let touch = self.contact.robots.get(&self.ids.slot(at));
         RobotSpec {
+            sensors: self.sensors.specs(self.ids.slot(at)),
             footprint: touch.and_then(|t| t.footprint.clone()),
             collisions: touch.and_then(|t| t.collisions),
             id: self.ids.get(at).to_string(),
@@ -413,6 +420,9 @@ impl World {
             let id_at = self.ids.insert(&spec.id, handle.index);
             self.stores[s].id_ats_mut()[dense] = id_at;
             self.contact.spawned(handle.index, &spec, &model);
+            let seed = robot_seed(self.seed, &spec.id);
+            self.sensors
+                .spawned(handle.index, &spec.sensors, seed, self.time);
             if let Some(server) = spec.server {
                 self.servers.insert(handle.index, server.into_boxed_str());
             }
@@ -435,6 +445,7 @@ impl World {
         self.ids.remove(id);
         self.servers.remove(&index);
         self.contact.despawned(index);
+        self.sensors.despawned(index);
         let e = &mut self.slots[index as usize];
         e.at = FREE;
         e.generation = e.generation.wrapping_add(1);
@@ -541,15 +552,115 @@ impl World {
     ///
     /// With contact on ([`World::set_collisions`], or obstacles), the steps are taken
     /// one at a time, each checked for contact ([`crate::collide`]).
+    ///
+    /// Sensors scan at the end of the first step at or after they are due (a batch
+    /// stops there for them); see [`World::take_scans`].
     pub fn step_many(&mut self, dt: f64, count: u64) {
-        if self.contact.active() {
-            for _ in 0..count {
-                self.step_with_contact(dt);
+        let mut left = count;
+        while left > 0 {
+            let n = left.min(self.sensors.steps_until_due(self.time, dt));
+            if self.contact.active() {
+                for _ in 0..n {
+                    self.step_with_contact(dt);
+                }
+            } else {
+                self.disarm();
+                self.step_plain(dt, n);
             }
-        } else {
-            self.disarm();
-            self.step_plain(dt, count);
+            left -= n;
+            self.sense(dt);
         }
+    }
+
+    /// Take the scans due now (a step of `dt` just ended): each beam meets the
+    /// obstacles, the other robots' footprints and the other servers' robots.
+    fn sense(&mut self, dt: f64) {
+        if !self.sensors.due(self.time, dt) {
+            return;
+        }
+        let World {
+            sensors,
+            stores,
+            slots,
+            contact,
+            ids,
+            time,
+            ..
+        } = self;
+        let pose_of = |slot: u32| {
+            let e = slots.get(slot as usize)?;
+            if e.at == FREE {
+                return None;
+            }
+            let (s, i) = split(e.at);
+            Some(*stores[s].pose(i))
+        };
+        let bodies = || {
+            let mut out = Vec::with_capacity(slots.len() + contact.foreign.len());
+            for st in stores.iter() {
+                for i in 0..st.len() {
+                    let slot = ids.slot(st.id_at(i));
+                    if let Some(Some(shape)) = contact.shapes.get(slot as usize) {
+                        out.push((shape.moved(st.pose(i)), slot));
+                    }
+                }
+            }
+            // Other servers' robots: owners no slot has.
+            for (k, (_, pose, shape)) in contact.foreign.iter().enumerate() {
+                out.push((shape.moved(pose), u32::MAX - k as u32));
+            }
+            out
+        };
+        sensors.sense(*time, dt, pose_of, contact.statics.as_deref(), bodies);
+    }
+
+    /// Whether any robot carries a sensor.
+    pub fn has_sensors(&self) -> bool {
+        !self.sensors.is_empty()
+    }
+
+    /// The scans taken since the last call, oldest first, with the robot's id and the
+    /// sensor's spec (at most 4 per sensor wait; older ones are dropped and counted in
+    /// [`World::scans_dropped`]).
+    pub fn take_scans(
+        &mut self,
+    ) -> Vec<(
+        String,
+        std::sync::Arc<fleetsim_proto::sensor::LidarSpec>,
+        std::sync::Arc<Scan>,
+    )> {
+        let fresh = self.sensors.take_fresh();
+        fresh
+            .into_iter()
+            .filter_map(|(slot, spec, scan)| {
+                let (s, i) = self.locate_slot(slot)?;
+                Some((self.id_of(s, i).to_string(), spec, scan))
+            })
+            .collect()
+    }
+
+    /// Scans taken but dropped before [`World::take_scans`] took them.
+    pub fn scans_dropped(&self) -> u64 {
+        self.sensors.dropped
+    }
+
+    /// The latest scan of each sensor of robot `id` (`None`: no such robot).
+    pub fn scans(
+        &self,
+        id: &str,
+    ) -> Option<
+        Vec<(
+            std::sync::Arc<fleetsim_proto::sensor::LidarSpec>,
+            std::sync::Arc<Scan>,
+        )>,
+    > {
+        let at = self.ids.find(id)?;
+        Some(self.sensors.latest(self.ids.slot(at)))
+    }
+
+    fn locate_slot(&self, slot: u32) -> Option<(usize, usize)> {
+        let e = self.slots.get(slot as usize)?;
+        (e.at != FREE).then(|| split(e.at))
     }
 
     /// `count` steps without contact.
@@ -612,6 +723,7 @@ impl World {
         self.expiry = f64::INFINITY;
         self.time = 0.0;
         self.steps = 0;
+        self.sensors.reset();
         self.contact.invalidate();
         self.contact.robots.retain(|_, r| {
             r.stalled.clear();
@@ -743,6 +855,7 @@ mod tests {
 
     fn diff(id: String, radius: f64, timeout: Option<f64>) -> RobotSpec {
         RobotSpec {
+            sensors: Vec::new(),
             footprint: None,
             collisions: None,
             id,

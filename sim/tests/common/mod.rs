@@ -211,6 +211,7 @@ pub fn dyn_rates(m: &Model) -> [f64; 2] {
 
 pub fn robot(id: &str, drive: DriveSpec, pose: Pose) -> RobotSpec {
     RobotSpec {
+        sensors: Vec::new(),
         footprint: None,
         collisions: None,
         id: id.to_owned(),
