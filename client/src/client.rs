@@ -10,6 +10,7 @@ use fleetsim_proto::control::{
 };
 use fleetsim_proto::keys::{Key, RobotTopic, Verb, WorldKeys};
 use fleetsim_proto::odometry::OdometryReset;
+use fleetsim_proto::sensor::LaserScan;
 use fleetsim_proto::{Command, Frame, OdomState, Pose, ProtoError, RobotSpec, RobotState};
 use fleetsim_zenoh_args::ZenohSettings;
 use serde::de::DeserializeOwned;
@@ -341,7 +342,23 @@ impl World {
         steps: u32,
         commands: BTreeMap<String, Command>,
     ) -> Result<Vec<Frame>, ClientError> {
-        let req = ControlRequest::Step { steps, commands };
+        self.step_scans(steps, commands, &[]).await
+    }
+
+    /// As [`World::step`], each frame also carrying the latest scans of the robots
+    /// `scans` names (ids, or patterns with `*`) that its server hosts: a control or RL
+    /// loop's observations in the same round trip.
+    pub async fn step_scans(
+        &self,
+        steps: u32,
+        commands: BTreeMap<String, Command>,
+        scans: &[&str],
+    ) -> Result<Vec<Frame>, ClientError> {
+        let req = ControlRequest::Step {
+            steps,
+            commands,
+            scans: scans.iter().map(|s| s.to_string()).collect(),
+        };
         self.query(Verb::Control, "*", "", Some(codec::encode(&req)))
             .await
     }
@@ -449,6 +466,17 @@ impl World {
     pub async fn odometry_of(&self, pattern: &str) -> Result<Subscription<OdomState>, ClientError> {
         self.subscribe(self.keys.robot(pattern, RobotTopic::Odom))
             .await
+    }
+
+    /// The scans of the sensors matching `sensor` on the robots matching `robot` (key
+    /// chunk patterns, `*`: all), from `robot/<id>/scan/<sensor>`; JSON or binary, as the
+    /// world publishes them.
+    pub async fn scans_of(
+        &self,
+        robot: &str,
+        sensor: &str,
+    ) -> Result<Subscription<LaserScan>, ClientError> {
+        self.subscribe(self.keys.scan(robot, sensor)).await
     }
 
     /// Every server's frames (`frame/*`), from servers with a live `server/<id>` token

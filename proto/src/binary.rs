@@ -1,6 +1,7 @@
-//! The compact binary encoding of frames (`frame_encoding = "binary"`), for fleets too
-//! large for JSON at high rates. Marked with the Zenoh encoding [`FRAME_BINARY_ENCODING`];
-//! every other message, and the lockstep `step` reply, stays JSON.
+//! The compact binary encoding of frames and scans (`frame_encoding = "binary"`), for
+//! fleets too large for JSON at high rates. Marked with the Zenoh encodings
+//! [`FRAME_BINARY_ENCODING`] and [`SCAN_BINARY_ENCODING`]; every other message, and the
+//! lockstep `step` reply, stays JSON.
 //!
 //! Layout, little-endian, no padding (PROTOCOL.md, "Binary frames"):
 //!
@@ -16,9 +17,23 @@
 //!   drive                     u8, index in DriveKind::ALL
 //!   drive state               the drive's numbers in DriveState field order, f64 each
 //! ```
+//!
+//! A scan (PROTOCOL.md, "Binary scans"):
+//!
+//! ```text
+//! "FSS1"                      4 bytes, magic and version
+//! time                        f64
+//! robot, sensor               u8 length, UTF-8 bytes, each
+//! pose x, y, theta            3 × f64 (world_from_sensor)
+//! angle_min, angle_max, angle_increment, time_increment, scan_time, range_min, range_max
+//!                             7 × f64
+//! ranges                      u32 count, then f32 each (+inf no return, -inf too near)
+//! intensities                 u32 count (0: none), then f32 each
+//! ```
 
 use crate::command::Twist;
 use crate::error::{ErrorCode, ProtoError};
+use crate::sensor::LaserScan;
 use crate::spec::{DriveKind, Pose};
 use crate::state::{DriveState, Frame, RobotState};
 
@@ -26,6 +41,11 @@ use crate::state::{DriveState, Frame, RobotState};
 pub const FRAME_BINARY_ENCODING: &str = "application/octet-stream;fleetsim-frame/1";
 
 const MAGIC: &[u8; 4] = b"FSF1";
+
+/// The Zenoh encoding of a binary scan.
+pub const SCAN_BINARY_ENCODING: &str = "application/octet-stream;fleetsim-scan/1";
+
+const SCAN_MAGIC: &[u8; 4] = b"FSS1";
 
 fn put_str(out: &mut Vec<u8>, s: &str) {
     // Ids and server ids are at most 64 bytes (`validate_id`).
@@ -174,6 +194,88 @@ pub fn decode_frame(bytes: &[u8]) -> Result<Frame, ProtoError> {
         time,
         robots,
         odometry: Vec::new(),
+    })
+}
+
+/// Encode a scan.
+pub fn encode_scan(scan: &LaserScan) -> Vec<u8> {
+    let n = scan.intensities.as_ref().map_or(0, Vec::len);
+    let mut out = Vec::with_capacity(100 + 4 * (scan.ranges.len() + n));
+    out.extend_from_slice(SCAN_MAGIC);
+    out.extend_from_slice(&scan.time.to_le_bytes());
+    put_str(&mut out, &scan.robot);
+    put_str(&mut out, &scan.sensor);
+    for v in [
+        scan.pose.x,
+        scan.pose.y,
+        scan.pose.theta,
+        scan.angle_min,
+        scan.angle_max,
+        scan.angle_increment,
+        scan.time_increment,
+        scan.scan_time,
+        scan.range_min,
+        scan.range_max,
+    ] {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    for values in [&scan.ranges[..], scan.intensities.as_deref().unwrap_or(&[])] {
+        out.extend_from_slice(&(values.len() as u32).to_le_bytes());
+        for r in values {
+            out.extend_from_slice(&r.to_le_bytes());
+        }
+    }
+    out
+}
+
+/// Decode a binary scan.
+pub fn decode_scan(bytes: &[u8]) -> Result<LaserScan, ProtoError> {
+    let mut r = Reader { bytes, at: 0 };
+    if r.take(4)? != SCAN_MAGIC {
+        return Err(ProtoError::new(
+            ErrorCode::Malformed,
+            "not a binary fleetsim scan (magic \"FSS1\")",
+        ));
+    }
+    let time = r.f64()?;
+    let (robot, sensor) = (r.str()?, r.str()?);
+    let mut v = [0.0; 10];
+    for x in &mut v {
+        *x = r.f64()?;
+    }
+    let floats = |r: &mut Reader| -> Result<Vec<f32>, ProtoError> {
+        let n = u32::from_le_bytes(r.array()?) as usize;
+        let raw = r
+            .take(n.checked_mul(4).ok_or_else(|| {
+                ProtoError::new(ErrorCode::Malformed, "a scan's count overflows")
+            })?)?;
+        Ok(raw
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect())
+    };
+    let ranges = floats(&mut r)?;
+    let intensities = floats(&mut r)?;
+    if r.at != bytes.len() {
+        return Err(ProtoError::new(
+            ErrorCode::Malformed,
+            format!("{} bytes after the binary scan", bytes.len() - r.at),
+        ));
+    }
+    Ok(LaserScan {
+        robot,
+        sensor,
+        time,
+        pose: Pose::new(v[0], v[1], v[2]),
+        angle_min: v[3],
+        angle_max: v[4],
+        angle_increment: v[5],
+        time_increment: v[6],
+        scan_time: v[7],
+        range_min: v[8],
+        range_max: v[9],
+        ranges,
+        intensities: (!intensities.is_empty()).then_some(intensities),
     })
 }
 

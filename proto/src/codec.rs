@@ -58,6 +58,22 @@ impl FrameEncoding {
             FrameEncoding::Binary => crate::binary::encode_frame(frame),
         }
     }
+
+    /// The Zenoh encoding string scans carry.
+    pub fn zenoh_scan_encoding(self) -> &'static str {
+        match self {
+            FrameEncoding::Json => JSON_ENCODING,
+            FrameEncoding::Binary => crate::binary::SCAN_BINARY_ENCODING,
+        }
+    }
+
+    /// Encode a scan.
+    pub fn encode_scan(self, scan: &crate::sensor::LaserScan) -> Vec<u8> {
+        match self {
+            FrameEncoding::Json => encode(scan),
+            FrameEncoding::Binary => crate::binary::encode_scan(scan),
+        }
+    }
 }
 
 impl Validate for Command {
@@ -87,6 +103,11 @@ impl Validate for crate::state::Frame {
     }
 }
 impl Validate for crate::state::RobotState {}
+impl Validate for crate::sensor::LaserScan {
+    fn decode_binary(bytes: &[u8]) -> Result<Self, ProtoError> {
+        crate::binary::decode_scan(bytes)
+    }
+}
 impl Validate for crate::control::SpawnReply {}
 impl Validate for crate::control::DespawnReply {}
 impl Validate for crate::control::RobotsReply {}
@@ -127,7 +148,9 @@ pub fn decode_as<T: DeserializeOwned + Validate>(
     bytes: &[u8],
     encoding: &str,
 ) -> Result<T, ProtoError> {
-    if encoding == crate::binary::FRAME_BINARY_ENCODING {
+    if encoding == crate::binary::FRAME_BINARY_ENCODING
+        || encoding == crate::binary::SCAN_BINARY_ENCODING
+    {
         T::decode_binary(bytes)
     } else {
         decode(bytes)
@@ -314,8 +337,13 @@ mod tests {
             step,
             ControlRequest::Step {
                 steps: 1,
-                commands: Default::default()
+                commands: Default::default(),
+                scans: Vec::new(),
             }
+        );
+        assert_eq!(
+            code::<ControlRequest>(r#"{"op":"step","scans":["a b"]}"#),
+            ErrorCode::InvalidId
         );
     }
 }

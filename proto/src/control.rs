@@ -103,12 +103,15 @@ pub enum ControlRequest {
     /// Switch the clock mode.
     SetMode { mode: ClockMode },
     /// Lockstep only: apply `commands` (robot id → command), take `steps` steps, reply
-    /// with the resulting [`crate::Frame`]. One round trip per step.
+    /// with the resulting [`crate::Frame`], carrying the latest scans of the robots
+    /// `scans` names (ids, or patterns with `*`). One round trip per step.
     Step {
         #[serde(default = "one_step")]
         steps: u32,
         #[serde(default)]
         commands: BTreeMap<String, Command>,
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        scans: Vec<String>,
     },
     /// Set the odometry estimate of `ids` (empty: every robot of this server that has
     /// odometry) to `pose` (absent: each robot's ground truth now). Encoder counts keep
@@ -136,7 +139,11 @@ impl ControlRequest {
                 publish_hz,
                 realtime_factor,
             } => crate::limits::check_rates(*step_hz, *publish_hz, *realtime_factor),
-            ControlRequest::Step { steps, commands } => {
+            ControlRequest::Step {
+                steps,
+                commands,
+                scans,
+            } => {
                 if *steps == 0 || *steps > MAX_STEPS_PER_REQUEST {
                     return Err(ProtoError::new(
                         ErrorCode::OutOfRange,
@@ -147,6 +154,10 @@ impl ControlRequest {
                 for (id, c) in commands {
                     crate::spec::validate_id(id).map_err(|e| e.at("commands"))?;
                     c.validate().map_err(|e| e.at(format!("commands.{id}")))?;
+                }
+                crate::limits::count("scans", scans.len(), crate::limits::IDS_PER_REQUEST)?;
+                for pattern in scans {
+                    crate::keys::validate_pattern(pattern).map_err(|e| e.at("scans"))?;
                 }
                 Ok(())
             }
@@ -203,6 +214,13 @@ pub struct Stats {
     /// Errors by code.
     pub errors: BTreeMap<ErrorCode, u64>,
     pub errors_total: u64,
+    /// Scans put on `robot/<id>/scan/<sensor>`.
+    #[serde(default)]
+    pub scans_published: u64,
+    /// Scans taken but never put: more than 4 per sensor between two publish ticks, or
+    /// superseded while a slow network held the publisher.
+    #[serde(default)]
+    pub scans_dropped: u64,
     /// Contacts made (a robot stopping at something new); the `contact` events beyond
     /// 100 a second are only counted here.
     #[serde(default)]

@@ -126,6 +126,11 @@ impl WorldKeys {
         self.robot("*", topic)
     }
 
+    /// `fleetsim/<world>/robot/<id>/scan/<sensor>`; `id` and `sensor` may be `*`.
+    pub fn scan(&self, id: &str, sensor: &str) -> String {
+        format!("{}/robot/{id}/scan/{sensor}", self.prefix)
+    }
+
     /// `fleetsim/<world>/frame/<server>`; `server` may be `*`.
     pub fn frame(&self, server: &str) -> String {
         format!("{}/frame/{server}", self.prefix)
@@ -160,6 +165,11 @@ impl WorldKeys {
                 validate_id(tag).ok()?;
                 Some(Key::Controller { id, tag: Some(tag) })
             }
+            ["robot", id, "scan", sensor] => {
+                validate_id(id).ok()?;
+                validate_id(sensor).ok()?;
+                Some(Key::Scan { id, sensor })
+            }
             ["robot", id, topic] => {
                 let topic: RobotTopic = topic.parse().ok()?;
                 validate_id(id).ok()?;
@@ -190,6 +200,11 @@ pub enum Key<'k> {
         id: &'k str,
         tag: Option<&'k str>,
     },
+    /// A sensor's scans, `robot/<id>/scan/<sensor>`.
+    Scan {
+        id: &'k str,
+        sensor: &'k str,
+    },
     Frame {
         server: &'k str,
     },
@@ -203,6 +218,24 @@ pub enum Key<'k> {
         verb: Verb,
         server: &'k str,
     },
+}
+
+/// Check an id pattern: an id ([`validate_id`]) in which `*` may stand for any run of
+/// characters.
+pub fn validate_pattern(pattern: &str) -> Result<(), ProtoError> {
+    if pattern == "*" {
+        return Ok(());
+    }
+    let probe = pattern.replace('*', "x");
+    validate_id(&probe).map_err(|_| {
+        ProtoError::new(
+            crate::ErrorCode::InvalidId,
+            format!(
+                "pattern {:?} must be 1 to 64 characters of [A-Za-z0-9_.-*]",
+                crate::limits::echo(pattern)
+            ),
+        )
+    })
 }
 
 /// Match an id against a pattern where `*` matches any run of characters (as in the

@@ -261,3 +261,20 @@ mod json_ranges {
             .collect())
     }
 }
+
+/// Each of `sensors` scans at most once a step: `rate_hz` no more than the world's
+/// `step_hz`.
+pub fn check_rates(sensors: &[SensorSpec], step_hz: f64) -> Result<(), ProtoError> {
+    for (n, s) in sensors.iter().enumerate() {
+        if s.rate_hz() > step_hz {
+            return Err(ProtoError::new(
+                ErrorCode::OutOfRange,
+                format!(
+                    "sensors[{n}].rate_hz: {} is above the world's step rate of {step_hz} Hz",
+                    s.rate_hz()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}

@@ -142,6 +142,9 @@ pub struct FleetConfig {
     /// Contact for the fleet's robots; absent: the world's setting.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub collisions: Option<fleetsim_proto::geometry::Collisions>,
+    /// Sensors every robot of the fleet carries (each with its own noise stream).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sensors: Vec<fleetsim_proto::sensor::SensorSpec>,
 }
 
 /// Where a fleet's robots start.
@@ -263,11 +266,13 @@ impl Config {
             let place = format!("[[robot]] #{} ({:?})", i + 1, r.id);
             r.validate()
                 .and_then(|_| Model::new(&r.drive).map(|_| ()))
+                .and_then(|_| check_rates(&r.sensors, config.world.step_hz))
                 .map_err(|e| invalid(line(spans.robot.get(i)), place, e))?;
         }
         for (i, f) in config.fleets.iter().enumerate() {
             let place = format!("[[fleet]] #{} ({:?})", i + 1, f.prefix);
             f.validate()
+                .and_then(|_| check_rates(&f.sensors, config.world.step_hz))
                 .map_err(|e| invalid(line(spans.fleet.get(i)), place, e))?;
         }
         for (i, o) in config.obstacles.iter().enumerate() {
@@ -326,6 +331,8 @@ impl Config {
     }
 }
 
+use fleetsim_proto::sensor::check_rates;
+
 impl FleetConfig {
     fn validate(&self) -> Result<(), ProtoError> {
         if self.count == 0 {
@@ -346,6 +353,7 @@ impl FleetConfig {
             non_negative("command_timeout", t)?;
         }
         Model::new(&self.drive).map_err(|e| e.at("drive"))?;
+        fleetsim_proto::sensor::validate_sensors(&self.sensors)?;
         match &self.layout {
             Layout::Grid {
                 origin,
@@ -425,7 +433,7 @@ impl FleetConfig {
 
     fn spec(&self, i: usize, rng: &mut impl Rng) -> RobotSpec {
         RobotSpec {
-            sensors: Vec::new(),
+            sensors: self.sensors.clone(),
             footprint: self.footprint.clone(),
             collisions: self.collisions,
             id: self.id(i),

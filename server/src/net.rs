@@ -20,6 +20,7 @@ use fleetsim_proto::control::{
 };
 use fleetsim_proto::keys::{Key, RobotTopic, Verb, WorldKeys};
 use fleetsim_proto::limits;
+use fleetsim_proto::sensor::LaserScan;
 use fleetsim_proto::{Command, ErrorCode, Frame, OdomState, Pose, ProtoError, RobotSpec};
 use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -45,6 +46,8 @@ pub const QUERY_QUEUE: usize = 256;
 pub const REQUEST_QUEUE: usize = 16;
 /// Replies in flight to clients at once (further ones are dropped).
 pub const REPLIES_IN_FLIGHT: usize = 256;
+/// Scans waiting for the publisher (the oldest are dropped past this).
+pub const SCANS_QUEUED: usize = 4096;
 /// Events waiting for the publisher (further ones are dropped).
 pub const EVENT_QUEUE: usize = 1024;
 /// How long a reply, a blocking put or the session's close may take.
@@ -71,6 +74,8 @@ struct Counts {
     frames_published: AtomicU64,
     frames_skipped: AtomicU64,
     states_skipped: AtomicU64,
+    scans_published: AtomicU64,
+    scans_dropped: AtomicU64,
 }
 
 fn add(c: &AtomicU64, n: u64) {
@@ -298,6 +303,8 @@ pub struct Snapshot {
     pub states: bool,
     /// Put these `odom` states.
     pub odometry: Vec<OdomState>,
+    /// Put these scans, each on `robot/<id>/scan/<sensor>`.
+    pub scans: Vec<LaserScan>,
 }
 
 /// A reply to send once a roster change is out, and its payload.
@@ -726,12 +733,28 @@ impl Net {
         get(&self.shared.counts.frames_published)
     }
 
-    /// Hand a publish tick to the publisher; one it has not sent yet is superseded.
-    pub fn publish(&self, snapshot: Snapshot) {
+    /// Scans put, and scans dropped on the way (before the publisher could put them).
+    pub fn scans_counted(&self) -> (u64, u64) {
+        let c = &self.shared.counts;
+        (get(&c.scans_published), get(&c.scans_dropped))
+    }
+
+    /// Hand a publish tick to the publisher; one it has not sent yet is superseded, its
+    /// scans carried over (the oldest dropped past [`SCANS_QUEUED`]).
+    pub fn publish(&self, mut snapshot: Snapshot) {
         let mut o = lock(&self.publisher.outbox);
-        if o.latest.replace(snapshot).is_some() {
+        if let Some(old) = o.latest.take() {
             add(&self.shared.counts.frames_skipped, 1);
+            if !old.scans.is_empty() {
+                let mut scans = old.scans;
+                scans.append(&mut snapshot.scans);
+                let over = scans.len().saturating_sub(SCANS_QUEUED);
+                scans.drain(..over);
+                add(&self.shared.counts.scans_dropped, over as u64);
+                snapshot.scans = scans;
+            }
         }
+        o.latest = Some(snapshot);
         drop(o);
         self.publisher.notify();
     }
@@ -986,6 +1009,16 @@ fn publish(
             let encoding = Encoding::from(snap.encoding.zenoh_encoding());
             if put(frame_key.clone(), bytes, encoding, cc) {
                 add(&shared.counts.frames_published, 1);
+            }
+            let scan_encoding = Encoding::from(snap.encoding.zenoh_scan_encoding());
+            for scan in &snap.scans {
+                let key = keys.scan(&scan.robot, &scan.sensor);
+                let bytes = snap.encoding.encode_scan(scan);
+                if put(key, bytes, scan_encoding.clone(), CongestionControl::Drop) {
+                    add(&shared.counts.scans_published, 1);
+                } else {
+                    add(&shared.counts.scans_dropped, 1);
+                }
             }
             if closing {
                 continue;

@@ -37,7 +37,12 @@ impl Server {
             // server nor a stray token splits or swallows the default.
             Ok(Body::Spawn(_)) => return self.net.membership().pending(),
             Ok(Body::Despawn(d)) => d.ids.iter().collect(),
-            Ok(Body::Control(ControlRequest::Step { commands, .. })) => commands.keys().collect(),
+            Ok(Body::Control(ControlRequest::Step {
+                commands, scans, ..
+            })) => commands
+                .keys()
+                .chain(scans.iter().filter(|p| !p.contains('*')))
+                .collect(),
             Ok(Body::Control(ControlRequest::ResetOdometry { ids, .. })) => ids.iter().collect(),
             _ => return false,
         };

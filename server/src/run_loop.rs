@@ -5,8 +5,11 @@ use crate::net::{Request, Snapshot};
 use crate::server::Server;
 use fleetsim_proto::codec;
 use fleetsim_proto::control::{ClockMode, EventKind};
+use fleetsim_proto::keys::glob;
 use fleetsim_proto::limits::echo_ids;
-use fleetsim_proto::Frame;
+use fleetsim_proto::sensor::{LaserScan, LidarSpec};
+use fleetsim_proto::{Frame, Pose};
+use fleetsim_sim::world::Scan;
 use std::future::Future;
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
@@ -200,26 +203,75 @@ impl Server {
             } else {
                 Vec::new()
             },
+            scans: Vec::new(),
         }
+    }
+
+    /// The scans taken since the last publish tick, as messages.
+    fn fresh_scans(&mut self) -> Vec<LaserScan> {
+        self.world
+            .take_scans()
+            .into_iter()
+            .map(|(id, spec, scan)| message(&id, &spec, &scan))
+            .collect()
+    }
+
+    /// The latest scans of the robots of this server that `patterns` name (ids, or
+    /// patterns with `*`), by id.
+    pub(crate) fn latest_scans(&self, patterns: &[String]) -> Vec<LaserScan> {
+        if patterns.is_empty() || !self.world.has_sensors() {
+            return Vec::new();
+        }
+        let mut ids: Vec<&str> = self
+            .world
+            .ids()
+            .filter(|id| patterns.iter().any(|p| glob(p, id)))
+            .collect();
+        ids.sort_unstable();
+        ids.into_iter()
+            .flat_map(|id| {
+                self.world
+                    .scans(id)
+                    .unwrap_or_default()
+                    .into_iter()
+                    .map(move |(spec, scan)| message(id, &spec, &scan))
+            })
+            .collect()
     }
 
     /// Hand this tick's frame to the publisher.
     pub(crate) fn publish(&mut self) {
-        let snap = self.snapshot();
+        let mut snap = self.snapshot();
+        snap.scans = self.fresh_scans();
         self.net.publish(snap);
         self.clock.published();
     }
 
-    /// [`Server::publish`], returning the frame as JSON (the lockstep reply); a JSON
-    /// world publishes those same bytes.
-    pub(crate) fn publish_json(&mut self) -> Vec<u8> {
+    /// [`Server::publish`], returning the frame as JSON with `scans` in it (the lockstep
+    /// reply); a JSON world publishes those same bytes when it carries no scans.
+    pub(crate) fn publish_json(&mut self, scans: Vec<LaserScan>) -> Vec<u8> {
         let mut snap = self.snapshot();
+        snap.scans = self.fresh_scans();
+        let plain = scans.is_empty();
+        snap.frame.scans = scans;
         let json = codec::encode(&snap.frame);
-        if self.cfg.frame_encoding == codec::FrameEncoding::Json {
+        snap.frame.scans = Vec::new();
+        if plain && self.cfg.frame_encoding == codec::FrameEncoding::Json {
             snap.frame_bytes = Some(json.clone());
         }
         self.net.publish(snap);
         self.clock.published();
         json
     }
+}
+
+/// A scan as the world took it, as the message for robot `id`.
+fn message(id: &str, spec: &LidarSpec, scan: &Scan) -> LaserScan {
+    LaserScan::new(
+        id,
+        spec,
+        scan.time,
+        Pose::from_isometry(&scan.world_from_sensor),
+        scan.ranges.clone(),
+    )
 }

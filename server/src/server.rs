@@ -240,6 +240,9 @@ impl Server {
             "  robot states:      sub   {}",
             k.all_robots(RobotTopic::State)
         );
+        if self.world.has_sensors() {
+            let _ = writeln!(out, "  lidar scans:       sub   {}", k.scan("*", "*"));
+        }
         let _ = writeln!(out, "  whole-fleet frames sub   {}", k.frame("*"));
         let _ = writeln!(out, "  errors and events: sub   {}", k.events("*"));
         for &verb in Verb::ALL {

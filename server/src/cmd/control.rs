@@ -52,8 +52,12 @@ impl Server {
                 let stamp = self.stamp();
                 self.world.restamp(stamp);
             }
-            ControlRequest::Step { steps, commands } => {
-                return self.lockstep(steps, commands).map(Some);
+            ControlRequest::Step {
+                steps,
+                commands,
+                scans,
+            } => {
+                return self.lockstep(steps, commands, &scans).map(Some);
             }
             ControlRequest::ResetOdometry { ids, pose } => {
                 // Robots of other servers (a wildcard request) are theirs to reset.
@@ -79,11 +83,13 @@ impl Server {
         Ok(Some(codec::encode(&self.status())))
     }
 
-    /// Apply `commands` (all or none), take `steps` steps, publish and return the frame.
+    /// Apply `commands` (all or none), take `steps` steps, publish and return the frame
+    /// with the latest scans of this server's robots that `scans` names.
     pub(crate) fn lockstep(
         &mut self,
         steps: u32,
         commands: BTreeMap<String, Command>,
+        scans: &[String],
     ) -> Result<Vec<u8>, Refusal> {
         if self.clock.mode != ClockMode::Lockstep {
             return Err(Refusal::from(ProtoError::new(
@@ -94,11 +100,13 @@ impl Server {
                 ),
             )));
         }
-        self.check_known(commands.keys())?;
+        let named = scans.iter().filter(|p| !p.contains('*'));
+        self.check_known(commands.keys().chain(named))?;
         let stamp = self.stamp();
         let applied = self.world.command_batch(commands.iter(), stamp)?;
         self.counters.commands += applied as u64;
         self.step_lockstep(steps);
-        Ok(self.publish_json())
+        let observed = self.latest_scans(scans);
+        Ok(self.publish_json(observed))
     }
 }

@@ -82,6 +82,10 @@ impl Server {
                 )));
             }
         }
+        for s in &mine {
+            fleetsim_proto::sensor::check_rates(&s.sensors, self.clock.step_hz)
+                .map_err(|e| Refusal::owned(e.at(format!("robot {:?}", s.id))))?;
+        }
         let stamp = self.stamp();
         let handles = self
             .world

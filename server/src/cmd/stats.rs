@@ -35,6 +35,8 @@ impl Server {
             errors: self.counters.errors.clone(),
             errors_total: self.counters.errors.values().sum(),
             contacts: self.counters.contacts,
+            scans_published: self.net.scans_counted().0,
+            scans_dropped: self.net.scans_counted().1 + self.world.scans_dropped(),
         }
     }
 
