@@ -8,11 +8,10 @@
 mod common;
 
 use common::record::{stats, Record};
-use common::{recommand, specs};
-use fleetsim_proto::geometry::{Collisions, Obstacle};
+use common::{recommand, specs, walls};
+use fleetsim_proto::geometry::Collisions;
 use fleetsim_proto::Pose;
 use fleetsim_sim::World;
-use rand::{Rng, SeedableRng};
 use std::time::Instant;
 
 const DT: f64 = 0.01;
@@ -26,30 +25,11 @@ fn pool(threads: usize) -> rayon::ThreadPool {
         .expect("a thread pool")
 }
 
-/// 10,000 walls of 2–6 m at random places and headings (seeded).
-fn walls() -> Vec<Obstacle> {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    (0..WALLS)
-        .map(|i| {
-            let (x, y) = (rng.gen_range(0.0..SIDE), rng.gen_range(0.0..SIDE));
-            let (len, a) = (
-                rng.gen_range(2.0..6.0),
-                rng.gen_range(0.0..std::f64::consts::TAU),
-            );
-            Obstacle::Segment {
-                id: Some(format!("w{i}")),
-                a: [x, y],
-                b: [x + len * f64::cos(a), y + len * f64::sin(a)],
-            }
-        })
-        .collect()
-}
-
 /// `n` robots on a grid over the world, each moved along its row until it is free of
 /// every wall, contact `mode`.
 fn world(n: usize, mode: Collisions) -> World {
     let mut w = World::new();
-    w.set_obstacles(&walls()).expect("walls");
+    w.set_obstacles(&walls(SIDE, WALLS)).expect("walls");
     w.set_collisions(Some(mode));
     let cols = (n as f64).sqrt().ceil() as usize;
     let spacing = SIDE / cols as f64;

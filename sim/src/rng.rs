@@ -26,4 +26,12 @@ impl Rng {
         let (u1, u2) = (self.uniform(), self.uniform());
         (-2.0 * u1.ln()).sqrt() * (TAU * u2).cos()
     }
+
+    /// Two independent standard normals (both of Box–Muller's).
+    pub(crate) fn normal_pair(&mut self) -> (f64, f64) {
+        let (u1, u2) = (self.uniform(), self.uniform());
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (TAU * u2).sin_cos();
+        (r * c, r * s)
+    }
 }

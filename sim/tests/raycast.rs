@@ -288,3 +288,97 @@ fn a_bad_lidar_spec_is_refused_by_field() {
         "dropout",
     );
 }
+
+/// A scan sorts shapes into beams by angle; each beam must still get exactly what
+/// casting it alone gets: the obstacle walk ([`Static::cast`]) and every other body.
+#[test]
+fn a_scan_equals_casting_each_beam_alone() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut obstacles = Vec::new();
+    for i in 0..300 {
+        let (x, y) = (rng.gen_range(-20.0..20.0), rng.gen_range(-20.0..20.0));
+        if i % 5 == 0 {
+            obstacles.push(Obstacle::Circle {
+                id: None,
+                center: [x, y],
+                radius: rng.gen_range(0.1..1.0),
+            });
+        } else {
+            let (len, a): (f64, f64) = (rng.gen_range(0.5..8.0), rng.gen_range(0.0..6.3));
+            obstacles.push(Obstacle::Segment {
+                id: None,
+                a: [x, y],
+                b: [x + len * a.cos(), y + len * a.sin()],
+            });
+        }
+    }
+    let st = Static::new(&obstacles, None).expect("obstacles");
+    let bodies: Vec<(Shape, u32)> = (0..60)
+        .map(|k| {
+            let c = Point2::new(rng.gen_range(-15.0..15.0), rng.gen_range(-15.0..15.0));
+            let shape = if k % 2 == 0 {
+                Shape::circle(c, rng.gen_range(0.1..0.6))
+            } else {
+                let (hx, hy) = (rng.gen_range(0.1..0.5), rng.gen_range(0.1..0.5));
+                Shape::hull(&[
+                    c + Vector2::new(-hx, -hy),
+                    c + Vector2::new(hx, -hy),
+                    c + Vector2::new(hx, hy),
+                    c + Vector2::new(-hx, hy),
+                ])
+            };
+            (shape, k)
+        })
+        .collect();
+    let set = Bodies::new(bodies.clone());
+    let mut compared = 0;
+    for trial in 0..120 {
+        let own = trial % 60;
+        let fov = if trial % 2 == 0 {
+            std::f64::consts::TAU
+        } else {
+            1.5 * std::f64::consts::PI
+        };
+        let mut spec = lidar(if trial % 2 == 0 { 360 } else { 271 }, fov);
+        spec.range_max = 15.0;
+        spec.range_min = 0.05;
+        spec.pose = [0.1, -0.05, 0.3];
+        let pose = nalgebra::Isometry2::new(
+            Vector2::new(rng.gen_range(-18.0..18.0), rng.gen_range(-18.0..18.0)),
+            rng.gen_range(-3.2..3.2),
+        );
+        let got = scan(&spec, &pose, Some(&st), Some((&set, own)), 0);
+        let sensor = pose * nalgebra::Isometry2::new(Vector2::new(0.1, -0.05), 0.3);
+        let o = Point2::from(sensor.translation.vector);
+        let (first, step) = spec.angles();
+        for (k, r) in got.iter().enumerate() {
+            let a = first + k as f64 * step;
+            let d = sensor.rotation * Vector2::new(a.cos(), a.sin());
+            let mut t = st
+                .cast(&o, &d, spec.range_max)
+                .map_or(f64::INFINITY, |h| h.0);
+            for (s, owner) in &bodies {
+                if *owner != own {
+                    if let Some(u) = ray(s, &o, &d).filter(|u| *u <= spec.range_max) {
+                        t = t.min(u);
+                    }
+                }
+            }
+            let want = if t > spec.range_max {
+                f32::INFINITY
+            } else if t < spec.range_min {
+                f32::NEG_INFINITY
+            } else {
+                t as f32
+            };
+            assert_eq!(
+                r.to_bits(),
+                want.to_bits(),
+                "trial {trial} beam {k}: {r} vs {want}"
+            );
+            compared += usize::from(want.is_finite());
+        }
+    }
+    assert!(compared > 10_000, "{compared} returns compared");
+}

@@ -107,3 +107,23 @@ pub fn recommand(w: &mut World, round: usize) {
         );
     }
 }
+
+/// `count` walls of 2–6 m at random places and headings in a square of `side` (seeded).
+pub fn walls(side: f64, count: usize) -> Vec<fleetsim_proto::geometry::Obstacle> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    (0..count)
+        .map(|i| {
+            let (x, y) = (rng.gen_range(0.0..side), rng.gen_range(0.0..side));
+            let (len, a) = (
+                rng.gen_range(2.0..6.0),
+                rng.gen_range(0.0..std::f64::consts::TAU),
+            );
+            fleetsim_proto::geometry::Obstacle::Segment {
+                id: Some(format!("w{i}")),
+                a: [x, y],
+                b: [x + len * f64::cos(a), y + len * f64::sin(a)],
+            }
+        })
+        .collect()
+}

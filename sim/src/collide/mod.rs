@@ -65,6 +65,9 @@ pub struct Static {
     names: Vec<String>,
     cell: f64,
     grid: Cells,
+    /// The primitives again in cells of [`COARSE`]: a scan gathers those within its
+    /// range from few cells.
+    coarse: Cells,
     /// An occupancy grid, named `map` (the last name).
     map: Option<MapCells>,
 }
@@ -404,8 +407,7 @@ impl Walk {
 }
 
 /// Where the ray from `origin` along the unit vector `dir` first meets one of `prims`
-/// (in `grid`, cells of side `cell`) no farther than `max`, skipping those owned by
-/// `skip`: the distance and the owner. The walk stops at the first cell that holds a hit
+/// (in `grid`, cells of side `cell`) no farther than `max`: the distance and the owner. The walk stops at the first cell that holds a hit
 /// nearer than the cell's far side.
 fn walk_cast(
     grid: &Cells,
@@ -414,16 +416,12 @@ fn walk_cast(
     origin: &Point2<f64>,
     dir: &Vector2<f64>,
     max: f64,
-    skip: Option<u32>,
 ) -> Option<(f64, u32)> {
     let mut best: Option<(f64, u32)> = None;
     let mut walk = Walk::new(origin, dir, cell);
     loop {
         grid.visit(walk.x, walk.y, |k| {
             let (prim, owner) = &prims[k as usize];
-            if Some(*owner) == skip {
-                return;
-            }
             if let Some(t) = shape::ray(prim, origin, dir) {
                 if t <= max && best.is_none_or(|(b, _)| t < b) {
                     best = Some((t, *owner));
@@ -438,57 +436,80 @@ fn walk_cast(
     }
 }
 
-/// Shapes in a uniform grid for casting rays at, each with an owner: the robots'
-/// footprints as a lidar sees them, rebuilt for each round of scans.
+/// Shapes for casting rays at, each with an owner and a bounding circle, their centres
+/// in a coarse grid: the robots' footprints as a lidar sees them, rebuilt for each round
+/// of scans. A scan gathers the few within its range once ([`Bodies::near`]).
 #[derive(Debug, Clone)]
 pub struct Bodies {
     prims: Vec<(Shape, u32)>,
-    cell: f64,
+    /// Each shape's bounding circle: centre and radius.
+    bounds: Vec<(Point2<f64>, f64)>,
+    /// The largest bounding radius.
+    widest: f64,
     grid: Cells,
 }
 
 impl Bodies {
-    /// Side of a body grid's cells (m): a few robots wide.
-    pub const CELL: f64 = 1.0;
+    /// Side of the grid's cells (m).
+    const CELL: f64 = 8.0;
 
     /// `prims` (world frame) by owner.
     pub fn new(prims: Vec<(Shape, u32)>) -> Bodies {
-        let cell = Bodies::CELL;
-        let per: Vec<((i64, i64), u32)> = prims
+        let bounds: Vec<(Point2<f64>, f64)> = prims
+            .iter()
+            .map(|(s, _)| {
+                let b = s.aabb();
+                (
+                    nalgebra::center(&b.min, &b.max),
+                    0.5 * (b.max - b.min).norm(),
+                )
+            })
+            .collect();
+        let per = bounds
             .iter()
             .enumerate()
-            .flat_map(|(k, (shape, _))| cells(shape, cell).into_iter().map(move |c| (c, k as u32)))
+            .map(|(k, (c, _))| (cell_of(*c, Bodies::CELL), k as u32))
             .collect();
         Bodies {
+            widest: bounds.iter().map(|b| b.1).fold(0.0, f64::max),
             grid: Cells::build(per),
+            bounds,
             prims,
-            cell,
         }
     }
 
-    /// [`Static::cast`] against the bodies, skipping those owned by `skip` (the
-    /// sensor's own robot).
-    pub fn cast(
-        &self,
-        origin: &Point2<f64>,
-        dir: &Vector2<f64>,
-        max: f64,
-        skip: u32,
-    ) -> Option<(f64, u32)> {
+    /// The shapes that may lie within `radius` of `origin`, but those owned by `skip`
+    /// (the sensor's own robot), into `out` (cleared first).
+    pub fn near(&self, origin: &Point2<f64>, radius: f64, skip: u32, out: &mut Vec<u32>) {
+        out.clear();
         if self.prims.is_empty() {
-            return None;
+            return;
         }
-        walk_cast(
-            &self.grid,
-            &self.prims,
-            self.cell,
-            origin,
-            dir,
-            max,
-            Some(skip),
-        )
+        let r = radius + self.widest;
+        let (x0, y0) = cell_of(Point2::new(origin.x - r, origin.y - r), Bodies::CELL);
+        let (x1, y1) = cell_of(Point2::new(origin.x + r, origin.y + r), Bodies::CELL);
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                self.grid.visit(x, y, |k| {
+                    let (c, b) = self.bounds[k as usize];
+                    if self.prims[k as usize].1 != skip && (c - origin).norm() <= radius + b {
+                        out.push(k);
+                    }
+                });
+            }
+        }
+        // The same order whatever the cells: the first of equal hits wins the same way.
+        out.sort_unstable();
+    }
+
+    /// Shape `k` (an index [`Bodies::near`] gave).
+    pub fn prim(&self, k: u32) -> &Shape {
+        &self.prims[k as usize].0
     }
 }
+
+/// Side of the coarse cells a scan gathers primitives from (m).
+const COARSE: f64 = 8.0;
 
 /// A fast hash for grid cells (Fx-style multiply-rotate; the keys are not adversarial:
 /// they come from the world's own geometry).
@@ -594,6 +615,15 @@ impl Static {
             .flat_map(|(k, (shape, _))| cells(shape, cell).into_iter().map(move |c| (c, k as u32)))
             .collect();
         let grid = Cells::build(per);
+        let coarse = Cells::build(
+            prims
+                .iter()
+                .enumerate()
+                .flat_map(|(k, (shape, _))| {
+                    cells(shape, COARSE).into_iter().map(move |c| (c, k as u32))
+                })
+                .collect(),
+        );
         let map = match map {
             Some(g) => {
                 g.validate()?;
@@ -623,6 +653,7 @@ impl Static {
             names,
             cell,
             grid,
+            coarse,
         })
     }
 
@@ -707,7 +738,7 @@ impl Static {
     /// cell that holds a hit nearer than the cell's far side; the occupancy grid is walked
     /// cell by cell the same way. A ray that starts inside an obstacle meets it at 0.
     pub fn cast(&self, origin: &Point2<f64>, dir: &Vector2<f64>, max: f64) -> Option<(f64, u32)> {
-        let mut best = walk_cast(&self.grid, &self.prims, self.cell, origin, dir, max, None);
+        let mut best = walk_cast(&self.grid, &self.prims, self.cell, origin, dir, max);
         if let Some(m) = &self.map {
             if let Some(t) = m.cast(origin, dir, max) {
                 if best.is_none_or(|(b, _)| t < b) {
@@ -716,6 +747,37 @@ impl Static {
             }
         }
         best
+    }
+
+    /// The primitives (walls, edges, discs; not the occupancy grid) whose boxes come
+    /// within `radius` of `origin`, each once, into `out`.
+    pub fn prims_near(&self, origin: &Point2<f64>, radius: f64, out: &mut Vec<u32>) {
+        out.clear();
+        let (x0, y0) = cell_of(Point2::new(origin.x - radius, origin.y - radius), COARSE);
+        let (x1, y1) = cell_of(Point2::new(origin.x + radius, origin.y + radius), COARSE);
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                self.coarse.of(x, y, out);
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+        out.retain(|&k| {
+            let bk = &self.boxes[k as usize];
+            let dx = (bk.min.x - origin.x).max(origin.x - bk.max.x).max(0.0);
+            let dy = (bk.min.y - origin.y).max(origin.y - bk.max.y).max(0.0);
+            dx * dx + dy * dy <= radius * radius
+        });
+    }
+
+    /// Primitive `k` (an index [`Static::prims_near`] gave).
+    pub fn prim(&self, k: u32) -> &Shape {
+        &self.prims[k as usize].0
+    }
+
+    /// The occupancy grid's cast alone ([`Static::cast`] without the primitives).
+    pub fn cast_map(&self, origin: &Point2<f64>, dir: &Vector2<f64>, max: f64) -> Option<f64> {
+        self.map.as_ref().and_then(|m| m.cast(origin, dir, max))
     }
 
     /// The obstacles `shape` (in the world frame) overlaps or stands inside, by owner.

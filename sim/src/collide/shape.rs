@@ -162,7 +162,19 @@ pub fn ray(shape: &Shape, origin: &Point2<f64>, dir: &Vector2<f64>) -> Option<f6
     if shape.distance(origin) <= 0.0 {
         return Some(0.0);
     }
+    ray_outside(shape, origin, dir)
+}
+
+/// [`ray`] from an `origin` known to lie outside `shape` (a scan checks that once for
+/// all its beams).
+pub fn ray_outside(shape: &Shape, origin: &Point2<f64>, dir: &Vector2<f64>) -> Option<f64> {
     let r = shape.radius;
+    // The common primitives, met directly: a wall, a disc.
+    match (shape.pts.as_slice(), r > 0.0) {
+        ([a, b], false) => return ray_segment(origin, dir, a, b),
+        ([c], true) => return ray_circle(origin, dir, c, r),
+        _ => {}
+    }
     let mut best: Option<f64> = None;
     let mut take = |t: Option<f64>| {
         if let Some(t) = t {

@@ -23,6 +23,7 @@ pub struct Scan {
 #[derive(Debug, Clone)]
 struct Mount {
     spec: Arc<LidarSpec>,
+    beams: Arc<crate::sense::Beams>,
     /// The sensor's own stream: the robot's seed and the sensor's place.
     seed: u64,
     /// Sim time at which it scans next (at the end of the first step at or after it).
@@ -60,6 +61,7 @@ struct Job {
     slot: u32,
     index: usize,
     spec: Arc<LidarSpec>,
+    beams: Arc<crate::sense::Beams>,
     pose: Isometry2<f64>,
     seed: u64,
 }
@@ -81,6 +83,7 @@ impl Sensors {
             .map(|(k, s)| match s {
                 SensorSpec::Lidar(l) => Mount {
                     spec: Arc::new(l.clone()),
+                    beams: Arc::new(crate::sense::Beams::new(l)),
                     seed: Rng(seed ^ (k as u64 + 1).wrapping_mul(0xD6E8_FEB8_6659_FD93)).next(),
                     next: now,
                     taken: 0,
@@ -180,6 +183,7 @@ impl Sensors {
                     slot,
                     index,
                     spec: m.spec.clone(),
+                    beams: m.beams.clone(),
                     pose,
                     seed,
                 });
@@ -195,8 +199,14 @@ impl Sensors {
         }
         let bodies = Bodies::new(bodies());
         let take = |j: &Job| {
-            let ranges =
-                crate::sense::scan(&j.spec, &j.pose, statics, Some((&bodies, j.slot)), j.seed);
+            let ranges = crate::sense::scan_with(
+                &j.beams,
+                &j.spec,
+                &j.pose,
+                statics,
+                Some((&bodies, j.slot)),
+                j.seed,
+            );
             let mount = Isometry2::new(
                 nalgebra::Vector2::new(j.spec.pose[0], j.spec.pose[1]),
                 j.spec.pose[2],
