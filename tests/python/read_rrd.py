@@ -1,8 +1,8 @@
 """Print what an .rrd recording holds as JSON lines, read back with rerun-sdk's own
 reader: every robot position logged, {"entity", "tick", "id", "x", "y"}, every
 odometry drift value logged with a tick, {"entity", "tick", "value"}, the static
-obstacles, {"entity", "labels"}, and each tick with stalled robots, {"entity", "tick",
-"stalled"}."""
+obstacles, {"entity", "labels"}, each tick with stalled robots, {"entity", "tick",
+"stalled"}, and each tick's lidar returns, {"entity", "tick", "hits": [[x, y], ...]}."""
 
 import json
 import sys
@@ -20,6 +20,10 @@ for chunk in RrdReader(sys.argv[1]).stream():
     if path == "/world/map/obstacles":
         for labels in column("LineStrips2D:labels"):
             print(json.dumps({"entity": path, "labels": labels}))
+        continue
+    if path == "/world/scans/lidar/hits":
+        for tick, positions in zip(column("tick"), column("Points2D:positions")):
+            print(json.dumps({"entity": path, "tick": tick, "hits": positions}))
         continue
     if path == "/world/robots/stalled":
         for tick, positions in zip(column("tick"), column("Points2D:positions")):

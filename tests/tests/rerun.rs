@@ -271,7 +271,8 @@ async fn sigterm_flushes_and_closes_the_recording() {
     server.stop().await.unwrap();
 }
 
-/// The logger draws a world's obstacles once, as static data, and rings stalled robots.
+/// The logger draws a world's obstacles once, as static data, rings stalled robots and
+/// draws where a lidar's beams return.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_logger_draws_obstacles_and_stalled_robots() {
     let mut cfg = config("walls-rrd", ClockMode::Lockstep);
@@ -288,7 +289,21 @@ async fn the_logger_draws_obstacles_and_stalled_robots() {
             heading: 0.3,
         },
     ];
-    cfg.robots = vec![differential("d")];
+    let mut d = differential("d");
+    // Facing east: 37 beams over ±π/2, 8 m; what they meet is the wall at x = 1.
+    d.sensors = vec![fleetsim_proto::sensor::SensorSpec::Lidar(
+        fleetsim_proto::sensor::LidarSpec {
+            id: "front".into(),
+            pose: [0.0, 0.0, 0.0],
+            fov: std::f64::consts::PI,
+            beams: 37,
+            range_min: 0.0,
+            range_max: 8.0,
+            rate_hz: 20.0,
+            noise: None,
+        },
+    )];
+    cfg.robots = vec![d];
     let server = TestServer::start(cfg).await.unwrap();
     let (_c, world) = server.connect().await.unwrap();
     let dir = std::env::temp_dir().join(format!("fleetsim-rrd-walls-{}", std::process::id()));
@@ -323,5 +338,18 @@ async fn the_logger_draws_obstacles_and_stalled_robots() {
             .any(|r| r["entity"] == "/world/robots/stalled" && r["stalled"] == 1),
         "the stalled robot is ringed"
     );
+    let hits: Vec<(f64, f64)> = rows
+        .iter()
+        .filter(|r| r["entity"] == "/world/scans/lidar/hits")
+        .flat_map(|r| r["hits"].as_array().unwrap().clone())
+        .map(|p| (p[0].as_f64().unwrap(), p[1].as_f64().unwrap()))
+        .collect();
+    assert!(hits.len() > 20, "the returns are drawn: {}", hits.len());
+    for (x, y) in hits {
+        assert!(
+            (x - 1.0).abs() < 1e-3 && y.abs() <= 2.0 + 1e-3,
+            "a return off the wall: ({x}, {y})"
+        );
+    }
     let _ = std::fs::remove_dir_all(dir);
 }

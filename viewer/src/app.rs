@@ -6,6 +6,7 @@ use clap::{CommandFactory, FromArgMatches, Parser};
 use fleetsim_client::{Client, World, ZenohArgs, ZenohSettings};
 use fleetsim_proto::control::EventKind;
 use fleetsim_proto::keys::glob;
+use fleetsim_proto::sensor::LaserScan;
 use fleetsim_proto::RobotSpec;
 use std::collections::{BTreeMap, BTreeSet};
 use std::ffi::OsString;
@@ -220,6 +221,9 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     let mut frames = world.frames().await?;
     let mut events = world.events().await?;
     let mut odometry = world.odometry_of("*").await?;
+    let mut scans = world.scans_of("*", "*").await?;
+    // Each sensor's latest scan, drawn with the next frame logged (so `--hz` decimates).
+    let mut latest_scans: BTreeMap<(String, String), LaserScan> = BTreeMap::new();
     let mut odom_logged: BTreeMap<String, f64> = BTreeMap::new();
     // Robots whose odometry comes in frames (logged with the frame, not again).
     let mut odom_in_frames: BTreeSet<String> = BTreeSet::new();
@@ -268,6 +272,7 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
                 frame.odometry.retain(|o| glob(&args.robots, &o.id));
                 odom_in_frames.extend(frame.odometry.iter().map(|o| o.id.clone()));
                 logger.log_frame(&frame)?;
+                logger.log_scans(&latest_scans)?;
                 if args.frames.is_some_and(|n| logger.frames() >= n) {
                     break;
                 }
@@ -284,11 +289,18 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
                 odom_logged.insert(o.id.clone(), o.time);
                 logger.log_odometry(&o)?;
             }
+            scan = scans.next() => {
+                let Some(Ok(scan)) = scan else { continue };
+                if glob(&args.robots, &scan.robot) {
+                    latest_scans.insert((scan.robot.clone(), scan.sensor.clone()), scan);
+                }
+            }
             ev = events.next() => {
                 if let Some(Ok(ev)) = ev {
                     if ev.kind == EventKind::Despawned {
                         for id in &ev.robots {
                             logger.forget(id);
+                            latest_scans.retain(|(robot, _), _| robot != id);
                         }
                     }
                     logger.log_event(&ev)?;
@@ -299,7 +311,7 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     // Stop subscribing before anything that may take a while: a subscription nobody
     // reads fills its queue, which then holds up this session's link, and with it the
     // embedded server's blocking last frame.
-    drop((frames, events, odometry));
+    drop((frames, events, odometry, scans));
     if let Some(t) = demo_task {
         t.abort();
     }

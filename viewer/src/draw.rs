@@ -142,3 +142,20 @@ pub fn grid(g: &fleetsim_proto::geometry::Grid) -> Vec<Vec<[f32; 2]>> {
     }
     out
 }
+
+/// Where a scan's beams returned, in the world frame: one point per finite range (no
+/// return and too near draw nothing).
+pub fn scan_hits(scan: &fleetsim_proto::sensor::LaserScan) -> Vec<[f32; 2]> {
+    let sensor = scan.pose.to_isometry();
+    scan.ranges
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| r.is_finite() && **r >= 0.0)
+        .map(|(k, &r)| {
+            let a = scan.angle_min + k as f64 * scan.angle_increment;
+            let r = f64::from(r);
+            let p = sensor * Point2::new(r * a.cos(), r * a.sin());
+            [p.x as f32, p.y as f32]
+        })
+        .collect()
+}

@@ -9,6 +9,9 @@
 //! - `world/map/grid`: `LineStrips2D`, the occupancy grid's occupied cells, a rectangle
 //!   per run of a row (static);
 //! - `world/robots/stalled`: `Points2D`, a red ring on every robot stalled at a contact;
+//! - `world/scans/lidar/hits`: `Points2D`, where every lidar's latest scan returned (one
+//!   batch for all sensors, logged with each frame); `world/scans/lidar/sensors`: each
+//!   sensor's pose, labelled `<robot>/<sensor>`;
 //! - `world/odometry/<id>/{estimate,trail}`: the dead-reckoning estimate (a hollow
 //!   point with a heading arrow, and its own trail) beside the ground truth;
 //! - `plots/<id>/{vx,vy,omega,steer}`: `Scalars` for the first robots (bounded);
@@ -272,6 +275,41 @@ impl Logger {
             }
         }
         self.frames += 1;
+        Ok(())
+    }
+
+    /// Log the latest scan of every sensor (by robot and sensor id) at the last frame's
+    /// time: their returns as one batch of points, and the sensors' poses.
+    pub fn log_scans(
+        &self,
+        scans: &BTreeMap<(String, String), fleetsim_proto::sensor::LaserScan>,
+    ) -> anyhow::Result<()> {
+        if scans.is_empty() {
+            return Ok(());
+        }
+        let hits: Vec<[f32; 2]> = scans.values().flat_map(draw::scan_hits).collect();
+        self.rec.log(
+            "world/scans/lidar/hits",
+            &rerun::Points2D::new(hits)
+                .with_colors([rerun::Color::from_rgb(255, 179, 0)])
+                .with_radii([0.02]),
+        )?;
+        let (labels, at): (Vec<String>, Vec<[f32; 2]>) = scans
+            .iter()
+            .map(|((robot, sensor), s)| {
+                (
+                    format!("{robot}/{sensor}"),
+                    [s.pose.x as f32, s.pose.y as f32],
+                )
+            })
+            .unzip();
+        self.rec.log(
+            "world/scans/lidar/sensors",
+            &rerun::Points2D::new(at)
+                .with_labels(labels)
+                .with_colors([rerun::Color::from_rgb(255, 179, 0)])
+                .with_radii([0.04]),
+        )?;
         Ok(())
     }
 
