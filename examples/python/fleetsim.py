@@ -137,6 +137,15 @@ class World:
         frames = self.control({"op": "step", "steps": steps, "commands": commands or {}})
         return {r["id"]: r for f in frames for r in f["robots"]}
 
+    def step_scans(self, steps: int = 1, commands=None, scans=("*",)):
+        """Lockstep: as `step`, and the latest scans of the robots `scans` names (ids or
+        `*` patterns): (states by id, scans by (robot, sensor)). A range of None is no
+        return, -1 too near."""
+        frames = self.control({"op": "step", "steps": steps, "commands": commands or {},
+                               "scans": list(scans)})
+        states = {r["id"]: r for f in frames for r in f["robots"]}
+        return states, {(s["robot"], s["sensor"]): s for f in frames for s in f.get("scans", [])}
+
     # -- puts and subscriptions
     def command(self, robot_id: str, command: dict):
         self.session.put(self.robot_key(robot_id, "cmd"), json.dumps(command),

@@ -6,12 +6,7 @@ use crate::limits;
 use crate::spec::validate_id;
 use serde::{Deserialize, Serialize};
 
-/// Most beams of one lidar.
-pub const LIDAR_BEAMS: u32 = 4096;
-/// Farthest range of a lidar (m).
-pub const LIDAR_RANGE: f64 = 1000.0;
-/// Highest scan rate of a lidar (Hz).
-pub const LIDAR_RATE: f64 = 1000.0;
+pub use crate::limits::{LIDAR_BEAMS, LIDAR_RANGE, LIDAR_RATE, SENSORS_PER_ROBOT};
 
 /// A planar lidar: `beams` rays spread evenly over `fov` about the mount's heading.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -120,9 +115,6 @@ impl LidarSpec {
 fn out_of_range(msg: &str) -> ProtoError {
     ProtoError::new(ErrorCode::OutOfRange, msg.to_string())
 }
-
-/// Most sensors on one robot.
-pub const SENSORS_PER_ROBOT: usize = 8;
 
 /// A sensor a robot carries (`sensors = [...]` in its spec), tagged by `type`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

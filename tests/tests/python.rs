@@ -146,3 +146,31 @@ async fn python_exclusive_control_refuses_a_second_session() {
     assert!(out.contains("other drives: vx 0.2"), "{out}");
     server.stop().await.unwrap();
 }
+
+/// `examples/python/lidar.py`: a closed loop on a lidar in lockstep, with only
+/// `eclipse-zenoh` — the scan in each step's reply stops the robot 0.5 m from another.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn python_stops_a_robot_by_its_lidar() {
+    let server = mixed_server("py-lidar").await;
+    let (ep, w) = (server.endpoint.clone(), server.world.clone());
+    let out = tokio::task::spawn_blocking(move || run_example("lidar.py", &ep, &w, &[]))
+        .await
+        .unwrap();
+    let line = out
+        .lines()
+        .find_map(|l| l.strip_prefix("stopped after "))
+        .unwrap_or_else(|| panic!("{out}"));
+    let numbers: Vec<f64> = line.split(' ').filter_map(|w| w.parse().ok()).collect();
+    // [steps, lidar range, true gap]
+    let (ahead, gap) = (numbers[1], numbers[2]);
+    assert!(ahead <= 0.5 && ahead > 0.49, "{out}");
+    // The scan in the reply is at most one scan period (0.02 s at 0.3 m/s) old.
+    assert!((ahead - gap).abs() < 0.01, "{out}");
+    let on_key: usize = out
+        .lines()
+        .find_map(|l| l.strip_prefix("scans on the key: "))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or_else(|| panic!("{out}"));
+    assert!(on_key > 0, "{out}");
+    server.stop().await.unwrap();
+}
