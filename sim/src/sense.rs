@@ -84,10 +84,11 @@ pub fn scan_with(
     // first shape farther than what it has met.
     let mut shapes: Vec<(f64, &Shape)> = shapes
         .into_iter()
-        .map(|s| (box_distance(s, &origin), s))
+        .map(|s| (box_distance2(s, &origin), s))
         .collect();
     shapes.sort_by(|a, b| a.0.total_cmp(&b.0));
     let (reach, shapes): (Vec<f64>, Vec<&Shape>) = shapes.into_iter().unzip();
+    let seen: Vec<Seen> = shapes.iter().map(|s| Seen::new(s, &origin)).collect();
     // A sensor inside something meets it at 0 along every beam.
     let inside = shapes
         .iter()
@@ -117,10 +118,11 @@ pub fn scan_with(
                 range = 0.0;
             } else {
                 for &j in bins.of(k) {
-                    if reach[j as usize] > range.min(spec.range_max) {
+                    let limit = range.min(spec.range_max);
+                    if reach[j as usize] > limit * limit {
                         break;
                     }
-                    if let Some(t) = shape::ray_outside(shapes[j as usize], &origin, &dir) {
+                    if let Some(t) = seen[j as usize].ray(&origin, &dir) {
                         if t <= spec.range_max {
                             range = range.min(t);
                         }
@@ -215,13 +217,41 @@ impl Bins {
     }
 }
 
-/// How far `origin` is from `shape`'s box: no point of the shape is nearer.
-fn box_distance(shape: &Shape, origin: &Point2<f64>) -> f64 {
+/// The square of how far `origin` is from `shape`'s box: no point of the shape is nearer.
+fn box_distance2(shape: &Shape, origin: &Point2<f64>) -> f64 {
     let b = shape.aabb();
     let dx = (b.min.x - origin.x).max(origin.x - b.max.x).max(0.0);
     let dy = (b.min.y - origin.y).max(origin.y - b.max.y).max(0.0);
     // A hair under: rounding must never put a shape's box beyond a hit on it.
-    dx.hypot(dy) * (1.0 - 1e-12) - 1e-12
+    (dx * dx + dy * dy) * (1.0 - 1e-9)
+}
+
+/// A shape as a scan's origin sees it: walls and discs with what every beam shares
+/// worked out once ([`shape::ray_outside`] for anything else).
+enum Seen<'a> {
+    Segment(shape::SegmentFrom),
+    Circle(shape::CircleFrom),
+    Other(&'a Shape),
+}
+
+impl<'a> Seen<'a> {
+    fn new(s: &'a Shape, origin: &Point2<f64>) -> Self {
+        match (s.pts.as_slice(), s.radius > 0.0) {
+            ([a, b], false) => Seen::Segment(shape::SegmentFrom::new(origin, a, b)),
+            ([c], true) => Seen::Circle(shape::CircleFrom::new(origin, c, s.radius)),
+            _ => Seen::Other(s),
+        }
+    }
+
+    /// The same as [`shape::ray_outside`] from the scan's origin.
+    #[inline]
+    fn ray(&self, origin: &Point2<f64>, dir: &Vector2<f64>) -> Option<f64> {
+        match self {
+            Seen::Segment(s) => s.ray(dir),
+            Seen::Circle(c) => c.ray(dir),
+            Seen::Other(s) => shape::ray_outside(s, origin, dir),
+        }
+    }
 }
 
 /// The angles under which `shape` is seen from `origin` (outside it): the lowest and the

@@ -210,41 +210,92 @@ pub fn ray_segment(
     a: &Point2<f64>,
     b: &Point2<f64>,
 ) -> Option<f64> {
-    let e = b - a;
-    let cross = |u: &Vector2<f64>, v: &Vector2<f64>| u.x * v.y - u.y * v.x;
-    let denom = cross(d, &e);
-    let ao = a - o;
-    if denom == 0.0 {
-        // Parallel: it meets the segment only along it, first at its nearer end.
-        if cross(&ao, d) != 0.0 {
-            return None;
-        }
-        let (ta, tb) = (ao.dot(d), (b - o).dot(d));
-        return match (ta >= 0.0, tb >= 0.0) {
-            (true, true) => Some(ta.min(tb)),
-            (false, false) => None,
-            _ => Some(0.0),
-        };
-    }
-    let t = cross(&ao, &e) / denom;
-    let u = cross(&ao, d) / denom;
-    (t >= 0.0 && (0.0..=1.0).contains(&u)).then_some(t)
+    SegmentFrom::new(o, a, b).ray(d)
 }
 
 /// Where the ray meets the circle of centre `c` and radius `r` from outside (t ≥ 0).
 pub fn ray_circle(o: &Point2<f64>, d: &Vector2<f64>, c: &Point2<f64>, r: f64) -> Option<f64> {
-    let oc = o - c;
-    let b = d.dot(&oc);
-    let cc = oc.norm_squared() - r * r;
-    if cc <= 0.0 {
-        return Some(0.0);
+    CircleFrom::new(o, c, r).ray(d)
+}
+
+fn cross(u: &Vector2<f64>, v: &Vector2<f64>) -> f64 {
+    u.x * v.y - u.y * v.x
+}
+
+/// A segment `a`–`b` seen from a ray origin `o`: what every ray from `o` shares, worked
+/// out once (a scan casts many).
+#[derive(Debug, Clone, Copy)]
+pub struct SegmentFrom {
+    e: Vector2<f64>,
+    ao: Vector2<f64>,
+    bo: Vector2<f64>,
+    ao_e: f64,
+}
+
+impl SegmentFrom {
+    pub fn new(o: &Point2<f64>, a: &Point2<f64>, b: &Point2<f64>) -> Self {
+        let (e, ao) = (b - a, a - o);
+        SegmentFrom {
+            e,
+            ao,
+            bo: b - o,
+            ao_e: cross(&ao, &e),
+        }
     }
-    let disc = b * b - cc;
-    if disc < 0.0 || b > 0.0 {
-        return None;
+
+    /// Where the ray along `d` meets it (t ≥ 0), if it does.
+    #[inline]
+    pub fn ray(&self, d: &Vector2<f64>) -> Option<f64> {
+        let denom = cross(d, &self.e);
+        if denom == 0.0 {
+            // Parallel: it meets the segment only along it, first at its nearer end.
+            if cross(&self.ao, d) != 0.0 {
+                return None;
+            }
+            let (ta, tb) = (self.ao.dot(d), self.bo.dot(d));
+            return match (ta >= 0.0, tb >= 0.0) {
+                (true, true) => Some(ta.min(tb)),
+                (false, false) => None,
+                _ => Some(0.0),
+            };
+        }
+        let t = self.ao_e / denom;
+        let u = cross(&self.ao, d) / denom;
+        (t >= 0.0 && (0.0..=1.0).contains(&u)).then_some(t)
     }
-    // The nearer root, in the form that loses no digits: cc / (−b + √disc).
-    Some(cc / (-b + disc.sqrt()))
+}
+
+/// A circle seen from a ray origin, as [`SegmentFrom`].
+#[derive(Debug, Clone, Copy)]
+pub struct CircleFrom {
+    oc: Vector2<f64>,
+    cc: f64,
+}
+
+impl CircleFrom {
+    pub fn new(o: &Point2<f64>, c: &Point2<f64>, r: f64) -> Self {
+        let oc = o - c;
+        CircleFrom {
+            cc: oc.norm_squared() - r * r,
+            oc,
+        }
+    }
+
+    /// Where the ray along `d` meets it from outside (t ≥ 0), if it does.
+    #[inline]
+    pub fn ray(&self, d: &Vector2<f64>) -> Option<f64> {
+        let b = d.dot(&self.oc);
+        let cc = self.cc;
+        if cc <= 0.0 {
+            return Some(0.0);
+        }
+        let disc = b * b - cc;
+        if disc < 0.0 || b > 0.0 {
+            return None;
+        }
+        // The nearer root, in the form that loses no digits: cc / (−b + √disc).
+        Some(cc / (-b + disc.sqrt()))
+    }
 }
 
 /// Whether `a` and `b` overlap (touching counts as free).
