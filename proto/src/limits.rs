@@ -128,6 +128,15 @@ pub fn echo_ids<S: AsRef<str>>(ids: &[S]) -> String {
     out
 }
 
+/// Most beams of one lidar.
+pub const LIDAR_BEAMS: u32 = 4096;
+/// Farthest range of a lidar (m).
+pub const LIDAR_RANGE: f64 = 1000.0;
+/// Highest scan rate of a lidar (Hz); a world's `step_hz` bounds it too.
+pub const LIDAR_RATE: f64 = 1000.0;
+/// Most sensors on one robot.
+pub const SENSORS_PER_ROBOT: usize = 8;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -163,12 +172,3 @@ mod tests {
         check_rates(Some(100.0), Some(20.0), Some(1.0)).expect("defaults");
     }
 }
-
-/// Most beams of one lidar.
-pub const LIDAR_BEAMS: u32 = 4096;
-/// Farthest range of a lidar (m).
-pub const LIDAR_RANGE: f64 = 1000.0;
-/// Highest scan rate of a lidar (Hz); a world's `step_hz` bounds it too.
-pub const LIDAR_RATE: f64 = 1000.0;
-/// Most sensors on one robot.
-pub const SENSORS_PER_ROBOT: usize = 8;

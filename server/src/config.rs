@@ -556,11 +556,40 @@ mod tests {
     }
 
     #[test]
+    fn bad_sensors_name_their_line_and_field() {
+        let head = "[world]\nname = \"w\"\nstep_hz = 50\n\n";
+        let robot = "[[robot]]\nid = \"r\"\ndrive = { type = \"differential\", wheel_separation = 0.4, wheel_radius = 0.05 }\n";
+        // A bad value names the robot's table (line 5); a bad key or type the line of
+        // `sensors` itself (line 8).
+        for (sensors, says, line) in [
+            ("{ type = \"lidar\", id = \"l\", beams = 0, range_max = 5.0, rate_hz = 10.0 }", "beams", 5),
+            ("{ type = \"lidar\", id = \"l\", beams = 90, range_max = 5.0, rate_hz = 60.0 }", "step rate", 5),
+            ("{ type = \"lidar\", id = \"l\", beams = 90, range_max = 5.0, rate_hz = 10.0, colour = 1 }", "colour", 8),
+            ("{ type = \"sonar\", id = \"l\" }", "sonar", 8),
+        ] {
+            let text = format!("{head}{robot}sensors = [{sensors}]\n");
+            let e = Config::parse(&text).expect_err(says).to_string();
+            assert!(e.contains(says), "{e}");
+            assert!(e.contains(&format!("line {line}")), "{e}");
+        }
+        let fleet = "[[fleet]]\nprefix = \"f\"\ncount = 3\ndrive = { type = \"differential\", wheel_separation = 0.4, wheel_radius = 0.05 }\nlayout = { type = \"line\", spacing = 1.0 }\nsensors = [{ type = \"lidar\", id = \"l\", beams = 90, range_max = 5.0, rate_hz = 60.0 }]\n";
+        let e = Config::parse(&format!("{head}{fleet}"))
+            .expect_err("fleet rate")
+            .to_string();
+        assert!(e.contains("step rate") && e.contains("line 5"), "{e}");
+        let ok = format!("{head}{fleet}").replace("60.0", "25.0");
+        let c = Config::parse(&ok).expect("a fleet with lidars");
+        assert!(c.specs().iter().all(|s| s.sensors.len() == 1));
+    }
+
+    #[test]
     fn the_warehouse_has_walls_and_bad_geometry_names_its_line() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
         let w = Config::load(&dir.join("warehouse.toml")).expect("the warehouse parses");
         assert_eq!(w.obstacles.len(), 9);
         assert_eq!(w.specs().len(), 11);
+        let with_lidar = w.specs().iter().filter(|s| !s.sensors.is_empty()).count();
+        assert_eq!(with_lidar, 5, "the mecanum robot and the four movers");
         let head = "[world]\nname = \"w\"\n\n";
         for (table, says) in [
             (

@@ -147,7 +147,7 @@ async fn bad_sensor_specs_are_refused_by_field() -> anyhow::Result<()> {
         ),
     ];
     for (spec, code, field) in cases {
-        match world.spawn(&[spec.clone()]).await {
+        match world.spawn(std::slice::from_ref(&spec)).await {
             Err(ClientError::Server(e)) => {
                 assert_eq!(e.code, code, "{}", e.message);
                 assert!(e.message.contains(field), "{}", e.message);
