@@ -8,7 +8,7 @@
 mod common;
 
 use common::record::{stats, Record};
-use common::{recommand, specs, walls};
+use common::{pool, recommand, specs, walls};
 use fleetsim_proto::geometry::Collisions;
 use fleetsim_proto::Pose;
 use fleetsim_sim::World;
@@ -17,13 +17,6 @@ use std::time::Instant;
 const DT: f64 = 0.01;
 const SIDE: f64 = 1000.0;
 const WALLS: usize = 10_000;
-
-fn pool(threads: usize) -> rayon::ThreadPool {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .expect("a thread pool")
-}
 
 /// `n` robots on a grid over the world, each moved along its row until it is free of
 /// every wall, contact `mode`.

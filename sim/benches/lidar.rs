@@ -10,7 +10,7 @@
 mod common;
 
 use common::record::{stats, Record};
-use common::{recommand, specs, walls};
+use common::{pool, recommand, specs, walls};
 use fleetsim_proto::geometry::Collisions;
 use fleetsim_proto::sensor::{LidarNoise, LidarSpec, SensorSpec};
 use fleetsim_proto::Pose;
@@ -21,13 +21,6 @@ const DT: f64 = 0.01;
 const SIDE: f64 = 500.0;
 const WALLS: usize = 10_000;
 const BEAMS: u32 = 360;
-
-fn pool(threads: usize) -> rayon::ThreadPool {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .expect("a thread pool")
-}
 
 fn lidar() -> SensorSpec {
     SensorSpec::Lidar(LidarSpec {

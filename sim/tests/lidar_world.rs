@@ -123,6 +123,12 @@ fn pen(seed: u64) -> World {
         .filter(|s| (s.pose.x - 15.0).hypot(s.pose.y - 15.0) > 2.6)
         .collect();
     world.spawn(specs, 0.0, 0.0).expect("spawn");
+    drive(&mut world);
+    world
+}
+
+/// Every robot on a circle of its own.
+fn drive(world: &mut World) {
     let ids: Vec<String> = world.ids().map(String::from).collect();
     for (k, id) in ids.iter().enumerate() {
         let t = Command::Twist {
@@ -132,7 +138,6 @@ fn pen(seed: u64) -> World {
         };
         world.command(id, &t, 0.0).expect("command");
     }
-    world
 }
 
 /// Every robot's latest scans, in id order.
@@ -222,15 +227,8 @@ fn a_reset_repeats_the_scans_and_despawn_forgets_the_sensors() {
     world.step_many(0.01, 30);
     let first = latest(&world);
     world.reset(0.0);
+    drive(&mut world);
     let ids: Vec<String> = world.ids().map(String::from).collect();
-    for (k, id) in ids.iter().enumerate() {
-        let t = Command::Twist {
-            vx: 0.3 + 0.01 * (k % 9) as f64,
-            vy: 0.0,
-            omega: 0.2 - 0.05 * (k % 8) as f64,
-        };
-        world.command(id, &t, 0.0).expect("command");
-    }
     assert!(world.scans(&ids[0]).expect("robot").is_empty());
     world.step_many(0.01, 30);
     assert_eq!(latest(&world), first);

@@ -127,3 +127,11 @@ pub fn walls(side: f64, count: usize) -> Vec<fleetsim_proto::geometry::Obstacle>
         })
         .collect()
 }
+
+/// A rayon pool of `threads` threads.
+pub fn pool(threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool")
+}
