@@ -8,7 +8,7 @@
 mod common;
 
 use common::record::{stats, Record};
-use common::{pool, recommand, specs, walls};
+use common::{pool, recommand, robots_arg, specs, walls};
 use fleetsim_proto::geometry::Collisions;
 use fleetsim_proto::Pose;
 use fleetsim_sim::World;
@@ -64,13 +64,7 @@ fn rate(w: &mut World, pool: &rayon::ThreadPool, reps: usize) -> f64 {
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let n = args
-        .iter()
-        .position(|a| a == "--robots")
-        .and_then(|i| args.get(i + 1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(100_000usize);
+    let n = robots_arg(100_000);
     let pools = [pool(1), pool(2)];
     let mut on = world(n, Collisions::Stop);
     let mut off = world(n, Collisions::Off);

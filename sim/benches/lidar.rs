@@ -10,7 +10,7 @@
 mod common;
 
 use common::record::{stats, Record};
-use common::{pool, recommand, specs, walls};
+use common::{pool, recommand, robots_arg, specs, walls};
 use fleetsim_proto::geometry::Collisions;
 use fleetsim_proto::sensor::{LidarNoise, LidarSpec, SensorSpec};
 use fleetsim_proto::Pose;
@@ -93,13 +93,7 @@ fn per_step(w: &mut World, pool: &rayon::ThreadPool, reps: usize) -> f64 {
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let n = args
-        .iter()
-        .position(|a| a == "--robots")
-        .and_then(|i| args.get(i + 1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1000usize);
+    let n = robots_arg(1000);
     let pools = [pool(1), pool(2)];
     let mut with = world(n, true);
     let mut without = world(n, false);

@@ -135,3 +135,13 @@ pub fn pool(threads: usize) -> rayon::ThreadPool {
         .build()
         .expect("a thread pool")
 }
+
+/// The bench's `--robots N` argument, or `default`.
+pub fn robots_arg(default: usize) -> usize {
+    let args: Vec<String> = std::env::args().collect();
+    args.iter()
+        .position(|a| a == "--robots")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
