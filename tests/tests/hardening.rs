@@ -310,22 +310,25 @@ os.kill(os.getpid(), signal.SIGSTOP)
     .await
     .unwrap();
     // The measurement window: 4 s of wall time with the replies piling up against the
-    // stopped peer (each poll is a stats query; the lag is checked after the window).
-    // It opens once the peer has asked, so that Python's start-up is not in it. A reply
-    // to another client can wait in Zenoh behind the stopped peer's (seen: 4.8 s), so
-    // the window ends when the last poll was *sent*: the server answered it after that,
-    // and the sim time in the answer is a lower bound on what it stepped until then.
-    let patient = watcher.clone().with_timeout(Duration::from_secs(20));
-    let (s0, t0) = (stats(&patient).await, Instant::now());
-    let (s1, t1) = loop {
-        let asked = Instant::now();
-        let s = stats(&patient).await;
-        if asked - t0 > Duration::from_secs(4) {
-            break (s, asked);
+    // stopped peer, opened once the peer has asked (Python's start-up is not in it). The
+    // clock is read from the frames the server publishes meanwhile: a stats *reply* can
+    // wait in Zenoh behind the stopped peer's replies (seen: 4.8 s, and once over 20 s),
+    // which says nothing about stepping. Frames go out with congestion control drop.
+    let mut frames = watcher.frames().await.unwrap();
+    let opened = Instant::now();
+    let (mut first, mut last): (Option<(Instant, f64)>, Option<(Instant, f64)>) = (None, None);
+    while opened.elapsed() < Duration::from_secs(4) {
+        if let Ok(Some(Ok(f))) = tokio::time::timeout(Duration::from_secs(1), frames.next()).await {
+            let at = (Instant::now(), f.time);
+            first.get_or_insert(at);
+            last = Some(at);
         }
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    };
-    let behind = lag(&s0, t0, &s1, t1);
+    }
+    drop(frames);
+    let ((w0, t0), (w1, t1)) = (first.expect("a frame"), last.expect("a frame"));
+    let wall = (w1 - w0).as_secs_f64();
+    assert!(wall > 2.0, "frames only over {wall:.2} s of the window");
+    let behind = (wall - (t1 - t0)) / wall;
     assert!(
         behind < LAG_ALLOWED,
         "sim time lost {:.0} % of wall time with a stopped peer",
