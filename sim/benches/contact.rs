@@ -8,7 +8,7 @@
 mod common;
 
 use common::record::{stats, Record};
-use common::{pool, recommand, robots_arg, specs, walls};
+use common::{nudge_free, pool, recommand, robots_arg, specs, walls};
 use fleetsim_proto::geometry::Collisions;
 use fleetsim_proto::Pose;
 use fleetsim_sim::World;
@@ -37,15 +37,7 @@ fn world(n: usize, mode: Collisions) -> World {
         );
         // Nudge off any wall it was put on: up to 0.9 m from its grid place, well
         // inside its cell.
-        let (x0, y0) = (s.pose.x, s.pose.y);
-        for k in 0..10 {
-            let (r, a) = (0.1 * k as f64, 2.4 * k as f64);
-            s.pose.x = x0 + r * a.cos();
-            s.pose.y = y0 + r * a.sin();
-            if w.check_spawn(std::slice::from_ref(&s)).is_ok() {
-                break;
-            }
-        }
+        nudge_free(&w, &mut s, 0.1);
         placed.push(s);
     }
     w.spawn(placed, 0.0, 0.0).expect("a free fleet");

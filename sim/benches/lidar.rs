@@ -10,7 +10,7 @@
 mod common;
 
 use common::record::{stats, Record};
-use common::{pool, recommand, robots_arg, specs, walls};
+use common::{nudge_free, pool, recommand, robots_arg, specs, walls};
 use fleetsim_proto::geometry::Collisions;
 use fleetsim_proto::sensor::{LidarNoise, LidarSpec, SensorSpec};
 use fleetsim_proto::Pose;
@@ -61,14 +61,7 @@ fn world(n: usize, sensors: bool) -> World {
             y0,
             (i as f64 * 2.399_963).rem_euclid(std::f64::consts::TAU),
         );
-        for j in 0..10 {
-            let (r, a) = (0.05 * j as f64, 2.4 * j as f64);
-            s.pose.x = x0 + r * a.cos();
-            s.pose.y = y0 + r * a.sin();
-            if w.check_spawn(std::slice::from_ref(&s)).is_ok() {
-                break;
-            }
-        }
+        nudge_free(&w, &mut s, 0.05);
         if sensors {
             s.sensors = vec![lidar()];
         }

@@ -145,3 +145,17 @@ pub fn robots_arg(default: usize) -> usize {
         .and_then(|v| v.parse().ok())
         .unwrap_or(default)
 }
+
+/// Move `s` off anything it was put on in `w`: up to 9 tries on a spiral of `step` m
+/// per try about where it stands (it stays put if none is free).
+pub fn nudge_free(w: &World, s: &mut RobotSpec, step: f64) {
+    let (x0, y0) = (s.pose.x, s.pose.y);
+    for k in 0..10 {
+        let (r, a) = (step * k as f64, 2.4 * k as f64);
+        s.pose.x = x0 + r * a.cos();
+        s.pose.y = y0 + r * a.sin();
+        if w.check_spawn(std::slice::from_ref(s)).is_ok() {
+            break;
+        }
+    }
+}
