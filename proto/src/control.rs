@@ -221,6 +221,12 @@ pub struct Stats {
     /// superseded while a slow network held the publisher.
     #[serde(default)]
     pub scans_dropped: u64,
+    /// ROS 2 samples put (`[ros2]` on): odometry, `/tf`, scans and `/clock`.
+    #[serde(default)]
+    pub ros2_published: u64,
+    /// ROS 2 samples whose put failed.
+    #[serde(default)]
+    pub ros2_dropped: u64,
     /// Contacts made (a robot stopping at something new); the `contact` events beyond
     /// 100 a second are only counted here.
     #[serde(default)]

@@ -41,6 +41,13 @@ pub struct Args {
     /// Start with no robots (ignore the config's robots and fleets).
     #[arg(long)]
     pub empty: bool,
+    /// Offer every robot as a ROS 2 node over rmw_zenoh (the config's `[ros2]`, or its
+    /// defaults: domain 0, namespace `/<robot id>`, every topic, Jazzy type hashes).
+    #[arg(long)]
+    pub ros2: bool,
+    /// Override `ros2.domain_id` (implies `--ros2`).
+    #[arg(long, value_name = "ID")]
+    pub ros_domain_id: Option<u32>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -83,6 +90,13 @@ impl Args {
             w.threads = v;
         }
         w.validate().context("in the command-line options")?;
+        if self.ros2 || self.ros_domain_id.is_some() {
+            let r = c.ros2.get_or_insert_with(Default::default);
+            if let Some(d) = self.ros_domain_id {
+                r.domain_id = d;
+            }
+            r.validate().context("in the command-line options")?;
+        }
         if self.empty {
             c.robots.clear();
             c.fleets.clear();

@@ -37,6 +37,10 @@ pub struct Config {
     /// The `[map]`'s grid, read by [`Config::parse`].
     #[serde(skip)]
     pub grid: Option<fleetsim_proto::geometry::Grid>,
+    /// `[ros2]`: offer every selected robot as a ROS 2 node over rmw_zenoh (off when
+    /// absent; `--ros2` turns it on with the defaults).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ros2: Option<fleetsim_ros2::Ros2Config>,
 }
 
 /// The `[world]` table.
@@ -284,6 +288,10 @@ impl Config {
             o.validate()
                 .map_err(|e| invalid(line(spans.obstacle.get(i)), place, e))?;
         }
+        if let Some(r) = &config.ros2 {
+            r.validate()
+                .map_err(|e| invalid(line(spans.ros2.as_ref()), "[ros2]".into(), e))?;
+        }
         if let Some(m) = &config.map {
             let mut m = m.clone();
             if let Some(dir) = dir.filter(|_| m.yaml.is_relative()) {
@@ -511,6 +519,8 @@ struct Spans {
     obstacle: Vec<toml::Spanned<toml::Value>>,
     #[serde(default)]
     map: Option<toml::Spanned<toml::Value>>,
+    #[serde(default)]
+    ros2: Option<toml::Spanned<toml::Value>>,
 }
 
 #[cfg(test)]

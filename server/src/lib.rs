@@ -12,7 +12,9 @@
 //! - `membership`: the world's servers and the other servers' rosters, with tombstones.
 //! - `events`: events, and the counted, rate-limited refusals of bad puts.
 //! - `net`: the only Zenoh code — session, subscribers, publishers, queryables,
-//!   liveliness — handing the loop typed [`net::Request`]s through bounded queues.
+//!   liveliness — handing the loop typed [`net::Request`]s through bounded queues;
+//!   `ros2_net` its ROS 2 part (`[ros2]`): `cmd_vel` in, the graph's tokens and each
+//!   tick's ROS samples out, as the pure `fleetsim-ros2` crate plans them.
 //! - `config`: the TOML fleet config (world, Zenoh, robots, fleets with layouts,
 //!   obstacles) and the embedded default; `map`: a `[map]` (ROS map_server YAML and
 //!   image) read into an occupancy grid.
@@ -30,6 +32,7 @@ mod events;
 pub mod map;
 pub mod membership;
 pub mod net;
+mod ros2_net;
 mod routing;
 mod run_loop;
 pub mod server;

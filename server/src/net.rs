@@ -13,6 +13,7 @@
 //! documents the limits.
 
 use crate::membership::{Applied, Membership};
+use crate::ros2_net::{Ros, RosChange};
 use anyhow::Context as _;
 use fleetsim_proto::codec::{self, FrameEncoding, JSON_ENCODING};
 use fleetsim_proto::control::{
@@ -76,6 +77,8 @@ struct Counts {
     states_skipped: AtomicU64,
     scans_published: AtomicU64,
     scans_dropped: AtomicU64,
+    ros2_published: AtomicU64,
+    ros2_dropped: AtomicU64,
 }
 
 fn add(c: &AtomicU64, n: u64) {
@@ -163,6 +166,18 @@ impl Shared {
         } else {
             codec::decode::<Command>(payload)
         };
+        self.accept(id, key, decoded, attachment);
+    }
+
+    /// A decoded command (or why it is refused) for robot `id`, through the controller
+    /// interlock into the latest-per-robot table: native puts and ROS 2 `cmd_vel` alike.
+    fn accept(
+        &self,
+        id: &str,
+        key: &str,
+        decoded: Result<Command, ProtoError>,
+        attachment: Option<&[u8]>,
+    ) {
         let mut p = lock(&self.pending);
         let decoded = decoded.and_then(|cmd| match p.controllers.get(id) {
             Some(tags) if !attachment.is_some_and(|a| tags.iter().any(|t| t.as_bytes() == a)) => {
@@ -301,8 +316,10 @@ pub struct Snapshot {
     pub encoding: FrameEncoding,
     /// Put every robot's `state`.
     pub states: bool,
-    /// Put these `odom` states.
+    /// The odometry estimates of this tick (for `odom` puts, and the ROS 2 `odom`).
     pub odometry: Vec<OdomState>,
+    /// Put each of `odometry` on `robot/<id>/odom`.
+    pub put_odometry: bool,
     /// Put these scans, each on `robot/<id>/scan/<sensor>`.
     pub scans: Vec<LaserScan>,
 }
@@ -317,6 +334,8 @@ struct Outbox {
     events: VecDeque<Vec<u8>>,
     /// Roster changes (never dropped), each with a reply to send once it is out.
     roster: VecDeque<(Vec<u8>, Option<ReplyAfter>)>,
+    /// Roster changes for the ROS 2 bridge.
+    ros: VecDeque<RosChange>,
     closing: bool,
 }
 
@@ -351,6 +370,8 @@ pub struct Net {
     /// default: `robot_liveliness`).
     tokens: Option<mpsc::UnboundedSender<TokenOp>>,
     token_task: Option<tokio::task::JoinHandle<()>>,
+    /// The ROS 2 bridge's config, when it is on (`[ros2]`).
+    ros2: Option<fleetsim_ros2::Ros2Config>,
 }
 
 #[derive(Debug)]
@@ -370,12 +391,13 @@ impl Net {
         keys: WorldKeys,
         server: String,
         robot_liveliness: bool,
+        ros2: Option<fleetsim_ros2::Ros2Config>,
     ) -> anyhow::Result<(Net, mpsc::Receiver<Request>)> {
         let session = zenoh::open(settings.to_config()?)
             .await
             .map_err(anyhow::Error::from_boxed)
             .context("opening the Zenoh session")?;
-        Net::declare(session, keys, server, robot_liveliness)
+        Net::declare(session, keys, server, robot_liveliness, ros2)
             .await
             .map_err(anyhow::Error::from_boxed)
             .context("declaring the server's keys")
@@ -386,6 +408,7 @@ impl Net {
         keys: WorldKeys,
         server: String,
         robot_liveliness: bool,
+        ros2: Option<fleetsim_ros2::Ros2Config>,
     ) -> ZResult<(Net, mpsc::Receiver<Request>)> {
         let shared = Arc::new(Shared {
             foreign: Mutex::new(Foreign::default()),
@@ -590,6 +613,46 @@ impl Net {
             req_tx.clone(),
         ));
 
+        // ROS 2 (`[ros2]`): `cmd_vel` of every bridged robot, routed by namespace.
+        let ros2_cfg = ros2.clone();
+        let ros = match ros2 {
+            Some(cfg) => {
+                let bridge = fleetsim_ros2::Bridge::new(cfg, session.zid().to_string(), &server);
+                let domain = bridge.config().domain_id;
+                for key in bridge.cmd_vel_keys() {
+                    let (routes, sh) = (bridge.routes(), shared.clone());
+                    subscribers.push(
+                        session
+                            .declare_subscriber(key)
+                            .callback(move |sample| {
+                                let key = sample.key_expr().as_str();
+                                let Some((ns, ty)) = fleetsim_ros2::parse_cmd_vel_key(domain, key)
+                                else {
+                                    return;
+                                };
+                                // Another server's robot (or nobody's): not ours to refuse.
+                                let Some(id) = lock(&routes).get(&ns).cloned() else {
+                                    return;
+                                };
+                                let decoded = fleetsim_ros2::cmd_vel_command(
+                                    ty,
+                                    &sample.payload().to_bytes(),
+                                );
+                                sh.accept(
+                                    &id,
+                                    key,
+                                    decoded,
+                                    sample.attachment().map(|a| a.to_bytes()).as_deref(),
+                                );
+                            })
+                            .await?,
+                    );
+                }
+                Some(Ros::new(&session, bridge))
+            }
+            None => None,
+        };
+
         let publisher = Arc::new(Publisher {
             outbox: Mutex::new(Outbox::default()),
             wake: std::sync::Condvar::new(),
@@ -600,6 +663,7 @@ impl Net {
             server.clone(),
             publisher.clone(),
             shared.clone(),
+            ros,
         )));
 
         let (tokens, token_task) = if robot_liveliness {
@@ -632,6 +696,7 @@ impl Net {
                 server_token,
                 tokens,
                 token_task,
+                ros2: ros2_cfg,
             },
             req_rx,
         ))
@@ -737,6 +802,39 @@ impl Net {
     pub fn scans_counted(&self) -> (u64, u64) {
         let c = &self.shared.counts;
         (get(&c.scans_published), get(&c.scans_dropped))
+    }
+
+    /// ROS 2 samples put, and those whose put failed.
+    pub fn ros2_counted(&self) -> (u64, u64) {
+        let c = &self.shared.counts;
+        (get(&c.ros2_published), get(&c.ros2_dropped))
+    }
+
+    /// Whether the ROS 2 bridge is on.
+    pub fn ros2_on(&self) -> bool {
+        self.ros2.is_some()
+    }
+
+    /// The ROS 2 bridge's config, when it is on.
+    pub fn ros2(&self) -> Option<&fleetsim_ros2::Ros2Config> {
+        self.ros2.as_ref()
+    }
+
+    /// Robots spawned (their specs) and despawned, for the ROS 2 bridge: it declares or
+    /// undeclares their nodes.
+    pub fn ros2_roster(&self, added: Vec<RobotSpec>, removed: Vec<String>) {
+        if self.ros2.is_none() {
+            return;
+        }
+        let mut o = lock(&self.publisher.outbox);
+        if !added.is_empty() {
+            o.ros.push_back(RosChange::Added(added));
+        }
+        if !removed.is_empty() {
+            o.ros.push_back(RosChange::Removed(removed));
+        }
+        drop(o);
+        self.publisher.notify();
     }
 
     /// Hand a publish tick to the publisher; one it has not sent yet is superseded, its
@@ -942,6 +1040,7 @@ fn publish(
     server: String,
     publisher: Arc<Publisher>,
     shared: Arc<Shared>,
+    mut ros: Option<Ros>,
 ) -> impl FnOnce() + Send + 'static {
     move || {
         let json = Encoding::from(JSON_ENCODING);
@@ -962,9 +1061,13 @@ fn publish(
         let events_key = keys.events(&server);
         let frame_key = keys.frame(&server);
         loop {
-            let (roster, events, latest, closing) = {
+            let (roster, events, latest, closing, ros_changes) = {
                 let mut o = lock(&publisher.outbox);
-                while o.roster.is_empty() && o.events.is_empty() && o.latest.is_none() {
+                while o.roster.is_empty()
+                    && o.events.is_empty()
+                    && o.latest.is_none()
+                    && o.ros.is_empty()
+                {
                     if o.closing {
                         return;
                     }
@@ -975,8 +1078,14 @@ fn publish(
                     std::mem::take(&mut o.events),
                     o.latest.take(),
                     o.closing,
+                    std::mem::take(&mut o.ros),
                 )
             };
+            if let Some(r) = ros.as_mut() {
+                for change in ros_changes {
+                    r.apply(change);
+                }
+            }
             for (delta, reply) in roster {
                 put(
                     roster_key.clone(),
@@ -1023,12 +1132,28 @@ fn publish(
             if closing {
                 continue;
             }
+            if let Some(r) = ros.as_mut() {
+                let wall_ns = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX));
+                let samples = r
+                    .bridge
+                    .tick(&snap.frame, &snap.odometry, &snap.scans, wall_ns);
+                let (ok, failed) = crate::ros2_net::put(&session, samples);
+                add(&shared.counts.ros2_published, ok);
+                add(&shared.counts.ros2_dropped, failed);
+            }
             let states = if snap.states {
                 &snap.frame.robots[..]
             } else {
                 &[]
             };
-            let total = states.len() + snap.odometry.len();
+            let odometry = if snap.put_odometry {
+                snap.odometry.len()
+            } else {
+                0
+            };
+            let total = states.len() + odometry;
             let mut done = 0usize;
             let newer = |done: usize| {
                 done % STATES_BETWEEN_LOOKS == 0
@@ -1045,7 +1170,7 @@ fn publish(
                 put(key, codec::encode(s), json.clone(), CongestionControl::Drop);
                 done += 1;
             }
-            if !superseded {
+            if !superseded && snap.put_odometry {
                 for o in &snap.odometry {
                     if newer(done) {
                         break;

@@ -176,7 +176,8 @@ impl Server {
     /// This tick's frame (and what the publisher puts per robot).
     pub(crate) fn snapshot(&self) -> Snapshot {
         let robots = self.world.states();
-        let odometry = if self.cfg.publish_odometry || self.cfg.frame_odometry {
+        let odometry = if self.cfg.publish_odometry || self.cfg.frame_odometry || self.net.ros2_on()
+        {
             self.world.odom_states()
         } else {
             Vec::new()
@@ -198,11 +199,8 @@ impl Server {
             frame_bytes: None,
             encoding: self.cfg.frame_encoding,
             states: self.cfg.publish_states,
-            odometry: if self.cfg.publish_odometry {
-                odometry
-            } else {
-                Vec::new()
-            },
+            odometry,
+            put_odometry: self.cfg.publish_odometry,
             scans: Vec::new(),
         }
     }

@@ -44,6 +44,7 @@ pub async fn start(config: Config) -> anyhow::Result<Started> {
         keys,
         config.world.server.clone(),
         config.world.robot_liveliness,
+        config.ros2.clone(),
     )
     .await?;
     // What the session listens on: the settings' endpoints, or its Zenoh file's.
@@ -204,11 +205,29 @@ impl Server {
             .context("spawning the config's robots")?;
         let ids: Vec<String> = self.world.ids().map(String::from).collect();
         if !ids.is_empty() {
-            self.net.roster_changed(ids, Vec::new(), None);
+            self.roster_changed(ids, Vec::new(), None);
         }
         self.banner(n, listen);
         self.publish();
         Ok(())
+    }
+
+    /// The roster changed: tell the other servers ([`Net::roster_changed`], then
+    /// `reply`) and the ROS 2 bridge.
+    pub(crate) fn roster_changed(
+        &mut self,
+        added: Vec<String>,
+        removed: Vec<String>,
+        reply: Option<crate::net::ReplyAfter>,
+    ) {
+        if self.net.ros2_on() {
+            let specs = added
+                .iter()
+                .filter_map(|id| self.world.handle(id).and_then(|h| self.world.spec(h)))
+                .collect();
+            self.net.ros2_roster(specs, removed.clone());
+        }
+        self.net.roster_changed(added, removed, reply);
     }
 
     pub(crate) fn banner(&self, robots: usize, listen: &[String]) {
@@ -245,6 +264,20 @@ impl Server {
         }
         let _ = writeln!(out, "  whole-fleet frames sub   {}", k.frame("*"));
         let _ = writeln!(out, "  errors and events: sub   {}", k.events("*"));
+        if let Some(r) = self.net.ros2() {
+            let _ = writeln!(
+                out,
+                "  ROS 2 (rmw_zenoh): domain {}, a node {}/{} per robot, topics {}",
+                r.domain_id,
+                r.namespace.replace("{id}", "<id>"),
+                r.node,
+                r.topics
+                    .iter()
+                    .map(|t| t.name())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
         for &verb in Verb::ALL {
             let _ = writeln!(out, "  {:<18} get   {}", verb.as_str(), k.query(verb, "*"));
         }

@@ -446,8 +446,14 @@ pub fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// The Python packages the tests use (the versions named by DEVELOPERS.md).
-pub const PYTHON_PACKAGES: [&str; 2] = ["eclipse-zenoh==1.10.2", "rerun-sdk==0.36.3"];
+/// The Python packages the tests use: Zenoh and rerun of the versions this workspace
+/// builds with, and the ROS 2 peer's CDR (`rosbags`) and GID hash (`xxhash`).
+pub const PYTHON_PACKAGES: [&str; 4] = [
+    "eclipse-zenoh==1.10.2",
+    "rerun-sdk==0.36.3",
+    "rosbags==0.11.9",
+    "xxhash==3.5.0",
+];
 
 /// A Python interpreter with `zenoh` and `rerun` importable: `$FLEETSIM_PYTHON` (CI sets
 /// it to a virtual environment with [`PYTHON_PACKAGES`]), else a virtual environment made
@@ -462,7 +468,7 @@ pub fn python() -> PathBuf {
         let py = venv.join("bin/python");
         let ok = |py: &Path| {
             Command::new(py)
-                .args(["-c", "import zenoh, rerun"])
+                .args(["-c", "import zenoh, rerun, rosbags, xxhash"])
                 .status()
                 .is_ok_and(|s| s.success())
         };
@@ -481,7 +487,11 @@ pub fn python() -> PathBuf {
                 .expect("pip runs");
             assert!(pip.success(), "pip install {PYTHON_PACKAGES:?} failed");
         }
-        assert!(ok(&py), "{} cannot import zenoh and rerun", py.display());
+        assert!(
+            ok(&py),
+            "{} cannot import zenoh, rerun, rosbags and xxhash",
+            py.display()
+        );
         py
     })
     .clone()

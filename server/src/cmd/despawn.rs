@@ -19,8 +19,7 @@ impl Server {
                     despawned: mine.clone(),
                 });
                 self.event_about(EventKind::Despawned, "despawned", mine.clone());
-                self.net
-                    .roster_changed(Vec::new(), mine, Some((reply, bytes)));
+                self.roster_changed(Vec::new(), mine, Some((reply, bytes)));
             }
             Ok(Some(_)) => {
                 let bytes = codec::encode(&DespawnReply {

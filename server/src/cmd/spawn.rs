@@ -21,8 +21,7 @@ impl Server {
                 self.event_about(EventKind::Spawned, "spawned", ids.clone());
                 // The reply goes out after the roster change, so that other servers
                 // know the new robots before the client does.
-                self.net
-                    .roster_changed(ids, Vec::new(), Some((reply, bytes)));
+                self.roster_changed(ids, Vec::new(), Some((reply, bytes)));
             }
             Ok(Some(_)) => reply.send(Ok(codec::encode(&SpawnReply {
                 server: self.cfg.server.clone(),

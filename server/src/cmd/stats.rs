@@ -37,6 +37,8 @@ impl Server {
             contacts: self.counters.contacts,
             scans_published: self.net.scans_counted().0,
             scans_dropped: self.net.scans_counted().1 + self.world.scans_dropped(),
+            ros2_published: self.net.ros2_counted().0,
+            ros2_dropped: self.net.ros2_counted().1,
         }
     }
 
