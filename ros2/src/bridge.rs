@@ -268,6 +268,19 @@ impl Bridge {
         Some(tokens)
     }
 
+    /// The data keys robot `id` publishes on (none if it is not bridged).
+    pub fn data_keys(&self, id: &str) -> Vec<String> {
+        let Some(n) = self.robots.get(id) else {
+            return Vec::new();
+        };
+        n.odom
+            .iter()
+            .chain(&n.truth)
+            .chain(n.lidars.iter().filter_map(|l| l.endpoint.as_ref()))
+            .map(|e| e.key.clone())
+            .collect()
+    }
+
     /// Robot `id` is gone: the tokens to undeclare (none if it was not bridged).
     pub fn remove(&mut self, id: &str) -> Vec<String> {
         let Some(node) = self.robots.remove(id) else {

@@ -593,6 +593,36 @@ mod tests {
     }
 
     #[test]
+    fn a_ros2_table_turns_the_bridge_on_and_bad_values_name_their_line() {
+        let head = "[world]\nname = \"w\"\n\n";
+        assert!(Config::parse(head).expect("no [ros2]").ros2.is_none());
+        let c = Config::parse(&format!("{head}[ros2]\n")).expect("an empty [ros2]");
+        assert_eq!(c.ros2, Some(fleetsim_ros2::Ros2Config::default()));
+        let c = Config::parse(&format!(
+            "{head}[ros2]\ndomain_id = 7\ntopics = [\"odom\", \"cmd_vel\"]\n"
+        ))
+        .expect("a [ros2] with topics");
+        assert_eq!(c.ros2.map(|r| r.domain_id), Some(7));
+        for (body, says) in [
+            ("domain_id = 500", "ros2.domain_id"),
+            ("namespace = \"/x-{id}\"", "ros2.namespace"),
+            ("robots = \"a b\"", "ros2.robots"),
+        ] {
+            let e = Config::parse(&format!("{head}[ros2]\n{body}\n"))
+                .expect_err(says)
+                .to_string();
+            assert!(
+                e.contains(says) && e.contains("line 4") && e.contains("[ros2]"),
+                "{e}"
+            );
+        }
+        for body in ["topics = [\"lidar\"]", "domian_id = 1", "distro = \"foxy\""] {
+            let e = Config::parse(&format!("{head}[ros2]\n{body}\n")).expect_err(body);
+            assert!(e.to_string().contains("line 5"), "{e}");
+        }
+    }
+
+    #[test]
     fn the_warehouse_has_walls_and_bad_geometry_names_its_line() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
         let w = Config::load(&dir.join("warehouse.toml")).expect("the warehouse parses");

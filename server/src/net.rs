@@ -1139,7 +1139,7 @@ fn publish(
                 let samples = r
                     .bridge
                     .tick(&snap.frame, &snap.odometry, &snap.scans, wall_ns);
-                let (ok, failed) = crate::ros2_net::put(&session, samples);
+                let (ok, failed) = r.put(&session, samples);
                 add(&shared.counts.ros2_published, ok);
                 add(&shared.counts.ros2_dropped, failed);
             }

@@ -4,9 +4,11 @@
 
 use fleetsim_proto::RobotSpec;
 use fleetsim_ros2::{Bridge, Sample};
+use std::collections::hash_map::Entry;
 use std::collections::HashMap;
 use tokio::sync::mpsc;
 use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 use zenoh::{Session, Wait};
 
@@ -24,12 +26,21 @@ pub(crate) enum TokenWork {
     Undeclare(String),
 }
 
-/// The bridge as the publisher thread holds it, with the channel to its token task.
+/// The bridge as the publisher thread holds it, with the channel to its token task and
+/// a declared publisher per data key (a put through one skips the key's resolution:
+/// about a third of a session put's cost at 50,000 small samples a second).
 #[derive(Debug)]
 pub(crate) struct Ros {
     pub(crate) bridge: Bridge,
     tokens: mpsc::UnboundedSender<TokenWork>,
+    publishers: HashMap<String, Publisher<'static>>,
 }
+
+/// Payload bytes put back to back before the publisher pauses (a quarter of Zenoh's
+/// default data queue of 4 batches of 64 KiB).
+const BURST_BYTES: usize = 64 * 1024;
+/// How long it pauses.
+const BURST_PAUSE: std::time::Duration = std::time::Duration::from_micros(300);
 
 /// Owner of the server node's tokens in [`tokens`].
 const WORLD: &str = "";
@@ -44,7 +55,11 @@ impl Ros {
             bridge.world_tokens().to_vec(),
         ));
         tokio::spawn(tokens(session.clone(), rx));
-        Ros { bridge, tokens: tx }
+        Ros {
+            bridge,
+            tokens: tx,
+            publishers: HashMap::new(),
+        }
     }
 
     pub(crate) fn apply(&mut self, change: RosChange) {
@@ -58,6 +73,9 @@ impl Ros {
             }
             RosChange::Removed(ids) => {
                 for id in ids {
+                    for key in self.bridge.data_keys(&id) {
+                        self.publishers.remove(&key);
+                    }
                     if !self.bridge.remove(&id).is_empty() {
                         let _ = self.tokens.send(TokenWork::Undeclare(id));
                     }
@@ -65,27 +83,54 @@ impl Ros {
             }
         }
     }
-}
 
-/// Put one tick's samples (congestion control drop, as rmw_zenoh's publishers): how
-/// many went out and how many failed.
-pub(crate) fn put(session: &Session, samples: Vec<Sample>) -> (u64, u64) {
-    let (mut ok, mut failed) = (0, 0);
-    for s in samples {
-        let sent = session
-            .put(s.key, s.payload)
-            .attachment(&s.attachment[..])
-            .congestion_control(CongestionControl::Drop)
-            .wait();
-        match sent {
-            Ok(()) => ok += 1,
-            Err(e) => {
-                failed += 1;
-                tracing::debug!(error = %e, "ROS 2 put failed");
+    /// Put one tick's samples (congestion control drop, as rmw_zenoh's publishers),
+    /// each through its key's publisher (declared on first use): how many went out and
+    /// how many failed.
+    ///
+    /// Past every [`BURST_BYTES`] of payload it pauses [`BURST_PAUSE`], so that Zenoh's
+    /// transmit queue drains: a thousand odometry messages put at once overflow it, and
+    /// congestion control drop then loses one in ten on loopback (measured).
+    pub(crate) fn put(&mut self, session: &Session, samples: Vec<Sample>) -> (u64, u64) {
+        let (mut ok, mut failed) = (0, 0);
+        let mut burst = 0usize;
+        for s in samples {
+            burst += s.payload.len();
+            if burst > BURST_BYTES {
+                burst = s.payload.len();
+                std::thread::sleep(BURST_PAUSE);
+            }
+            let publisher = match self.publishers.entry(s.key) {
+                Entry::Occupied(e) => e.into_mut(),
+                Entry::Vacant(e) => {
+                    let declared = session
+                        .declare_publisher(e.key().clone())
+                        .congestion_control(CongestionControl::Drop)
+                        .wait();
+                    match declared {
+                        Ok(p) => e.insert(p),
+                        Err(err) => {
+                            failed += 1;
+                            tracing::debug!(error = %err, "no ROS 2 publisher");
+                            continue;
+                        }
+                    }
+                }
+            };
+            match publisher
+                .put(s.payload)
+                .attachment(&s.attachment[..])
+                .wait()
+            {
+                Ok(()) => ok += 1,
+                Err(e) => {
+                    failed += 1;
+                    tracing::debug!(error = %e, "ROS 2 put failed");
+                }
             }
         }
+        (ok, failed)
     }
-    (ok, failed)
 }
 
 /// Declare and undeclare the graph's liveliness tokens, off the publisher thread.
