@@ -61,6 +61,16 @@ pub struct Args {
 }
 
 impl Args {
+    /// How long to log: `--duration` (0 or absent: until Ctrl-C or SIGTERM, the demo
+    /// included).
+    pub fn run_for(&self) -> anyhow::Result<Option<Duration>> {
+        self.duration
+            .filter(|d| *d > 0.0)
+            .map(|d| Duration::try_from_secs_f64(d.min(1e9)))
+            .transpose()
+            .context("--duration")
+    }
+
     /// The viewer page to open after `--serve`.
     pub fn web_url(&self) -> String {
         format!(
@@ -125,16 +135,25 @@ pub fn viewer_installed() -> bool {
 
 /// Parse arguments: rerun's `--connect` keeps its name, Zenoh's becomes
 /// `--zenoh-connect` (short `-e`); rerun's server binds loopback unless told otherwise.
-/// The demo without an output flag and without a viewer saves `demo.rrd`.
-pub fn parse(mut argv: Vec<OsString>) -> anyhow::Result<Args> {
+/// The demo without an output flag and without a viewer on `PATH` serves the web viewer
+/// on 127.0.0.1 (as `--serve`) and prints the page to open.
+pub fn parse(argv: Vec<OsString>) -> anyhow::Result<Args> {
+    parse_with(argv, viewer_installed())
+}
+
+/// [`parse`], told whether a native viewer is installed.
+pub fn parse_with(mut argv: Vec<OsString>, viewer: bool) -> anyhow::Result<Args> {
     let has = |argv: &[OsString], flag: &str| {
         argv.iter()
             .filter_map(|a| a.to_str())
             .any(|a| a == flag || a.starts_with(&format!("{flag}=")))
     };
-    if has(&argv, "--demo") && !OUTPUT_FLAGS.iter().any(|f| has(&argv, f)) && !viewer_installed() {
-        eprintln!("no `rerun` viewer on PATH: saving the demo to demo.rrd");
-        argv.extend(["--save".into(), "demo.rrd".into()]);
+    if has(&argv, "--demo") && !OUTPUT_FLAGS.iter().any(|f| has(&argv, f)) && !viewer {
+        eprintln!(
+            "no `rerun` viewer on PATH: serving the web viewer instead \
+             (`--save demo.rrd` records to a file)"
+        );
+        argv.push("--serve".into());
     }
     let serve = has(&argv, "--serve");
     argv.retain(|a| a != "--serve");
@@ -237,13 +256,7 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
         if args.demo { " with demo motions" } else { "" }
     ));
 
-    let duration = args
-        .duration
-        .or(args.demo.then_some(20.0))
-        .filter(|d| *d > 0.0)
-        .map(|d| Duration::try_from_secs_f64(d.min(1e9)))
-        .transpose()
-        .context("--duration")?;
+    let duration = args.run_for()?;
     let deadline = async move {
         match duration {
             Some(d) => tokio::time::sleep(d).await,
@@ -358,4 +371,39 @@ pub fn main() -> anyhow::Result<()> {
         .enable_all()
         .build()?;
     rt.block_on(run(args, fleetsim_zenoh_args::shutdown_signal()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(argv: &[&str], viewer: bool) -> Args {
+        let argv = std::iter::once("fleetsim-rerun")
+            .chain(argv.iter().copied())
+            .map(OsString::from)
+            .collect();
+        parse_with(argv, viewer).expect("arguments parse")
+    }
+
+    #[test]
+    fn the_demo_runs_until_stopped_unless_given_a_duration() {
+        assert_eq!(args(&["--demo"], true).run_for().unwrap(), None);
+        assert_eq!(args(&["--demo", "--duration", "0"], true).run_for().unwrap(), None);
+        assert_eq!(
+            args(&["--demo", "--duration", "2.5"], true).run_for().unwrap(),
+            Some(Duration::from_millis(2500))
+        );
+        assert!(args(&["--duration", "1e400"], true).run_for().is_ok());
+    }
+
+    #[test]
+    fn without_a_native_viewer_the_demo_serves_the_web_viewer() {
+        let a = args(&["--demo"], false);
+        assert!(a.serve, "no viewer on PATH: --serve");
+        assert!(a.web_url().starts_with("http://127.0.0.1:9090/"));
+        assert!(!args(&["--demo"], true).serve, "a viewer on PATH is spawned");
+        // An output flag of the user's own wins.
+        assert!(!args(&["--demo", "--save", "x.rrd"], false).serve);
+        assert!(!args(&["--save", "x.rrd"], false).serve);
+    }
 }
