@@ -54,6 +54,10 @@ pub struct Args {
     /// `--serve` (taken from rerun's options): serve the web viewer on loopback.
     #[arg(skip)]
     pub serve: bool,
+    /// `--save PATH` (taken from rerun's options): record to an .rrd file, in chunks of
+    /// up to [`SAVE_FLUSH`] of data per entity.
+    #[arg(skip)]
+    pub save: Option<std::path::PathBuf>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
     #[command(flatten)]
@@ -83,6 +87,13 @@ impl Args {
     /// `--stdout`; `--serve` is handled here so that both servers bind 127.0.0.1 on
     /// known ports and no browser is opened.
     fn recording(&self) -> anyhow::Result<rerun::RecordingStream> {
+        if let Some(path) = &self.save {
+            return rerun::RecordingStreamBuilder::new("fleetsim")
+                .with_blueprint(Logger::blueprint())
+                .batcher_config(save_batching())
+                .save(path)
+                .with_context(|| format!("recording to {}", path.display()));
+        }
         if !self.serve {
             let (rec, guard) = self
                 .rerun
@@ -109,6 +120,21 @@ impl Args {
             self.web_url()
         ));
         Ok(rec)
+    }
+}
+
+/// How long a file recording gathers an entity's rows into one chunk. rerun's default
+/// (200 ms) made chunks of about 4 rows at 20 frames a second, and their per-chunk
+/// overhead most of a small fleet's file (rerun's `rrd optimize` shrank a 20 s demo
+/// from 14 MB to 2.1 MB).
+pub const SAVE_FLUSH: Duration = Duration::from_secs(2);
+
+/// The batcher of `--save`: [`SAVE_FLUSH`], or 8 MiB pending.
+pub fn save_batching() -> rerun::log::ChunkBatcherConfig {
+    rerun::log::ChunkBatcherConfig {
+        flush_tick: SAVE_FLUSH,
+        flush_num_bytes: 8 * 1024 * 1024,
+        ..rerun::log::ChunkBatcherConfig::DEFAULT
     }
 }
 
@@ -157,6 +183,19 @@ pub fn parse_with(mut argv: Vec<OsString>, viewer: bool) -> anyhow::Result<Args>
     }
     let serve = has(&argv, "--serve");
     argv.retain(|a| a != "--serve");
+    // `--save PATH` or `--save=PATH`: the recording is built here, with its batching.
+    let mut save = None;
+    if let Some(i) = argv.iter().position(|a| {
+        a.to_str()
+            .is_some_and(|a| a == "--save" || a.starts_with("--save="))
+    }) {
+        let flag = argv.remove(i);
+        save = match flag.to_str().and_then(|f| f.strip_prefix("--save=")) {
+            Some(path) => Some(std::path::PathBuf::from(path)),
+            None if i < argv.len() => Some(std::path::PathBuf::from(argv.remove(i))),
+            None => anyhow::bail!("--save needs a path"),
+        };
+    }
     let cmd = Args::command()
         .mut_arg("zenoh_connect", |a| a.long("zenoh-connect"))
         .mut_arg("bind", |a| a.default_value("127.0.0.1"));
@@ -164,6 +203,7 @@ pub fn parse_with(mut argv: Vec<OsString>, viewer: bool) -> anyhow::Result<Args>
     let matches = cmd.try_get_matches_from(argv).unwrap_or_else(|e| e.exit());
     let mut args = Args::from_arg_matches(&matches)?;
     args.serve = serve;
+    args.save = save;
     Ok(args)
 }
 
@@ -388,9 +428,16 @@ mod tests {
     #[test]
     fn the_demo_runs_until_stopped_unless_given_a_duration() {
         assert_eq!(args(&["--demo"], true).run_for().unwrap(), None);
-        assert_eq!(args(&["--demo", "--duration", "0"], true).run_for().unwrap(), None);
         assert_eq!(
-            args(&["--demo", "--duration", "2.5"], true).run_for().unwrap(),
+            args(&["--demo", "--duration", "0"], true)
+                .run_for()
+                .unwrap(),
+            None
+        );
+        assert_eq!(
+            args(&["--demo", "--duration", "2.5"], true)
+                .run_for()
+                .unwrap(),
             Some(Duration::from_millis(2500))
         );
         assert!(args(&["--duration", "1e400"], true).run_for().is_ok());
@@ -401,9 +448,17 @@ mod tests {
         let a = args(&["--demo"], false);
         assert!(a.serve, "no viewer on PATH: --serve");
         assert!(a.web_url().starts_with("http://127.0.0.1:9090/"));
-        assert!(!args(&["--demo"], true).serve, "a viewer on PATH is spawned");
+        assert!(
+            !args(&["--demo"], true).serve,
+            "a viewer on PATH is spawned"
+        );
         // An output flag of the user's own wins.
         assert!(!args(&["--demo", "--save", "x.rrd"], false).serve);
         assert!(!args(&["--save", "x.rrd"], false).serve);
+        assert_eq!(
+            args(&["--save=y.rrd"], true).save,
+            Some(std::path::PathBuf::from("y.rrd"))
+        );
+        assert!(parse_with(vec!["fleetsim-rerun".into(), "--save".into()], true).is_err());
     }
 }

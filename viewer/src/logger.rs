@@ -4,7 +4,10 @@
 //! - `world/robots/<drive>/position`: `Points2D`, one point per robot, labelled by id;
 //! - `world/robots/<drive>/body`, `.../wheels`: `LineStrips2D` (outlines, wheels);
 //! - `world/robots/<drive>/heading`: `Arrows2D`;
-//! - `world/trails/<drive>`: `LineStrips2D`, the last positions of every robot;
+//! - `world/trails/<drive>/<slot>`: `LineStrips2D`, every robot's recent path in
+//!   chunks of [`TRAIL_CHUNK`] points, one entity per chunk in a ring of slots: each
+//!   logged frame re-logs only the current chunk, so the data per robot and frame is
+//!   bounded by the chunk, not the trail;
 //! - `world/map/obstacles`: `LineStrips2D`, the static obstacles (logged once, static);
 //! - `world/map/grid`: `LineStrips2D`, the occupancy grid's occupied cells, a rectangle
 //!   per run of a row (static);
@@ -12,8 +15,8 @@
 //! - `world/scans/lidar/hits`: `Points2D`, where every lidar's latest scan returned (one
 //!   batch for all sensors, logged with each frame); `world/scans/lidar/sensors`: each
 //!   sensor's pose, labelled `<robot>/<sensor>`;
-//! - `world/odometry/<id>/{estimate,trail}`: the dead-reckoning estimate (a hollow
-//!   point with a heading arrow, and its own trail) beside the ground truth;
+//! - `world/odometry/<id>/estimate`, `world/odometry/<id>/trail/<slot>`: the
+//!   dead-reckoning estimate (a heading arrow) and its own trail, in chunks as above;
 //! - `plots/<id>/{vx,vy,omega,steer}`: `Scalars` for the first robots (bounded);
 //! - `odometry/<id>/{position_error,heading_error}`: `Scalars`, the estimate's drift;
 //! - `events`: `TextLog` of spawns, despawns, stops and errors.
@@ -25,15 +28,58 @@ use fleetsim_proto::control::{Event, EventKind};
 use fleetsim_proto::drive::{AckermannState, TricycleState};
 use fleetsim_proto::{DriveKind, DriveState, Frame, OdomState, RobotSpec};
 use rerun::RecordingStream;
-use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::collections::{BTreeMap, HashMap};
+
+/// Points per trail chunk: the most points a robot's trail adds to one logged frame.
+pub const TRAIL_CHUNK: usize = 16;
+
+/// A trail kept as a ring of chunks: the current chunk's points per robot, and which
+/// chunk it is.
+#[derive(Debug, Default)]
+struct Trails {
+    /// Chunks begun so far; the current one is logged to slot `chunk % slots`.
+    chunk: u64,
+    /// Points in the current chunk (the first repeats the previous chunk's last).
+    len: usize,
+    /// Each robot's points in the current chunk.
+    points: HashMap<String, Vec<[f32; 2]>>,
+}
+
+impl Trails {
+    /// Add this frame's point of every robot (`(id, point)`); returns the slot the
+    /// current chunk goes to.
+    fn push<'a>(&mut self, points: impl Iterator<Item = (&'a str, [f32; 2])>, slots: u64) -> u64 {
+        if self.len >= TRAIL_CHUNK {
+            self.chunk += 1;
+            self.len = 1;
+            for v in self.points.values_mut() {
+                let last = v.last().copied();
+                v.clear();
+                v.extend(last);
+            }
+        } else {
+            self.len += 1;
+        }
+        for (id, p) in points {
+            self.points.entry(id.to_string()).or_default().push(p);
+        }
+        self.chunk % slots.max(1)
+    }
+
+    fn strip(&self, id: &str) -> Option<&[[f32; 2]]> {
+        self.points.get(id).map(Vec::as_slice)
+    }
+
+    fn forget(&mut self, id: &str) {
+        self.points.remove(id);
+    }
+}
 
 /// How much to log.
 #[derive(Debug, Clone)]
 pub struct Options {
-    /// Points kept per trail.
+    /// Points kept per trail (rounded up to whole chunks of [`TRAIL_CHUNK`]).
     pub trail: usize,
-    /// Log trails every this many logged frames.
-    pub trail_every: u64,
     /// Robots (first by id) that get time series.
     pub plot_robots: usize,
 }
@@ -42,7 +88,6 @@ impl Default for Options {
     fn default() -> Self {
         Options {
             trail: 200,
-            trail_every: 2,
             plot_robots: 8,
         }
     }
@@ -53,8 +98,8 @@ pub struct Logger {
     rec: RecordingStream,
     opts: Options,
     specs: HashMap<String, RobotSpec>,
-    trails: HashMap<String, VecDeque<[f32; 2]>>,
-    odom_trails: HashMap<String, VecDeque<[f32; 2]>>,
+    trails: BTreeMap<DriveKind, Trails>,
+    odom_trails: HashMap<String, Trails>,
     plotted: Vec<String>,
     frames: u64,
 }
@@ -73,7 +118,7 @@ impl Logger {
             rec,
             opts,
             specs: HashMap::new(),
-            trails: HashMap::new(),
+            trails: BTreeMap::new(),
             odom_trails: HashMap::new(),
             plotted: Vec::new(),
             frames: 0,
@@ -115,8 +160,15 @@ impl Logger {
 
     pub fn forget(&mut self, id: &str) {
         self.specs.remove(id);
-        self.trails.remove(id);
+        for t in self.trails.values_mut() {
+            t.forget(id);
+        }
         self.odom_trails.remove(id);
+    }
+
+    /// Slots in a trail's ring.
+    fn slots(&self) -> u64 {
+        self.opts.trail.div_ceil(TRAIL_CHUNK - 1).max(1) as u64
     }
 
     fn time(&self, frame: &Frame) {
@@ -180,7 +232,7 @@ impl Logger {
         for r in &frame.robots {
             by_kind.entry(r.drive.kind()).or_default().push(r);
         }
-        let log_trails = self.frames % self.opts.trail_every.max(1) == 0;
+        let slots = self.slots();
         for (kind, robots) in &by_kind {
             let c = draw::color(*kind);
             let color = rerun::Color::from_rgb(c[0], c[1], c[2]);
@@ -227,26 +279,22 @@ impl Logger {
                     .with_origins(origins)
                     .with_colors([color]),
             )?;
-            for (r, p) in robots.iter().zip(&positions) {
-                let t = self.trails.entry(r.id.clone()).or_default();
-                t.push_back(*p);
-                while t.len() > self.opts.trail {
-                    t.pop_front();
-                }
-            }
-            if log_trails {
-                let strips: Vec<Vec<[f32; 2]>> = robots
+            let trails = self.trails.entry(*kind).or_default();
+            let slot = trails.push(
+                robots
                     .iter()
-                    .filter_map(|r| self.trails.get(&r.id))
-                    .map(|t| t.iter().copied().collect())
-                    .collect();
-                self.rec.log(
-                    format!("world/trails/{}", kind.as_str()),
-                    &rerun::LineStrips2D::new(strips)
-                        .with_colors([color])
-                        .with_radii([0.008]),
-                )?;
-            }
+                    .map(|r| r.id.as_str())
+                    .zip(positions.iter().copied()),
+                slots,
+            );
+            let strips: Vec<&[[f32; 2]]> =
+                robots.iter().filter_map(|r| trails.strip(&r.id)).collect();
+            self.rec.log(
+                format!("world/trails/{}/{slot}", kind.as_str()),
+                &rerun::LineStrips2D::new(strips)
+                    .with_colors([color])
+                    .with_radii([0.008]),
+            )?;
         }
         for o in &frame.odometry {
             self.log_odom(o)?;
@@ -338,14 +386,12 @@ impl Logger {
                 .with_labels([format!("{} (odom)", o.id)])
                 .with_colors([color]),
         )?;
+        let slots = self.slots();
         let t = self.odom_trails.entry(o.id.clone()).or_default();
-        t.push_back(p);
-        while t.len() > self.opts.trail {
-            t.pop_front();
-        }
-        let strip: Vec<[f32; 2]> = t.iter().copied().collect();
+        let slot = t.push(std::iter::once((o.id.as_str(), p)), slots);
+        let strip = t.strip(&o.id).unwrap_or_default();
         self.rec.log(
-            format!("{base}/trail"),
+            format!("{base}/trail/{slot}"),
             &rerun::LineStrips2D::new([strip])
                 .with_colors([color])
                 .with_radii([0.006]),
