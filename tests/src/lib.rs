@@ -447,12 +447,15 @@ pub fn repo() -> PathBuf {
 }
 
 /// The Python packages the tests use: Zenoh and rerun of the versions this workspace
-/// builds with, and the ROS 2 peer's CDR (`rosbags`) and GID hash (`xxhash`).
-pub const PYTHON_PACKAGES: [&str; 4] = [
+/// builds with, the ROS 2 peer's CDR (`rosbags`) and GID hash (`xxhash`), and the
+/// `fleetsim` package's own dependency and test runner (`numpy`, `pytest`).
+pub const PYTHON_PACKAGES: [&str; 6] = [
     "eclipse-zenoh==1.10.2",
     "rerun-sdk==0.36.3",
     "rosbags==0.11.9",
     "xxhash==3.5.0",
+    "numpy",
+    "pytest",
 ];
 
 /// A Python interpreter with `zenoh` and `rerun` importable: `$FLEETSIM_PYTHON` (CI sets
@@ -468,7 +471,7 @@ pub fn python() -> PathBuf {
         let py = venv.join("bin/python");
         let ok = |py: &Path| {
             Command::new(py)
-                .args(["-c", "import zenoh, rerun, rosbags, xxhash"])
+                .args(["-c", "import zenoh, rerun, rosbags, xxhash, numpy, pytest"])
                 .status()
                 .is_ok_and(|s| s.success())
         };
@@ -489,7 +492,7 @@ pub fn python() -> PathBuf {
         }
         assert!(
             ok(&py),
-            "{} cannot import zenoh, rerun, rosbags and xxhash",
+            "{} cannot import zenoh, rerun, rosbags, xxhash, numpy and pytest",
             py.display()
         );
         py

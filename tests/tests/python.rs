@@ -174,3 +174,35 @@ async fn python_stops_a_robot_by_its_lidar() {
     assert!(on_key > 0, "{out}");
     server.stop().await.unwrap();
 }
+
+/// The `fleetsim` package's pytest suite (python/tests) against a server with binary
+/// frames, the package from this tree (`PYTHONPATH=python`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_python_package_passes_its_pytest_suite() {
+    let mut cfg = config("py-package", ClockMode::Realtime);
+    cfg.world.frame_encoding = fleetsim_proto::codec::FrameEncoding::Binary;
+    let server = TestServer::start(cfg).await.unwrap();
+    let (ep, w) = (server.endpoint.clone(), server.world.clone());
+    let out = tokio::task::spawn_blocking(move || {
+        Command::new(python())
+            .args(["-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"])
+            .current_dir(repo().join("python"))
+            .env("PYTHONPATH", repo().join("python"))
+            .env("FLEETSIM_ENDPOINT", &ep)
+            .env("FLEETSIM_WORLD", &w)
+            .output()
+            .unwrap()
+    })
+    .await
+    .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "pytest failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let last = stdout.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    assert!(last.contains("passed") && !last.contains("failed"), "{last}");
+    server.stop().await.unwrap();
+}
+

@@ -1,0 +1,97 @@
+"""Frames and states as numpy structured arrays, from JSON or binary frames (PROTOCOL.md,
+`frame/<server>` and "Binary frames")."""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+#: One robot's state: pose `world_from_robot`, body twist, flags and drive type.
+STATE_DTYPE = np.dtype([
+    ("id", "U64"), ("x", "f8"), ("y", "f8"), ("theta", "f8"),
+    ("vx", "f8"), ("vy", "f8"), ("omega", "f8"),
+    ("saturated", "?"), ("stalled", "?"), ("drive", "U16"),
+])
+
+#: Drive types in the binary frame's index order, with the count of their state numbers.
+DRIVES = ("differential", "diff_dynamics", "synchronous", "tricycle", "ackermann", "omni3",
+          "mecanum")
+_DRIVE_NUMBERS = (4, 6, 3, 3, 7, 6, 8)
+
+FRAME_BINARY_ENCODING = "application/octet-stream;fleetsim-frame/1"
+
+
+@dataclass
+class Frame:
+    """Every robot of one server at one tick (or the robots of a lockstep reply)."""
+
+    server: str
+    step: int
+    time: float
+    #: One row per robot, :data:`STATE_DTYPE`.
+    states: np.ndarray
+    #: Lidar scans (lockstep replies that asked for them), as JSON objects.
+    scans: list[dict[str, Any]] = field(default_factory=list)
+
+    def state(self, robot_id: str) -> np.void:
+        """The row of robot `robot_id` (KeyError if absent)."""
+        rows = self.states[self.states["id"] == robot_id]
+        if len(rows) == 0:
+            raise KeyError(robot_id)
+        return rows[0]
+
+
+def states_from_json(robots: list[dict[str, Any]]) -> np.ndarray:
+    """RobotState JSON objects as a :data:`STATE_DTYPE` array."""
+    out = np.empty(len(robots), dtype=STATE_DTYPE)
+    for i, r in enumerate(robots):
+        p, t = r["pose"], r["twist"]
+        out[i] = (r["id"], p["x"], p["y"], p.get("theta", 0.0), t["vx"], t["vy"], t["omega"],
+                  r.get("saturated", False), r.get("stalled", False), r["drive"]["type"])
+    return out
+
+
+def frame_from_json(obj: dict[str, Any]) -> Frame:
+    return Frame(obj["server"], obj["step"], obj["time"], states_from_json(obj["robots"]),
+                 obj.get("scans", []))
+
+
+def decode_binary(buf: bytes) -> Frame:
+    """A binary frame (`FSF1`)."""
+    if buf[:4] != b"FSF1":
+        raise ValueError("not a binary fleetsim frame (magic FSF1)")
+    step, time = struct.unpack_from("<Qd", buf, 4)
+    at = 20
+    n = buf[at]
+    server = buf[at + 1:at + 1 + n].decode()
+    at += 1 + n
+    (count,) = struct.unpack_from("<I", buf, at)
+    at += 4
+    out = np.empty(count, dtype=STATE_DTYPE)
+    fixed = struct.Struct("<6dBB")
+    for i in range(count):
+        n = buf[at]
+        rid = buf[at + 1:at + 1 + n].decode()
+        at += 1 + n
+        x, y, th, vx, vy, om, flags, drive = fixed.unpack_from(buf, at)
+        at += fixed.size + 8 * _DRIVE_NUMBERS[drive]
+        out[i] = (rid, x, y, th, vx, vy, om, bool(flags & 1), bool(flags & 2), DRIVES[drive])
+    return Frame(server, step, time, out)
+
+
+def decode_frame(payload: bytes, encoding: str) -> Frame:
+    """A frame sample, by its Zenoh encoding."""
+    if encoding.startswith(FRAME_BINARY_ENCODING):
+        return decode_binary(payload)
+    return frame_from_json(json.loads(payload))
+
+
+def wrap(angle: float) -> float:
+    """An angle wrapped to (−π, π]."""
+    a = math.atan2(math.sin(angle), math.cos(angle))
+    return math.pi if a == -math.pi else a

@@ -1,0 +1,148 @@
+"""The fleetsim package against a real server: `FLEETSIM_ENDPOINT` and `FLEETSIM_WORLD`
+name it (tests/tests/python.rs starts one with binary frames and runs this suite)."""
+
+import math
+import os
+import time
+
+import numpy as np
+import pytest
+
+import fleetsim
+
+ENDPOINT = os.environ.get("FLEETSIM_ENDPOINT", fleetsim.DEFAULT_ENDPOINT)
+WORLD = os.environ.get("FLEETSIM_WORLD", "demo")
+DIFF = {"type": "differential", "wheel_separation": 0.4, "wheel_radius": 0.05,
+        "max_wheel_speed": 2.0}
+
+
+def eventually(what, f, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = f()
+        if v:
+            return v
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def client():
+    with fleetsim.connect(ENDPOINT) as c:
+        yield c
+
+
+@pytest.fixture
+def world(client):
+    w = client.world(WORLD)
+    yield w
+    w.set_mode("realtime")
+
+
+def spec(robot_id, x=0.0, y=0.0, theta=0.0, drive=DIFF):
+    return {"id": robot_id, "pose": {"x": x, "y": y, "theta": theta}, "drive": drive}
+
+
+def test_stats_name_the_server_and_the_world(world):
+    (stats,) = world.stats()
+    assert stats["world"] == WORLD
+    assert stats["server"] in world.servers()
+
+
+def test_spawn_robots_despawn_round_trip(world):
+    assert world.spawn(spec("py-a", 100.0), spec("py-b", 102.0)) == ["py-a", "py-b"]
+    robots = world.robots(id="py-*")
+    assert [r["spec"]["id"] for r in robots] == ["py-a", "py-b"]
+    states = world.states(id="py-*")
+    assert states.dtype == fleetsim.STATE_DTYPE
+    assert list(states["id"]) == ["py-a", "py-b"]
+    assert states["x"].tolist() == [100.0, 102.0]
+    assert set(world.despawn("py-a", "py-b")) == {"py-a", "py-b"}
+    assert world.robots(id="py-*") == []
+
+
+def test_server_errors_raise_their_exception_classes(world):
+    world.spawn(spec("py-dup", 110.0))
+    try:
+        with pytest.raises(fleetsim.DuplicateIdError) as e:
+            world.spawn(spec("py-dup", 111.0))
+        assert e.value.code == "duplicate_id" and isinstance(e.value, fleetsim.FleetsimError)
+        bad = dict(DIFF, wheel_radius=-1.0)
+        with pytest.raises(fleetsim.OutOfRangeError):
+            world.spawn(spec("py-bad", 112.0, drive=bad))
+        with pytest.raises(fleetsim.InvalidIdError):
+            world.spawn(spec("py bad", 113.0))
+        world.set_mode("realtime")
+        with pytest.raises(fleetsim.WrongModeError):
+            world.step(1)
+    finally:
+        world.despawn("py-dup")
+    with pytest.raises(ValueError):  # NaN never leaves this client
+        world.robot("py-dup").twist(vx=math.nan)
+
+
+def test_lockstep_twist_follows_the_exact_arc(world):
+    world.spawn(spec("py-arc", 120.0, 0.0, 0.0))
+    try:
+        world.set_mode("lockstep")
+        v, w, steps = 0.3, 0.4, 100
+        world.step(1, {"py-arc": {"type": "twist", "vx": v, "omega": w}})
+        frame = world.step(steps - 1)
+        s = frame.state("py-arc")
+        t = steps * 0.01
+        assert abs(s["x"] - (120.0 + v / w * math.sin(w * t))) < 1e-9
+        assert abs(s["y"] - v / w * (1.0 - math.cos(w * t))) < 1e-9
+        assert abs(s["theta"] - w * t) < 1e-9
+        assert isinstance(frame.states, np.ndarray) and frame.time > 0
+    finally:
+        world.despawn("py-arc")
+
+
+def test_a_controller_locks_other_sessions_out(world, client):
+    world.spawn(spec("py-ctl", 130.0))
+    other = fleetsim.connect(ENDPOINT)
+    try:
+        world.set_mode("lockstep")
+        before = world.stats()[0]["errors"].get("not_controller", 0)
+        with world.robot("py-ctl").control() as ctl:
+            time.sleep(0.05)  # the token's way to the server; the check below waits
+            o = other.world(WORLD).robot("py-ctl")
+            eventually("a refused command", lambda: (
+                o.twist(vx=0.5),
+                world.stats()[0]["errors"].get("not_controller", 0) > before)[1])
+            world.step(1)
+            assert world.robot("py-ctl").state()["vx"] == 0.0
+            ctl.twist(vx=0.2)
+            eventually("the controller's command", lambda: world.step(1).state("py-ctl")["vx"] == 0.2)
+    finally:
+        other.close()
+        world.despawn("py-ctl")
+
+
+def test_frames_arrive_as_numpy_arrays(world):
+    world.spawn(spec("py-frame", 140.0))
+    try:
+        world.set_mode("realtime")
+        for f in world.frames():
+            if "py-frame" in f.states["id"]:
+                break
+        assert f.states.dtype == fleetsim.STATE_DTYPE
+        assert f.state("py-frame")["drive"] == "differential"
+        assert f.state("py-frame")["x"] == 140.0
+    finally:
+        world.despawn("py-frame")
+
+
+def test_a_binary_frame_decodes_field_by_field():
+    import struct
+    rid, server = b"r1", b"s0"
+    buf = b"FSF1" + struct.pack("<Qd", 7, 0.07) + bytes([len(server)]) + server
+    buf += struct.pack("<I", 1) + bytes([len(rid)]) + rid
+    buf += struct.pack("<6dBB", 1.0, 2.0, 0.5, 0.1, 0.0, 0.2, 2, 4) + struct.pack("<7d", *range(7))
+    f = fleetsim.decode_binary(buf)
+    assert (f.server, f.step, f.time) == ("s0", 7, 0.07)
+    r = f.state("r1")
+    assert (r["x"], r["theta"], r["omega"], r["drive"]) == (1.0, 0.5, 0.2, "ackermann")
+    assert bool(r["stalled"]) and not bool(r["saturated"])
+    with pytest.raises(ValueError):
+        fleetsim.decode_binary(b"XXXX")
