@@ -71,6 +71,10 @@ pub struct DespawnReply {
 pub struct RobotInfo {
     pub spec: RobotSpec,
     pub state: RobotState,
+    /// The largest |v_x|, |v_y| and |ω| a `twist` command reaches on this robot (its
+    /// drive's inverse kinematics and limits: `fleetsim_sim::Model::twist_bounds`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub twist_max: Option<crate::Twist>,
 }
 
 /// Reply to `robots`: the robots of one server matching the selector's filter.

@@ -201,8 +201,14 @@ async fn the_python_package_passes_its_pytest_suite() {
         "pytest failed:\n{stdout}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let last = stdout.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
-    assert!(last.contains("passed") && !last.contains("failed"), "{last}");
+    let last = stdout
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("");
+    assert!(
+        last.contains("passed") && !last.contains("failed"),
+        "{last}"
+    );
     server.stop().await.unwrap();
 }
-

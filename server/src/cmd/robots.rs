@@ -17,7 +17,14 @@ impl Server {
             .filter(|s| filter.matches(s))
             .filter_map(|s| {
                 let state = self.world.state(&s.id)?;
-                Some(RobotInfo { spec: s, state })
+                let twist_max = fleetsim_sim::Model::new(&s.drive)
+                    .ok()
+                    .map(|m| m.twist_bounds());
+                Some(RobotInfo {
+                    spec: s,
+                    state,
+                    twist_max,
+                })
             })
             .collect();
         Ok(codec::encode(&RobotsReply {

@@ -365,6 +365,25 @@ impl Model {
         })
     }
 
+    /// The box of body twists a `twist` command can reach: the largest |v_x|, |v_y| and
+    /// |ω|, each from the drive's own inverse kinematics ([`Model::inverse_command`]) of
+    /// a twist along that axis alone, clamped to the drive's limits. A drive that cannot
+    /// turn in place (tricycle, Ackermann) gets |ω| = |v_x| / its minimum turning radius,
+    /// a bound its tightest turn at full speed does not exceed. Every axis at once may be
+    /// beyond reach (the server clamps, and says `saturated`).
+    pub fn twist_bounds(&self) -> Twist {
+        const FAR: f64 = 1e6;
+        let axis = |t: Twist| self.inverse_command(t).1;
+        let vx = axis(Twist::new(FAR, 0.0, 0.0)).vx.abs();
+        let vy = axis(Twist::new(0.0, FAR, 0.0)).vy.abs();
+        let mut omega = axis(Twist::new(0.0, 0.0, FAR)).omega.abs();
+        let r = self.min_turning_radius();
+        if r > 0.0 {
+            omega = omega.max(vx / r);
+        }
+        Twist::new(vx, vy, omega)
+    }
+
     /// The smallest turning radius (0 for drives that turn in place).
     pub fn min_turning_radius(&self) -> f64 {
         each!(self, s => s.params.min_turning_radius())
