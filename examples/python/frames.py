@@ -4,7 +4,7 @@ first robots' poses."""
 import argparse
 import json
 
-import fleetsim
+import fleetsim_zenoh as fleetsim
 
 parser = fleetsim.add_args(argparse.ArgumentParser(description=__doc__))
 parser.add_argument("--count", type=int, default=5, help="frames to print (0: forever)")

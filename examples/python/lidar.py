@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 
-import fleetsim
+import fleetsim_zenoh as fleetsim
 
 parser = fleetsim.add_args(argparse.ArgumentParser(description=__doc__))
 parser.add_argument("--stop-at", type=float, default=0.5, help="range to stop at (m)")

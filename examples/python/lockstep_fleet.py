@@ -4,7 +4,7 @@ per step, each carrying the commands to apply. Prints each robot's final pose.""
 import argparse
 import math
 
-import fleetsim
+import fleetsim_zenoh as fleetsim
 
 parser = fleetsim.add_args(argparse.ArgumentParser(description=__doc__))
 parser.add_argument("--steps", type=int, default=200)

@@ -11,7 +11,7 @@ import json
 import math
 import time
 
-import fleetsim
+import fleetsim_zenoh as fleetsim
 
 parser = fleetsim.add_args(argparse.ArgumentParser(description=__doc__))
 parser.add_argument("--steps", type=int, default=300)

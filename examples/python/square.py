@@ -7,7 +7,7 @@ import json
 import math
 import time
 
-import fleetsim
+import fleetsim_zenoh as fleetsim
 
 parser = fleetsim.add_args(argparse.ArgumentParser(description=__doc__))
 parser.add_argument("--robot", default="diff")

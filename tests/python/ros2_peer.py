@@ -4,7 +4,7 @@ publishes geometry_msgs/Twist on a robot's cmd_vel and receives Odometry, TFMess
 LaserScan and Clock — CDR by `rosbags`, GIDs by `xxhash`, attachments by `zenoh.ext`.
 
 It drives a lockstep fleetsim world through fleetsim's own JSON protocol
-(examples/python/fleetsim.py), so that it can compare what ROS 2 receives with the
+(examples/python/fleetsim_zenoh.py), so that it can compare what ROS 2 receives with the
 state the server reports for the same step, and prints one JSON object.
 """
 
@@ -22,7 +22,7 @@ from rosbags.typesys import Stores, get_typestore
 from zenoh.ext import Int64, z_serialize
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "examples", "python"))
-import fleetsim  # noqa: E402
+import fleetsim_zenoh as fleetsim  # noqa: E402
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 KINDS = {"NN": "node", "MP": "publisher", "MS": "subscription", "SS": "service", "SC": "client"}

@@ -448,14 +448,17 @@ pub fn repo() -> PathBuf {
 
 /// The Python packages the tests use: Zenoh and rerun of the versions this workspace
 /// builds with, the ROS 2 peer's CDR (`rosbags`) and GID hash (`xxhash`), and the
-/// `fleetsim` package's own dependency and test runner (`numpy`, `pytest`).
-pub const PYTHON_PACKAGES: [&str; 6] = [
+/// `fleetsim` package's own dependency and test runner (`numpy`, `pytest`) and its
+/// environments' (`gymnasium`, `pettingzoo`).
+pub const PYTHON_PACKAGES: [&str; 8] = [
     "eclipse-zenoh==1.10.2",
     "rerun-sdk==0.36.3",
     "rosbags==0.11.9",
     "xxhash==3.5.0",
     "numpy",
     "pytest",
+    "gymnasium==1.4.0",
+    "pettingzoo==1.28.0",
 ];
 
 /// A Python interpreter with `zenoh` and `rerun` importable: `$FLEETSIM_PYTHON` (CI sets
@@ -471,7 +474,10 @@ pub fn python() -> PathBuf {
         let py = venv.join("bin/python");
         let ok = |py: &Path| {
             Command::new(py)
-                .args(["-c", "import zenoh, rerun, rosbags, xxhash, numpy, pytest"])
+                .args([
+                    "-c",
+                    "import zenoh, rerun, rosbags, xxhash, numpy, pytest, gymnasium, pettingzoo",
+                ])
                 .status()
                 .is_ok_and(|s| s.success())
         };
@@ -492,7 +498,7 @@ pub fn python() -> PathBuf {
         }
         assert!(
             ok(&py),
-            "{} cannot import zenoh, rerun, rosbags, xxhash, numpy and pytest",
+            "{} cannot import one of {PYTHON_PACKAGES:?}",
             py.display()
         );
         py

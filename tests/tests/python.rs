@@ -207,8 +207,39 @@ async fn the_python_package_passes_its_pytest_suite() {
         .find(|l| !l.trim().is_empty())
         .unwrap_or("");
     assert!(
-        last.contains("passed") && !last.contains("failed"),
+        last.contains("passed") && !last.contains("failed") && !last.contains("skipped"),
         "{last}"
+    );
+    server.stop().await.unwrap();
+}
+
+/// The RL example: a 100-robot PettingZoo fleet rolls out an episode, and the scripted
+/// policy brings every robot to its goal.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_rl_example_brings_a_100_robot_fleet_to_its_goals() {
+    let server = TestServer::start(config("py-rl", ClockMode::Realtime))
+        .await
+        .unwrap();
+    let (ep, w) = (server.endpoint.clone(), server.world.clone());
+    let out = tokio::task::spawn_blocking(move || {
+        Command::new(python())
+            .env("PYTHONPATH", repo().join("python"))
+            .arg(repo().join("examples/python/rl_rollout.py"))
+            .args(["--endpoint", &ep, "--world", &w, "--episodes", "1"])
+            .output()
+            .unwrap()
+    })
+    .await
+    .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "rl_rollout.py failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("episode 0: 100/100 robots reached their goal"),
+        "{stdout}"
     );
     server.stop().await.unwrap();
 }

@@ -1,7 +1,8 @@
 """A minimal fleetsim client written from PROTOCOL.md: only `eclipse-zenoh` and the
-standard library. The example scripts beside it import it; copy it freely.
+standard library. The example scripts beside it import it; copy it freely. (The full
+client is the `fleetsim` package: `pip install ./python`.)
 
-    import fleetsim
+    import fleetsim_zenoh as fleetsim
     world = fleetsim.World.connect("tcp/127.0.0.1:7447", "demo")
     world.spawn({"id": "r1", "drive": {"type": "differential",
                  "wheel_separation": 0.4, "wheel_radius": 0.05}})

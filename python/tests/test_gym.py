@@ -1,0 +1,82 @@
+"""fleetsim.gym against a real server: gymnasium's and PettingZoo's own checkers, and a
+scripted policy that reaches its goal."""
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+gymnasium = pytest.importorskip("gymnasium")
+pettingzoo = pytest.importorskip("pettingzoo")
+
+import fleetsim  # noqa: E402
+from fleetsim.gym import FleetEnv, RobotEnv  # noqa: E402
+
+ENDPOINT = os.environ.get("FLEETSIM_ENDPOINT", fleetsim.DEFAULT_ENDPOINT)
+WORLD = os.environ.get("FLEETSIM_WORLD", "demo")
+
+
+@pytest.fixture(scope="module")
+def world():
+    with fleetsim.connect(ENDPOINT) as c:
+        w = c.world(WORLD)
+        yield w
+        w.set_mode("realtime")
+
+
+def test_robot_env_passes_gymnasiums_checker(world):
+    from gymnasium.utils.env_checker import check_env
+    env = RobotEnv(world, robot_id="gym-check", start=(200.0, 0.0, 0.0), goal=(202.0, 0.0),
+                   max_episode_steps=20)
+    try:
+        check_env(env, skip_render_check=True)
+        assert env.action_space.shape == (2,)  # a differential drive: [vx, omega]
+        assert env.action_space.high.tolist() == [1.0, 5.0]  # twist_max from the server
+    finally:
+        env.close()
+
+
+def test_a_scripted_policy_reaches_the_goal(world):
+    env = RobotEnv(world, robot_id="gym-go", start=(210.0, 0.0, 0.0), start_noise=0.0,
+                   goal=(212.0, 0.5), max_episode_steps=100)
+    try:
+        obs, info = env.reset(seed=3)
+        total, terminated, truncated = 0.0, False, False
+        while not (terminated or truncated):
+            gx, gy = obs[0], obs[1]  # the goal in the robot frame
+            action = np.array([min(1.0, 0.8 * math.hypot(gx, gy)), 3.0 * math.atan2(gy, gx)])
+            obs, reward, terminated, truncated, info = env.step(action)
+            total += reward
+        assert terminated and info["distance"] <= 0.1, info
+        assert total > 1.0  # about the 2 m gained, plus the arrival bonus, minus the costs
+        # The same seed starts the same episode.
+        a, _ = env.reset(seed=3)
+        b, _ = env.reset(seed=3)
+        assert np.array_equal(a, b)
+    finally:
+        env.close()
+
+
+def test_fleet_env_passes_pettingzoos_parallel_api_test(world):
+    from pettingzoo.test import parallel_api_test
+    env = FleetEnv(world, n=3, prefix="pz-", origin=(220.0, 0.0), max_episode_steps=15)
+    try:
+        parallel_api_test(env, num_cycles=40)
+        assert env.possible_agents == ["pz-0", "pz-1", "pz-2"]
+    finally:
+        env.close()
+
+
+def test_a_lidar_robot_observes_its_ranges(world):
+    spec = {"drive": {"type": "omni3", "wheel_radius": 0.03, "base_radius": 0.15},
+            "sensors": [{"type": "lidar", "id": "front", "pose": [0.0, 0.0, 0.0], "fov": 1.0,
+                         "beams": 5, "range_min": 0.05, "range_max": 4.0, "rate_hz": 100.0}]}
+    env = RobotEnv(world, spec=spec, robot_id="gym-lidar", start=(230.0, 0.0, 0.0),
+                   start_noise=0.0, goal=(231.0, 0.0))
+    try:
+        obs, _ = env.reset(seed=0)
+        assert env.observation_space.shape == (10,) and env.action_space.shape == (3,)
+        assert obs.shape == (10,) and obs[5:].tolist() == [4.0] * 5  # nothing in range
+    finally:
+        env.close()
