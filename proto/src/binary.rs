@@ -358,6 +358,48 @@ mod tests {
     }
 
     #[test]
+    fn columnar_frames_round_trip_exactly_and_keep_their_columns_aligned() {
+        use crate::columns;
+        let f = frame();
+        let bytes = columns::encode_frame(&f);
+        assert_eq!(columns::decode_frame(&bytes), Ok(f.clone()));
+        let via = crate::codec::decode_as::<Frame>(&bytes, columns::FRAME_COLUMNS_ENCODING);
+        assert_eq!(via, Ok(f.clone()));
+        // The x column starts at a multiple of 8 and holds every robot's x in order.
+        let at = (4 + 16 + 1 + 2 + 4 + 4 + 21usize).next_multiple_of(8);
+        let x: Vec<f64> = (0..f.robots.len())
+            .map(|i| {
+                f64::from_le_bytes(
+                    bytes[at + 8 * i..at + 8 * i + 8]
+                        .try_into()
+                        .unwrap_or_default(),
+                )
+            })
+            .collect();
+        assert_eq!(x, f.robots.iter().map(|r| r.pose.x).collect::<Vec<_>>());
+        let empty = Frame {
+            robots: Vec::new(),
+            ..f.clone()
+        };
+        assert_eq!(
+            columns::decode_frame(&columns::encode_frame(&empty)),
+            Ok(empty)
+        );
+        for n in 0..bytes.len() {
+            assert!(columns::decode_frame(&bytes[..n]).is_err(), "{n} bytes");
+        }
+        let mut extra = bytes.clone();
+        extra.push(0);
+        assert!(columns::decode_frame(&extra).is_err());
+        let mut nan = bytes.clone();
+        nan[at..at + 8].copy_from_slice(&f64::NAN.to_le_bytes());
+        assert_eq!(
+            columns::decode_frame(&nan).map_err(|e| e.code),
+            Err(ErrorCode::NonFinite)
+        );
+    }
+
+    #[test]
     fn bad_binary_frames_are_errors() {
         let bytes = encode_frame(&frame());
         for cut in [0, 3, 10, 30, bytes.len() - 1] {

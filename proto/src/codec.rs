@@ -40,6 +40,10 @@ pub enum FrameEncoding {
     Json,
     /// [`crate::binary`], Zenoh encoding [`crate::binary::FRAME_BINARY_ENCODING`].
     Binary,
+    /// [`crate::columns`]: pose and twist as whole columns, for clients that read them
+    /// as arrays; Zenoh encoding [`crate::columns::FRAME_COLUMNS_ENCODING`]. Scans are
+    /// binary.
+    Columns,
 }
 
 impl FrameEncoding {
@@ -48,6 +52,7 @@ impl FrameEncoding {
         match self {
             FrameEncoding::Json => JSON_ENCODING,
             FrameEncoding::Binary => crate::binary::FRAME_BINARY_ENCODING,
+            FrameEncoding::Columns => crate::columns::FRAME_COLUMNS_ENCODING,
         }
     }
 
@@ -56,6 +61,7 @@ impl FrameEncoding {
         match self {
             FrameEncoding::Json => encode(frame),
             FrameEncoding::Binary => crate::binary::encode_frame(frame),
+            FrameEncoding::Columns => crate::columns::encode_frame(frame),
         }
     }
 
@@ -63,7 +69,7 @@ impl FrameEncoding {
     pub fn zenoh_scan_encoding(self) -> &'static str {
         match self {
             FrameEncoding::Json => JSON_ENCODING,
-            FrameEncoding::Binary => crate::binary::SCAN_BINARY_ENCODING,
+            FrameEncoding::Binary | FrameEncoding::Columns => crate::binary::SCAN_BINARY_ENCODING,
         }
     }
 
@@ -71,7 +77,7 @@ impl FrameEncoding {
     pub fn encode_scan(self, scan: &crate::sensor::LaserScan) -> Vec<u8> {
         match self {
             FrameEncoding::Json => encode(scan),
-            FrameEncoding::Binary => crate::binary::encode_scan(scan),
+            FrameEncoding::Binary | FrameEncoding::Columns => crate::binary::encode_scan(scan),
         }
     }
 }
@@ -98,8 +104,13 @@ impl Validate for DespawnRequest {
     }
 }
 impl Validate for crate::state::Frame {
+    /// A binary (`FSF1`) or columnar (`FSC1`) frame, by its magic.
     fn decode_binary(bytes: &[u8]) -> Result<Self, ProtoError> {
-        crate::binary::decode_frame(bytes)
+        if bytes.starts_with(b"FSC1") {
+            crate::columns::decode_frame(bytes)
+        } else {
+            crate::binary::decode_frame(bytes)
+        }
     }
 }
 impl Validate for crate::state::RobotState {}
@@ -150,6 +161,7 @@ pub fn decode_as<T: DeserializeOwned + Validate>(
 ) -> Result<T, ProtoError> {
     if encoding == crate::binary::FRAME_BINARY_ENCODING
         || encoding == crate::binary::SCAN_BINARY_ENCODING
+        || encoding == crate::columns::FRAME_COLUMNS_ENCODING
     {
         T::decode_binary(bytes)
     } else {

@@ -260,6 +260,8 @@ pub struct InboundStats {
     pub frames_skipped: u64,
     /// Per-robot `state`/`odom` puts skipped because a newer tick was waiting.
     pub states_skipped: u64,
+    /// Puts on `cmd_batch` that decoded (their commands count as `commands_received`).
+    pub batches_received: u64,
 }
 
 /// Reply to `roster/<server>`: every robot id this server hosts, and the roster

@@ -127,6 +127,12 @@ impl WorldKeys {
     }
 
     /// `fleetsim/<world>/robot/<id>/scan/<sensor>`; `id` and `sensor` may be `*`.
+    /// `fleetsim/<world>/cmd_batch`: command batches for many robots (PROTOCOL.md,
+    /// "Command batches"); every server applies the commands of its own robots.
+    pub fn cmd_batch(&self) -> String {
+        format!("{}/cmd_batch", self.prefix)
+    }
+
     pub fn scan(&self, id: &str, sensor: &str) -> String {
         format!("{}/robot/{id}/scan/{sensor}", self.prefix)
     }

@@ -23,8 +23,10 @@
 //! This crate has no Zenoh and no async dependency: any transport can carry these
 //! messages, and `PROTOCOL.md` at the repository root documents them for other languages.
 
+pub mod batch;
 pub mod binary;
 pub mod codec;
+pub mod columns;
 pub mod command;
 pub mod control;
 pub mod drive;

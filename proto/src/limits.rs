@@ -46,6 +46,11 @@ pub const COMMAND_BYTES: usize = 4 * 1024;
 pub const CONTROLLER_TAGS: usize = 8;
 /// Largest payload of a query (bytes): a spawn of [`SPAWN_ROBOTS`] specs fits.
 pub const REQUEST_BYTES: usize = 64 * 1024 * 1024;
+/// Largest command batch put on `cmd_batch` (a batch inside a lockstep `step` has the
+/// request limit, [`REQUEST_BYTES`]).
+pub const BATCH_BYTES: usize = 16 * 1024 * 1024;
+/// Robots one batch may name.
+pub const BATCH_ROBOTS: usize = 262_144;
 /// Robots one `spawn` request may name.
 pub const SPAWN_ROBOTS: usize = 100_000;
 /// Ids one `despawn` or `reset_odometry` request, or commands one `step`, may name.

@@ -10,6 +10,7 @@ from typing import Any, Iterator, Mapping, Sequence
 import numpy as np
 import zenoh
 
+from .batch import BATCH_ENCODING, Batch
 from .errors import FleetsimError, NoServerError, from_reply
 from .frames import Frame, decode_frame, frame_from_json, states_from_json
 
@@ -180,7 +181,40 @@ class World:
                      np.concatenate([f.states for f in frames]),
                      [s for f in frames for s in f.scans])
 
+    def step_batch(self, steps: int, batch: Batch | None = None) -> Frame:
+        """Lockstep, binary both ways: apply `batch`, take `steps` steps, and return every
+        server's robots from replies in the world's frame encoding (a `columns` world's
+        are read without a loop). No scans."""
+        payload = (batch or Batch()).encode_step(steps)
+        replies = list(self.session.get(f"{self.prefix}/control/*", payload=payload,
+                                        encoding=BATCH_ENCODING,
+                                        target=zenoh.QueryTarget.ALL,
+                                        consolidation=zenoh.ConsolidationMode.NONE,
+                                        timeout=self.client.timeout))
+        frames: list[Frame] = []
+        for r in replies:
+            if r.ok is not None:
+                frames.append(decode_frame(r.ok.payload.to_bytes(), str(r.ok.encoding)))
+            else:
+                try:
+                    raise from_reply(json.loads(r.err.payload.to_bytes()))
+                except (ValueError, AttributeError):
+                    continue
+        if not frames:
+            raise NoServerError(f"no fleetsim server answered a step of {self.prefix}")
+        if len(frames) == 1:
+            return frames[0]
+        return Frame(",".join(f.server for f in frames), max(f.step for f in frames),
+                     max(f.time for f in frames), np.concatenate([f.states for f in frames]))
+
     # -- puts and subscriptions
+    def put_batch(self, batch: Batch) -> None:
+        """Put a command batch on `cmd_batch`: every server applies its robots'
+        commands, each as a `robot/<id>/cmd` put would be (latest per robot, the
+        controller interlock, counted in `stats`)."""
+        self.session.put(f"{self.prefix}/cmd_batch", batch.encode(), encoding=BATCH_ENCODING,
+                         attachment=self.client.tag)
+
     def robot(self, robot_id: str) -> "Robot":
         return Robot(self, robot_id)
 

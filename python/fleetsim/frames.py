@@ -24,6 +24,8 @@ DRIVES = ("differential", "diff_dynamics", "synchronous", "tricycle", "ackermann
 _DRIVE_NUMBERS = (4, 6, 3, 3, 7, 6, 8)
 
 FRAME_BINARY_ENCODING = "application/octet-stream;fleetsim-frame/1"
+FRAME_COLUMNS_ENCODING = "application/octet-stream;fleetsim-columns/1"
+_DRIVE_NAMES = np.array(DRIVES)
 
 
 @dataclass
@@ -84,8 +86,39 @@ def decode_binary(buf: bytes) -> Frame:
     return Frame(server, step, time, out)
 
 
+def decode_columns(buf: bytes) -> Frame:
+    """A columnar frame (`FSC1`), without a loop over robots: the pose and twist
+    columns are read with `numpy.frombuffer`."""
+    if buf[:4] != b"FSC1":
+        raise ValueError("not a columnar fleetsim frame (magic FSC1)")
+    step, time = struct.unpack_from("<Qd", buf, 4)
+    at = 20
+    n = buf[at]
+    server = buf[at + 1:at + 1 + n].decode()
+    at += 1 + n
+    count, ids_len = struct.unpack_from("<II", buf, at)
+    at += 8
+    ids = buf[at:at + ids_len].decode().split("\n")[:count]
+    at = (at + ids_len + 7) // 8 * 8
+    cols = np.frombuffer(buf, dtype="<f8", count=6 * count, offset=at).reshape(6, count)
+    at += 48 * count
+    flags = np.frombuffer(buf, dtype=np.uint8, count=count, offset=at)
+    drive = np.frombuffer(buf, dtype=np.uint8, count=count, offset=at + count)
+    out = np.empty(count, dtype=STATE_DTYPE)
+    out["id"] = ids
+    for k, name in enumerate(("x", "y", "theta", "vx", "vy", "omega")):
+        out[name] = cols[k]
+    out["saturated"] = (flags & 1) != 0
+    out["stalled"] = (flags & 2) != 0
+    out["drive"] = _DRIVE_NAMES[drive]
+    return Frame(server, step, time, out)
+
+
 def decode_frame(payload: bytes, encoding: str) -> Frame:
-    """A frame sample, by its Zenoh encoding."""
+    """A frame sample (or a binary step's reply), by its Zenoh encoding: JSON, binary
+    (`FSF1`) or columns (`FSC1`)."""
+    if encoding.startswith(FRAME_COLUMNS_ENCODING):
+        return decode_columns(payload)
     if encoding.startswith(FRAME_BINARY_ENCODING):
         return decode_binary(payload)
     return frame_from_json(json.loads(payload))

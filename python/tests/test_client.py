@@ -146,3 +146,57 @@ def test_a_binary_frame_decodes_field_by_field():
     assert bool(r["stalled"]) and not bool(r["saturated"])
     with pytest.raises(ValueError):
         fleetsim.decode_binary(b"XXXX")
+
+
+def _pair(world, a, b, x):
+    world.spawn(spec(a, x, 0.0, 0.3), spec(b, x, 5.0, 0.3))
+
+
+def test_a_batch_step_gives_the_json_step_bit_for_bit(world):
+    ids = ["py-bj", "py-bb"]
+    _pair(world, *ids, 150.0)
+    try:
+        world.set_mode("lockstep")
+        twist = {"type": "twist", "vx": 0.25, "vy": 0.0, "omega": -0.7}
+        world.reset()
+        for _ in range(3):
+            j = world.step(7, {i: twist for i in ids})
+        world.reset()
+        for _ in range(3):
+            b = world.step_batch(7, fleetsim.Batch().twist(ids, vx=0.25, omega=-0.7))
+        assert b.step == j.step and b.time == j.time
+        for i in ids:
+            for f in ("x", "y", "theta", "vx", "vy", "omega"):
+                assert b.state(i)[f] == j.state(i)[f], (i, f)
+        # The world's frames are columns: the reply of a batch step is too.
+        assert b.states.dtype == fleetsim.STATE_DTYPE
+    finally:
+        world.despawn(*ids)
+
+
+def test_a_batch_put_drives_every_robot_it_names_and_is_counted(world):
+    ids = [f"py-put{i}" for i in range(5)]
+    world.spawn(*(spec(i, 160.0 + 2 * k) for k, i in enumerate(ids)))
+    try:
+        world.set_mode("realtime")
+        before = world.stats()[0]["inbound"]
+        world.put_batch(fleetsim.Batch().twist(ids, vx=np.linspace(0.1, 0.5, 5)))
+        eventually("the batch applied", lambda: all(
+            abs(s["vx"] - v) < 1e-12
+            for s, v in zip(world.states(id="py-put*"), np.linspace(0.1, 0.5, 5))))
+        after = world.stats()[0]["inbound"]
+        assert after["batches_received"] == before["batches_received"] + 1
+        assert after["commands_received"] >= before["commands_received"] + 5
+        # A malformed batch is refused whole, counted and reported.
+        errors = world.stats()[0]["errors"].get("malformed", 0)
+        world.session.put(f"{world.prefix}/cmd_batch", b"FSB1\xff\xff")
+        eventually("a malformed batch counted",
+                   lambda: world.stats()[0]["errors"].get("malformed", 0) > errors)
+    finally:
+        world.despawn(*ids)
+
+
+def test_a_batch_step_names_unknown_robots_as_an_error(world):
+    world.set_mode("lockstep")
+    with pytest.raises(fleetsim.UnknownRobotError):
+        world.step_batch(1, fleetsim.Batch().stop(["py-nobody"]))

@@ -79,6 +79,7 @@ struct Counts {
     scans_dropped: AtomicU64,
     ros2_published: AtomicU64,
     ros2_dropped: AtomicU64,
+    batches_received: AtomicU64,
 }
 
 fn add(c: &AtomicU64, n: u64) {
@@ -179,6 +180,19 @@ impl Shared {
         attachment: Option<&[u8]>,
     ) {
         let mut p = lock(&self.pending);
+        self.accept_locked(&mut p, id, key, decoded, attachment);
+        drop(p);
+        self.wake.notify_one();
+    }
+
+    fn accept_locked(
+        &self,
+        p: &mut Pending,
+        id: &str,
+        key: &str,
+        decoded: Result<Command, ProtoError>,
+        attachment: Option<&[u8]>,
+    ) {
         let decoded = decoded.and_then(|cmd| match p.controllers.get(id) {
             Some(tags) if !attachment.is_some_and(|a| tags.iter().any(|t| t.as_bytes() == a)) => {
                 Err(ProtoError::new(
@@ -206,8 +220,38 @@ impl Shared {
                 }
             }
             Err(error) => {
-                Self::refuse(&mut p, Some(id.to_string()), key, error);
+                Self::refuse(p, Some(id.to_string()), key, error);
             }
+        }
+    }
+
+    /// A `cmd_batch` put: every command through [`Shared::accept`]'s interlock and
+    /// table, under one lock; a batch that does not decode is refused whole.
+    fn batch(&self, key: &str, payload: &[u8], attachment: Option<&[u8]>) {
+        let decoded = if payload.len() > limits::BATCH_BYTES {
+            Err(ProtoError::new(
+                ErrorCode::TooLarge,
+                format!(
+                    "a batch of {} bytes; at most {} bytes",
+                    payload.len(),
+                    limits::BATCH_BYTES
+                ),
+            ))
+        } else {
+            fleetsim_proto::batch::decode(payload)
+        };
+        let commands = match decoded {
+            Ok(c) => c,
+            Err(error) => {
+                Self::refuse(&mut lock(&self.pending), None, key, error);
+                self.wake.notify_one();
+                return;
+            }
+        };
+        add(&self.counts.batches_received, 1);
+        let mut p = lock(&self.pending);
+        for (id, cmd) in commands {
+            self.accept_locked(&mut p, &id, key, Ok(cmd), attachment);
         }
         drop(p);
         self.wake.notify_one();
@@ -249,6 +293,9 @@ pub struct Request {
     pub reply: Reply,
     /// Handed back by [`Net::recheck`], after fresh rosters.
     pub rechecked: bool,
+    /// A binary lockstep `step` (`FSQ1`): its reply is the frame in the world's frame
+    /// encoding, not JSON.
+    pub binary: bool,
 }
 
 /// The reply to one query. Replies go out from blocking threads (Zenoh waits there
@@ -273,7 +320,13 @@ struct ReplyCtx {
 
 impl Reply {
     /// Reply with a JSON payload or an error.
-    pub fn send(mut self, result: Result<Vec<u8>, ProtoError>) {
+    pub fn send(self, result: Result<Vec<u8>, ProtoError>) {
+        self.send_as(result, None);
+    }
+
+    /// Reply with a payload of Zenoh encoding `encoding` (JSON when `None`), or a JSON
+    /// error.
+    pub fn send_as(mut self, result: Result<Vec<u8>, ProtoError>, encoding: Option<&'static str>) {
         let Some(query) = self.query.take() else {
             return;
         };
@@ -288,7 +341,10 @@ impl Reply {
             };
             let json = ctx.json.clone();
             let sent = match result {
-                Ok(bytes) => query.reply(key, bytes).encoding(json).wait(),
+                Ok(bytes) => query
+                    .reply(key, bytes)
+                    .encoding(encoding.map_or(json, Encoding::from))
+                    .wait(),
                 Err(e) => query.reply_err(codec::encode(&e)).encoding(json).wait(),
             };
             if let Err(e) = sent {
@@ -445,6 +501,21 @@ impl Net {
                             sh.wake.notify_one();
                         }
                     }
+                })
+                .await?,
+        );
+
+        // Command batches: one put, many robots' commands.
+        let (batch_key, sh) = (keys.cmd_batch(), shared.clone());
+        subscribers.push(
+            session
+                .declare_subscriber(keys.cmd_batch())
+                .callback(move |sample| {
+                    sh.batch(
+                        &batch_key,
+                        &sample.payload().to_bytes(),
+                        sample.attachment().map(|a| a.to_bytes()).as_deref(),
+                    )
                 })
                 .await?,
         );
@@ -791,6 +862,7 @@ impl Net {
             events_dropped: get(&c.events_dropped),
             frames_skipped: get(&c.frames_skipped),
             states_skipped: get(&c.states_skipped),
+            batches_received: get(&c.batches_received),
         }
     }
 
@@ -968,6 +1040,7 @@ async fn decode_requests(
             .iter()
             .map(|(k, v)| (limits::echo(k), v.to_string()))
             .collect();
+        let binary = verb == Verb::Control && fleetsim_proto::batch::is_step(&payload);
         let body = if payload.len() > limits::REQUEST_BYTES {
             Err(ProtoError::new(
                 ErrorCode::TooLarge,
@@ -1008,6 +1081,7 @@ async fn decode_requests(
             body,
             reply,
             rechecked: false,
+            binary,
         };
         if out.send(req).await.is_err() {
             return;
@@ -1023,6 +1097,14 @@ fn decode_body(
     Ok(match verb {
         Verb::Spawn => Body::Spawn(codec::decode_specs(payload)?),
         Verb::Despawn => Body::Despawn(codec::decode(payload)?),
+        Verb::Control if fleetsim_proto::batch::is_step(payload) => {
+            let (steps, commands) = fleetsim_proto::batch::decode_step(payload)?;
+            Body::Control(ControlRequest::Step {
+                steps,
+                commands: commands.into_iter().collect(),
+                scans: Vec::new(),
+            })
+        }
         Verb::Control => Body::Control(codec::decode(payload)?),
         Verb::Robots => Body::Robots(params),
         Verb::Stats => Body::Stats,

@@ -245,6 +245,20 @@ impl Server {
         self.clock.published();
     }
 
+    /// [`Server::publish`], returning the frame in `encoding` (a binary lockstep reply);
+    /// the publisher puts the same bytes when the world's encoding is `encoding`.
+    pub(crate) fn publish_encoded(&mut self, encoding: codec::FrameEncoding) -> Vec<u8> {
+        let mut snap = self.snapshot();
+        snap.scans = self.fresh_scans();
+        let bytes = encoding.encode(&snap.frame);
+        if encoding == self.cfg.frame_encoding {
+            snap.frame_bytes = Some(bytes.clone());
+        }
+        self.net.publish(snap);
+        self.clock.published();
+        bytes
+    }
+
     /// [`Server::publish`], returning the frame as JSON with `scans` in it (the lockstep
     /// reply); a JSON world publishes those same bytes when it carries no scans.
     pub(crate) fn publish_json(&mut self, scans: Vec<LaserScan>) -> Vec<u8> {

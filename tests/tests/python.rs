@@ -175,12 +175,12 @@ async fn python_stops_a_robot_by_its_lidar() {
     server.stop().await.unwrap();
 }
 
-/// The `fleetsim` package's pytest suite (python/tests) against a server with binary
+/// The `fleetsim` package's pytest suite (python/tests) against a server with columnar
 /// frames, the package from this tree (`PYTHONPATH=python`).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_python_package_passes_its_pytest_suite() {
     let mut cfg = config("py-package", ClockMode::Realtime);
-    cfg.world.frame_encoding = fleetsim_proto::codec::FrameEncoding::Binary;
+    cfg.world.frame_encoding = fleetsim_proto::codec::FrameEncoding::Columns;
     let server = TestServer::start(cfg).await.unwrap();
     let (ep, w) = (server.endpoint.clone(), server.world.clone());
     let out = tokio::task::spawn_blocking(move || {

@@ -91,6 +91,29 @@ impl Server {
         commands: BTreeMap<String, Command>,
         scans: &[String],
     ) -> Result<Vec<u8>, Refusal> {
+        self.lockstep_steps(steps, &commands, scans)?;
+        let observed = self.latest_scans(scans);
+        Ok(self.publish_json(observed))
+    }
+
+    /// [`Server::lockstep`] for a binary step: the frame comes back in `encoding` (no
+    /// scans).
+    pub(crate) fn lockstep_encoded(
+        &mut self,
+        steps: u32,
+        commands: BTreeMap<String, Command>,
+        encoding: codec::FrameEncoding,
+    ) -> Result<Vec<u8>, Refusal> {
+        self.lockstep_steps(steps, &commands, &[])?;
+        Ok(self.publish_encoded(encoding))
+    }
+
+    fn lockstep_steps(
+        &mut self,
+        steps: u32,
+        commands: &BTreeMap<String, Command>,
+        scans: &[String],
+    ) -> Result<(), Refusal> {
         if self.clock.mode != ClockMode::Lockstep {
             return Err(Refusal::from(ProtoError::new(
                 ErrorCode::WrongMode,
@@ -106,7 +129,6 @@ impl Server {
         let applied = self.world.command_batch(commands.iter(), stamp)?;
         self.counters.commands += applied as u64;
         self.step_lockstep(steps);
-        let observed = self.latest_scans(scans);
-        Ok(self.publish_json(observed))
+        Ok(())
     }
 }

@@ -34,6 +34,7 @@ impl Server {
             addressed,
             body,
             reply,
+            binary,
             ..
         } = req;
         let began = Instant::now();
@@ -52,6 +53,20 @@ impl Server {
             Ok(Body::Spawn(specs)) => return self.spawn(specs, addressed, reply),
             Ok(Body::Despawn(req)) => return self.despawn(req, addressed, reply),
             Ok(Body::Robots(params)) => self.robots(&params).map(Some).map_err(Refusal::from),
+            Ok(Body::Control(fleetsim_proto::control::ControlRequest::Step {
+                steps,
+                commands,
+                ..
+            })) if binary => {
+                // A binary step: the reply is the frame in the world's frame encoding.
+                let encoding = self.cfg.frame_encoding;
+                match self.lockstep_encoded(steps, commands, encoding) {
+                    Ok(bytes) => {
+                        return reply.send_as(Ok(bytes), Some(encoding.zenoh_encoding()));
+                    }
+                    Err(e) => Err(e),
+                }
+            }
             Ok(Body::Control(req)) => self.control(req),
             Ok(Body::Stats) => Ok(Some(codec::encode(&self.stats()))),
             Ok(Body::Roster) => Ok(Some(self.roster())),
