@@ -211,9 +211,11 @@ class World:
     def put_batch(self, batch: Batch) -> None:
         """Put a command batch on `cmd_batch`: every server applies its robots'
         commands, each as a `robot/<id>/cmd` put would be (latest per robot, the
-        controller interlock, counted in `stats`)."""
+        controller interlock, counted in `stats`). Congestion control BLOCK: a client
+        faster than the link waits instead of losing batches on the way."""
         self.session.put(f"{self.prefix}/cmd_batch", batch.encode(), encoding=BATCH_ENCODING,
-                         attachment=self.client.tag)
+                         attachment=self.client.tag,
+                         congestion_control=zenoh.CongestionControl.BLOCK)
 
     def robot(self, robot_id: str) -> "Robot":
         return Robot(self, robot_id)

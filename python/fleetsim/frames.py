@@ -86,6 +86,22 @@ def decode_binary(buf: bytes) -> Frame:
     return Frame(server, step, time, out)
 
 
+_ids_cache: dict[bytes, np.ndarray] = {}
+
+
+def _with_ids(ids_bytes: bytes, count: int) -> np.ndarray:
+    """A new state array with its `id` column filled: copied from a template when the
+    same ids came before (a lockstep loop sees the same fleet every step)."""
+    template = _ids_cache.get(ids_bytes)
+    if template is None:
+        template = np.zeros(count, dtype=STATE_DTYPE)
+        template["id"] = ids_bytes.decode().split("\n")[:count]
+        if len(_ids_cache) >= 4:
+            _ids_cache.clear()
+        _ids_cache[ids_bytes] = template
+    return template.copy()
+
+
 def decode_columns(buf: bytes) -> Frame:
     """A columnar frame (`FSC1`), without a loop over robots: the pose and twist
     columns are read with `numpy.frombuffer`."""
@@ -98,14 +114,13 @@ def decode_columns(buf: bytes) -> Frame:
     at += 1 + n
     count, ids_len = struct.unpack_from("<II", buf, at)
     at += 8
-    ids = buf[at:at + ids_len].decode().split("\n")[:count]
+    ids_bytes = buf[at:at + ids_len]
     at = (at + ids_len + 7) // 8 * 8
     cols = np.frombuffer(buf, dtype="<f8", count=6 * count, offset=at).reshape(6, count)
     at += 48 * count
     flags = np.frombuffer(buf, dtype=np.uint8, count=count, offset=at)
     drive = np.frombuffer(buf, dtype=np.uint8, count=count, offset=at + count)
-    out = np.empty(count, dtype=STATE_DTYPE)
-    out["id"] = ids
+    out = _with_ids(ids_bytes, count)
     for k, name in enumerate(("x", "y", "theta", "vx", "vy", "omega")):
         out[name] = cols[k]
     out["saturated"] = (flags & 1) != 0

@@ -222,7 +222,7 @@ impl Bridge {
                 &node,
                 EntityKind::Subscription,
                 &topic,
-                MsgType::Twist,
+                self.cfg.cmd_vel_type.msg_type(),
                 Some(&mut tokens),
             );
         }

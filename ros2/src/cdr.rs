@@ -153,6 +153,9 @@ impl<'a> Reader<'a> {
 
     pub fn string(&mut self) -> Result<String, CdrError> {
         let n = self.u32()?;
+        if n == 0 {
+            return Ok(String::new()); // Fast-CDR reads a zero length as ""
+        }
         let bytes = self.take(n as usize, 1)?;
         match bytes.split_last() {
             Some((0, text)) => std::str::from_utf8(text)

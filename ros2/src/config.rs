@@ -90,6 +90,29 @@ pub struct Ros2Config {
     pub distro: Distro,
     /// The frame of `ground_truth` poses (and of the world that `<ns>/odom` coincides with).
     pub world_frame: String,
+    /// The type each robot's `cmd_vel` subscription announces: `twist`
+    /// (geometry_msgs/msg/Twist, Jazzy's teleop and Nav2) or `twist_stamped` (Kilted's
+    /// Nav2). Both are taken either way; the graph shows one, as ROS tools want one type
+    /// per topic.
+    pub cmd_vel_type: CmdVelType,
+}
+
+/// The message type a `cmd_vel` subscription announces.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CmdVelType {
+    #[default]
+    Twist,
+    TwistStamped,
+}
+
+impl CmdVelType {
+    pub fn msg_type(self) -> crate::MsgType {
+        match self {
+            CmdVelType::Twist => crate::MsgType::Twist,
+            CmdVelType::TwistStamped => crate::MsgType::TwistStamped,
+        }
+    }
 }
 
 impl Default for Ros2Config {
@@ -102,6 +125,7 @@ impl Default for Ros2Config {
             topics: all_topics(),
             distro: Distro::Jazzy,
             world_frame: "world".into(),
+            cmd_vel_type: CmdVelType::Twist,
         }
     }
 }

@@ -30,5 +30,5 @@ pub mod graph;
 pub mod msg;
 
 pub use bridge::{cmd_vel_command, parse_cmd_vel_key, Bridge, Routes, Sample};
-pub use config::{Distro, Ros2Config, Topic};
+pub use config::{CmdVelType, Distro, Ros2Config, Topic};
 pub use msg::MsgType;

@@ -102,6 +102,15 @@ fn truncated_or_foreign_payloads_are_errors_not_panics() {
     let mut big_endian = golden("twist");
     big_endian[1] = 0x00;
     assert!(msg::Twist::decode(&big_endian).is_err());
+    // A zero string length reads as "" (as Fast-CDR reads it).
+    let mut w = fleetsim_ros2::cdr::Writer::default();
+    w.i32(0);
+    w.u32(0);
+    w.u32(0);
+    let mut stamped = w.finish();
+    stamped.extend_from_slice(&[0; 4]); // pad to 8 for the twist
+    stamped.extend_from_slice(&twist().encode()[4..]);
+    assert_eq!(msg::Twist::decode_stamped(&stamped).unwrap(), twist());
     // A sequence count far beyond the payload.
     let mut tf = golden("tf");
     tf[4..8].copy_from_slice(&u32::MAX.to_le_bytes());
@@ -212,6 +221,15 @@ fn the_ros2_table_parses_with_defaults_and_refuses_bad_values_by_field() {
     assert_eq!(c.namespace_of("a"), "/fleet/a");
     assert!(c.has(Topic::Odom) && !c.has(Topic::Tf));
     assert!(toml::from_str::<Ros2Config>("domian_id = 1").is_err());
+    let c: Ros2Config = toml::from_str("cmd_vel_type = \"twist_stamped\"").unwrap();
+    let mut b = Bridge::new(c, "z".into(), "s0");
+    let tokens = b.add(&robot("k", false)).unwrap();
+    assert!(
+        tokens
+            .iter()
+            .any(|t| t.contains("/MS/") && t.contains("TwistStamped_/RIHS01_5f0f")),
+        "{tokens:#?}"
+    );
     for (text, field) in [
         ("domain_id = 233", "ros2.domain_id"),
         ("namespace = \"/robots\"", "ros2.namespace"),

@@ -77,8 +77,10 @@ pub struct WorldConfig {
     pub publish_odometry: bool,
     /// Carry the odometry of every robot that has it in each frame (`odometry`).
     pub frame_odometry: bool,
-    /// How frames are encoded: `json` (the default) or `binary`, the compact form for
-    /// large fleets at high rates (PROTOCOL.md, "Binary frames").
+    /// How frames are encoded: `json` (the default), `binary`, the compact form for
+    /// large fleets at high rates (PROTOCOL.md, "Binary frames"), or `columns`, whole
+    /// f64 columns for array clients (PROTOCOL.md, "Columnar frames"). Binary lockstep
+    /// steps are answered in it too.
     pub frame_encoding: fleetsim_proto::codec::FrameEncoding,
     /// Contact: `off` or `stop`; absent: `stop` when the world has obstacles, else `off`
     /// (PROTOCOL.md §4, "Contact").

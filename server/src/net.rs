@@ -216,7 +216,6 @@ impl Shared {
                     p.commands.insert(id.to_string(), cmd);
                 } else {
                     add(&self.counts.commands_dropped, 1);
-                    return;
                 }
             }
             Err(error) => {
