@@ -63,17 +63,21 @@ def frame_from_json(obj: dict[str, Any]) -> Frame:
                  obj.get("scans", []))
 
 
+def _header(buf: bytes, magic: bytes, what: str) -> tuple[int, float, str, int, int]:
+    """The header binary and columnar frames share: step, time, server, the robot
+    count, and where the robots start."""
+    if buf[:4] != magic:
+        raise ValueError(f"not a {what} fleetsim frame (magic {magic.decode()})")
+    step, time = struct.unpack_from("<Qd", buf, 4)
+    n = buf[20]
+    server = buf[21:21 + n].decode()
+    (count,) = struct.unpack_from("<I", buf, 21 + n)
+    return step, time, server, count, 25 + n
+
+
 def decode_binary(buf: bytes) -> Frame:
     """A binary frame (`FSF1`)."""
-    if buf[:4] != b"FSF1":
-        raise ValueError("not a binary fleetsim frame (magic FSF1)")
-    step, time = struct.unpack_from("<Qd", buf, 4)
-    at = 20
-    n = buf[at]
-    server = buf[at + 1:at + 1 + n].decode()
-    at += 1 + n
-    (count,) = struct.unpack_from("<I", buf, at)
-    at += 4
+    step, time, server, count, at = _header(buf, b"FSF1", "binary")
     out = np.empty(count, dtype=STATE_DTYPE)
     fixed = struct.Struct("<6dBB")
     for i in range(count):
@@ -105,15 +109,9 @@ def _with_ids(ids_bytes: bytes, count: int) -> np.ndarray:
 def decode_columns(buf: bytes) -> Frame:
     """A columnar frame (`FSC1`), without a loop over robots: the pose and twist
     columns are read with `numpy.frombuffer`."""
-    if buf[:4] != b"FSC1":
-        raise ValueError("not a columnar fleetsim frame (magic FSC1)")
-    step, time = struct.unpack_from("<Qd", buf, 4)
-    at = 20
-    n = buf[at]
-    server = buf[at + 1:at + 1 + n].decode()
-    at += 1 + n
-    count, ids_len = struct.unpack_from("<II", buf, at)
-    at += 8
+    step, time, server, count, at = _header(buf, b"FSC1", "columnar")
+    (ids_len,) = struct.unpack_from("<I", buf, at)
+    at += 4
     ids_bytes = buf[at:at + ids_len]
     at = (at + ids_len + 7) // 8 * 8
     cols = np.frombuffer(buf, dtype="<f8", count=6 * count, offset=at).reshape(6, count)

@@ -51,8 +51,10 @@ def default_termination(info: Info) -> bool:
 class _Agent:
     """One robot of an environment: its spec, goal, spaces and last distance."""
 
-    def __init__(self, world: World, spec: dict, goal: tuple[float, float]):
+    def __init__(self, world: World, spec: dict, goal: tuple[float, float],
+                 goal_tolerance: float):
         self.world, self.spec, self.goal = world, spec, goal
+        self.goal_tolerance = goal_tolerance
         self.id = spec["id"]
         lidars = [s for s in spec.get("sensors", []) if s.get("type") == "lidar"]
         self.lidar = lidars[0] if lidars else None
@@ -87,7 +89,8 @@ class _Agent:
             return {"type": "twist", "vx": float(a[0]), "vy": float(a[1]), "omega": float(a[2])}
         return {"type": "twist", "vx": float(a[0]), "omega": float(a[1])}
 
-    def observe(self, frame, scans: dict) -> tuple[np.ndarray, Info]:
+    def observe(self, frame, scans: dict, fresh: bool = False) -> tuple[np.ndarray, Info]:
+        """The observation and info at `frame`; `fresh` (after a reset): no progress."""
         s = frame.state(self.id)
         dx, dy = self.goal[0] - s["x"], self.goal[1] - s["y"]
         c, sn = math.cos(s["theta"]), math.sin(s["theta"])
@@ -99,7 +102,10 @@ class _Agent:
                 rmax if r is None else max(0.0, float(r)) for r in scan["ranges"]]
             obs.extend(ranges)
         distance = math.hypot(dx, dy)
+        if fresh:
+            self.distance = distance
         info = {"distance": distance, "progress": self.distance - distance,
+                "reached": distance <= self.goal_tolerance,
                 "stalled": bool(s["stalled"]), "state": s}
         self.distance = distance
         return np.asarray(obs, dtype=np.float32), info
@@ -126,9 +132,9 @@ class RobotEnv(gymnasium.Env):
                  termination_fn: Callable[[Info], bool] = default_termination):
         self.world = world or connect(endpoint).world(world_name)
         spec = dict(spec or {"drive": DIFFERENTIAL}, id=robot_id)
-        self.agent = _Agent(self.world, spec, goal)
+        self.agent = _Agent(self.world, spec, goal, goal_tolerance)
         self.start, self.start_noise = start, start_noise
-        self.goal_tolerance, self.steps_per_action = goal_tolerance, steps_per_action
+        self.steps_per_action = steps_per_action
         self.max_episode_steps = max_episode_steps
         self.reward_fn, self.termination_fn = reward_fn, termination_fn
         self.world.set_mode("lockstep")
@@ -142,10 +148,6 @@ class RobotEnv(gymnasium.Env):
         n = self.start_noise
         return {"x": x + rng.uniform(-n, n), "y": y + rng.uniform(-n, n), "theta": th}
 
-    def _finish(self, info: Info) -> Info:
-        info["reached"] = info["distance"] <= self.goal_tolerance
-        return info
-
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self.world.set_mode("lockstep")
@@ -153,17 +155,13 @@ class RobotEnv(gymnasium.Env):
         self._actions = 0
         frame = self.world.step(1, {self.agent.id: {"type": "stop"}},
                                 scans=[self.agent.id] if self.agent.lidar else ())
-        self.agent.distance = math.hypot(self.agent.goal[0] - frame.state(self.agent.id)["x"],
-                                         self.agent.goal[1] - frame.state(self.agent.id)["y"])
-        obs, info = self.agent.observe(frame, _scans(frame))
-        return obs, self._finish(info)
+        return self.agent.observe(frame, _scans(frame), fresh=True)
 
     def step(self, action):
         frame = self.world.step(self.steps_per_action, {self.agent.id: self.agent.command(action)},
                                 scans=[self.agent.id] if self.agent.lidar else ())
         self._actions += 1
         obs, info = self.agent.observe(frame, _scans(frame))
-        info = self._finish(info)
         reward = float(self.reward_fn(info))
         terminated = bool(self.termination_fn(info))
         truncated = self._actions >= self.max_episode_steps and not terminated
@@ -206,10 +204,10 @@ class FleetEnv(ParallelEnv):
             start = (origin[0], origin[1] + 2.0 * i, 0.0)
             goal = (start[0] + goal_offset[0], start[1] + goal_offset[1])
             self._starts[rid] = start
-            self._agents[rid] = _Agent(self.world, dict(s, id=rid), goal)
+            self._agents[rid] = _Agent(self.world, dict(s, id=rid), goal, goal_tolerance)
         self.possible_agents = list(self._agents)
         self.agents: list[str] = []
-        self.start_noise, self.goal_tolerance = start_noise, goal_tolerance
+        self.start_noise = start_noise
         self.steps_per_action, self.max_episode_steps = steps_per_action, max_episode_steps
         self.reward_fn, self.termination_fn = reward_fn, termination_fn
         self.world.set_mode("lockstep")
@@ -248,11 +246,7 @@ class FleetEnv(ParallelEnv):
         scans = _scans(frame)
         obs, infos = {}, {}
         for r in self.agents:
-            a = self._agents[r]
-            s = frame.state(r)
-            a.distance = math.hypot(a.goal[0] - s["x"], a.goal[1] - s["y"])
-            obs[r], infos[r] = a.observe(frame, scans)
-            infos[r]["reached"] = infos[r]["distance"] <= self.goal_tolerance
+            obs[r], infos[r] = self._agents[r].observe(frame, scans, fresh=True)
         return obs, infos
 
     def step(self, actions: dict):
@@ -266,7 +260,6 @@ class FleetEnv(ParallelEnv):
         obs, rewards, terms, truncs, infos = {}, {}, {}, {}, {}
         for r in self.agents:
             obs[r], info = self._agents[r].observe(frame, scans)
-            info["reached"] = info["distance"] <= self.goal_tolerance
             infos[r] = info
             rewards[r] = float(self.reward_fn(info))
             terms[r] = bool(self.termination_fn(info))

@@ -8,6 +8,7 @@
 
 mod common;
 
+use common::arg;
 use common::net::{self, session};
 use common::record::{stats, Record};
 use fleetsim_proto::control::Stats;
@@ -18,15 +19,6 @@ use std::time::{Duration, Instant};
 
 const ROBOTS: usize = 1000;
 const HZ: f64 = 50.0;
-
-fn arg(name: &str, default: u64) -> u64 {
-    let args: Vec<String> = std::env::args().collect();
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
 
 /// Clock ticks of user + system time of process `pid`, in seconds.
 fn cpu_seconds(pid: u32) -> f64 {
@@ -170,8 +162,8 @@ fn encode_ns() -> Vec<f64> {
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() {
-    let seconds = arg("--seconds", 10);
-    let runs = arg("--runs", 3);
+    let seconds: u64 = arg("--seconds", 10);
+    let runs: u64 = arg("--runs", 3);
     let mut rec = Record::new();
     let enc = stats(encode_ns());
     let (mut on, mut off) = (Vec::new(), Vec::new());

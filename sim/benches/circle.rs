@@ -9,6 +9,7 @@
 
 mod common;
 
+use common::arg;
 use common::record::stats;
 use fleetsim_proto::spec::{AckermannParams, DifferentialParams, Omni3Params};
 use fleetsim_proto::{Command, DriveKind, DriveSpec, Pose, RobotSpec, Twist};
@@ -18,15 +19,6 @@ use std::time::Instant;
 const DT: f64 = 0.01;
 const STEPS: usize = 1000;
 const WHEELBASE: f64 = 0.6;
-
-fn arg(name: &str, default: usize) -> usize {
-    let args: Vec<String> = std::env::args().collect();
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
 
 fn drive(i: usize) -> (DriveSpec, Command) {
     match i % 3 {

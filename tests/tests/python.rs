@@ -5,35 +5,15 @@
 
 use fleetsim_proto::control::ClockMode;
 use fleetsim_tests::*;
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
 
 /// Run an example to completion (bounded); returns its stdout.
 fn run_example(script: &str, endpoint: &str, world: &str, extra: &[&str]) -> String {
-    let mut child = Command::new(python())
-        .arg(repo().join("examples/python").join(script))
+    let mut c = Command::new(python());
+    c.arg(repo().join("examples/python").join(script))
         .args(["--endpoint", endpoint, "--world", world])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(120);
-    while child.try_wait().unwrap().is_none() {
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("{script} did not finish in 120 s");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let out = child.wait_with_output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "{script} failed:\n{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
+        .args(extra);
+    run_python(script, c)
 }
 
 async fn mixed_server(world: &str) -> TestServer {
@@ -183,24 +163,17 @@ async fn the_python_package_passes_its_pytest_suite() {
     cfg.world.frame_encoding = fleetsim_proto::codec::FrameEncoding::Columns;
     let server = TestServer::start(cfg).await.unwrap();
     let (ep, w) = (server.endpoint.clone(), server.world.clone());
-    let out = tokio::task::spawn_blocking(move || {
-        Command::new(python())
-            .args(["-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"])
+    let stdout = tokio::task::spawn_blocking(move || {
+        let mut c = Command::new(python());
+        c.args(["-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"])
             .current_dir(repo().join("python"))
             .env("PYTHONPATH", repo().join("python"))
             .env("FLEETSIM_ENDPOINT", &ep)
-            .env("FLEETSIM_WORLD", &w)
-            .output()
-            .unwrap()
+            .env("FLEETSIM_WORLD", &w);
+        run_python("pytest", c)
     })
     .await
     .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "pytest failed:\n{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let last = stdout
         .lines()
         .rev()
@@ -221,22 +194,15 @@ async fn the_rl_example_brings_a_100_robot_fleet_to_its_goals() {
         .await
         .unwrap();
     let (ep, w) = (server.endpoint.clone(), server.world.clone());
-    let out = tokio::task::spawn_blocking(move || {
-        Command::new(python())
-            .env("PYTHONPATH", repo().join("python"))
+    let stdout = tokio::task::spawn_blocking(move || {
+        let mut c = Command::new(python());
+        c.env("PYTHONPATH", repo().join("python"))
             .arg(repo().join("examples/python/rl_rollout.py"))
-            .args(["--endpoint", &ep, "--world", &w, "--episodes", "1"])
-            .output()
-            .unwrap()
+            .args(["--endpoint", &ep, "--world", &w, "--episodes", "1"]);
+        run_python("rl_rollout.py", c)
     })
     .await
     .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "rl_rollout.py failed:\n{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     assert!(
         stdout.contains("episode 0: 100/100 robots reached their goal"),
         "{stdout}"

@@ -15,8 +15,8 @@ use fleetsim_ros2::msg::{self, MsgType};
 use fleetsim_ros2::{Distro, Ros2Config};
 use fleetsim_tests::*;
 use serde_json::Value;
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
+use std::time::Duration;
 
 fn spec_of(kind: DriveKind, id: &str, pose: Pose) -> RobotSpec {
     let mut s = mixed_specs("")
@@ -68,30 +68,12 @@ async fn ros_world(name: &str, domain: u32) -> TestServer {
 
 /// Run the ROS 2 peer to completion (bounded); its JSON report.
 fn peer(endpoint: &str, world: &str, domain: u32, args: &[&str]) -> Value {
-    let mut child = Command::new(python())
-        .arg(repo().join("tests/python/ros2_peer.py"))
+    let mut c = Command::new(python());
+    c.arg(repo().join("tests/python/ros2_peer.py"))
         .args(["--endpoint", endpoint, "--world", world])
         .args(["--domain", &domain.to_string()])
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(120);
-    while child.try_wait().unwrap().is_none() {
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("the ROS 2 peer did not finish in 120 s");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let out = child.wait_with_output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "the ROS 2 peer failed:\n{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .args(args);
+    let stdout = run_python("the ROS 2 peer", c);
     serde_json::from_str(stdout.trim()).unwrap()
 }
 

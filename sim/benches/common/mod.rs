@@ -138,9 +138,14 @@ pub fn pool(threads: usize) -> rayon::ThreadPool {
 
 /// The bench's `--robots N` argument, or `default`.
 pub fn robots_arg(default: usize) -> usize {
+    arg("--robots", default)
+}
+
+/// The value after `name` on the command line (`--seconds 10`), or `default`.
+pub fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
     let args: Vec<String> = std::env::args().collect();
     args.iter()
-        .position(|a| a == "--robots")
+        .position(|a| a == name)
         .and_then(|i| args.get(i + 1))
         .and_then(|v| v.parse().ok())
         .unwrap_or(default)
