@@ -123,6 +123,10 @@ impl Args {
     }
 }
 
+/// How long a shutdown waits for served rows to reach a web viewer (one that has closed
+/// never takes them: rerun's flush then waited about 20 s).
+pub const SERVE_FLUSH: Duration = Duration::from_secs(2);
+
 /// How long a file recording gathers an entity's rows into one chunk. rerun's default
 /// (200 ms) made chunks of about 4 rows at 20 frames a second, and their per-chunk
 /// overhead most of a small fleet's file (rerun's `rrd optimize` shrank a 20 s demo
@@ -368,10 +372,17 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     if let Some(t) = demo_task {
         t.abort();
     }
-    logger
-        .recording()
-        .flush_blocking()
-        .context("flushing the recording")?;
+    // A file or a connected viewer gets every row; served rows wait for a viewer to take
+    // them, and one that has gone away takes none: the wait is bounded there.
+    let flushed = if args.serve {
+        logger.recording().flush_with_timeout(SERVE_FLUSH)
+    } else {
+        logger.recording().flush_blocking()
+    };
+    match flushed {
+        Ok(()) | Err(rerun::sink::SinkFlushError::Timeout) => {}
+        Err(e) => return Err(e).context("flushing the recording"),
+    }
     say(format_args!(
         "fleetsim-rerun: logged {} frames",
         logger.frames()
@@ -383,7 +394,14 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
         task.await??;
     }
     let _ = client.close().await;
-    drop(logger);
+    if args.serve {
+        // Dropping a served recording waits for its gRPC server to wind down (13–17 s
+        // measured once the browser has gone): a thread of its own does that, and the
+        // process exits without it.
+        std::thread::spawn(move || drop(logger));
+    } else {
+        drop(logger);
+    }
     Ok(())
 }
 
