@@ -86,8 +86,8 @@ try:
         for _ in range(steps):
             vx, w = rng.uniform(-0.5, 0.5, N), rng.uniform(-1.0, 1.0, N)
             frame = world.step_batch(1, fleetsim.Batch().twist(ids, vx=vx, omega=w))
-            obs = np.stack([frame.states["x"], frame.states["y"], frame.states["theta"]])
-            assert obs.shape == (3, N)
+            obs = frame.pose  # x, y, theta of every robot: a view of the reply
+            assert obs.shape == (3, N) and np.isfinite(obs).all()
         return steps / (time.perf_counter() - t0)
 
     def json_loop(steps):

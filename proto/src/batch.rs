@@ -17,6 +17,7 @@
 use crate::error::{ErrorCode, ProtoError};
 use crate::spec::validate_id;
 use crate::Command;
+use std::sync::Arc;
 
 /// The Zenoh encoding of a batch (and of a binary lockstep step).
 pub const BATCH_ENCODING: &str = "application/octet-stream;fleetsim-batch/1";
@@ -180,11 +181,63 @@ impl<'a> Cursor<'a> {
     }
 }
 
-fn decode_body(c: &mut Cursor) -> Result<Vec<(String, Command)>, ProtoError> {
+/// The names section of a batch, decoded and checked. A receiver keeps the last one
+/// ([`decode_step_with`]): the next batch that names the same robots in the same order,
+/// as a control loop's does, is matched byte for byte and not decoded again.
+#[derive(Debug, PartialEq)]
+pub struct Names {
+    raw: Vec<u8>,
+    ids: Vec<String>,
+}
+
+impl Names {
+    /// The robots, in the batch's order.
+    pub fn ids(&self) -> &[String] {
+        &self.ids
+    }
+}
+
+/// A decoded batch: its names, and for each commanded robot its index in them and its
+/// command (in the batch's block order).
+#[derive(Debug, PartialEq)]
+pub struct Commands {
+    pub names: Arc<Names>,
+    pub commands: Vec<(u32, Command)>,
+}
+
+impl Commands {
+    /// Each commanded robot's id with its command.
+    pub fn iter(&self) -> impl Iterator<Item = (&String, &Command)> {
+        self.commands
+            .iter()
+            .map(|(k, c)| (&self.names.ids[*k as usize], c))
+    }
+}
+
+fn decode_names(c: &mut Cursor, last: Option<&Arc<Names>>) -> Result<Arc<Names>, ProtoError> {
+    let start = c.at;
     let n = c.u32()? as usize;
     crate::limits::count("batch robots", n, crate::limits::BATCH_ROBOTS)?;
-    let mut names = Vec::with_capacity(n.min(c.b.len()));
-    let mut seen = std::collections::HashSet::with_capacity(n.min(c.b.len()));
+    if let Some(last) = last {
+        // Where the section ends, by its lengths alone; the same bytes as the last
+        // batch's are the same, already checked, names.
+        let mut end = c.at;
+        for _ in 0..n {
+            match c.b.get(end) {
+                Some(&len) => end += 1 + usize::from(len),
+                None => break,
+            }
+        }
+        if c.b.get(start..end) == Some(last.raw.as_slice()) {
+            c.at = end;
+            return Ok(last.clone());
+        }
+    }
+    let mut ids = Vec::with_capacity(n.min(c.b.len()));
+    let mut seen = std::collections::HashSet::with_capacity_and_hasher(
+        n.min(c.b.len()),
+        foldhash::fast::RandomState::default(),
+    );
     for _ in 0..n {
         let len = usize::from(c.take(1)?[0]);
         let id = std::str::from_utf8(c.take(len)?)
@@ -199,9 +252,19 @@ fn decode_body(c: &mut Cursor) -> Result<Vec<(String, Command)>, ProtoError> {
                 ),
             ));
         }
-        names.push(id);
+        ids.push(id.to_string());
     }
-    let mut slots: Vec<Option<Command>> = vec![None; n];
+    Ok(Arc::new(Names {
+        raw: c.b[start..c.at].to_vec(),
+        ids,
+    }))
+}
+
+fn decode_body(c: &mut Cursor, last: Option<&Arc<Names>>) -> Result<Commands, ProtoError> {
+    let names = decode_names(c, last)?;
+    let n = names.ids.len();
+    let mut given = vec![false; n];
+    let mut commands = Vec::with_capacity(n);
     while c.at < c.b.len() {
         let kind = usize::from(c.take(1)?[0]);
         if kind >= KINDS.len() {
@@ -230,33 +293,39 @@ fn decode_body(c: &mut Cursor) -> Result<Vec<(String, Command)>, ProtoError> {
         for i in 0..m {
             let mut a = [0u8; 4];
             a.copy_from_slice(&robots[4 * i..4 * i + 4]);
-            let r = u32::from_le_bytes(a) as usize;
-            let slot = slots.get_mut(r).ok_or_else(|| {
+            let r = u32::from_le_bytes(a);
+            let seen = given.get_mut(r as usize).ok_or_else(|| {
                 bad(
                     ErrorCode::OutOfRange,
                     format!("robot index {r} of {n} names"),
                 )
             })?;
-            if slot.is_some() {
+            let id = &names.ids[r as usize];
+            if *seen {
                 return Err(bad(
                     ErrorCode::DuplicateId,
-                    format!("robot {:?} has two commands in one batch", names[r]),
+                    format!("robot {id:?} has two commands in one batch"),
                 ));
             }
+            *seen = true;
             for (col, x) in v[..width].iter_mut().enumerate() {
                 *x = value(col, i);
             }
             let cmd = command(kind, &v[..width]);
-            cmd.validate()
-                .map_err(|e| e.at(format!("robot {:?}", names[r])))?;
-            *slot = Some(cmd);
+            cmd.validate().map_err(|e| e.at(format!("robot {id:?}")))?;
+            commands.push((r, cmd));
         }
     }
-    Ok(names
+    Ok(Commands { names, commands })
+}
+
+/// Each commanded robot's id and command, in the order of the names.
+fn by_name(mut c: Commands) -> Vec<(String, Command)> {
+    c.commands.sort_unstable_by_key(|(k, _)| *k);
+    c.commands
         .into_iter()
-        .zip(slots)
-        .filter_map(|(id, c)| c.map(|c| (id.to_string(), c)))
-        .collect())
+        .map(|(k, cmd)| (c.names.ids[k as usize].clone(), cmd))
+        .collect()
 }
 
 /// Decode a batch put: each named robot with its command (names without one are
@@ -269,11 +338,21 @@ pub fn decode(bytes: &[u8]) -> Result<Vec<(String, Command)>, ProtoError> {
             "not a fleetsim batch (magic \"FSB1\")",
         ));
     }
-    decode_body(&mut c)
+    decode_body(&mut c, None).map(by_name)
 }
 
 /// Decode a binary lockstep step: its step count and commands.
 pub fn decode_step(bytes: &[u8]) -> Result<(u32, Vec<(String, Command)>), ProtoError> {
+    decode_step_with(bytes, None).map(|(steps, c)| (steps, by_name(c)))
+}
+
+/// [`decode_step`], its names taken from `last` when they are the same bytes (a loop
+/// sends the same robots every step): keep the returned [`Commands::names`] for the next
+/// call.
+pub fn decode_step_with(
+    bytes: &[u8],
+    last: Option<&Arc<Names>>,
+) -> Result<(u32, Commands), ProtoError> {
     let mut c = Cursor { b: bytes, at: 0 };
     if c.take(4)? != STEP_MAGIC {
         return Err(bad(
@@ -291,7 +370,7 @@ pub fn decode_step(bytes: &[u8]) -> Result<(u32, Vec<(String, Command)>), ProtoE
             ),
         ));
     }
-    Ok((steps, decode_body(&mut c)?))
+    Ok((steps, decode_body(&mut c, last)?))
 }
 
 #[cfg(test)]
@@ -390,5 +469,31 @@ mod tests {
             decode_step(&encode_step(0, &[])).map_err(|e| e.code),
             Err(ErrorCode::OutOfRange)
         );
+    }
+
+    #[test]
+    fn the_same_names_are_taken_from_the_last_batch_and_new_ones_decoded() {
+        let want = sample();
+        let bytes = encode_step(2, &want);
+        let (_, first) = decode_step_with(&bytes, None).expect("a good step");
+        let (steps, again) = decode_step_with(&bytes, Some(&first.names)).expect("again");
+        assert_eq!(steps, 2);
+        assert!(Arc::ptr_eq(&first.names, &again.names));
+        assert_eq!(again.iter().count(), want.len());
+        // Other names (one id changed, same length) are decoded afresh and checked.
+        let mut other = want.clone();
+        other[1].0 = "x".into();
+        let (_, fresh) =
+            decode_step_with(&encode_step(2, &other), Some(&first.names)).expect("other");
+        assert!(!Arc::ptr_eq(&first.names, &fresh.names));
+        assert_eq!(fresh.names.ids()[1], "x");
+        other[1].0 = "a b".into();
+        let bad = decode_step_with(&encode_step(2, &other), Some(&first.names));
+        assert_eq!(bad.map_err(|e| e.code), Err(ErrorCode::InvalidId));
+        // Cut inside the names, a step is refused even when the names before the cut
+        // match.
+        let names_end = 8 + first.names.raw.len();
+        let cut = decode_step_with(&bytes[..names_end - 1], Some(&first.names));
+        assert_eq!(cut.map_err(|e| e.code), Err(ErrorCode::Malformed));
     }
 }

@@ -62,6 +62,7 @@ pub fn encode_frame(frame: &Frame) -> Vec<u8> {
     out.extend_from_slice(&frame.time.to_le_bytes());
     put_str(&mut out, &frame.server);
     out.extend_from_slice(&(frame.robots.len() as u32).to_le_bytes());
+    let mut scratch = Vec::with_capacity(8);
     for r in &frame.robots {
         put_str(&mut out, &r.id);
         for v in [
@@ -75,12 +76,8 @@ pub fn encode_frame(frame: &Frame) -> Vec<u8> {
             out.extend_from_slice(&v.to_le_bytes());
         }
         out.push(u8::from(r.saturated) | u8::from(r.stalled) << 1);
-        let kind = r.drive.kind();
-        let index = DriveKind::ALL.iter().position(|k| *k == kind).unwrap_or(0);
-        out.push(index as u8);
-        for v in r.drive.values() {
-            out.extend_from_slice(&v.to_le_bytes());
-        }
+        out.push(crate::columns::drive_index(r.drive.kind()));
+        r.drive.write_le(&mut scratch, &mut out);
     }
     out
 }

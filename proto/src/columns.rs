@@ -26,53 +26,88 @@ pub const FRAME_COLUMNS_ENCODING: &str = "application/octet-stream;fleetsim-colu
 
 const MAGIC: &[u8; 4] = b"FSC1";
 
+/// One robot as a columnar frame carries it (a [`RobotState`] without its time and
+/// contacts, its id borrowed).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row<'a> {
+    pub id: &'a str,
+    pub pose: Pose,
+    pub twist: Twist,
+    pub saturated: bool,
+    pub stalled: bool,
+    pub drive: DriveState,
+}
+
+impl<'a> From<&'a RobotState> for Row<'a> {
+    fn from(r: &'a RobotState) -> Self {
+        Row {
+            id: &r.id,
+            pose: r.pose,
+            twist: r.twist,
+            saturated: r.saturated,
+            stalled: r.stalled,
+            drive: r.drive,
+        }
+    }
+}
+
 /// Encode a frame in columns (its `odometry`, `scans` and `contacts` are not carried).
 pub fn encode_frame(frame: &Frame) -> Vec<u8> {
-    let n = frame.robots.len();
-    let ids: usize = frame.robots.iter().map(|r| r.id.len() + 1).sum();
+    let rows: Vec<Row> = frame.robots.iter().map(Row::from).collect();
+    encode_rows(frame.step, frame.time, &frame.server, &rows)
+}
+
+/// Encode the robots `rows` of `server` at `step` and `time` in columns.
+pub fn encode_rows(step: u64, time: f64, server: &str, rows: &[Row]) -> Vec<u8> {
+    let n = rows.len();
+    let ids: usize = rows.iter().map(|r| r.id.len() + 1).sum();
     let mut out = Vec::with_capacity(40 + ids + n * (6 * 8 + 2 + 8 * 8));
     out.extend_from_slice(MAGIC);
-    out.extend_from_slice(&frame.step.to_le_bytes());
-    out.extend_from_slice(&frame.time.to_le_bytes());
-    let server = &frame.server.as_bytes()[..frame.server.len().min(255)];
+    out.extend_from_slice(&step.to_le_bytes());
+    out.extend_from_slice(&time.to_le_bytes());
+    let server = &server.as_bytes()[..server.len().min(255)];
     out.push(server.len() as u8);
     out.extend_from_slice(server);
     out.extend_from_slice(&(n as u32).to_le_bytes());
     out.extend_from_slice(&(ids as u32).to_le_bytes());
-    for r in &frame.robots {
+    for r in rows {
         out.extend_from_slice(r.id.as_bytes());
         out.push(b'\n');
     }
     out.resize(out.len().next_multiple_of(8), 0);
-    let columns: [fn(&RobotState) -> f64; 6] = [
-        |r| r.pose.x,
-        |r| r.pose.y,
-        |r| r.pose.theta,
-        |r| r.twist.vx,
-        |r| r.twist.vy,
-        |r| r.twist.omega,
-    ];
-    for c in columns {
-        for r in &frame.robots {
-            out.extend_from_slice(&c(r).to_le_bytes());
+    // The six columns in one pass over the robots, each number written in place.
+    let base = out.len();
+    out.resize(base + 48 * n, 0);
+    let cols = &mut out[base..];
+    for (i, r) in rows.iter().enumerate() {
+        let values = [
+            r.pose.x,
+            r.pose.y,
+            r.pose.theta,
+            r.twist.vx,
+            r.twist.vy,
+            r.twist.omega,
+        ];
+        for (k, v) in values.into_iter().enumerate() {
+            let at = 8 * (k * n + i);
+            cols[at..at + 8].copy_from_slice(&v.to_le_bytes());
         }
     }
     out.extend(
-        frame
-            .robots
-            .iter()
+        rows.iter()
             .map(|r| u8::from(r.saturated) | u8::from(r.stalled) << 1),
     );
-    out.extend(frame.robots.iter().map(|r| {
-        let kind = r.drive.kind();
-        DriveKind::ALL.iter().position(|k| *k == kind).unwrap_or(0) as u8
-    }));
-    for r in &frame.robots {
-        for v in r.drive.values() {
-            out.extend_from_slice(&v.to_le_bytes());
-        }
+    out.extend(rows.iter().map(|r| drive_index(r.drive.kind())));
+    let mut scratch = Vec::with_capacity(8);
+    for r in rows {
+        r.drive.write_le(&mut scratch, &mut out);
     }
     out
+}
+
+/// A drive type's index in [`DriveKind::ALL`], as frames carry it.
+pub(crate) fn drive_index(kind: DriveKind) -> u8 {
+    DriveKind::ALL.iter().position(|k| *k == kind).unwrap_or(0) as u8
 }
 
 fn malformed(what: impl Into<String>) -> ProtoError {

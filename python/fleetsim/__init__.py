@@ -14,8 +14,8 @@ from .batch import Batch
 from .client import DEFAULT_ENDPOINT, Client, Controller, Robot, World, connect, zenoh_config
 from .errors import BY_CODE, FleetsimError, NoServerError
 from .errors import *  # noqa: F401,F403  (one exception class per error code)
-from .frames import DRIVES, STATE_DTYPE, Frame, decode_binary, decode_columns, decode_frame
+from .frames import COLUMNS, DRIVES, STATE_DTYPE, Frame, decode_binary, decode_columns, decode_frame
 
 __all__ = ["connect", "zenoh_config", "Client", "World", "Robot", "Controller", "Frame",
-           "STATE_DTYPE", "DRIVES", "decode_frame", "decode_binary", "decode_columns", "Batch", "FleetsimError",
+           "STATE_DTYPE", "COLUMNS", "DRIVES", "decode_frame", "decode_binary", "decode_columns", "Batch", "FleetsimError",
            "NoServerError", "BY_CODE", "DEFAULT_ENDPOINT"]

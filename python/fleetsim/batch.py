@@ -99,7 +99,10 @@ class Batch:
         return sum(len(ids) for _, ids, _ in self._blocks)
 
     def _body(self) -> bytes:
-        names = tuple(i for _, ids, _ in self._blocks for i in ids)
+        if len(self._blocks) == 1:
+            names = self._blocks[0][1]
+        else:
+            names = tuple(i for _, ids, _ in self._blocks for i in ids)
         out = [_names(names)]
         start = 0
         for index, ids, cols in self._blocks:

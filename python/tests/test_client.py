@@ -200,3 +200,33 @@ def test_a_batch_step_names_unknown_robots_as_an_error(world):
     world.set_mode("lockstep")
     with pytest.raises(fleetsim.UnknownRobotError):
         world.step_batch(1, fleetsim.Batch().stop(["py-nobody"]))
+
+
+def test_a_loop_of_batch_steps_follows_despawns_and_spawns(world):
+    # The server remembers the robots of the last batch's names: a robot despawned
+    # between two steps with the same names is an error (nothing applied, no step), and
+    # one spawned again under that id is driven.
+    ids = ["py-la", "py-lb", "py-lc"]
+    world.spawn(*(spec(i, 170.0 + 2 * k) for k, i in enumerate(ids)))
+    try:
+        world.set_mode("lockstep")
+        batch = fleetsim.Batch().twist(ids, vx=0.2)
+        for _ in range(3):
+            frame = world.step_batch(1, batch)
+        world.despawn("py-lb")
+        before = world.states(id="py-la")[0]
+        with pytest.raises(fleetsim.UnknownRobotError):
+            world.step_batch(1, batch)
+        # py-la holds vx = 0.2: a step taken would have moved it.
+        assert world.states(id="py-la")[0]["x"] == before["x"]
+        world.spawn(spec("py-lb", 190.0, 3.0))
+        frame = world.step_batch(5, batch)
+        b = frame.state("py-lb")
+        assert b["vx"] == pytest.approx(0.2) and b["x"] > 190.0
+        # The columns of the reply, read without the rows.
+        assert len(frame) == len(frame.states) and frame.pose.shape == (3, len(frame))
+        assert np.array_equal(frame.pose[0], frame.states["x"])
+        assert np.array_equal(frame.column("omega"), frame.states["omega"])
+        assert frame.ids == [str(i) for i in frame.states["id"]]
+    finally:
+        world.despawn(*[i for i in ids if len(world.states(id=i))])

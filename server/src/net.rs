@@ -275,6 +275,8 @@ pub enum Body {
     Spawn(Vec<RobotSpec>),
     Despawn(DespawnRequest),
     Control(ControlRequest),
+    /// A binary lockstep step (`FSQ1`): its step count and commands.
+    Step(u32, fleetsim_proto::batch::Commands),
     /// The selector's parameters.
     Robots(Vec<(String, String)>),
     Stats,
@@ -292,9 +294,6 @@ pub struct Request {
     pub reply: Reply,
     /// Handed back by [`Net::recheck`], after fresh rosters.
     pub rechecked: bool,
-    /// A binary lockstep `step` (`FSQ1`): its reply is the frame in the world's frame
-    /// encoding, not JSON.
-    pub binary: bool,
 }
 
 /// The reply to one query. Replies go out from blocking threads (Zenoh waits there
@@ -1027,6 +1026,8 @@ async fn decode_requests(
     mut raw: mpsc::Receiver<(Verb, Query)>,
     out: mpsc::Sender<Request>,
 ) {
+    // The last binary step's names (a control loop sends the same ones every step).
+    let mut names: Option<Arc<fleetsim_proto::batch::Names>> = None;
     while let Some((verb, query)) = raw.recv().await {
         let me = keys.query(verb, &server);
         let addressed = query.key_expr().as_str() == me;
@@ -1039,7 +1040,6 @@ async fn decode_requests(
             .iter()
             .map(|(k, v)| (limits::echo(k), v.to_string()))
             .collect();
-        let binary = verb == Verb::Control && fleetsim_proto::batch::is_step(&payload);
         let body = if payload.len() > limits::REQUEST_BYTES {
             Err(ProtoError::new(
                 ErrorCode::TooLarge,
@@ -1052,14 +1052,17 @@ async fn decode_requests(
         } else if payload.len() > BIG_PAYLOAD {
             let began = Instant::now();
             let n = payload.len();
-            let body = tokio::task::spawn_blocking(move || decode_body(verb, &payload, params))
-                .await
-                .unwrap_or_else(|e| {
-                    Err(ProtoError::new(
-                        ErrorCode::Internal,
-                        format!("decoding failed: {e}"),
-                    ))
-                });
+            let last = names.clone();
+            let body = tokio::task::spawn_blocking(move || {
+                decode_body(verb, &payload, params, last.as_ref())
+            })
+            .await
+            .unwrap_or_else(|e| {
+                Err(ProtoError::new(
+                    ErrorCode::Internal,
+                    format!("decoding failed: {e}"),
+                ))
+            });
             tracing::debug!(
                 bytes = n,
                 took_ms = began.elapsed().as_secs_f64() * 1e3,
@@ -1067,8 +1070,11 @@ async fn decode_requests(
             );
             body
         } else {
-            decode_body(verb, &payload, params)
+            decode_body(verb, &payload, params, names.as_ref())
         };
+        if let Ok(Body::Step(_, c)) = &body {
+            names = Some(c.names.clone());
+        }
         let reply = Reply {
             query: Some(query),
             key: me,
@@ -1080,7 +1086,6 @@ async fn decode_requests(
             body,
             reply,
             rechecked: false,
-            binary,
         };
         if out.send(req).await.is_err() {
             return;
@@ -1088,21 +1093,19 @@ async fn decode_requests(
     }
 }
 
+/// `names`: the last binary step's names, reused when this step's are the same bytes.
 fn decode_body(
     verb: Verb,
     payload: &[u8],
     params: Vec<(String, String)>,
+    names: Option<&Arc<fleetsim_proto::batch::Names>>,
 ) -> Result<Body, ProtoError> {
     Ok(match verb {
         Verb::Spawn => Body::Spawn(codec::decode_specs(payload)?),
         Verb::Despawn => Body::Despawn(codec::decode(payload)?),
         Verb::Control if fleetsim_proto::batch::is_step(payload) => {
-            let (steps, commands) = fleetsim_proto::batch::decode_step(payload)?;
-            Body::Control(ControlRequest::Step {
-                steps,
-                commands: commands.into_iter().collect(),
-                scans: Vec::new(),
-            })
+            let (steps, commands) = fleetsim_proto::batch::decode_step_with(payload, names)?;
+            Body::Step(steps, commands)
         }
         Verb::Control => Body::Control(codec::decode(payload)?),
         Verb::Robots => Body::Robots(params),

@@ -44,6 +44,7 @@ impl Server {
                 .chain(scans.iter().filter(|p| !p.contains('*')))
                 .collect(),
             Ok(Body::Control(ControlRequest::ResetOdometry { ids, .. })) => ids.iter().collect(),
+            Ok(Body::Step(_, c)) => c.iter().map(|(id, _)| id).collect(),
             _ => return false,
         };
         let now = Instant::now();

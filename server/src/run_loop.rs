@@ -175,7 +175,17 @@ impl Server {
 
     /// This tick's frame (and what the publisher puts per robot).
     pub(crate) fn snapshot(&self) -> Snapshot {
-        let robots = self.world.states();
+        self.snapshot_with(true)
+    }
+
+    /// [`Server::snapshot`]; without `robots` its frame has none (its bytes are made
+    /// apart).
+    fn snapshot_with(&self, robots: bool) -> Snapshot {
+        let robots = if robots {
+            self.world.states()
+        } else {
+            Vec::new()
+        };
         let odometry = if self.cfg.publish_odometry || self.cfg.frame_odometry || self.net.ros2_on()
         {
             self.world.odom_states()
@@ -248,9 +258,24 @@ impl Server {
     /// [`Server::publish`], returning the frame in `encoding` (a binary lockstep reply);
     /// the publisher puts the same bytes when the world's encoding is `encoding`.
     pub(crate) fn publish_encoded(&mut self, encoding: codec::FrameEncoding) -> Vec<u8> {
-        let mut snap = self.snapshot();
+        // Columns need no RobotState each (an id allocated per robot) unless the
+        // publisher puts states or ROS 2 messages from them, or encodes the frame itself.
+        let rows = encoding == codec::FrameEncoding::Columns
+            && encoding == self.cfg.frame_encoding
+            && !self.cfg.publish_states
+            && !self.net.ros2_on();
+        let mut snap = if rows {
+            self.snapshot_with(false)
+        } else {
+            self.snapshot()
+        };
         snap.scans = self.fresh_scans();
-        let bytes = encoding.encode(&snap.frame);
+        let bytes = if rows {
+            let w = &self.world;
+            fleetsim_proto::columns::encode_rows(w.steps(), w.time(), &self.cfg.server, &w.rows())
+        } else {
+            encoding.encode(&snap.frame)
+        };
         if encoding == self.cfg.frame_encoding {
             snap.frame_bytes = Some(bytes.clone());
         }

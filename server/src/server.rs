@@ -147,6 +147,13 @@ pub(crate) struct Server {
         std::collections::HashMap<String, std::sync::Arc<fleetsim_sim::collide::shape::Shape>>,
     /// How long the last publish tick took the server task (the snapshot).
     pub(crate) publish_cost: Duration,
+    /// The names of the last binary step and their robots' handles (`None`: not here
+    /// when looked up), so that a loop that names the same robots every step finds
+    /// them once.
+    pub(crate) batch_handles: Option<(
+        std::sync::Arc<fleetsim_proto::batch::Names>,
+        Vec<Option<fleetsim_sim::Handle>>,
+    )>,
 }
 
 impl Server {
@@ -171,6 +178,7 @@ impl Server {
             foreign_seen: 0,
             foreign_shapes: std::collections::HashMap::new(),
             publish_cost: Duration::ZERO,
+            batch_handles: None,
         })
     }
 

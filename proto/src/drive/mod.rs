@@ -171,10 +171,25 @@ macro_rules! wire_tables {
             /// The numbers of this state in field order (arrays flattened).
             pub fn values(&self) -> Vec<f64> {
                 let mut out = Vec::with_capacity(Self::value_count(self.kind()));
-                match self {
-                    $(DriveState::$variant(s) => s.write(&mut out),)*
-                }
+                self.write_values(&mut out);
                 out
+            }
+
+            /// [`DriveState::values`], appended to `out` (an encoder's scratch, reused).
+            pub fn write_values(&self, out: &mut Vec<f64>) {
+                match self {
+                    $(DriveState::$variant(s) => s.write(out),)*
+                }
+            }
+
+            /// [`DriveState::values`] as little-endian bytes appended to `out`, through
+            /// `scratch` (cleared first).
+            pub fn write_le(&self, scratch: &mut Vec<f64>, out: &mut Vec<u8>) {
+                scratch.clear();
+                self.write_values(scratch);
+                for v in scratch.iter() {
+                    out.extend_from_slice(&v.to_le_bytes());
+                }
             }
 
             /// The inverse of [`DriveState::values`] (zero for numbers `v` lacks).

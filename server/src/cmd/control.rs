@@ -3,11 +3,13 @@
 use crate::cmd::Handled;
 use crate::routing::Refusal;
 use crate::server::Server;
+use fleetsim_proto::batch::Commands;
 use fleetsim_proto::codec;
 use fleetsim_proto::control::{ClockMode, ControlRequest};
 use fleetsim_proto::odometry::OdometryReset;
 use fleetsim_proto::{Command, ErrorCode, ProtoError};
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 impl Server {
     pub(crate) fn control(&mut self, req: ControlRequest) -> Handled {
@@ -97,23 +99,47 @@ impl Server {
     }
 
     /// [`Server::lockstep`] for a binary step: the frame comes back in `encoding` (no
-    /// scans).
-    pub(crate) fn lockstep_encoded(
+    /// scans). Its robots are found by handle when it names the same robots as the last
+    /// binary step (a control loop), else looked up and remembered.
+    pub(crate) fn lockstep_batch(
         &mut self,
         steps: u32,
-        commands: BTreeMap<String, Command>,
+        batch: Commands,
         encoding: codec::FrameEncoding,
     ) -> Result<Vec<u8>, Refusal> {
-        self.lockstep_steps(steps, &commands, &[])?;
+        self.require_lockstep()?;
+        let ids = batch.names.ids();
+        let handles = match self.batch_handles.take() {
+            Some((names, handles)) if Arc::ptr_eq(&names, &batch.names) => handles,
+            _ => ids.iter().map(|id| self.world.handle(id)).collect(),
+        };
+        let mut handles = handles;
+        let mut here = Vec::with_capacity(batch.commands.len());
+        let mut elsewhere = Vec::new();
+        for (k, cmd) in &batch.commands {
+            let k = *k as usize;
+            // A robot despawned, or spawned, since the handles were taken: look again.
+            if handles[k].is_none_or(|h| self.world.pose(h).is_none()) {
+                handles[k] = self.world.handle(&ids[k]);
+            }
+            match handles[k] {
+                Some(h) => here.push((h, cmd)),
+                None => elsewhere.push(&ids[k]),
+            }
+        }
+        let result = self.check_known(elsewhere).and_then(|()| {
+            let stamp = self.stamp();
+            let id_of = |j: usize| batch.names.ids()[batch.commands[j].0 as usize].as_str();
+            Ok(self.world.command_handles(&here, id_of, stamp)?)
+        });
+        self.batch_handles = Some((batch.names.clone(), handles));
+        self.counters.commands += result? as u64;
+        self.step_lockstep(steps);
         Ok(self.publish_encoded(encoding))
     }
 
-    fn lockstep_steps(
-        &mut self,
-        steps: u32,
-        commands: &BTreeMap<String, Command>,
-        scans: &[String],
-    ) -> Result<(), Refusal> {
+    /// Refused unless the clock is lockstep.
+    fn require_lockstep(&self) -> Result<(), Refusal> {
         if self.clock.mode != ClockMode::Lockstep {
             return Err(Refusal::from(ProtoError::new(
                 ErrorCode::WrongMode,
@@ -123,6 +149,16 @@ impl Server {
                 ),
             )));
         }
+        Ok(())
+    }
+
+    fn lockstep_steps(
+        &mut self,
+        steps: u32,
+        commands: &BTreeMap<String, Command>,
+        scans: &[String],
+    ) -> Result<(), Refusal> {
+        self.require_lockstep()?;
         let named = scans.iter().filter(|p| !p.contains('*'));
         self.check_known(commands.keys().chain(named))?;
         let stamp = self.stamp();

@@ -34,7 +34,6 @@ impl Server {
             addressed,
             body,
             reply,
-            binary,
             ..
         } = req;
         let began = Instant::now();
@@ -53,14 +52,10 @@ impl Server {
             Ok(Body::Spawn(specs)) => return self.spawn(specs, addressed, reply),
             Ok(Body::Despawn(req)) => return self.despawn(req, addressed, reply),
             Ok(Body::Robots(params)) => self.robots(&params).map(Some).map_err(Refusal::from),
-            Ok(Body::Control(fleetsim_proto::control::ControlRequest::Step {
-                steps,
-                commands,
-                ..
-            })) if binary => {
+            Ok(Body::Step(steps, commands)) => {
                 // A binary step: the reply is the frame in the world's frame encoding.
                 let encoding = self.cfg.frame_encoding;
-                match self.lockstep_encoded(steps, commands, encoding) {
+                match self.lockstep_batch(steps, commands, encoding) {
                     Ok(bytes) => {
                         return reply.send_as(Ok(bytes), Some(encoding.zenoh_encoding()));
                     }

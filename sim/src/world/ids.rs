@@ -1,8 +1,9 @@
 //! Robot ids in one arena, found through a hash table of arena offsets.
 
 use fleetsim_proto::RobotSpec;
+use foldhash::fast::RandomState;
 use hashbrown::HashTable;
-use std::hash::{BuildHasher, RandomState};
+use std::hash::BuildHasher;
 
 /// Arena entry header: the id's length (ids are at most 64 bytes) and a mark for a
 /// despawned robot's entry, then the robot's slot index (4 bytes, little-endian).
@@ -29,10 +30,15 @@ fn entry_len(bytes: &[u8], at: usize) -> usize {
     HEADER + usize::from(bytes[at] & LEN)
 }
 
-fn entry_id(bytes: &[u8], at: u32) -> &str {
+/// The id bytes of the entry at `at`: what the table hashes and compares.
+fn entry_key(bytes: &[u8], at: u32) -> &[u8] {
     let at = at as usize;
+    &bytes[at + HEADER..at + entry_len(bytes, at)]
+}
+
+fn entry_id(bytes: &[u8], at: u32) -> &str {
     // Ids are validated ASCII.
-    std::str::from_utf8(&bytes[at + HEADER..at + entry_len(bytes, at)]).unwrap_or("")
+    std::str::from_utf8(entry_key(bytes, at)).unwrap_or("")
 }
 
 fn entry_slot(bytes: &[u8], at: u32) -> u32 {
@@ -51,9 +57,10 @@ impl Ids {
     }
 
     pub(super) fn find(&self, id: &str) -> Option<u32> {
+        let id = id.as_bytes();
         let hash = self.hasher.hash_one(id);
         self.table
-            .find(hash, |&at| entry_id(&self.bytes, at) == id)
+            .find(hash, |&at| entry_key(&self.bytes, at) == id)
             .copied()
     }
 
@@ -72,7 +79,7 @@ impl Ids {
             hasher,
             ..
         } = self;
-        table.reserve(specs.len(), |&a| hasher.hash_one(entry_id(bytes, a)));
+        table.reserve(specs.len(), |&a| hasher.hash_one(entry_key(bytes, a)));
     }
 
     /// Add a new id (at most 64 bytes); returns its offset.
@@ -92,15 +99,16 @@ impl Ids {
             hasher,
             ..
         } = self;
-        table.insert_unique(hasher.hash_one(entry_id(bytes, at)), at, |&a| {
-            hasher.hash_one(entry_id(bytes, a))
+        table.insert_unique(hasher.hash_one(entry_key(bytes, at)), at, |&a| {
+            hasher.hash_one(entry_key(bytes, a))
         });
     }
 
     pub(super) fn remove(&mut self, id: &str) {
+        let id = id.as_bytes();
         let hash = self.hasher.hash_one(id);
         let Ids { bytes, table, .. } = self;
-        if let Ok(e) = table.find_entry(hash, |&at| entry_id(bytes, at) == id) {
+        if let Ok(e) = table.find_entry(hash, |&at| entry_key(bytes, at) == id) {
             let (at, _) = e.remove();
             let at = at as usize;
             self.dead += entry_len(bytes, at);

@@ -29,6 +29,7 @@ pub use sensing::Scan;
 
 use super::drive::Model;
 use super::odometry::{robot_seed, Odometry};
+use fleetsim_proto::columns::Row;
 use fleetsim_proto::{
     Command, DriveKind, ErrorCode, OdomState, Pose, ProtoError, RobotSpec, RobotState,
 };
@@ -479,25 +480,42 @@ impl World {
     /// were applied.
     pub fn command_batch<'a>(
         &mut self,
-        commands: impl Iterator<Item = (&'a String, &'a Command)> + Clone,
+        commands: impl Iterator<Item = (&'a String, &'a Command)>,
         stamp: f64,
     ) -> Result<usize, ProtoError> {
-        for (id, cmd) in commands.clone() {
-            if let Some(r) = self.handle(id).and_then(|h| self.robot(h)) {
-                let mut probe = r.model;
-                probe
-                    .command(cmd)
-                    .map_err(|e| e.at(format!("commands.{id}")))?;
+        let found: Vec<(Handle, &Command)> = commands
+            .filter_map(|(id, cmd)| self.handle(id).map(|h| (h, cmd)))
+            .collect();
+        // Handles just found are live.
+        self.command_handles(&found, |_| "", stamp)
+    }
+
+    /// [`World::command_batch`] for robots already found by [`World::handle`] (a loop
+    /// that commands the same robots every step looks them up once): all or none, each
+    /// checked first. A handle whose robot is gone is refused as `unknown_robot`, naming
+    /// `id_of` it.
+    pub fn command_handles<'a>(
+        &mut self,
+        commands: &[(Handle, &Command)],
+        id_of: impl Fn(usize) -> &'a str,
+        stamp: f64,
+    ) -> Result<usize, ProtoError> {
+        let mut found = Vec::with_capacity(commands.len());
+        for (k, &(h, cmd)) in commands.iter().enumerate() {
+            let (s, i) = self.locate(h).ok_or_else(|| unknown_robot(id_of(k)))?;
+            self.stores[s]
+                .check(i, cmd)
+                .map_err(|e| e.at(format!("commands.{}", self.id_of(s, i))))?;
+            found.push((s, i));
+        }
+        let clock = self.clock();
+        for (&(s, i), &(_, cmd)) in found.iter().zip(commands) {
+            let timeout = self.stores[s].command(i, cmd, stamp, clock)?;
+            if timeout > 0.0 {
+                self.expiry = self.expiry.min(stamp + timeout);
             }
         }
-        let mut applied = 0;
-        for (id, cmd) in commands {
-            if self.contains(id) {
-                self.command(id, cmd, stamp)?;
-                applied += 1;
-            }
-        }
-        Ok(applied)
+        Ok(found.len())
     }
 
     /// Stop a robot now (its controller went away); false if it does not exist.
@@ -743,6 +761,18 @@ impl World {
     pub fn state(&self, id: &str) -> Option<RobotState> {
         let (s, i) = self.find(id)?;
         Some(self.state_at(s, i))
+    }
+
+    /// Every robot's state as a columnar frame carries it, in storage order: what
+    /// [`World::states`] gives without an allocation per robot.
+    pub fn rows(&self) -> Vec<Row<'_>> {
+        let mut out = Vec::with_capacity(self.len);
+        out.extend(self.each().map(|(s, i)| {
+            let mut r = self.stores[s].row(i, self.id_of(s, i), self.clock());
+            r.stalled = self.stall_of(s, i).is_some();
+            r
+        }));
+        out
     }
 
     /// Every robot's state, in storage order.

@@ -4,6 +4,7 @@ use super::{bytes, Memory, Robot};
 use crate::drive::{self, DriveModel, Model, Slot, Stored};
 
 use crate::odometry::Odometry;
+use fleetsim_proto::columns::Row;
 use fleetsim_proto::{
     Command, DriveKind, DriveSpec, ErrorCode, OdometrySpec, Pose, ProtoError, RobotState,
 };
@@ -158,6 +159,10 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
     fn pose(&self, i: usize) -> &Isometry2<f64>;
     fn robot(&self, i: usize, clock: Clock) -> Robot;
     fn state(&self, i: usize, id: &str, time: f64, clock: Clock) -> RobotState;
+    /// Robot `i`'s state as a columnar frame carries it (`stalled` left false).
+    fn row<'a>(&self, i: usize, id: &'a str, clock: Clock) -> Row<'a>;
+    /// Whether robot `i` would take `cmd` (nothing changes).
+    fn check(&self, i: usize, cmd: &Command) -> Result<(), ProtoError>;
     /// Apply a command; returns the robot's command timeout.
     fn command(
         &mut self,
@@ -487,18 +492,34 @@ impl<M: Stored> AnyStore for Store<M> {
     }
 
     fn state(&self, i: usize, id: &str, time: f64, clock: Clock) -> RobotState {
-        let m = self.current(i, clock);
-        let p = &self.class_of(i).params;
+        let r = self.row(i, id, clock);
         RobotState {
             id: id.to_string(),
             time,
+            pose: r.pose,
+            twist: r.twist,
+            saturated: r.saturated,
+            stalled: false,
+            contacts: Vec::new(),
+            drive: r.drive,
+        }
+    }
+
+    fn row<'a>(&self, i: usize, id: &'a str, clock: Clock) -> Row<'a> {
+        let m = self.current(i, clock);
+        let p = &self.class_of(i).params;
+        Row {
+            id,
             pose: Pose::from_isometry(&self.poses[i]),
             twist: p.forward(&m.state, &m.input),
             saturated: self.flags[i] & SATURATED != 0,
             stalled: false,
-            contacts: Vec::new(),
             drive: p.report(&m.state, &m.input),
         }
+    }
+
+    fn check(&self, i: usize, cmd: &Command) -> Result<(), ProtoError> {
+        self.slot(i, self.motion[i]).command(cmd).map(|_| ())
     }
 
     fn command(
