@@ -1,7 +1,7 @@
 //! Range sensors: a planar lidar's scan. The obstacles' primitives and other robots'
-//! footprints within range are gathered once per scan and sorted into the beams whose
-//! angles they span; each beam then meets only its own few, exactly ([`shape::ray`]).
-//! The spec's noise is drawn from a seeded stream.
+//! footprints within range are gathered once per scan and met nearest first, each
+//! exactly ([`shape::ray`]) along the beams whose angles it spans where it could come
+//! nearer than what the beam has met. The spec's noise is drawn from a seeded stream.
 
 use crate::collide::shape::{self, Shape};
 use crate::collide::{Bodies, Static};
@@ -33,6 +33,12 @@ pub fn scan(
         bodies,
         seed,
     )
+}
+
+thread_local! {
+    /// Which static primitives this thread's scan has met: the scan's number by
+    /// primitive ([`scan_with`]).
+    static MET: std::cell::RefCell<(u32, Vec<u32>)> = const { std::cell::RefCell::new((0, Vec::new())) };
 }
 
 /// A lidar's beam directions in its own frame, worked out once per spec.
@@ -69,66 +75,81 @@ pub fn scan_with(
     let origin = Point2::from(sensor.translation.vector);
     let (first, step) = spec.angles();
     let n = spec.beams as usize;
-    // What the beams may meet: every primitive and footprint within range.
-    let mut near = Vec::new();
-    let mut shapes: Vec<&Shape> = Vec::new();
+    // What the beams may meet: every primitive and footprint within range, with the
+    // square of its box's distance, a hair under: rounding must never put a shape's box
+    // beyond a hit on it.
+    let mut shapes: Vec<(f64, &Shape)> = Vec::with_capacity(256);
     if let Some(st) = statics {
-        st.prims_near(&origin, spec.range_max, &mut near);
-        shapes.extend(near.iter().map(|&k| st.prim(k)));
+        // Each primitive once, though it lies under several cells: marked with this
+        // scan's number in the thread's table.
+        MET.with_borrow_mut(|(scan, met)| {
+            *scan = scan.wrapping_add(1);
+            if *scan == 0 || met.len() < st.prim_count() {
+                met.clear();
+                met.resize(st.prim_count(), 0);
+                *scan = 1;
+            }
+            st.prims_within(&origin, spec.range_max, |d2, k, s| {
+                let m = &mut met[k as usize];
+                if *m != *scan {
+                    *m = *scan;
+                    shapes.push((d2 * (1.0 - 1e-9), s));
+                }
+            });
+        });
     }
     if let Some((b, own)) = bodies {
+        let mut near = Vec::new();
         b.near(&origin, spec.range_max, own, &mut near);
-        shapes.extend(near.iter().map(|&k| b.prim(k)));
+        shapes.extend(near.iter().map(|&k| {
+            let s = b.prim(k);
+            (box_distance2(s, &origin), s)
+        }));
     }
-    // Nearest first (by box), so that each beam's list is too and a beam stops at the
-    // first shape farther than what it has met.
-    let mut shapes: Vec<(f64, &Shape)> = shapes
-        .into_iter()
-        .map(|s| (box_distance2(s, &origin), s))
-        .collect();
-    shapes.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // Nearest first (by box), so that a beam skips a shape farther than what it has
+    // met. Any order of equal distances gives the same ranges: a beam takes the least of
+    // its shapes' exact hits and skips only shapes that cannot beat it. (The squares are
+    // never negative, so their bits sort as they do.)
+    shapes.sort_unstable_by_key(|p| p.0.to_bits());
     let (reach, shapes): (Vec<f64>, Vec<&Shape>) = shapes.into_iter().unzip();
-    let seen: Vec<Seen> = shapes.iter().map(|s| Seen::new(s, &origin)).collect();
     // A sensor inside something meets it at 0 along every beam.
     let inside = shapes
         .iter()
         .zip(&reach)
         .any(|(s, r)| *r <= 0.0 && s.distance(&origin) <= 0.0);
-    let bins = if inside {
-        Bins::default()
-    } else {
-        Bins::new(
-            &shapes,
-            &origin,
-            sensor.rotation.angle() + first,
-            step,
-            n,
-            spec.fov >= TAU,
-        )
-    };
-    let mut noise = Noise {
-        rng: Rng(seed),
-        spare: None,
-    };
-    (0..n)
-        .map(|k| {
-            let dir = sensor.rotation * beams.dirs[k];
-            let mut range = f64::INFINITY;
-            if inside {
-                range = 0.0;
-            } else {
-                for &j in bins.of(k) {
-                    let limit = range.min(spec.range_max);
-                    if reach[j as usize] > limit * limit {
-                        break;
+    let dirs: Vec<Vector2<f64>> = beams.dirs.iter().map(|d| sensor.rotation * d).collect();
+    // Each beam's nearest hit so far. Shape by shape, nearest first: each casts only
+    // along the beams whose angles it spans, and only where it could come nearer than
+    // what the beam has met (its box is nearer).
+    let mut best = vec![if inside { 0.0 } else { f64::INFINITY }; n];
+    if !inside {
+        let windows = Windows::new(sensor.rotation.angle() + first, step, n, spec.fov >= TAU);
+        for (j, shape) in shapes.iter().enumerate() {
+            let r2 = reach[j];
+            let mut seen = None;
+            for (a, b) in windows.of(shape, &origin) {
+                for k in a..=b {
+                    let limit = best[k].min(spec.range_max);
+                    if r2 > limit * limit {
+                        continue;
                     }
-                    if let Some(t) = seen[j as usize].ray(&origin, &dir) {
+                    let seen = seen.get_or_insert_with(|| Seen::new(shape, &origin));
+                    if let Some(t) = seen.ray(&dirs[k]) {
                         if t <= spec.range_max {
-                            range = range.min(t);
+                            best[k] = best[k].min(t);
                         }
                     }
                 }
-                if let Some(t) = statics.and_then(|st| st.cast_map(&origin, &dir, spec.range_max)) {
+            }
+        }
+    }
+    let mut noise = Noise { rng: Rng(seed) };
+    best.iter()
+        .zip(&dirs)
+        .map(|(&hit, dir)| {
+            let mut range = hit;
+            if !inside {
+                if let Some(t) = statics.and_then(|st| st.cast_map(&origin, dir, spec.range_max)) {
                     range = range.min(t);
                 }
             }
@@ -137,83 +158,68 @@ pub fn scan_with(
         .collect()
 }
 
-/// The shapes each beam may meet, by beam (`items[start[k]..start[k + 1]]`).
-#[derive(Debug, Default)]
-struct Bins {
-    start: Vec<u32>,
-    items: Vec<u32>,
+/// The beams of a scan a shape may meet, by the angles it spans: beam k looks at world
+/// angle `zero + k·step`; `full`: the beams go round the circle.
+struct Windows {
+    zero: f64,
+    step: f64,
+    n: usize,
+    full: bool,
+    /// Beams added on each side: rounding, and the span's angle error.
+    pad: i64,
 }
 
-impl Bins {
-    /// Sort `shapes` into the `n` beams whose angles they span, seen from `origin`: beam
-    /// k looks at world angle `zero + k·step`; `full`: the beams go round the circle.
-    fn new(
-        shapes: &[&Shape],
-        origin: &Point2<f64>,
-        zero: f64,
-        step: f64,
-        n: usize,
-        full: bool,
-    ) -> Bins {
-        // Each shape's beams as index windows (at most two: a window past 2π comes round).
-        let mut windows: Vec<(u32, i64, i64)> = Vec::with_capacity(shapes.len());
-        for (j, s) in shapes.iter().enumerate() {
-            let (lo, width) = span(s, origin);
-            if n == 1 || step <= 0.0 || width >= TAU {
-                windows.push((j as u32, 0, n as i64 - 1));
-                continue;
-            }
-            let rel = (lo - zero).rem_euclid(TAU);
-            // One beam more on each side: rounding never loses a beam that grazes it.
-            let window = |rel: f64| {
-                (
-                    (rel / step).floor() as i64 - 1,
-                    ((rel + width) / step).floor() as i64 + 1,
-                )
-            };
-            let (k0, k1) = window(rel);
-            if full {
-                if k1 - k0 + 1 >= n as i64 {
-                    windows.push((j as u32, 0, n as i64 - 1));
-                } else {
-                    windows.push((j as u32, k0, k1));
-                }
-            } else {
-                for (a, b) in [(k0, k1), window(rel - TAU)] {
-                    let (a, b) = (a.max(0), b.min(n as i64 - 1));
-                    if a <= b {
-                        windows.push((j as u32, a, b));
-                    }
-                }
-            }
+impl Windows {
+    fn new(zero: f64, step: f64, n: usize, full: bool) -> Windows {
+        let pad = if step > 0.0 {
+            1 + (ANGLE_ERR / step).ceil().min(n as f64) as i64
+        } else {
+            1
+        };
+        Windows {
+            zero,
+            step,
+            n,
+            full,
+            pad,
         }
-        let beam = |k: i64| k.rem_euclid(n as i64) as usize;
-        let mut start = vec![0u32; n + 1];
-        for &(_, a, b) in &windows {
-            for k in a..=b {
-                start[beam(k) + 1] += 1;
-            }
-        }
-        for k in 0..n {
-            start[k + 1] += start[k];
-        }
-        let mut fill = start.clone();
-        let mut items = vec![0u32; start[n] as usize];
-        for &(j, a, b) in &windows {
-            for k in a..=b {
-                let at = &mut fill[beam(k)];
-                items[*at as usize] = j;
-                *at += 1;
-            }
-        }
-        Bins { start, items }
     }
 
-    fn of(&self, k: usize) -> &[u32] {
-        match (self.start.get(k), self.start.get(k + 1)) {
-            (Some(&a), Some(&b)) => &self.items[a as usize..b as usize],
-            _ => &[],
+    /// The runs of beams (first, last; at most two, within 0..n) that `shape` spans,
+    /// seen from `origin`, each beam in at most one.
+    fn of(&self, shape: &Shape, origin: &Point2<f64>) -> impl Iterator<Item = (usize, usize)> {
+        let (n, step, pad) = (self.n as i64, self.step, self.pad);
+        let all = [Some((0, self.n - 1)), None];
+        let (lo, width) = span(shape, origin);
+        if n == 1 || step <= 0.0 || width >= TAU {
+            return all.into_iter().flatten();
         }
+        let rel = wrap_turn(lo - self.zero);
+        let window = |rel: f64| {
+            (
+                floor_i64(rel / step) - pad,
+                floor_i64((rel + width) / step) + pad,
+            )
+        };
+        let (k0, k1) = window(rel);
+        let runs = if self.full {
+            if k1 - k0 + 1 >= n {
+                return all.into_iter().flatten();
+            }
+            // Round the circle: the window as at most two runs of beams in 0..n.
+            let k = k0.rem_euclid(n);
+            let end = k + (k1 - k0);
+            [Some((k, end.min(n - 1))), (end >= n).then(|| (0, end - n))]
+        } else {
+            let clip = |(a, b): (i64, i64)| {
+                let (a, b) = (a.max(0), b.min(n - 1));
+                (a <= b).then_some((a, b))
+            };
+            [clip((k0, k1)), clip(window(rel - TAU))]
+        };
+        runs.map(|r| r.map(|(a, b)| (a as usize, b as usize)))
+            .into_iter()
+            .flatten()
     }
 }
 
@@ -226,43 +232,119 @@ fn box_distance2(shape: &Shape, origin: &Point2<f64>) -> f64 {
     (dx * dx + dy * dy) * (1.0 - 1e-9)
 }
 
-/// A shape as a scan's origin sees it: walls and discs with what every beam shares
-/// worked out once ([`shape::ray_outside`] for anything else).
-enum Seen<'a> {
+/// A shape as a scan's origin sees it, with what every beam shares worked out once:
+/// walls, discs, and footprints (a convex polygon grown by a radius) as the segments and
+/// discs [`shape::ray_outside`] would meet them.
+enum Seen {
     Segment(shape::SegmentFrom),
     Circle(shape::CircleFrom),
-    Other(&'a Shape),
+    Parts(Box<[shape::SegmentFrom]>, Box<[shape::CircleFrom]>),
 }
 
-impl<'a> Seen<'a> {
-    fn new(s: &'a Shape, origin: &Point2<f64>) -> Self {
+impl Seen {
+    fn new(s: &Shape, origin: &Point2<f64>) -> Self {
         match (s.pts.as_slice(), s.radius > 0.0) {
             ([a, b], false) => Seen::Segment(shape::SegmentFrom::new(origin, a, b)),
             ([c], true) => Seen::Circle(shape::CircleFrom::new(origin, c, s.radius)),
-            _ => Seen::Other(s),
+            _ => {
+                let (segments, discs) = shape::ray_parts(s, origin);
+                Seen::Parts(segments.into(), discs.into())
+            }
         }
     }
 
     /// The same as [`shape::ray_outside`] from the scan's origin.
     #[inline]
-    fn ray(&self, origin: &Point2<f64>, dir: &Vector2<f64>) -> Option<f64> {
+    fn ray(&self, dir: &Vector2<f64>) -> Option<f64> {
         match self {
             Seen::Segment(s) => s.ray(dir),
             Seen::Circle(c) => c.ray(dir),
-            Seen::Other(s) => shape::ray_outside(s, origin, dir),
+            Seen::Parts(segments, discs) => {
+                let hits = segments
+                    .iter()
+                    .filter_map(|s| s.ray(dir))
+                    .chain(discs.iter().filter_map(|c| c.ray(dir)));
+                hits.reduce(f64::min)
+            }
         }
     }
 }
 
-/// The angles under which `shape` is seen from `origin` (outside it): the lowest and the
-/// width (≥ 2π: all round). A bare segment spans the arc between its ends; anything
-/// else its bounding circle's.
+/// `x.floor()` as an integer, saturating (as `as` does) far out; a cast and a compare
+/// instead of a call where the target has no rounding instruction.
+fn floor_i64(x: f64) -> i64 {
+    let i = x as i64;
+    if (i as f64) > x {
+        i.saturating_sub(1)
+    } else {
+        i
+    }
+}
+
+/// `x` in [0, 2π) (up to rounding), without a division's remainder: for window
+/// placement, which the pad makes tolerant of an ulp.
+fn wrap_turn(x: f64) -> f64 {
+    let r = x - TAU * floor_i64(x * (1.0 / TAU)) as f64;
+    if (0.0..TAU).contains(&r) {
+        r
+    } else {
+        0.0
+    }
+}
+
+/// The largest error of [`fast_atan2`] (rad); a test checks it against `f64::atan2`.
+const ANGLE_ERR: f64 = 5e-6;
+
+/// `y.atan2(x)` within [`ANGLE_ERR`], up to a whole turn: a minimax polynomial for the
+/// arctangent on [0, 1] and the octant's symmetries. A beam window only needs the angle
+/// to a fraction of a beam, and is widened by the error ([`Bins::new`]).
+fn fast_atan2(y: f64, x: f64) -> f64 {
+    use std::f64::consts::FRAC_PI_2;
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
+    if hi == 0.0 || !hi.is_finite() {
+        return y.atan2(x);
+    }
+    let a = lo / hi;
+    let s = a * a;
+    let mut r = (((((-0.011_721_20 * s + 0.052_653_32) * s - 0.116_432_87) * s + 0.193_543_46)
+        * s
+        - 0.332_623_47)
+        * s
+        + 0.999_977_26)
+        * a;
+    if ay > ax {
+        r = FRAC_PI_2 - r;
+    }
+    if x < 0.0 {
+        r = PI - r;
+    }
+    if y < 0.0 {
+        -r
+    } else {
+        r
+    }
+}
+
+/// The angles under which `shape` is seen from `origin` (outside it), each within
+/// [`ANGLE_ERR`]: the lowest and the width (≥ 2π: all round). A bare segment spans the
+/// arc between its ends; anything else its bounding circle's.
 fn span(shape: &Shape, origin: &Point2<f64>) -> (f64, f64) {
-    let angle = |p: &Point2<f64>| (p.y - origin.y).atan2(p.x - origin.x);
+    let angle = |p: &Point2<f64>| fast_atan2(p.y - origin.y, p.x - origin.x);
     if shape.pts.len() == 2 && shape.radius == 0.0 {
         let (a, b) = (angle(&shape.pts[0]), angle(&shape.pts[1]));
         // The arc of less than π between the ends (the segment misses the origin).
-        let d = (b - a + PI).rem_euclid(TAU) - PI;
+        // a, b in [−π, π]: one turn added or taken brings b − a into (−π, π].
+        let mut d = b - a;
+        if d > PI {
+            d -= TAU;
+        } else if d <= -PI {
+            d += TAU;
+        }
+        if d.abs() > PI - 4.0 * ANGLE_ERR {
+            // Nearly through the origin: which arc is the short one is not sure.
+            return (0.0, TAU);
+        }
         return if d >= 0.0 { (a, d) } else { (b, -d) };
     }
     let bx = shape.aabb();
@@ -276,27 +358,18 @@ fn span(shape: &Shape, origin: &Point2<f64>) -> (f64, f64) {
     (angle(&c) - half, 2.0 * half)
 }
 
-/// A scan's noise stream, and the second normal of the last pair.
+/// A scan's noise stream.
 struct Noise {
     rng: Rng,
-    spare: Option<f64>,
 }
 
 /// A true range as the lidar reports it: noise, dropout, then the limits.
-/// `noise` draws the beams' errors: beams 2k and 2k + 1 take the two normals of one
-/// Box–Muller pair, and every beam its own dropout draw, so that no beam's result shifts
-/// another's.
+/// `noise` draws each beam's error (a ziggurat normal) and then its dropout draw, whatever
+/// the ranges, so that no beam's range shifts another's noise.
 fn measure(spec: &LidarSpec, truth: f64, noise: &mut Noise) -> f32 {
     let mut r = truth;
     if let Some(n) = &spec.noise {
-        let e = match noise.spare.take() {
-            Some(e) => e,
-            None => {
-                let (a, b) = noise.rng.normal_pair();
-                noise.spare = Some(b);
-                a
-            }
-        };
+        let e = noise.rng.normal_zig();
         let u = noise.rng.uniform();
         if r.is_finite() {
             r += n.std * e;
@@ -311,5 +384,34 @@ fn measure(spec: &LidarSpec, truth: f64, noise: &mut Noise) -> f32 {
         f32::NEG_INFINITY
     } else {
         r as f32
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fast_arctangent_is_within_its_bound_all_round() {
+        let mut worst: f64 = 0.0;
+        let mut rng = Rng(7);
+        for k in 0..200_000 {
+            // Every direction, at scales from 1e-6 to 1e6 m, and the axes themselves.
+            let a = TAU * rng.uniform() - PI;
+            let r = 10f64.powf(12.0 * rng.uniform() - 6.0);
+            let (y, x) = match k % 50 {
+                0 => (0.0, r),
+                1 => (r, 0.0),
+                2 => (0.0, -r),
+                3 => (-r, 0.0),
+                _ => (r * a.sin(), r * a.cos()),
+            };
+            let exact = y.atan2(x);
+            let err = (fast_atan2(y, x) - exact + PI).rem_euclid(TAU) - PI;
+            worst = worst.max(err.abs());
+        }
+        eprintln!("fast_atan2: worst error {worst:e} rad (bound {ANGLE_ERR:e})");
+        assert!(worst <= ANGLE_ERR, "worst error {worst:e} rad");
+        assert!(worst > 0.0);
     }
 }

@@ -291,18 +291,21 @@ for _ in range(200):
 print("asked", flush=True)
 os.kill(os.getpid(), signal.SIGSTOP)
 "#;
-    let mut peer = std::process::Command::new(python())
-        .args([
-            "-c",
-            script,
-            &server.endpoint,
-            &watcher.keys().query(Verb::Robots, "*"),
-        ])
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    // Killed however the test ends: a stopped peer left behind would outlive it.
+    let mut peer = KillOnDrop(
+        std::process::Command::new(python())
+            .args([
+                "-c",
+                script,
+                &server.endpoint,
+                &watcher.keys().query(Verb::Robots, "*"),
+            ])
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
     let mut line = String::new();
-    let out = peer.stdout.take().unwrap();
+    let out = peer.0.stdout.take().unwrap();
     tokio::task::spawn_blocking(move || {
         use std::io::BufRead;
         std::io::BufReader::new(out).read_line(&mut line).unwrap();
@@ -348,8 +351,17 @@ os.kill(os.getpid(), signal.SIGSTOP)
     assert!(status.success(), "{status:?}");
     let took = asked.elapsed();
     assert!(took < Duration::from_secs(6), "SIGINT took {took:?}");
-    let _ = peer.kill();
-    let _ = peer.wait();
+    drop(peer);
+}
+
+/// A child process killed (and reaped) when dropped.
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

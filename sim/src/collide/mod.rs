@@ -749,28 +749,39 @@ impl Static {
         best
     }
 
-    /// The primitives (walls, edges, discs; not the occupancy grid) whose boxes come
-    /// within `radius` of `origin`, each once, into `out`.
-    pub fn prims_near(&self, origin: &Point2<f64>, radius: f64, out: &mut Vec<u32>) {
-        out.clear();
+    /// Call `f` with each primitive (walls, edges, discs; not the occupancy grid) whose
+    /// box comes within `radius` of `origin`: the square of that box's distance, the
+    /// primitive's index (below [`Static::prim_count`]) and shape. A primitive under
+    /// several cells may come more than once.
+    pub fn prims_within<'s>(
+        &'s self,
+        origin: &Point2<f64>,
+        radius: f64,
+        mut f: impl FnMut(f64, u32, &'s Shape),
+    ) {
         let (x0, y0) = cell_of(Point2::new(origin.x - radius, origin.y - radius), COARSE);
         let (x1, y1) = cell_of(Point2::new(origin.x + radius, origin.y + radius), COARSE);
         for y in y0..=y1 {
             for x in x0..=x1 {
-                self.coarse.of(x, y, out);
+                self.coarse.visit(x, y, |k| {
+                    let bk = &self.boxes[k as usize];
+                    let dx = (bk.min.x - origin.x).max(origin.x - bk.max.x).max(0.0);
+                    let dy = (bk.min.y - origin.y).max(origin.y - bk.max.y).max(0.0);
+                    let d2 = dx * dx + dy * dy;
+                    if d2 <= radius * radius {
+                        f(d2, k, &self.prims[k as usize].0);
+                    }
+                });
             }
         }
-        out.sort_unstable();
-        out.dedup();
-        out.retain(|&k| {
-            let bk = &self.boxes[k as usize];
-            let dx = (bk.min.x - origin.x).max(origin.x - bk.max.x).max(0.0);
-            let dy = (bk.min.y - origin.y).max(origin.y - bk.max.y).max(0.0);
-            dx * dx + dy * dy <= radius * radius
-        });
     }
 
-    /// Primitive `k` (an index [`Static::prims_near`] gave).
+    /// How many primitives there are.
+    pub fn prim_count(&self) -> usize {
+        self.prims.len()
+    }
+
+    /// Primitive `k`.
     pub fn prim(&self, k: u32) -> &Shape {
         &self.prims[k as usize].0
     }

@@ -175,16 +175,23 @@ pub fn ray_outside(shape: &Shape, origin: &Point2<f64>, dir: &Vector2<f64>) -> O
         ([c], true) => return ray_circle(origin, dir, c, r),
         _ => {}
     }
-    let mut best: Option<f64> = None;
-    let mut take = |t: Option<f64>| {
-        if let Some(t) = t {
-            best = Some(best.map_or(t, |b: f64| b.min(t)));
-        }
-    };
+    let (segments, discs) = ray_parts(shape, origin);
+    let hits = segments
+        .iter()
+        .filter_map(|s| s.ray(dir))
+        .chain(discs.iter().filter_map(|c| c.ray(dir)));
+    hits.reduce(f64::min)
+}
+
+/// What a ray from `origin` outside `shape` can meet first: its edges moved out by the
+/// radius (both sides, when it has one) and a disc at each corner. The first hit on the
+/// shape is the least hit on these.
+pub fn ray_parts(shape: &Shape, origin: &Point2<f64>) -> (Vec<SegmentFrom>, Vec<CircleFrom>) {
+    let r = shape.radius;
+    let mut segments = Vec::new();
+    let mut discs = Vec::new();
     if r > 0.0 {
-        for p in &shape.pts {
-            take(ray_circle(origin, dir, p, r));
-        }
+        discs.extend(shape.pts.iter().map(|p| CircleFrom::new(origin, p, r)));
     }
     if shape.pts.len() >= 2 {
         for (a, b) in shape.edges() {
@@ -194,13 +201,13 @@ pub fn ray_outside(shape: &Shape, origin: &Point2<f64>, dir: &Vector2<f64>) -> O
                 continue;
             }
             let n = Vector2::new(-e.y, e.x) / len * r;
-            take(ray_segment(origin, dir, &(a + n), &(b + n)));
+            segments.push(SegmentFrom::new(origin, &(a + n), &(b + n)));
             if r > 0.0 {
-                take(ray_segment(origin, dir, &(a - n), &(b - n)));
+                segments.push(SegmentFrom::new(origin, &(a - n), &(b - n)));
             }
         }
     }
-    best
+    (segments, discs)
 }
 
 /// Where the ray meets the segment `a`–`b` (t ≥ 0), if it does.
