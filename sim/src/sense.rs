@@ -293,11 +293,11 @@ fn wrap_turn(x: f64) -> f64 {
 }
 
 /// The largest error of [`fast_atan2`] (rad); a test checks it against `f64::atan2`.
-const ANGLE_ERR: f64 = 5e-6;
+const ANGLE_ERR: f64 = 2e-3;
 
-/// `y.atan2(x)` within [`ANGLE_ERR`], up to a whole turn: a minimax polynomial for the
-/// arctangent on [0, 1] and the octant's symmetries. A beam window only needs the angle
-/// to a fraction of a beam, and is widened by the error ([`Bins::new`]).
+/// `y.atan2(x)` within [`ANGLE_ERR`], up to a whole turn: a cubic for the arctangent on
+/// [0, 1] and the octant's symmetries. A beam window only needs the angle to about a
+/// beam, and is widened by the error ([`Windows::new`]).
 fn fast_atan2(y: f64, x: f64) -> f64 {
     use std::f64::consts::FRAC_PI_2;
     let (ax, ay) = (x.abs(), y.abs());
@@ -306,13 +306,8 @@ fn fast_atan2(y: f64, x: f64) -> f64 {
         return y.atan2(x);
     }
     let a = lo / hi;
-    let s = a * a;
-    let mut r = (((((-0.011_721_20 * s + 0.052_653_32) * s - 0.116_432_87) * s + 0.193_543_46)
-        * s
-        - 0.332_623_47)
-        * s
-        + 0.999_977_26)
-        * a;
+    // atan a ≈ π/4·a − a(a − 1)(0.2447 + 0.0663a) on [0, 1].
+    let mut r = std::f64::consts::FRAC_PI_4 * a - a * (a - 1.0) * (0.2447 + 0.0663 * a);
     if ay > ax {
         r = FRAC_PI_2 - r;
     }

@@ -317,8 +317,19 @@ fn a_scan_equals_casting_each_beam_alone() {
     let bodies: Vec<(Shape, u32)> = (0..60)
         .map(|k| {
             let c = Point2::new(rng.gen_range(-15.0..15.0), rng.gen_range(-15.0..15.0));
-            let shape = if k % 2 == 0 {
+            let shape = if k % 3 == 0 {
                 Shape::circle(c, rng.gen_range(0.1..0.6))
+            } else if k % 3 == 1 {
+                // A rounded box: its edges moved out and a disc at each corner.
+                let (hx, hy) = (rng.gen_range(0.05..0.3), rng.gen_range(0.05..0.3));
+                let mut s = Shape::hull(&[
+                    c + Vector2::new(-hx, -hy),
+                    c + Vector2::new(hx, -hy),
+                    c + Vector2::new(hx, hy),
+                    c + Vector2::new(-hx, hy),
+                ]);
+                s.radius = rng.gen_range(0.02..0.2);
+                s
             } else {
                 let (hx, hy) = (rng.gen_range(0.1..0.5), rng.gen_range(0.1..0.5));
                 Shape::hull(&[
@@ -335,12 +346,14 @@ fn a_scan_equals_casting_each_beam_alone() {
     let mut compared = 0;
     for trial in 0..120 {
         let own = trial % 60;
-        let fov = if trial % 2 == 0 {
-            std::f64::consts::TAU
-        } else {
-            1.5 * std::f64::consts::PI
+        // All round, three quarters, and a narrow fan of many beams (beams far finer
+        // than the angle error of a scan's windows).
+        let (beams, fov) = match trial % 3 {
+            0 => (360, std::f64::consts::TAU),
+            1 => (271, 1.5 * std::f64::consts::PI),
+            _ => (500, 0.15),
         };
-        let mut spec = lidar(if trial % 2 == 0 { 360 } else { 271 }, fov);
+        let mut spec = lidar(beams, fov);
         spec.range_max = 15.0;
         spec.range_min = 0.05;
         spec.pose = [0.1, -0.05, 0.3];
