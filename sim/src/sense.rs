@@ -189,6 +189,8 @@ impl Windows {
     /// seen from `origin`, each beam in at most one.
     fn of(&self, shape: &Shape, origin: &Point2<f64>) -> impl Iterator<Item = (usize, usize)> {
         let (n, step, pad) = (self.n as i64, self.step, self.pad);
+        // The pad covers the rounding of a product in place of a quotient.
+        let per_beam = 1.0 / step;
         let all = [Some((0, self.n - 1)), None];
         let (lo, width) = span(shape, origin);
         if n == 1 || step <= 0.0 || width >= TAU {
@@ -197,8 +199,8 @@ impl Windows {
         let rel = wrap_turn(lo - self.zero);
         let window = |rel: f64| {
             (
-                floor_i64(rel / step) - pad,
-                floor_i64((rel + width) / step) + pad,
+                floor_i64(rel * per_beam) - pad,
+                floor_i64((rel + width) * per_beam) + pad,
             )
         };
         let (k0, k1) = window(rel);
