@@ -6,6 +6,32 @@ use nalgebra::{Isometry2, Translation2, UnitComplex};
 /// Below this |φ| = |ω·Δt| the ratios sin φ/φ and (1 − cos φ)/φ use their series.
 const SERIES_BELOW: f64 = 1e-4;
 
+/// Below this |x|, [`sin_cos`] sums the Taylor series (to x¹¹ and x¹², whose remainders
+/// are under 3e-18 here) instead of calling the library.
+const SMALL_ANGLE: f64 = 0.25;
+
+/// (sin x, cos x): for the small angles of one step (|x| < 0.25) by their Taylor series
+/// to within 1e-17 (a few multiplies, no range reduction), else the library's
+/// `sin_cos`. Every step of a commanded robot turns by such an angle.
+#[inline]
+pub fn sin_cos(x: f64) -> (f64, f64) {
+    if x.abs() >= SMALL_ANGLE {
+        return x.sin_cos();
+    }
+    let x2 = x * x;
+    let s = x
+        * (1.0
+            - x2 / 6.0
+                * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (1.0 - x2 / 110.0)))));
+    let c = 1.0
+        - x2 / 2.0
+            * (1.0
+                - x2 / 12.0
+                    * (1.0
+                        - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0 * (1.0 - x2 / 132.0)))));
+    (s, c)
+}
+
 /// Body-frame displacement `robot_t_from_robot_t+dt` for the body twist `twist` held
 /// for `dt` seconds.
 ///
@@ -18,12 +44,12 @@ const SERIES_BELOW: f64 = 1e-4;
 /// Δx = (v_x·sin φ/φ − v_y·(1 − cos φ)/φ)·Δt,  Δy = (v_x·(1 − cos φ)/φ + v_y·sin φ/φ)·Δt,
 /// Δθ = φ.
 ///
-/// One `sin_cos` per call; (1 − cos φ) is formed as sin²φ/(1 + cos φ) where cos φ > 0
+/// One [`sin_cos`] per call; (1 − cos φ) is formed as sin²φ/(1 + cos φ) where cos φ > 0
 /// so that no digits cancel for small φ.
 #[inline]
 pub fn exp(twist: Twist, dt: f64) -> Isometry2<f64> {
     let phi = twist.omega * dt;
-    let (s, c) = phi.sin_cos();
+    let (s, c) = sin_cos(phi);
     let (a, b) = ratios(phi, s, c);
     let dx = (a * twist.vx - b * twist.vy) * dt;
     let dy = (b * twist.vx + a * twist.vy) * dt;

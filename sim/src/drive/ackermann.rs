@@ -191,7 +191,7 @@ impl DriveModel for Ackermann {
         let t1 = t_move.min(dt);
         if t1 > 0.0 {
             let (delta, dist) = se2::rk4(t1, SUBSTEPS, |t| {
-                let (sn, c) = (a0 + rate * t).sin_cos();
+                let (sn, c) = crate::se2::sin_cos(a0 + rate * t);
                 (v * c, v * sn / d)
             });
             se2::compose(pose, &delta);

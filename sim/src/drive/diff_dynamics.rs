@@ -62,18 +62,6 @@ struct Mode {
 }
 
 impl Mode {
-    /// g(t) = (1 − e^(−at))/a and h(t) = ∫₀ᵗ g = (t − g)/a, without cancellation.
-    fn g_h(&self, t: f64) -> (f64, f64) {
-        let at = self.a * t;
-        let g = -(-at).exp_m1() / self.a;
-        let h = if at < 1e-2 {
-            // t²/2 − a t³/6 + a² t⁴/24 − a³ t⁵/120
-            t * t * (0.5 - at / 6.0 * (1.0 - at / 4.0 * (1.0 - at / 5.0)))
-        } else {
-            (t - g) / self.a
-        };
-        (g, h)
-    }
 
     /// Whether x₀ is the steady state b/a to within 1e-13 (relative, or absolute near
     /// zero): the exponential has settled, and freezing it changes nothing measurable.
@@ -85,17 +73,60 @@ impl Mode {
         (x0 - steady).abs() <= 1e-13 * (1.0 + steady.abs())
     }
 
-    /// (x(t), ∫₀ᵗ x) from one g: x = x₀ + (b − a x₀)·g, ∫ = x₀ g + b h.
-    fn at(&self, x0: f64, t: f64) -> (f64, f64) {
-        let (g, h) = self.g_h(t);
+    /// g and h (see [`Mode::g_h_from`]) at the quadrature nodes c₁·dt, dt/2, c₃·dt and at dt,
+    /// and e^(−a·dt), from three `exp_m1`: c₃ = 1 − c₁, so e^(−a c₃ dt) − 1 =
+    /// (E(dt) − E(c₁ dt))/(1 + E(c₁ dt)) with E(t) = e^(−at) − 1, without cancellation.
+    fn nodes(&self, dt: f64) -> Nodes {
+        let e = |t: f64| (-self.a * t).exp_m1();
+        let t = [
+            GAUSS_LEGENDRE_3[0].0 * dt,
+            GAUSS_LEGENDRE_3[1].0 * dt,
+            GAUSS_LEGENDRE_3[2].0 * dt,
+            dt,
+        ];
+        let (e1, eh, ef) = (e(t[0]), e(t[1]), e(dt));
+        let ex = [e1, eh, (ef - e1) / (1.0 + e1), ef];
+        let mut g = [0.0; 4];
+        let mut h = [0.0; 4];
+        for k in 0..4 {
+            (g[k], h[k]) = self.g_h_from(t[k], ex[k]);
+        }
+        Nodes { g, h, decay: 1.0 + ef }
+    }
+
+    /// g(t) = (1 − e^(−at))/a and h(t) = ∫₀ᵗ g = (t − g)/a, without cancellation, given
+    /// E = e^(−at) − 1.
+    fn g_h_from(&self, t: f64, e: f64) -> (f64, f64) {
+        let at = self.a * t;
+        let g = -e / self.a;
+        let h = if at < 1e-2 {
+            // t²/2 − a t³/6 + a² t⁴/24 − a³ t⁵/120
+            t * t * (0.5 - at / 6.0 * (1.0 - at / 4.0 * (1.0 - at / 5.0)))
+        } else {
+            (t - g) / self.a
+        };
+        (g, h)
+    }
+
+    /// (x(t), ∫₀ᵗ x) at node k of `n`: x = x₀ + (b − a x₀)·g, ∫ = x₀ g + b h.
+    fn at(&self, n: &Nodes, k: usize, x0: f64) -> (f64, f64) {
+        let (g, h) = (n.g[k], n.h[k]);
         (x0 + (self.b - self.a * x0) * g, x0 * g + self.b * h)
     }
 
-    /// (x(t), ∫₀ᵗ x) = (x₀ e^(−at) + b g, x₀ g + b h).
-    fn advance(&self, x0: f64, t: f64) -> (f64, f64) {
-        let (g, h) = self.g_h(t);
-        (x0 * (-self.a * t).exp() + self.b * g, x0 * g + self.b * h)
+    /// (x(dt), ∫₀ᵈᵗ x) = (x₀ e^(−a dt) + b g, x₀ g + b h).
+    fn advance(&self, n: &Nodes, x0: f64) -> (f64, f64) {
+        let (g, h) = (n.g[3], n.h[3]);
+        (x0 * n.decay + self.b * g, x0 * g + self.b * h)
     }
+}
+
+/// A mode's g and h at the three quadrature nodes and at the step's end (index 3), and
+/// e^(−a·dt).
+struct Nodes {
+    g: [f64; 4],
+    h: [f64; 4],
+    decay: f64,
 }
 
 impl DiffDynamics {
@@ -225,21 +256,25 @@ impl DriveModel for DiffDynamics {
             self.roll_steady(s, tq, dt);
             return;
         }
-        let (s1, s_int) = ms.advance(s0, dt);
-        let (d1, d_int) = md.advance(d0, dt);
+        let (ns, nd) = (ms.nodes(dt), md.nodes(dt));
+        let (s1, s_int) = ms.advance(&ns, s0);
+        let (d1, d_int) = md.advance(&nd, d0);
         // x = ∫ v cos θ, y = ∫ v sin θ in the step's start frame, v = r·s(t)/2 and
         // θ(t) = (r/D)·∫δ exact, by Gauss–Legendre quadrature.
         let (mut x, mut y) = (0.0, 0.0);
-        for (node, weight) in GAUSS_LEGENDRE_3 {
-            let t = node * dt;
-            let (st, _) = ms.at(s0, t);
-            let (_, turned) = md.at(d0, t);
-            let (sn, c) = (rad * turned / sep).sin_cos();
+        for (k, (_, weight)) in GAUSS_LEGENDRE_3.into_iter().enumerate() {
+            let (st, _) = ms.at(&ns, k, s0);
+            let (_, turned) = md.at(&nd, k, d0);
+            let (sn, c) = se2::sin_cos(rad * turned / sep);
             let v = rad * st / 2.0;
             x += weight * v * c;
             y += weight * v * sn;
         }
-        let delta = Isometry2::new(nalgebra::Vector2::new(x * dt, y * dt), rad * d_int / sep);
+        let (sn, c) = se2::sin_cos(rad * d_int / sep);
+        let delta = Isometry2::from_parts(
+            nalgebra::Translation2::new(x * dt, y * dt),
+            nalgebra::UnitComplex::from_cos_sin_unchecked(c, sn),
+        );
         se2::compose(pose, &delta);
         s.wheel_rates = [(s1 - d1) / 2.0, (s1 + d1) / 2.0];
         s.wheel_angles[0] += (s_int - d_int) / 2.0;
