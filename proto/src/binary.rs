@@ -76,7 +76,7 @@ pub fn encode_frame(frame: &Frame) -> Vec<u8> {
             out.extend_from_slice(&v.to_le_bytes());
         }
         out.push(u8::from(r.saturated) | u8::from(r.stalled) << 1);
-        out.push(crate::columns::drive_index(r.drive.kind()));
+        out.push(r.drive.kind().index() as u8);
         r.drive.write_le(&mut scratch, &mut out);
     }
     out

@@ -97,17 +97,12 @@ pub fn encode_rows(step: u64, time: f64, server: &str, rows: &[Row]) -> Vec<u8> 
         rows.iter()
             .map(|r| u8::from(r.saturated) | u8::from(r.stalled) << 1),
     );
-    out.extend(rows.iter().map(|r| drive_index(r.drive.kind())));
+    out.extend(rows.iter().map(|r| r.drive.kind().index() as u8));
     let mut scratch = Vec::with_capacity(8);
     for r in rows {
         r.drive.write_le(&mut scratch, &mut out);
     }
     out
-}
-
-/// A drive type's index in [`DriveKind::ALL`], as frames carry it.
-pub(crate) fn drive_index(kind: DriveKind) -> u8 {
-    DriveKind::ALL.iter().position(|k| *k == kind).unwrap_or(0) as u8
 }
 
 fn malformed(what: impl Into<String>) -> ProtoError {

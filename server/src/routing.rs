@@ -32,10 +32,17 @@ impl Server {
     /// of several servers, or is a spawn while a `server/<id>` token has sent no roster
     /// yet: then it is checked again against fresh rosters ([`Net::recheck`]).
     pub(crate) fn names_unknown(&self, req: &Request) -> bool {
+        // A spawn waits for the roster of a token just seen, so that neither a new
+        // server nor a stray token splits or swallows the default.
+        if let Ok(Body::Spawn(_)) = &req.body {
+            return self.net.membership().pending();
+        }
+        let m = self.net.membership();
+        // Alone, a server has no fresher rosters to look in: the ids are not gathered.
+        if m.servers().len() <= 1 {
+            return false;
+        }
         let ids: Vec<&String> = match &req.body {
-            // A spawn waits for the roster of a token just seen, so that neither a new
-            // server nor a stray token splits or swallows the default.
-            Ok(Body::Spawn(_)) => return self.net.membership().pending(),
             Ok(Body::Despawn(d)) => d.ids.iter().collect(),
             Ok(Body::Control(ControlRequest::Step {
                 commands, scans, ..
@@ -48,11 +55,8 @@ impl Server {
             _ => return false,
         };
         let now = Instant::now();
-        let m = self.net.membership();
-        m.servers().len() > 1
-            && ids
-                .into_iter()
-                .any(|id| self.unknown(&m, id, now) == Some(Refused::Nowhere))
+        ids.into_iter()
+            .any(|id| self.unknown(&m, id, now) == Some(Refused::Nowhere))
     }
 
     /// Whether robot `id` is unknown for a request's checks at `now`, and how: a robot

@@ -261,13 +261,7 @@ impl Seen {
         match self {
             Seen::Segment(s) => s.ray(dir),
             Seen::Circle(c) => c.ray(dir),
-            Seen::Parts(segments, discs) => {
-                let hits = segments
-                    .iter()
-                    .filter_map(|s| s.ray(dir))
-                    .chain(discs.iter().filter_map(|c| c.ray(dir)));
-                hits.reduce(f64::min)
-            }
+            Seen::Parts(segments, discs) => shape::first_hit(segments, discs, dir),
         }
     }
 }

@@ -20,8 +20,7 @@ const PALETTE: [[u8; 3]; 8] = [
 
 /// An RGB colour per drive type.
 pub fn color(kind: DriveKind) -> [u8; 3] {
-    let i = DriveKind::ALL.iter().position(|k| *k == kind).unwrap_or(0);
-    PALETTE[i % PALETTE.len()]
+    PALETTE[kind.index() % PALETTE.len()]
 }
 
 /// What to draw for one robot, in the world frame.

@@ -240,6 +240,12 @@ impl DriveKind {
     /// Every drive type, in registry order (the binary frame's drive index).
     pub const ALL: &'static [DriveKind] = <DriveKind as strum::VariantArray>::VARIANTS;
 
+    /// This type's place in [`DriveKind::ALL`]: the drive index binary and columnar frames
+    /// carry.
+    pub fn index(self) -> usize {
+        DriveKind::ALL.iter().position(|k| *k == self).unwrap_or(0)
+    }
+
     /// The wire name.
     pub fn as_str(self) -> &'static str {
         self.into()

@@ -109,11 +109,10 @@ impl Server {
     ) -> Result<Vec<u8>, Refusal> {
         self.require_lockstep()?;
         let ids = batch.names.ids();
-        let handles = match self.batch_handles.take() {
+        let mut handles = match self.batch_handles.take() {
             Some((names, handles)) if Arc::ptr_eq(&names, &batch.names) => handles,
             _ => ids.iter().map(|id| self.world.handle(id)).collect(),
         };
-        let mut handles = handles;
         let mut here = Vec::with_capacity(batch.commands.len());
         let mut elsewhere = Vec::new();
         for (k, cmd) in &batch.commands {

@@ -176,6 +176,16 @@ pub fn ray_outside(shape: &Shape, origin: &Point2<f64>, dir: &Vector2<f64>) -> O
         _ => {}
     }
     let (segments, discs) = ray_parts(shape, origin);
+    first_hit(&segments, &discs, dir)
+}
+
+/// The least hit along `dir` on these parts ([`ray_parts`]), if any.
+#[inline]
+pub fn first_hit(
+    segments: &[SegmentFrom],
+    discs: &[CircleFrom],
+    dir: &Vector2<f64>,
+) -> Option<f64> {
     let hits = segments
         .iter()
         .filter_map(|s| s.ray(dir))
