@@ -38,6 +38,9 @@ FIXED_ORDER = ("figures.json", "network.json", "irsim.json")
 
 # The stepping target drawn on the plot (issue 7: 1M robots on 2 threads).
 STEP_TARGET = 2e8
+# The commanded-fleet target drawn beside it (issue 19: 100k robots, 2 threads, a new
+# command for every robot every step).
+COMMANDED_TARGET = 1.5e8
 
 
 # --------------------------------------------------------------------------
@@ -193,23 +196,78 @@ def table_lines(records: list[tuple[str, dict]]) -> list[str]:
     return lines
 
 
+def find_figure(records: list[tuple[str, dict]], file: str, name: str) -> dict | None:
+    """The figure called `name` in the record of `file`, if any."""
+    for fname, record in records:
+        if fname == file:
+            for fig in record.get("figures", []):
+                if isinstance(fig, dict) and fig.get("name") == name:
+                    return fig
+    return None
+
+
+# The commanded-fleet step against the numpy step, both on one thread (issue 19, item 1).
+COMMANDED_ONE = "step, 100000 robots, 1 thread(s), a new command every step"
+NUMPY_ONE = "numpy exact-arc step, 100000 differential robots, new wheel speeds every step"
+NUMPY_RATIO_TARGET = 10.0
+
+
+def derived_figures(records: list[tuple[str, dict]]) -> list[dict]:
+    """Figures computed from two files of the same bench/run: the commanded mixed fleet
+    on one thread over the numpy step of differential robots (medians, and the worst
+    and best pairing of their ranges)."""
+    ours = find_figure(records, "figures.json", COMMANDED_ONE)
+    theirs = find_figure(records, "numpy.json", NUMPY_ONE)
+    if not ours or not theirs:
+        return []
+    try:
+        med = float(ours["median"]) / float(theirs["median"])
+        lo = float(ours["min"]) / float(theirs["max"])
+        hi = float(ours["max"]) / float(theirs["min"])
+    except (KeyError, TypeError, ValueError, ZeroDivisionError):
+        return []
+    return [{
+        "name": "commanded mixed fleet (100k, 1 thread) / numpy exact-arc step "
+                "(100k differential, 1 thread), same run",
+        "target": f"≥ {NUMPY_RATIO_TARGET:g}", "median": med, "min": lo, "max": hi,
+        "unit": "×", "pass": med >= NUMPY_RATIO_TARGET,
+    }]
+
+
+def target_lines(records: list[tuple[str, dict]]) -> list[str]:
+    """Every figure with a target, its median and whether it is met, for the terminal."""
+    lines = ["figures with a target:"]
+    for name, record in records:
+        for fig in record.get("figures", []):
+            if isinstance(fig, dict) and fig.get("target"):
+                median = fig.get("median")
+                lines.append(
+                    f"  [{fmt_pass(fig.get('pass')) or '?'}] {name}: {fig.get('name', '')}: "
+                    f"{fmt_num(median) if median is not None else '—'} {fig.get('unit', '')} "
+                    f"(target {fig['target']})")
+    return lines
+
+
 # --------------------------------------------------------------------------
 # The plot
 # --------------------------------------------------------------------------
 
 
-def collect_series(records: list[tuple[str, dict]]) -> dict[int, list[dict]]:
-    """Series points of every file, by thread count, each list sorted by fleet size."""
-    by_threads: dict[int, list[dict]] = {}
+def collect_series(records: list[tuple[str, dict]]) -> dict[tuple[str, int], list[dict]]:
+    """Series points of every file, by (kind, thread count), each list sorted by fleet
+    size. A point's kind is "held" (commands held, the cached step) unless it says
+    otherwise ("commanded": a new command for every robot every step)."""
+    by_threads: dict[tuple[str, int], list[dict]] = {}
     for name, record in records:
         for point in record.get("series", []) or []:
             try:
                 threads, robots = int(point["threads"]), int(point["robots"])
                 median = float(point["median"])
+                kind = str(point.get("kind", "held"))
             except (KeyError, TypeError, ValueError):
                 print(f"warning: {name}: skipping series point {point!r}", file=sys.stderr)
                 continue
-            by_threads.setdefault(threads, []).append({
+            by_threads.setdefault((kind, threads), []).append({
                 "robots": robots, "median": median,
                 "min": point.get("min"), "max": point.get("max"),
             })
@@ -218,15 +276,16 @@ def collect_series(records: list[tuple[str, dict]]) -> dict[int, list[dict]]:
     return dict(sorted(by_threads.items()))
 
 
-def write_plot(series: dict[int, list[dict]], png: str) -> None:
-    """robot-steps/s against fleet size, one line per thread count, to png."""
+def write_plot(series: dict[tuple[str, int], list[dict]], png: str) -> None:
+    """robot-steps/s against fleet size, one line per kind and thread count, to png:
+    held commands solid, commanded (a new command every step) dashed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7.5, 4.8), dpi=120)
-    for threads, points in series.items():
+    for (kind, threads), points in series.items():
         xs = [p["robots"] for p in points]
         ys = [p["median"] for p in points]
         # Error bars from the median down to min and up to max (none when unknown).
@@ -234,10 +293,14 @@ def write_plot(series: dict[int, list[dict]], png: str) -> None:
                  for p in points]
         above = [float(p["max"]) - p["median"] if p["max"] is not None else 0.0
                  for p in points]
-        ax.errorbar(xs, ys, yerr=[below, above], marker="o", capsize=4,
-                    label=f"{threads} thread{'s' if threads != 1 else ''}")
+        ax.errorbar(xs, ys, yerr=[below, above], capsize=4,
+                    marker="o" if kind == "held" else "s",
+                    linestyle="-" if kind == "held" else ":",
+                    label=f"{kind}, {threads} thread{'s' if threads != 1 else ''}")
     ax.axhline(STEP_TARGET, linestyle="--", color="grey",
-               label=f"target {fmt_num(STEP_TARGET)} robot-steps/s")
+               label=f"held target {fmt_num(STEP_TARGET)} (1M robots, 2 threads)")
+    ax.axhline(COMMANDED_TARGET, linestyle="-.", color="silver",
+               label=f"commanded target {fmt_num(COMMANDED_TARGET)} (100k, 2 threads)")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("fleet size (robots)")
@@ -306,6 +369,9 @@ def main() -> int:
     if not os.path.isdir(args.in_dir):
         p.error(f"no such directory: {args.in_dir}")
     records = read_records(args.in_dir)
+    derived = derived_figures(records)
+    if derived:
+        records.append(("derived (from the files above)", {"figures": derived}))
 
     notes = None
     if args.notes:
@@ -334,6 +400,7 @@ def main() -> int:
         f.write("\n".join(report_lines(records, png_link, notes)).rstrip("\n") + "\n")
     print(f"wrote {args.md} ({sum(len(r.get('figures', [])) for _, r in records)} figures "
           f"from {len(records)} files)", file=sys.stderr)
+    print("\n".join(target_lines(records)))
     return 0
 
 

@@ -54,7 +54,7 @@ fn rate(world: &mut World, pool: &rayon::ThreadPool, reps: usize) -> (f64, f64) 
 
 fn main() {
     // `cargo bench` passes `--bench`. Words after `--` pick sections (`memory`, `step`,
-    // `transient`, `frames`, `timeouts`, `spawn`); a partial run prints its figures and
+    // `transient`, `commanded`, `frames`, `timeouts`, `spawn`); a partial run prints its figures and
     // leaves `figures.json` alone.
     let only: Vec<String> = std::env::args()
         .skip(1)
@@ -237,6 +237,15 @@ fn main() {
         );
     }
 
+    // A commanded fleet: a new command for every robot every step (a controller or a
+    // policy in the loop), so that no step is cached. Commands are applied by handle
+    // between the steps, outside the timing; 1 and 2 threads alternate in pairs.
+    if run("commanded") {
+        for &n in &[1_000usize, 10_000, 100_000, 1_000_000] {
+            commanded(&mut rec, &pools, n);
+        }
+    }
+
     // Frames of 10k robots: gathering the states, then encoding time and size, JSON
     // against binary.
     if run("frames") {
@@ -250,6 +259,112 @@ fn main() {
     }
     if only.is_empty() {
         rec.write("figures");
+    }
+}
+
+/// Steps of a fleet of `n` whose every robot gets a new command before every step (two
+/// sets of twists, alternating), on 1 and 2 threads in pairs: robot-steps/s of the steps
+/// alone, their ratio, and (once) of steps with the commands applied inside the timing.
+fn commanded(rec: &mut Record, pools: &[rayon::ThreadPool; 2], n: usize) {
+    let mut world = fleet(n);
+    let handles: Vec<_> = (0..n)
+        .map(|i| world.handle(&format!("r{i}")).expect("spawned"))
+        .collect();
+    let sets: Vec<Vec<fleetsim_proto::Command>> = (0..2)
+        .map(|round| {
+            (0..n)
+                .map(|i| {
+                    let k = i as f64 * 1e-3 + round as f64;
+                    fleetsim_proto::Command::twist(fleetsim_proto::Twist::new(
+                        0.3 - 0.05 * round as f64,
+                        0.1,
+                        0.2 + k.sin() * 0.1,
+                    ))
+                })
+                .collect()
+        })
+        .collect();
+    let batches: Vec<Vec<_>> = sets
+        .iter()
+        .map(|set| handles.iter().copied().zip(set.iter()).collect())
+        .collect();
+    let mut round = 0usize;
+    let mut command = |world: &mut World| {
+        world
+            .command_handles(&batches[round & 1], |_| "", 0.0)
+            .expect("valid commands");
+        round += 1;
+    };
+    // Past the first transients (wheels at speed, steering near its set-points).
+    for _ in 0..200 {
+        command(&mut world);
+        world.step(DT);
+    }
+    let reps = (2_000_000 / n).clamp(4, 400);
+    let mut rate = |world: &mut World, pool: &rayon::ThreadPool| {
+        let mut spent = 0.0;
+        for _ in 0..reps {
+            command(world);
+            let t = Instant::now();
+            pool.install(|| world.step(DT));
+            spent += t.elapsed().as_secs_f64();
+        }
+        (n * reps) as f64 / spent
+    };
+    let (mut one, mut two, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..11 {
+        let (a, b) = (rate(&mut world, &pools[0]), rate(&mut world, &pools[1]));
+        one.push(a);
+        two.push(b);
+        ratios.push(b / a);
+    }
+    for (threads, rates) in [(1usize, one), (2, two)] {
+        let r = stats(rates);
+        rec.point_of("commanded", n, threads, r);
+        let (target, pass) = if n == 100_000 && threads == 2 {
+            (Some("≥ 1.5e8"), Some(r.0 >= 1.5e8))
+        } else {
+            (None, None)
+        };
+        rec.figure(
+            &format!("step, {n} robots, {threads} thread(s), a new command every step"),
+            target,
+            r,
+            "robot-steps/s",
+            pass,
+        );
+    }
+    let r = stats(ratios);
+    let (target, pass) = if n == 100_000 {
+        (Some("≥ 1.8"), Some(r.0 >= 1.8))
+    } else {
+        (None, None)
+    };
+    rec.figure(
+        &format!("step, {n} robots, 2 threads / 1 thread, a new command every step (paired)"),
+        target,
+        r,
+        "×",
+        pass,
+    );
+    if n == 100_000 {
+        // What a loop pays per step: the commands (by handle, each checked) and the step.
+        let mut rates = Vec::new();
+        for _ in 0..11 {
+            let t = Instant::now();
+            for _ in 0..reps {
+                command(&mut world);
+                pools[1].install(|| world.step(DT));
+            }
+            rates.push((n * reps) as f64 / t.elapsed().as_secs_f64());
+        }
+        rec.figure(
+            &format!("commands applied and stepped, {n} robots, 2 threads"),
+            None,
+            stats(rates),
+            "robot-steps/s",
+            None,
+        );
     }
 }
 

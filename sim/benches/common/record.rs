@@ -59,11 +59,24 @@ impl Record {
         }));
     }
 
-    /// A point of the stepping plot.
+    /// A point of the stepping plot's held-command curve.
     #[allow(dead_code)]
-    pub fn point(&mut self, robots: usize, threads: usize, (median, min, max): (f64, f64, f64)) {
+    pub fn point(&mut self, robots: usize, threads: usize, r: (f64, f64, f64)) {
+        self.point_of("held", robots, threads, r);
+    }
+
+    /// A point of one curve (`kind`: "held", "commanded") of the stepping plot.
+    #[allow(dead_code)]
+    pub fn point_of(
+        &mut self,
+        kind: &str,
+        robots: usize,
+        threads: usize,
+        (median, min, max): (f64, f64, f64),
+    ) {
         self.series.push(json!({
-            "robots": robots, "threads": threads, "median": median, "min": min, "max": max,
+            "kind": kind, "robots": robots, "threads": threads, "median": median,
+            "min": min, "max": max,
         }));
     }
 
