@@ -1,4 +1,4 @@
-//! Exact planar (SE(2)) motion for a constant body twist, and RK4 on substeps.
+//! Exact planar (SE(2)) motion for a constant body twist, the small-angle series it rests on, and a quadrature rule.
 
 use fleetsim_proto::Twist;
 use nalgebra::{Isometry2, Translation2, UnitComplex};
@@ -6,31 +6,68 @@ use nalgebra::{Isometry2, Translation2, UnitComplex};
 /// Below this |φ| = |ω·Δt| the ratios sin φ/φ and (1 − cos φ)/φ use their series.
 const SERIES_BELOW: f64 = 1e-4;
 
-/// Below this |x|, [`sin_cos`] sums the Taylor series (to x¹¹ and x¹², whose remainders
-/// are under 3e-18 here) instead of calling the library.
+/// Below this |x|, [`sin_cos`] and [`sin_cos_ratios`] sum the Taylor series (to x¹¹ and
+/// x¹², whose remainders are under 3e-18 here) instead of calling the library.
 const SMALL_ANGLE: f64 = 0.25;
 
+/// sin x/x and (1 − cos x)/x for |x| < [`SMALL_ANGLE`], by their Taylor series in
+/// Horner form with the reciprocal factorial ratios as constants: multiplies only (a
+/// division by 6.0 is not rounded like a product by 1/6, so the compiler would keep every
+/// division; the products differ from them by an ulp, the series by under 1e-17).
+#[inline(always)]
+fn series(x: f64) -> (f64, f64) {
+    const fn r(k: f64) -> f64 {
+        1.0 / k
+    }
+    let x2 = x * x;
+    let a = 1.0
+        - x2 * r(6.0)
+            * (1.0
+                - x2 * r(20.0)
+                    * (1.0 - x2 * r(42.0) * (1.0 - x2 * r(72.0) * (1.0 - x2 * r(110.0)))));
+    let b = x
+        * 0.5
+        * (1.0
+            - x2 * r(12.0)
+                * (1.0
+                    - x2 * r(30.0)
+                        * (1.0 - x2 * r(56.0) * (1.0 - x2 * r(90.0) * (1.0 - x2 * r(132.0))))));
+    (a, b)
+}
+
 /// (sin x, cos x): for the small angles of one step (|x| < 0.25) by their Taylor series
-/// to within 1e-17 (a few multiplies, no range reduction), else the library's
-/// `sin_cos`. Every step of a commanded robot turns by such an angle.
+/// to within 1e-17 (a few multiplies, no range reduction, no division), else the
+/// library's `sin_cos`. Every step of a commanded robot turns by such an angle.
 #[inline]
 pub fn sin_cos(x: f64) -> (f64, f64) {
     if x.abs() >= SMALL_ANGLE {
         return x.sin_cos();
     }
-    let x2 = x * x;
-    let s = x
-        * (1.0
-            - x2 / 6.0
-                * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (1.0 - x2 / 110.0)))));
-    let c = 1.0
-        - x2 / 2.0
-            * (1.0
-                - x2 / 12.0
-                    * (1.0
-                        - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0 * (1.0 - x2 / 132.0)))));
-    (s, c)
+    let (a, b) = series(x);
+    (x * a, 1.0 - x * b)
 }
+
+/// (sin x, cos x, sin x/x, (1 − cos x)/x), each continuous through x = 0: by the series
+/// of [`sin_cos`] for |x| < 0.25, else from the library's `sin_cos` (and no digits
+/// cancel in 1 − cos x: it is formed as sin²x/(1 + cos x) where cos x > 0).
+#[inline]
+pub fn sin_cos_ratios(x: f64) -> [f64; 4] {
+    if x.abs() >= SMALL_ANGLE {
+        let (s, c) = x.sin_cos();
+        let (a, b) = ratios(x, s, c);
+        return [s, c, a, b];
+    }
+    let (a, b) = series(x);
+    [x * a, 1.0 - x * b, a, b]
+}
+
+/// 3-point Gauss–Legendre nodes on [0, 1] ((1 ∓ √(3/5))/2, 1/2) and their weights: exact
+/// for polynomials of degree 5, an error of order h⁷·f⁽⁶⁾ on a step of length h.
+pub const GAUSS_LEGENDRE_3: [(f64, f64); 3] = [
+    (0.112_701_665_379_258_31, 5.0 / 18.0),
+    (0.5, 8.0 / 18.0),
+    (0.887_298_334_620_741_7, 5.0 / 18.0),
+];
 
 /// Body-frame displacement `robot_t_from_robot_t+dt` for the body twist `twist` held
 /// for `dt` seconds.
@@ -44,13 +81,11 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
 /// Δx = (v_x·sin φ/φ − v_y·(1 − cos φ)/φ)·Δt,  Δy = (v_x·(1 − cos φ)/φ + v_y·sin φ/φ)·Δt,
 /// Δθ = φ.
 ///
-/// One [`sin_cos`] per call; (1 − cos φ) is formed as sin²φ/(1 + cos φ) where cos φ > 0
-/// so that no digits cancel for small φ.
+/// One [`sin_cos_ratios`] per call: for the small turns of a step, a few multiplies.
 #[inline]
 pub fn exp(twist: Twist, dt: f64) -> Isometry2<f64> {
     let phi = twist.omega * dt;
-    let (s, c) = sin_cos(phi);
-    let (a, b) = ratios(phi, s, c);
+    let [s, c, a, b] = sin_cos_ratios(phi);
     let dx = (a * twist.vx - b * twist.vy) * dt;
     let dy = (b * twist.vx + a * twist.vy) * dt;
     Isometry2::from_parts(
@@ -100,43 +135,40 @@ pub fn compose(pose: &mut Isometry2<f64>, delta: &Isometry2<f64>) {
     pose.rotation.renormalize_fast();
 }
 
-/// Integrate the unicycle ẋ = u(t)·cos θ, ẏ = u(t)·sin θ, θ̇ = ω(t) over `dt` with the
-/// classical 4th-order Runge–Kutta method on `substeps` equal substeps, for inputs
-/// `f(t) = (u, ω)` that vary within the step (t from 0 to `dt`).
-///
-/// Returns the body-frame displacement (as [`exp`] does) and the path integral ∫u dt
-/// (for wheel angles). The kinematics of every steered or torque-driven model reduce to
-/// this form (lecture 2.2.1 (*), 2.2.3, 2.2.4); it is used only where the inputs change
-/// inside a step, since [`exp`] is exact for constant ones.
-pub fn rk4(dt: f64, substeps: u32, f: impl Fn(f64) -> (f64, f64)) -> (Isometry2<f64>, f64) {
-    let n = substeps.max(1);
-    let h = dt / f64::from(n);
-    // State (x, y, θ, s) relative to the step's start frame.
-    let deriv = |t: f64, th: f64| {
-        let (u, w) = f(t);
-        let (s, c) = th.sin_cos();
-        [u * c, u * s, w, u]
-    };
-    let mut st = [0.0f64; 4];
-    for i in 0..n {
-        let t = f64::from(i) * h;
-        let k1 = deriv(t, st[2]);
-        let k2 = deriv(t + h / 2.0, st[2] + h / 2.0 * k1[2]);
-        let k3 = deriv(t + h / 2.0, st[2] + h / 2.0 * k2[2]);
-        let k4 = deriv(t + h, st[2] + h * k3[2]);
-        for j in 0..4 {
-            st[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
-        }
-    }
-    (
-        Isometry2::new(nalgebra::Vector2::new(st[0], st[1]), st[2]),
-        st[3],
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn series_match_the_library_through_the_switch() {
+        // Across the small-angle range, its edge and past it: sin, cos within an ulp or
+        // two of the library's (2.5e-16), the ratios within 2e-16 of sin x/x and
+        // (1 − cos x)/x from the library's sin and cos.
+        for k in -3000..=3000 {
+            let x = f64::from(k) * 1e-4;
+            let [s, c, a, b] = sin_cos_ratios(x);
+            let (ls, lc) = x.sin_cos();
+            assert!((s - ls).abs() <= 2.5e-16, "sin {x}: {s} {ls}");
+            assert!((c - lc).abs() <= 2.5e-16, "cos {x}: {c} {lc}");
+            assert_eq!(
+                (s, c),
+                sin_cos(x),
+                "sin_cos and sin_cos_ratios agree at {x}"
+            );
+            if x != 0.0 {
+                assert!(
+                    (a - ls / x).abs() <= 2e-16,
+                    "sin x/x at {x}: {a} {}",
+                    ls / x
+                );
+                // (1 − cos x)/x without cancellation: sin²x/((1 + cos x)·x).
+                let lb = ls * ls / ((1.0 + lc) * x);
+                assert!((b - lb).abs() <= 2e-16, "(1 − cos x)/x at {x}: {b} {lb}");
+            } else {
+                assert_eq!((a, b), (1.0, 0.0));
+            }
+        }
+    }
 
     #[test]
     fn exp_matches_icc_rotation() {
@@ -180,13 +212,5 @@ mod tests {
             assert!((l.vy - t.vy).abs() < 1e-14, "{t:?} {l:?}");
             assert!((l.omega - t.omega).abs() < 1e-14, "{t:?} {l:?}");
         }
-    }
-
-    #[test]
-    fn rk4_reproduces_constant_twist() {
-        let (d, s) = rk4(0.3, 8, |_| (0.7, 1.3));
-        let e = exp(Twist::new(0.7, 0.0, 1.3), 0.3);
-        assert!((d.translation.vector - e.translation.vector).norm() < 1e-9);
-        assert!((s - 0.21).abs() < 1e-15);
     }
 }

@@ -7,10 +7,12 @@
 //! the steering rate (u₂). Users may instead give a steering-angle set-point, tracked at
 //! `max_steer_rate`.
 //!
-//! Integration of one step: while α moves (at a constant rate, so α(t) is exact) the
-//! pose is integrated by classical RK4 on [`SUBSTEPS`] substeps ([`se2::rk4`]); from the
-//! moment α reaches its set-point or limit it is constant and the rest of the step is an
-//! exact arc ([`se2::exp`]).
+//! Integration of one step: while α moves (at a constant rate, so α(t) = α₀ + α̇t is
+//! exact), the heading θ(t) = (v/d)∫sin α and the rear axle's path ∫v cos α have closed
+//! forms, and the position ∫v cos α·(cos θ, sin θ) — a Fresnel-type integral with none —
+//! is taken by 3-point Gauss–Legendre quadrature on the exact integrand
+//! ([`Ackermann::steering`]); from the moment α reaches its set-point or limit it is
+//! constant and the rest of the step is an exact arc ([`se2::exp`]).
 //!
 //! Front wheel angles (the corrected Ackermann equation, see NOTES.md):
 //! cot α_outer − cot α_inner = D/d and cot α = cot α_inner + D/(2d); the inner wheel turns
@@ -29,8 +31,10 @@ use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ErrorCode, Proto
 use nalgebra::Isometry2;
 use std::f64::consts::FRAC_PI_2;
 
-/// RK4 substeps per step while the steering angle moves.
-pub const SUBSTEPS: u32 = 4;
+/// The most the heading or the steering angle turns within one quadrature panel of the
+/// moving phase (rad): a step of 10 ms takes one panel; longer steps or faster turns take
+/// more ([`Ackermann::steering`]).
+const PANEL_TURN: f64 = 0.25;
 
 model_newtype!(
     /// The Ackermann drive's equations over its parameters.
@@ -96,10 +100,59 @@ impl Ackermann {
     }
 }
 
+impl Ackermann {
+    /// The moving phase of lecture 2.2.4's kinematics, ẋ = v cos α cos θ,
+    /// ẏ = v cos α sin θ, θ̇ = (v/d) sin α, α̇ = rate, over `t1` seconds from α₀ in the
+    /// body frame at its start: the body-frame displacement, the rear axle's path and
+    /// the heading turned.
+    ///
+    /// With φ = rate·t, S = sin φ/φ and C = (1 − cos φ)/φ (continuous through rate = 0):
+    /// θ(t) = (v t/d)(sin α₀·S + cos α₀·C) and path(t) = v t (cos α₀·S − sin α₀·C),
+    /// exactly; x and y are ∫v cos α(t)·(cos θ(t), sin θ(t)) dt by 3-point Gauss–Legendre
+    /// on panels over which θ and α each turn by at most [`PANEL_TURN`] (an error of order
+    /// h⁷ per panel: below 1e-15 m for a 10 ms step at 2 m/s on full lock).
+    pub fn steering(v: f64, d: f64, a0: f64, rate: f64, t1: f64) -> (Isometry2<f64>, f64, f64) {
+        let (sa, ca) = se2::sin_cos(a0);
+        // (cos α(t), θ(t), path(t)) in closed form.
+        let at = |t: f64| {
+            let [sp, cp, s1, c1] = se2::sin_cos_ratios(rate * t);
+            let cos_a = ca * cp - sa * sp;
+            let vt = v * t;
+            (cos_a, vt / d * (sa * s1 + ca * c1), vt * (ca * s1 - sa * c1))
+        };
+        let turn = (rate.abs() + v.abs() / d) * t1;
+        // At least one panel; a bound keeps a hostile step finite in time.
+        let panels = (turn / PANEL_TURN).ceil().clamp(1.0, 1024.0);
+        let h = t1 / panels;
+        let (mut x, mut y) = (0.0, 0.0);
+        for p in 0..panels as u32 {
+            let t0 = f64::from(p) * h;
+            for (c, w) in se2::GAUSS_LEGENDRE_3 {
+                let (cos_a, theta, _) = at(t0 + c * h);
+                let (st, ct) = se2::sin_cos(theta);
+                let u = w * v * cos_a;
+                x += u * ct;
+                y += u * st;
+            }
+        }
+        let (_, theta, path) = at(t1);
+        let (st, ct) = se2::sin_cos(theta);
+        (
+            Isometry2::from_parts(
+                nalgebra::Translation2::new(x * h, y * h),
+                nalgebra::UnitComplex::from_cos_sin_unchecked(ct, st),
+            ),
+            path,
+            theta,
+        )
+    }
+}
+
 impl DriveModel for Ackermann {
     type Input = Input;
     type State = State;
     const KIND: DriveKind = DriveKind::Ackermann;
+    type Prepared = ();
 
     fn validate(&self) -> Result<(), ProtoError> {
         bounded("wheelbase", self.wheelbase, limits::LENGTH)?;
@@ -190,13 +243,10 @@ impl DriveModel for Ackermann {
         let mut turn = 0.0;
         let t1 = t_move.min(dt);
         if t1 > 0.0 {
-            let (delta, dist) = se2::rk4(t1, SUBSTEPS, |t| {
-                let (sn, c) = crate::se2::sin_cos(a0 + rate * t);
-                (v * c, v * sn / d)
-            });
+            let (delta, dist, turned) = Self::steering(v, d, a0, rate, t1);
             se2::compose(pose, &delta);
             path += dist;
-            turn += delta.rotation.angle();
+            turn += turned;
             s.steer = if t1 == t_move { target } else { a0 + rate * t1 };
         }
         let t2 = dt - t1;

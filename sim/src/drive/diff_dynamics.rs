@@ -26,12 +26,7 @@ use fleetsim_proto::spec::DiffDynamicsParams;
 use fleetsim_proto::{Command, DriveKind, DriveSpec, DriveState, ErrorCode, ProtoError, Twist};
 use nalgebra::Isometry2;
 
-/// 3-point Gauss–Legendre nodes on [0, 1] ((1 ∓ √(3/5))/2, 1/2) and their weights.
-const GAUSS_LEGENDRE_3: [(f64, f64); 3] = [
-    (0.112_701_665_379_258_31, 5.0 / 18.0),
-    (0.5, 8.0 / 18.0),
-    (0.887_298_334_620_741_7, 5.0 / 18.0),
-];
+use crate::se2::GAUSS_LEGENDRE_3;
 
 model_newtype!(
     /// The torque-driven differential drive's equations over its parameters.
@@ -122,8 +117,9 @@ impl Mode {
 }
 
 /// A mode's g and h at the three quadrature nodes and at the step's end (index 3), and
-/// e^(−a·dt).
-struct Nodes {
+/// e^(−a·dt): functions of its rate a and dt alone.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Nodes {
     g: [f64; 4],
     h: [f64; 4],
     decay: f64,
@@ -246,6 +242,26 @@ impl DriveModel for DiffDynamics {
     }
 
     fn step(&self, pose: &mut Isometry2<f64>, s: &mut State, tq: &Torques, dt: f64) {
+        self.step_prepared(&self.prepare(dt), pose, s, tq, dt);
+    }
+
+    /// Both modes' [`Nodes`] for steps of `dt`: the six `exp_m1` of a step, which depend
+    /// on the parameters (the modes' rates K_tr/(A ± B)) and dt only.
+    type Prepared = [Nodes; 2];
+
+    fn prepare(&self, dt: f64) -> [Nodes; 2] {
+        let (ms, md) = self.modes(&Torques::default());
+        [ms.nodes(dt), md.nodes(dt)]
+    }
+
+    fn step_prepared(
+        &self,
+        [ns, nd]: &[Nodes; 2],
+        pose: &mut Isometry2<f64>,
+        s: &mut State,
+        tq: &Torques,
+        dt: f64,
+    ) {
         let (ms, md) = self.modes(tq);
         let [l, r] = s.wheel_rates;
         let (s0, d0) = (r + l, r - l);
@@ -256,15 +272,14 @@ impl DriveModel for DiffDynamics {
             self.roll_steady(s, tq, dt);
             return;
         }
-        let (ns, nd) = (ms.nodes(dt), md.nodes(dt));
-        let (s1, s_int) = ms.advance(&ns, s0);
-        let (d1, d_int) = md.advance(&nd, d0);
+        let (s1, s_int) = ms.advance(ns, s0);
+        let (d1, d_int) = md.advance(nd, d0);
         // x = ∫ v cos θ, y = ∫ v sin θ in the step's start frame, v = r·s(t)/2 and
         // θ(t) = (r/D)·∫δ exact, by Gauss–Legendre quadrature.
         let (mut x, mut y) = (0.0, 0.0);
         for (k, (_, weight)) in GAUSS_LEGENDRE_3.into_iter().enumerate() {
-            let (st, _) = ms.at(&ns, k, s0);
-            let (_, turned) = md.at(&nd, k, d0);
+            let (st, _) = ms.at(ns, k, s0);
+            let (_, turned) = md.at(nd, k, d0);
             let (sn, c) = se2::sin_cos(rad * turned / sep);
             let v = rad * st / 2.0;
             x += weight * v * c;

@@ -72,6 +72,7 @@ impl DriveModel for Differential {
     type Input = Wheels;
     type State = State;
     const KIND: DriveKind = DriveKind::Differential;
+    type Prepared = ();
 
     fn validate(&self) -> Result<(), ProtoError> {
         bounded("wheel_separation", self.wheel_separation, limits::LENGTH)?;

@@ -65,6 +65,7 @@ impl DriveModel for Mecanum {
     type Input = Wheels;
     type State = State;
     const KIND: DriveKind = DriveKind::Mecanum;
+    type Prepared = ();
 
     fn validate(&self) -> Result<(), ProtoError> {
         bounded("wheel_radius", self.wheel_radius, limits::LENGTH)?;

@@ -102,6 +102,30 @@ pub trait DriveModel: Copy {
         dt: f64,
     );
 
+    /// What a step of `dt` needs of the parameters alone (the torque-driven drive's
+    /// exponentials of its time constants); `()` for the others. The world prepares it
+    /// once per class of robots and step size.
+    type Prepared: Copy + Default + Send + Sync + std::fmt::Debug;
+
+    /// [`DriveModel::Prepared`] for steps of `dt`.
+    fn prepare(&self, _dt: f64) -> Self::Prepared {
+        Self::Prepared::default()
+    }
+
+    /// [`DriveModel::step`] with `prepared = self.prepare(dt)` computed once for many
+    /// robots: the same result, bit for bit.
+    #[inline]
+    fn step_prepared(
+        &self,
+        _prepared: &Self::Prepared,
+        pose: &mut Isometry2<f64>,
+        state: &mut Self::State,
+        input: &Self::Input,
+        dt: f64,
+    ) {
+        self.step(pose, state, input, dt);
+    }
+
     /// Whether a step with these inputs changes the state only by rolling the wheels at
     /// constant speeds: then it is exactly `se2::exp(forward(state, input), dt)` for the
     /// pose, and [`DriveModel::roll_steady`] for the state, step after step. False while

@@ -58,6 +58,7 @@ impl DriveModel for Omni3 {
     type Input = Wheels;
     type State = State;
     const KIND: DriveKind = DriveKind::Omni3;
+    type Prepared = ();
 
     fn validate(&self) -> Result<(), ProtoError> {
         bounded("wheel_radius", self.wheel_radius, limits::LENGTH)?;

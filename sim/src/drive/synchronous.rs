@@ -39,6 +39,7 @@ impl DriveModel for Synchronous {
     type Input = Input;
     type State = State;
     const KIND: DriveKind = DriveKind::Synchronous;
+    type Prepared = ();
 
     fn validate(&self) -> Result<(), ProtoError> {
         bounded("wheel_radius", self.wheel_radius, limits::LENGTH)?;

@@ -85,6 +85,7 @@ impl DriveModel for Tricycle {
     type Input = Input;
     type State = State;
     const KIND: DriveKind = DriveKind::Tricycle;
+    type Prepared = ();
 
     fn validate(&self) -> Result<(), ProtoError> {
         bounded("wheelbase", self.wheelbase, limits::LENGTH)?;

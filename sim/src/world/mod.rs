@@ -866,7 +866,9 @@ fn step_all(stores: &mut [Box<dyn AnyStore>], steps: Steps) {
     for st in stores.iter_mut() {
         st.step_tasks(steps, &mut tasks);
     }
-    tasks.into_par_iter().for_each(|t| t());
+    // Down to single runs: a run of torque-driven or steering robots costs several
+    // times one of kinematic robots, and halves of the task list could be far apart.
+    tasks.into_par_iter().with_max_len(1).for_each(|t| t());
 }
 
 #[cfg(not(feature = "parallel"))]

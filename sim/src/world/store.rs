@@ -70,8 +70,12 @@ fn turn(a: &nalgebra::UnitComplex<f64>, b: &nalgebra::UnitComplex<f64>) -> f64 {
 
 /// The parameters and command timeout shared by robots of one store.
 #[derive(Debug, Clone, Copy)]
-pub(super) struct Class<M> {
+pub(super) struct Class<M: DriveModel> {
     params: M,
+    /// `params.prepare(prepared_dt)`: what a step needs of the parameters alone.
+    prepared: M::Prepared,
+    /// The step the class was prepared for (NaN: none yet).
+    prepared_dt: f64,
     timeout: f64,
     /// The spec named `timeout` (rather than taking the world's default).
     timeout_given: bool,
@@ -315,6 +319,8 @@ impl<M: Stored> Store<M> {
             None => {
                 let c = Class {
                     params,
+                    prepared: M::Prepared::default(),
+                    prepared_dt: f64::NAN,
                     timeout,
                     timeout_given,
                     users: 1,
@@ -376,8 +382,15 @@ impl<M: Stored> Store<M> {
         self.flags[i] &= !STEADY;
     }
 
-    /// The columns a step writes, and the classes it reads.
-    fn cols(&mut self) -> (Cols<'_, M>, &[Class<M>]) {
+    /// The columns a step of `dt` writes, and the classes it reads, each prepared for
+    /// `dt` (once per class and step size).
+    fn cols(&mut self, dt: f64) -> (Cols<'_, M>, &[Class<M>]) {
+        for c in &mut self.classes {
+            if c.users > 0 && c.prepared_dt.to_bits() != dt.to_bits() {
+                c.prepared = c.params.prepare(dt);
+                c.prepared_dt = dt;
+            }
+        }
         let Store {
             poses,
             deltas,
@@ -650,13 +663,13 @@ impl<M: Stored> AnyStore for Store<M> {
     }
 
     fn step(&mut self, steps: Steps) {
-        let (cols, classes) = self.cols();
+        let (cols, classes) = self.cols(steps.dt);
         cols.step(classes, steps);
     }
 
     #[cfg(feature = "parallel")]
     fn step_tasks<'s>(&'s mut self, steps: Steps, out: &mut Vec<Task<'s>>) {
-        let (mut rest, classes) = self.cols();
+        let (mut rest, classes) = self.cols(steps.dt);
         while !rest.poses.is_empty() {
             let at = CHUNK.min(rest.poses.len());
             let (chunk, tail) = rest.split(at);
@@ -811,20 +824,36 @@ impl<'a, M: Stored> Cols<'a, M> {
                     crate::se2::compose(pose, &self.deltas[k]);
                     continue;
                 }
-                let p = &classes[self.class[k] as usize].params;
+                let class = &classes[self.class[k] as usize];
+                let (p, prep) = (&class.params, &class.prepared);
                 let m = &mut self.motion[k];
                 let (before, was) = (*pose, *m);
-                match self.odometry.get_mut(k) {
-                    None => {
-                        p.step(pose, &mut m.state, &m.input, dt);
+                // Steady already (a kinematic drive's every step, new command or not)
+                // and without encoders: the step is exactly this displacement and a roll
+                // of the wheels (see `DriveModel::steady`), one `se2::exp` for both the
+                // step and the steps after it.
+                let steady = if self.odometry.is_empty() {
+                    drive::steady_delta(p, &m.state, &m.input, dt).filter(finite_pose)
+                } else {
+                    None
+                };
+                match (self.odometry.get_mut(k), steady) {
+                    (_, Some(d)) => {
+                        crate::se2::compose(pose, &d);
+                        p.roll_steady(&mut m.state, &m.input, dt);
+                        if finite_pose(pose) {
+                            self.deltas[k] = d;
+                            self.flags[k] |= STEADY;
+                        } else {
+                            undo(p, pose, m, (before, was), &mut self.flags[k], self.alarm);
+                        }
+                    }
+                    (None, None) => {
+                        p.step_prepared(prep, pose, &mut m.state, &m.input, dt);
                         if !finite_motion(p, pose, m) {
                             // The last guard: no accepted spec and command should get
                             // here (their ranges are bounded); undo the step and stop.
-                            *pose = before;
-                            *m = was;
-                            m.input = p.stop(&m.state, &m.input);
-                            self.flags[k] |= EXPIRED | NON_FINITE;
-                            self.alarm.store(true, std::sync::atomic::Ordering::Relaxed);
+                            undo(p, pose, m, (before, was), &mut self.flags[k], self.alarm);
                         } else if let Some(d) =
                             drive::steady_delta(p, &m.state, &m.input, dt).filter(finite_pose)
                         {
@@ -834,14 +863,10 @@ impl<'a, M: Stored> Cols<'a, M> {
                         }
                     }
                     // Encoders see every step (and lateral slip moves the truth).
-                    Some(o) => {
-                        p.step(pose, &mut m.state, &m.input, dt);
+                    (Some(o), None) => {
+                        p.step_prepared(prep, pose, &mut m.state, &m.input, dt);
                         if !finite_motion(p, pose, m) {
-                            *pose = before;
-                            *m = was;
-                            m.input = p.stop(&m.state, &m.input);
-                            self.flags[k] |= EXPIRED | NON_FINITE;
-                            self.alarm.store(true, std::sync::atomic::Ordering::Relaxed);
+                            undo(p, pose, m, (before, was), &mut self.flags[k], self.alarm);
                         } else {
                             let model = M::wrap(Slot {
                                 params: *p,
@@ -864,6 +889,24 @@ impl<'a, M: Stored> Cols<'a, M> {
             }
         }
     }
+}
+
+/// Undo a step that went non-finite and stop the robot, flagged for the world to report.
+#[inline(never)]
+#[cold]
+fn undo<M: DriveModel>(
+    p: &M,
+    pose: &mut Isometry2<f64>,
+    m: &mut Motion<M>,
+    (before, was): (Isometry2<f64>, Motion<M>),
+    flags: &mut u8,
+    alarm: &std::sync::atomic::AtomicBool,
+) {
+    *pose = before;
+    *m = was;
+    m.input = p.stop(&m.state, &m.input);
+    *flags |= EXPIRED | NON_FINITE;
+    alarm.store(true, std::sync::atomic::Ordering::Relaxed);
 }
 
 /// Whether a pose is finite.
