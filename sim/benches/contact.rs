@@ -73,7 +73,10 @@ fn main() {
         100.0 * in_contact,
         t as f64 * DT
     );
-    let reps = 25;
+    // Rounds of 100 steps: a round spans a good part of the cycle in which the claims
+    // made together run out together (the breaches per step swing between ~150 and
+    // ~1,400 over a few hundred steps), so that rounds compare like with like.
+    let reps = 100;
     let mut rec = Record::new();
     let (mut on1, mut on2, mut off2, mut ratio) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..7 {

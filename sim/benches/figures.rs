@@ -245,6 +245,10 @@ fn main() {
             commanded(&mut rec, &pools, n);
         }
     }
+    // The same per drive type: 100k robots of one type, 1 thread (where the time goes).
+    if run("per-drive") {
+        per_drive(&mut rec, &pools[0]);
+    }
 
     // Frames of 10k robots: gathering the states, then encoding time and size, JSON
     // against binary.
@@ -360,6 +364,41 @@ fn commanded(rec: &mut Record, pools: &[rayon::ThreadPool; 2], n: usize) {
         }
         rec.figure(
             &format!("commands applied and stepped, {n} robots, 2 threads"),
+            None,
+            stats(rates),
+            "robot-steps/s",
+            None,
+        );
+    }
+}
+
+/// 100k robots of each drive type alone, a new command for every robot every step, on
+/// one thread.
+fn per_drive(rec: &mut Record, pool: &rayon::ThreadPool) {
+    let n = 100_000;
+    for drive in common::drives() {
+        let mut world = World::new();
+        let mut specs = specs(n);
+        for s in &mut specs {
+            s.drive = drive;
+        }
+        world.spawn(specs, 0.0, 0.0).expect("valid fleet");
+        let mut round = 0;
+        let mut rates = Vec::new();
+        for rep in 0..60 {
+            recommand(&mut world, round % 2);
+            round += 1;
+            let t = Instant::now();
+            pool.install(|| world.step(DT));
+            if rep >= 20 {
+                rates.push(n as f64 / t.elapsed().as_secs_f64());
+            }
+        }
+        rec.figure(
+            &format!(
+                "step, {n} {} robots, 1 thread, a new command every step",
+                drive.kind().as_str()
+            ),
             None,
             stats(rates),
             "robot-steps/s",

@@ -10,29 +10,40 @@ const SERIES_BELOW: f64 = 1e-4;
 /// x¹², whose remainders are under 3e-18 here) instead of calling the library.
 const SMALL_ANGLE: f64 = 0.25;
 
+/// Taylor coefficients of sin x/x = Σ (−1)ᵏ x²ᵏ/(2k+1)! to x¹⁰ (the next term, x¹²/13!,
+/// is under 1e-17 at |x| = 0.25).
+const SINC: [f64; 6] = [
+    1.0,
+    -1.0 / 6.0,
+    1.0 / 120.0,
+    -1.0 / 5040.0,
+    1.0 / 362_880.0,
+    -1.0 / 39_916_800.0,
+];
+
+/// Taylor coefficients of (1 − cos x)/x² = Σ (−1)ᵏ x²ᵏ/(2k+2)! to x¹⁰ (the next term of
+/// (1 − cos x)/x, x¹³/14!, is under 1e-18 at |x| = 0.25).
+const COSC: [f64; 6] = [
+    0.5,
+    -1.0 / 24.0,
+    1.0 / 720.0,
+    -1.0 / 40_320.0,
+    1.0 / 3_628_800.0,
+    -1.0 / 479_001_600.0,
+];
+
 /// sin x/x and (1 − cos x)/x for |x| < [`SMALL_ANGLE`], by their Taylor series in
-/// Horner form with the reciprocal factorial ratios as constants: multiplies only (a
-/// division by 6.0 is not rounded like a product by 1/6, so the compiler would keep every
-/// division; the products differ from them by an ulp, the series by under 1e-17).
+/// Estrin's form (x², x⁴, x⁸ and three independent pairs: a dependency chain of four
+/// products instead of Horner's eleven), multiplies only: within an ulp or two of the
+/// library's values.
 #[inline(always)]
 fn series(x: f64) -> (f64, f64) {
-    const fn r(k: f64) -> f64 {
-        1.0 / k
-    }
     let x2 = x * x;
-    let a = 1.0
-        - x2 * r(6.0)
-            * (1.0
-                - x2 * r(20.0)
-                    * (1.0 - x2 * r(42.0) * (1.0 - x2 * r(72.0) * (1.0 - x2 * r(110.0)))));
-    let b = x
-        * 0.5
-        * (1.0
-            - x2 * r(12.0)
-                * (1.0
-                    - x2 * r(30.0)
-                        * (1.0 - x2 * r(56.0) * (1.0 - x2 * r(90.0) * (1.0 - x2 * r(132.0))))));
-    (a, b)
+    let x4 = x2 * x2;
+    let x8 = x4 * x4;
+    let poly =
+        |c: &[f64; 6]| (c[0] + c[1] * x2) + x4 * (c[2] + c[3] * x2) + x8 * (c[4] + c[5] * x2);
+    (poly(&SINC), x * poly(&COSC))
 }
 
 /// (sin x, cos x): for the small angles of one step (|x| < 0.25) by their Taylor series
@@ -142,7 +153,7 @@ mod tests {
     #[test]
     fn series_match_the_library_through_the_switch() {
         // Across the small-angle range, its edge and past it: sin, cos within an ulp or
-        // two of the library's (2.5e-16), the ratios within 2e-16 of sin x/x and
+        // two of the library's (2.5e-16), the ratios within 3.5e-16 of sin x/x and
         // (1 − cos x)/x from the library's sin and cos.
         for k in -3000..=3000 {
             let x = f64::from(k) * 1e-4;
@@ -157,7 +168,7 @@ mod tests {
             );
             if x != 0.0 {
                 assert!(
-                    (a - ls / x).abs() <= 2e-16,
+                    (a - ls / x).abs() <= 3.5e-16,
                     "sin x/x at {x}: {a} {}",
                     ls / x
                 );

@@ -113,16 +113,25 @@ impl Ackermann {
     /// h⁷ per panel: below 1e-15 m for a 10 ms step at 2 m/s on full lock).
     pub fn steering(v: f64, d: f64, a0: f64, rate: f64, t1: f64) -> (Isometry2<f64>, f64, f64) {
         let (sa, ca) = se2::sin_cos(a0);
+        let v_per_d = v / d;
         // (cos α(t), θ(t), path(t)) in closed form.
         let at = |t: f64| {
             let [sp, cp, s1, c1] = se2::sin_cos_ratios(rate * t);
             let cos_a = ca * cp - sa * sp;
-            let vt = v * t;
-            (cos_a, vt / d * (sa * s1 + ca * c1), vt * (ca * s1 - sa * c1))
+            (
+                cos_a,
+                v_per_d * t * (sa * s1 + ca * c1),
+                v * t * (ca * s1 - sa * c1),
+            )
         };
-        let turn = (rate.abs() + v.abs() / d) * t1;
-        // At least one panel; a bound keeps a hostile step finite in time.
-        let panels = (turn / PANEL_TURN).ceil().clamp(1.0, 1024.0);
+        // One panel for the steps of a simulation; a bound keeps a hostile step finite
+        // in time.
+        let turn = (rate.abs() + v_per_d.abs()) * t1;
+        let panels = if turn <= PANEL_TURN {
+            1.0
+        } else {
+            (turn / PANEL_TURN).ceil().min(1024.0)
+        };
         let h = t1 / panels;
         let (mut x, mut y) = (0.0, 0.0);
         for p in 0..panels as u32 {
@@ -259,6 +268,12 @@ impl DriveModel for Ackermann {
         let half = self.track / 2.0 * turn;
         s.wheel_angles[0] += (path - half) / self.wheel_radius;
         s.wheel_angles[1] += (path + half) / self.wheel_radius;
+    }
+
+    /// Every number of the state and inputs, without the trigonometry of `forward`.
+    fn finite(&self, s: &State, i: &Input) -> bool {
+        let (Steer::Target(u) | Steer::Rate(u)) = i.steer;
+        (s.steer + s.wheel_angles[0] + s.wheel_angles[1] + i.v + u).is_finite()
     }
 
     /// Steady once α has reached the set-point (or the limit its rate drives it to).

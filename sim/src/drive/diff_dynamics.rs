@@ -52,6 +52,8 @@ pub struct State {
 struct Mode {
     /// K/M (1/s).
     a: f64,
+    /// M/K (s).
+    inv_a: f64,
     /// u/M.
     b: f64,
 }
@@ -64,7 +66,7 @@ impl Mode {
         if self.a == 0.0 {
             return self.b == 0.0;
         }
-        let steady = self.b / self.a;
+        let steady = self.b * self.inv_a;
         (x0 - steady).abs() <= 1e-13 * (1.0 + steady.abs())
     }
 
@@ -162,20 +164,57 @@ impl DiffDynamics {
         )
     }
 
-    fn modes(&self, t: &Torques) -> (Mode, Mode) {
+    /// The constants of both modes, from the parameters alone (every division of a step).
+    fn rates(&self) -> Rates {
         let (a, b) = self.a_b();
-        let (ms, md) = (a + b, a - b);
+        let m = [a + b, a - b];
+        Rates {
+            a: m.map(|m| self.friction / m),
+            inv_a: m.map(|m| m / self.friction),
+            inv_m: m.map(|m| 1.0 / m),
+            rad_per_sep: self.wheel_radius / self.wheel_separation,
+        }
+    }
+
+    /// The modes s = θ̇_R + θ̇_L (M = A + B) and δ = θ̇_R − θ̇_L (M = A − B) under torques.
+    fn modes(r: &Rates, t: &Torques) -> (Mode, Mode) {
         (
             Mode {
-                a: self.friction / ms,
-                b: (t.right + t.left) / ms,
+                a: r.a[0],
+                inv_a: r.inv_a[0],
+                b: (t.right + t.left) * r.inv_m[0],
             },
             Mode {
-                a: self.friction / md,
-                b: (t.right - t.left) / md,
+                a: r.a[1],
+                inv_a: r.inv_a[1],
+                b: (t.right - t.left) * r.inv_m[1],
             },
         )
     }
+
+    /// [`DriveModel::steady`] given the [`Rates`].
+    fn steady_with(r: &Rates, s: &State, tq: &Torques) -> bool {
+        let (ms, md) = Self::modes(r, tq);
+        let [l, r] = s.wheel_rates;
+        ms.settled(r + l) && md.settled(r - l)
+    }
+}
+
+/// Both modes' K/M, M/K and 1/M (index 0: s, 1: δ), and r/D.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Rates {
+    a: [f64; 2],
+    inv_a: [f64; 2],
+    inv_m: [f64; 2],
+    rad_per_sep: f64,
+}
+
+/// What steps of one dt need of the parameters alone: the modes' constants and the
+/// exponentials at the quadrature nodes.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Prepared {
+    rates: Rates,
+    nodes: [Nodes; 2],
 }
 
 impl DriveModel for DiffDynamics {
@@ -245,27 +284,32 @@ impl DriveModel for DiffDynamics {
         self.step_prepared(&self.prepare(dt), pose, s, tq, dt);
     }
 
-    /// Both modes' [`Nodes`] for steps of `dt`: the six `exp_m1` of a step, which depend
-    /// on the parameters (the modes' rates K_tr/(A ± B)) and dt only.
-    type Prepared = [Nodes; 2];
+    /// The modes' constants and both modes' [`Nodes`] for steps of `dt`: the divisions
+    /// and the six `exp_m1` of a step, which depend on the parameters and dt only.
+    type Prepared = Prepared;
 
-    fn prepare(&self, dt: f64) -> [Nodes; 2] {
-        let (ms, md) = self.modes(&Torques::default());
-        [ms.nodes(dt), md.nodes(dt)]
+    fn prepare(&self, dt: f64) -> Prepared {
+        let rates = self.rates();
+        let (ms, md) = Self::modes(&rates, &Torques::default());
+        Prepared {
+            rates,
+            nodes: [ms.nodes(dt), md.nodes(dt)],
+        }
     }
 
     fn step_prepared(
         &self,
-        [ns, nd]: &[Nodes; 2],
+        prep: &Prepared,
         pose: &mut Isometry2<f64>,
         s: &mut State,
         tq: &Torques,
         dt: f64,
     ) {
-        let (ms, md) = self.modes(tq);
+        let [ns, nd] = &prep.nodes;
+        let (ms, md) = Self::modes(&prep.rates, tq);
         let [l, r] = s.wheel_rates;
         let (s0, d0) = (r + l, r - l);
-        let (rad, sep) = (self.wheel_radius, self.wheel_separation);
+        let (rad, turn_per) = (self.wheel_radius, prep.rates.rad_per_sep);
         if ms.settled(s0) && md.settled(d0) {
             // Settled: constant wheel rates, an exact arc (see `steady`).
             se2::compose(pose, &se2::exp(self.body_twist(s.wheel_rates), dt));
@@ -280,12 +324,12 @@ impl DriveModel for DiffDynamics {
         for (k, (_, weight)) in GAUSS_LEGENDRE_3.into_iter().enumerate() {
             let (st, _) = ms.at(ns, k, s0);
             let (_, turned) = md.at(nd, k, d0);
-            let (sn, c) = se2::sin_cos(rad * turned / sep);
-            let v = rad * st / 2.0;
+            let (sn, c) = se2::sin_cos(turn_per * turned);
+            let v = rad * st * 0.5;
             x += weight * v * c;
             y += weight * v * sn;
         }
-        let (sn, c) = se2::sin_cos(rad * d_int / sep);
+        let (sn, c) = se2::sin_cos(turn_per * d_int);
         let delta = Isometry2::from_parts(
             nalgebra::Translation2::new(x * dt, y * dt),
             nalgebra::UnitComplex::from_cos_sin_unchecked(c, sn),
@@ -300,9 +344,11 @@ impl DriveModel for DiffDynamics {
     /// δ∞ = (τ_R − τ_L)/K_tr (to 1e-13); the rates then hold and the pose follows an
     /// exact arc.
     fn steady(&self, s: &State, tq: &Torques, _dt: f64) -> bool {
-        let (ms, md) = self.modes(tq);
-        let [l, r] = s.wheel_rates;
-        ms.settled(r + l) && md.settled(r - l)
+        Self::steady_with(&self.rates(), s, tq)
+    }
+
+    fn steady_prepared(&self, prep: &Prepared, s: &State, tq: &Torques, _dt: f64) -> bool {
+        Self::steady_with(&prep.rates, s, tq)
     }
 
     fn roll_steady(&self, s: &mut State, _: &Torques, t: f64) {

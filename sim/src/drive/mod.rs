@@ -136,6 +136,26 @@ pub trait DriveModel: Copy {
         true
     }
 
+    /// [`DriveModel::steady`] with `prepared = self.prepare(dt)`: the same answer.
+    #[inline]
+    fn steady_prepared(
+        &self,
+        _prepared: &Self::Prepared,
+        state: &Self::State,
+        input: &Self::Input,
+        dt: f64,
+    ) -> bool {
+        self.steady(state, input, dt)
+    }
+
+    /// Whether the state and inputs are finite (so is the twist they produce): by
+    /// default, whether [`DriveModel::forward`] is.
+    #[inline]
+    fn finite(&self, state: &Self::State, input: &Self::Input) -> bool {
+        let t = self.forward(state, input);
+        (t.vx + t.vy + t.omega).is_finite()
+    }
+
     /// The state after `t` seconds of steady motion: wheel angles advanced at their
     /// constant rates (the part of [`DriveModel::step`] besides the pose).
     fn roll_steady(&self, state: &mut Self::State, input: &Self::Input, t: f64);
@@ -269,6 +289,20 @@ pub(crate) fn steady_delta<M: DriveModel>(
 ) -> Option<Isometry2<f64>> {
     params
         .steady(state, input, dt)
+        .then(|| crate::se2::exp(params.forward(state, input), dt))
+}
+
+/// [`steady_delta`] with `prepared = params.prepare(dt)`.
+#[inline]
+pub(crate) fn steady_delta_prepared<M: DriveModel>(
+    params: &M,
+    prepared: &M::Prepared,
+    state: &M::State,
+    input: &M::Input,
+    dt: f64,
+) -> Option<Isometry2<f64>> {
+    params
+        .steady_prepared(prepared, state, input, dt)
         .then(|| crate::se2::exp(params.forward(state, input), dt))
 }
 

@@ -145,6 +145,11 @@ impl DriveModel for Tricycle {
         s.wheel_angle += i.v * dt / self.wheel_radius;
     }
 
+    /// Every number of the state and inputs, without the trigonometry of `forward`.
+    fn finite(&self, s: &State, i: &Input) -> bool {
+        (s.wheel_angle + i.v + i.steer).is_finite()
+    }
+
     fn roll_steady(&self, s: &mut State, i: &Input, t: f64) {
         s.wheel_angle += i.v * t / self.wheel_radius;
     }

@@ -833,7 +833,8 @@ impl<'a, M: Stored> Cols<'a, M> {
                 // of the wheels (see `DriveModel::steady`), one `se2::exp` for both the
                 // step and the steps after it.
                 let steady = if self.odometry.is_empty() {
-                    drive::steady_delta(p, &m.state, &m.input, dt).filter(finite_pose)
+                    drive::steady_delta_prepared(p, prep, &m.state, &m.input, dt)
+                        .filter(finite_pose)
                 } else {
                     None
                 };
@@ -855,7 +856,8 @@ impl<'a, M: Stored> Cols<'a, M> {
                             // here (their ranges are bounded); undo the step and stop.
                             undo(p, pose, m, (before, was), &mut self.flags[k], self.alarm);
                         } else if let Some(d) =
-                            drive::steady_delta(p, &m.state, &m.input, dt).filter(finite_pose)
+                            drive::steady_delta_prepared(p, prep, &m.state, &m.input, dt)
+                                .filter(finite_pose)
                         {
                             // From the next step on, compose the displacement while steady.
                             self.deltas[k] = d;
@@ -916,11 +918,10 @@ fn finite_pose(pose: &Isometry2<f64>) -> bool {
     (t.x + t.y + r.re + r.im).is_finite()
 }
 
-/// Whether a robot's pose and body twist after a step are finite.
+/// Whether a robot's pose, state and inputs after a step are finite.
 #[inline]
 fn finite_motion<M: DriveModel>(p: &M, pose: &Isometry2<f64>, m: &Motion<M>) -> bool {
-    let t = p.forward(&m.state, &m.input);
-    finite_pose(pose) && (t.vx + t.vy + t.omega).is_finite()
+    finite_pose(pose) && p.finite(&m.state, &m.input)
 }
 
 /// The store of robots of `kind`, with or without odometry.
