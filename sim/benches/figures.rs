@@ -383,11 +383,9 @@ fn per_drive(rec: &mut Record, pool: &rayon::ThreadPool) {
             s.drive = drive;
         }
         world.spawn(specs, 0.0, 0.0).expect("valid fleet");
-        let mut round = 0;
         let mut rates = Vec::new();
         for rep in 0..60 {
-            recommand(&mut world, round % 2);
-            round += 1;
+            recommand(&mut world, rep % 2);
             let t = Instant::now();
             pool.install(|| world.step(DT));
             if rep >= 20 {
