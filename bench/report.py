@@ -242,7 +242,7 @@ def target_lines(records: list[tuple[str, dict]]) -> list[str]:
             if isinstance(fig, dict) and fig.get("target"):
                 median = fig.get("median")
                 lines.append(
-                    f"  [{fmt_pass(fig.get('pass')) or '?'}] {name}: {fig.get('name', '')}: "
+                    f"  [{fmt_pass(fig.get('pass')).strip('*') or '?'}] {name}: {fig.get('name', '')}: "
                     f"{fmt_num(median) if median is not None else '—'} {fig.get('unit', '')} "
                     f"(target {fig['target']})")
     return lines
