@@ -25,6 +25,16 @@ const browser = await chromium.launch({
 });
 try {
   const page = await browser.newPage({ viewport: { width: 1400, height: 850 } });
+  // Loopback only: the viewer asks for a few resources elsewhere (fonts, links); they
+  // are refused here, before any lookup or connection.
+  let refused = 0;
+  await page.route('**/*', (route) => {
+    const { protocol, hostname } = new URL(route.request().url());
+    const local = ['127.0.0.1', 'localhost', '[::1]'].includes(hostname);
+    if (local || protocol === 'data:' || protocol === 'blob:') return route.continue();
+    refused += 1;
+    return route.abort();
+  });
   let last = Date.now();
   let lines = 0;
   page.on('console', () => { last = Date.now(); lines += 1; });
@@ -36,7 +46,7 @@ try {
   }
   if (Date.now() >= deadline) throw new Error(`viewer did not settle within ${timeout / 1000} s`);
   await page.screenshot({ path: out });
-  console.log(`screenshot ${out} after ${lines} console lines`);
+  console.log(`screenshot ${out} after ${lines} console lines (${refused} requests off loopback refused)`);
 } finally {
   await browser.close();
 }

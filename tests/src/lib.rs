@@ -559,3 +559,15 @@ pub fn run_python(what: &str, mut cmd: Command) -> String {
     );
     stdout
 }
+
+/// A child process killed (and reaped) when dropped: a test that fails half-way leaves
+/// no process behind.
+#[derive(Debug)]
+pub struct KillOnDrop(pub std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}

@@ -354,16 +354,6 @@ os.kill(os.getpid(), signal.SIGSTOP)
     drop(peer);
 }
 
-/// A child process killed (and reaped) when dropped.
-struct KillOnDrop(std::process::Child);
-
-impl Drop for KillOnDrop {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn puts_while_the_server_is_busy_are_latest_per_robot_and_counted() {
     let mut cfg = config("busy", ClockMode::Lockstep);
