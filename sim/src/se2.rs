@@ -32,14 +32,22 @@ const COSC: [f64; 6] = [
     -1.0 / 479_001_600.0,
 ];
 
+/// Below this |x| the series stop at x⁶: the next terms, x⁸/9! and x⁹/10!, are under
+/// 2e-18 here. The turn of one step of a robot is almost always this small.
+const TINY_ANGLE: f64 = 1.0 / 32.0;
+
 /// sin x/x and (1 − cos x)/x for |x| < [`SMALL_ANGLE`], by their Taylor series in
-/// Estrin's form (x², x⁴, x⁸ and three independent pairs: a dependency chain of four
-/// products instead of Horner's eleven), multiplies only: within an ulp or two of the
-/// library's values.
+/// Estrin's form (x², x⁴, x⁸ and independent pairs: a dependency chain of four products
+/// instead of Horner's eleven), to x⁶ below [`TINY_ANGLE`] and to x¹⁰ above it;
+/// multiplies only: within an ulp or two of the library's values.
 #[inline(always)]
 fn series(x: f64) -> (f64, f64) {
     let x2 = x * x;
     let x4 = x2 * x2;
+    if x.abs() < TINY_ANGLE {
+        let poly = |c: &[f64; 6]| (c[0] + c[1] * x2) + x4 * (c[2] + c[3] * x2);
+        return (poly(&SINC), x * poly(&COSC));
+    }
     let x8 = x4 * x4;
     let poly =
         |c: &[f64; 6]| (c[0] + c[1] * x2) + x4 * (c[2] + c[3] * x2) + x8 * (c[4] + c[5] * x2);

@@ -182,10 +182,22 @@ async fn the_web_viewer_renders_a_mixed_fleet() {
         .unwrap();
 }
 
-/// rerun's own command-line viewer, from the Python environment the tests use
-/// (rerun-sdk ships it next to the interpreter).
+/// rerun's own viewer binary, from the Python environment the tests use: the one that
+/// rerun-sdk's `rerun` script runs as a child (started directly, so that killing it
+/// leaves no viewer behind).
 fn rerun_cli() -> std::path::PathBuf {
-    python().with_file_name("rerun")
+    let out = Command::new(python())
+        .args([
+            "-c",
+            "import os, rerun_cli; print(os.path.join(os.path.dirname(rerun_cli.__file__), 'rerun'))",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "rerun-sdk's rerun_cli is not importable"
+    );
+    String::from_utf8_lossy(&out.stdout).trim().into()
 }
 
 /// Pixels of `png` within 16 of `rgb` in every channel.
@@ -205,10 +217,11 @@ async fn the_web_viewer_opens_a_recording_of_the_10k_example() {
     if let Err(missing) = prerequisites() {
         panic!("browser test prerequisites: {missing}");
     }
+    let rerun = rerun_cli();
     assert!(
-        rerun_cli().is_file(),
+        rerun.is_file(),
         "no rerun viewer at {} (pip install rerun-sdk)",
-        rerun_cli().display()
+        rerun.display()
     );
     // examples/fleet-10k.toml as shipped, on a loopback port of its own.
     let mut config =
@@ -260,7 +273,7 @@ async fn the_web_viewer_opens_a_recording_of_the_10k_example() {
         for attempt in 1..=BIND_TRIES {
             let (web, grpc) = (port(), port());
             let mut child = KillOnDrop(
-                Command::new(rerun_cli())
+                Command::new(&rerun)
                     .args(["--bind", "127.0.0.1", "--serve-web", "--web-viewer-port"])
                     .arg(web.to_string())
                     .arg("--port")
