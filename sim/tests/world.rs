@@ -1072,3 +1072,128 @@ fn many_steps_at_once_are_bit_identical_to_single_steps() {
         assert_eq!(one.odom_states(), many.odom_states());
     }
 }
+
+/// `copies` × the mixed fleet of [`fleet`], ids suffixed by copy.
+fn big_fleet(copies: usize) -> Vec<(RobotSpec, Command, Command)> {
+    let base = fleet();
+    (0..copies)
+        .flat_map(|c| {
+            base.iter().map(move |(spec, a, b)| {
+                let mut spec = spec.clone();
+                spec.id = format!("{}-{c}", spec.id);
+                spec.pose.x += 40.0 * c as f64;
+                (spec, *a, *b)
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn a_batch_of_commands_is_the_commands_one_by_one_all_or_none() {
+    use fleetsim_proto::DriveKind;
+    use fleetsim_sim::Handle;
+    // 21 robots (one batch worked out store by store) and 21 × 250 (the stores in
+    // parallel): the same states, bit for bit, as the same commands one at a time.
+    for copies in [1usize, 250] {
+        let f = big_fleet(copies);
+        let specs: Vec<RobotSpec> = f.iter().map(|(s, _, _)| s.clone()).collect();
+        let (mut one, mut batch) = (World::new(), World::new());
+        one.spawn(specs.clone(), 0.0, 0.0).unwrap();
+        batch.spawn(specs, 0.0, 0.0).unwrap();
+        let handles: Vec<Handle> = f
+            .iter()
+            .map(|(s, _, _)| batch.handle(&s.id).unwrap())
+            .collect();
+        for round in 0..3 {
+            let cmds: Vec<(Handle, &Command)> = f
+                .iter()
+                .zip(&handles)
+                .map(|((_, a, b), h)| (*h, if round % 2 == 0 { a } else { b }))
+                .collect();
+            for ((s, a, b), _) in f.iter().zip(&handles) {
+                one.command(
+                    &s.id,
+                    if round % 2 == 0 { a } else { b },
+                    0.5 * round as f64,
+                )
+                .unwrap();
+            }
+            let n = batch
+                .command_handles(&cmds, |_| "", 0.5 * round as f64)
+                .unwrap();
+            assert_eq!(n, f.len());
+            for _ in 0..7 {
+                one.step(0.01);
+                batch.step(0.01);
+            }
+            for (s, _, _) in &f {
+                let (a, b) = (one.state(&s.id).unwrap(), batch.state(&s.id).unwrap());
+                assert_eq!(
+                    serde_json::to_value(&a).unwrap(),
+                    serde_json::to_value(&b).unwrap(),
+                    "{} after round {round} of {copies} copies",
+                    s.id
+                );
+            }
+        }
+        // A bad command (wrong drive) among good ones: nothing applied, and the first
+        // refusal in the batch's order is the one reported, whether a command or a
+        // robot that is gone.
+        let before: Vec<_> = f
+            .iter()
+            .map(|(s, _, _)| batch.state(&s.id).unwrap())
+            .collect();
+        let wrong = Command::Wheels {
+            left: 0.1,
+            right: 0.1,
+        };
+        let stop = Command::Stop {};
+        let ack = f
+            .iter()
+            .position(|(s, _, _)| s.drive.kind() == DriveKind::Ackermann)
+            .unwrap();
+        let mut cmds: Vec<(Handle, &Command)> = handles.iter().map(|h| (*h, &stop)).collect();
+        cmds[ack] = (handles[ack], &wrong);
+        let e = batch.command_handles(&cmds, |_| "", 9.0).unwrap_err();
+        assert_eq!(e.code, ErrorCode::WrongDrive, "{e:?}");
+        assert!(
+            e.message.starts_with(&format!("commands.{}:", f[ack].0.id)),
+            "{e:?}"
+        );
+        let gone = batch.handle(&f[ack + 1].0.id).unwrap();
+        let victim = batch.despawn(&f[ack + 1].0.id).unwrap();
+        cmds[ack + 1] = (gone, &stop);
+        let e = batch.command_handles(
+            &cmds,
+            |k| if k == ack + 1 { "the-gone-one" } else { "?" },
+            9.0,
+        );
+        assert_eq!(
+            e.unwrap_err().code,
+            ErrorCode::WrongDrive,
+            "the earlier refusal wins"
+        );
+        cmds[ack] = (handles[ack], &stop);
+        let e = batch
+            .command_handles(
+                &cmds,
+                |k| if k == ack + 1 { "the-gone-one" } else { "?" },
+                9.0,
+            )
+            .unwrap_err();
+        assert_eq!(e.code, ErrorCode::UnknownRobot, "{e:?}");
+        assert!(e.message.contains("the-gone-one"), "{e:?}");
+        batch.spawn(vec![victim], 0.0, 0.0).unwrap();
+        for ((s, _, _), b) in f.iter().zip(&before) {
+            if s.id == f[ack + 1].0.id {
+                continue;
+            }
+            assert_eq!(
+                serde_json::to_value(batch.state(&s.id).unwrap()).unwrap(),
+                serde_json::to_value(b).unwrap(),
+                "{} untouched by the refused batches",
+                s.id
+            );
+        }
+    }
+}

@@ -491,31 +491,69 @@ impl World {
     }
 
     /// [`World::command_batch`] for robots already found by [`World::handle`] (a loop
-    /// that commands the same robots every step looks them up once): all or none, each
-    /// checked first. A handle whose robot is gone is refused as `unknown_robot`, naming
-    /// `id_of` it.
+    /// that commands the same robots every step looks them up once): all or none. A
+    /// handle whose robot is gone is refused as `unknown_robot`, naming `id_of` it; the
+    /// first refusal in the order of `commands` is the one reported.
+    ///
+    /// Each command's inputs are worked out once, from its robot as it stands (a robot
+    /// named twice gets its last command, worked out from that same state), per store
+    /// and, in large batches, the stores in parallel; then all are applied.
     pub fn command_handles<'a>(
         &mut self,
         commands: &[(Handle, &Command)],
         id_of: impl Fn(usize) -> &'a str,
         stamp: f64,
     ) -> Result<usize, ProtoError> {
-        let mut found = Vec::with_capacity(commands.len());
+        // Each command under its robot's store, with its place in `commands`, up to the
+        // first robot that is gone.
+        let mut per: Vec<StoreBatch> = (0..self.stores.len())
+            .map(|_| StoreBatch::default())
+            .collect();
+        let mut gone = None;
         for (k, &(h, cmd)) in commands.iter().enumerate() {
-            let (s, i) = self.locate(h).ok_or_else(|| unknown_robot(id_of(k)))?;
-            self.stores[s]
-                .check(i, cmd)
-                .map_err(|e| e.at(format!("commands.{}", self.id_of(s, i))))?;
-            found.push((s, i));
+            let Some((s, i)) = self.locate(h) else {
+                gone = Some(k);
+                break;
+            };
+            per[s].items.push((i, cmd));
+            per[s].at.push(k);
         }
         let clock = self.clock();
-        for (&(s, i), &(_, cmd)) in found.iter().zip(commands) {
-            let timeout = self.stores[s].command(i, cmd, stamp, clock)?;
-            if timeout > 0.0 {
-                self.expiry = self.expiry.min(stamp + timeout);
+        let parallel = commands.len() > PARALLEL_COMMANDS;
+        let refused = each_store(&mut self.stores, &per, parallel, |st, b| {
+            if b.items.is_empty() {
+                return None;
             }
+            st.stage(&b.items, clock)
+                .err()
+                .map(|(j, e)| (b.at[j], b.items[j].0, e))
+        });
+        // The first refusal in request order: a command, or a robot that is gone.
+        let first = refused
+            .into_iter()
+            .enumerate()
+            .filter_map(|(s, r)| r.map(|(k, i, e)| (k, s, i, e)))
+            .min_by_key(|r| r.0);
+        if first.is_some() || gone.is_some() {
+            self.stores.iter_mut().for_each(|st| st.discard());
+            return Err(match first {
+                Some((_, s, i, e)) => e.at(format!("commands.{}", self.id_of(s, i))),
+                None => unknown_robot(id_of(gone.unwrap_or_default())),
+            });
         }
-        Ok(found.len())
+        let least = each_store(&mut self.stores, &per, parallel, |st, b| {
+            if b.items.is_empty() {
+                f64::INFINITY
+            } else {
+                st.commit(stamp, clock)
+            }
+        })
+        .into_iter()
+        .fold(f64::INFINITY, f64::min);
+        if least < f64::INFINITY {
+            self.expiry = self.expiry.min(stamp + least);
+        }
+        Ok(commands.len())
     }
 
     /// Stop a robot now (its controller went away); false if it does not exist.
@@ -849,6 +887,38 @@ pub fn unknown_robot(id: &str) -> ProtoError {
         ErrorCode::UnknownRobot,
         format!("no robot {id:?} in this world"),
     )
+}
+
+/// Batches of more commands than this work out their stores' inputs in parallel.
+const PARALLEL_COMMANDS: usize = 4096;
+
+/// The commands of a batch for one store: (robot index, command), and each one's place
+/// in the batch.
+#[derive(Default)]
+struct StoreBatch<'c> {
+    items: Vec<(usize, &'c Command)>,
+    at: Vec<usize>,
+}
+
+/// `f` on every store with its part of a batch, the stores in parallel when `parallel`
+/// (and the feature is on); the results in store order.
+fn each_store<T: Send>(
+    stores: &mut [Box<dyn AnyStore>],
+    per: &[StoreBatch],
+    parallel: bool,
+    f: impl Fn(&mut Box<dyn AnyStore>, &StoreBatch) -> T + Sync,
+) -> Vec<T> {
+    #[cfg(feature = "parallel")]
+    if parallel {
+        use rayon::prelude::*;
+        return stores
+            .par_iter_mut()
+            .zip(per.par_iter())
+            .map(|(st, b)| f(st, b))
+            .collect();
+    }
+    let _ = parallel;
+    stores.iter_mut().zip(per).map(|(st, b)| f(st, b)).collect()
 }
 
 /// Step every store: the runs of all stores split across the pool, by halves (rayon's

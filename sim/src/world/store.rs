@@ -165,8 +165,20 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
     fn state(&self, i: usize, id: &str, time: f64, clock: Clock) -> RobotState;
     /// Robot `i`'s state as a columnar frame carries it (`stalled` left false).
     fn row<'a>(&self, i: usize, id: &'a str, clock: Clock) -> Row<'a>;
-    /// Whether robot `i` would take `cmd` (nothing changes).
-    fn check(&self, i: usize, cmd: &Command) -> Result<(), ProtoError>;
+    /// The first half of a batch of commands, all or none: each of `items` (robot index,
+    /// command) checked and its inputs worked out, from the robot as it stands, and kept
+    /// for [`AnyStore::commit`]; nothing applied. `Err` names the place in `items` of
+    /// the first command refused (then nothing is kept).
+    fn stage(
+        &mut self,
+        items: &[(usize, &Command)],
+        clock: Clock,
+    ) -> Result<(), (usize, ProtoError)>;
+    /// Apply what [`AnyStore::stage`] kept, in order, stamped `stamp`; the least
+    /// positive command timeout among those robots (`INFINITY`: none).
+    fn commit(&mut self, stamp: f64, clock: Clock) -> f64;
+    /// Drop what [`AnyStore::stage`] kept.
+    fn discard(&mut self);
     /// Apply a command; returns the robot's command timeout.
     fn command(
         &mut self,
@@ -238,6 +250,8 @@ struct Store<M: Stored> {
     /// Empty, or one per robot while the world checks contact.
     guard: Vec<Guard>,
     guarded: bool,
+    /// Inputs a batch of commands staged ([`AnyStore::stage`]): robot, inputs, saturated.
+    staged: Vec<(usize, M::Input, bool)>,
     classes: Vec<Class<M>>,
     free_classes: Vec<u32>,
     /// The class given last (a fleet's robots arrive together).
@@ -287,6 +301,7 @@ impl<M: Stored> Store<M> {
             odometry: Vec::new(),
             guard: Vec::new(),
             guarded: false,
+            staged: Vec::new(),
             classes: Vec::new(),
             free_classes: Vec::new(),
             last_class: 0,
@@ -531,10 +546,6 @@ impl<M: Stored> AnyStore for Store<M> {
         }
     }
 
-    fn check(&self, i: usize, cmd: &Command) -> Result<(), ProtoError> {
-        self.slot(i, self.motion[i]).command(cmd).map(|_| ())
-    }
-
     fn command(
         &mut self,
         i: usize,
@@ -557,6 +568,54 @@ impl<M: Stored> AnyStore for Store<M> {
         }
         self.stamps[i] = stamp;
         Ok(self.class_of(i).timeout)
+    }
+
+    fn stage(
+        &mut self,
+        items: &[(usize, &Command)],
+        clock: Clock,
+    ) -> Result<(), (usize, ProtoError)> {
+        self.staged.clear();
+        self.staged.reserve(items.len());
+        for (k, &(i, cmd)) in items.iter().enumerate() {
+            // As `command` works it out: from the robot's state rolled up to now.
+            let mut s = self.slot(i, self.current(i, clock));
+            match s.command(cmd) {
+                Ok(saturated) => self.staged.push((i, s.input, saturated)),
+                Err(e) => {
+                    self.staged.clear();
+                    return Err((k, e));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn commit(&mut self, stamp: f64, clock: Clock) -> f64 {
+        let mut least = f64::INFINITY;
+        let staged = std::mem::take(&mut self.staged);
+        for &(i, input, saturated) in &staged {
+            self.unsteady(i, clock);
+            self.motion[i].input = input;
+            let f = &mut self.flags[i];
+            *f &= !(EXPIRED | SATURATED);
+            if saturated {
+                *f |= SATURATED;
+            }
+            self.stamps[i] = stamp;
+            let t = self.class_of(i).timeout;
+            if t > 0.0 {
+                least = least.min(t);
+            }
+        }
+        // Keep the allocation for the next batch.
+        self.staged = staged;
+        self.staged.clear();
+        least
+    }
+
+    fn discard(&mut self) {
+        self.staged.clear();
     }
 
     fn place(&mut self, i: usize, pose: Isometry2<f64>, clock: Clock) {
