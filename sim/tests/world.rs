@@ -1092,9 +1092,10 @@ fn big_fleet(copies: usize) -> Vec<(RobotSpec, Command, Command)> {
 fn a_batch_of_commands_is_the_commands_one_by_one_all_or_none() {
     use fleetsim_proto::DriveKind;
     use fleetsim_sim::Handle;
-    // 21 robots (one batch worked out store by store) and 21 × 250 (the stores in
-    // parallel): the same states, bit for bit, as the same commands one at a time.
-    for copies in [1usize, 250] {
+    // 21 robots (one batch worked out store by store) and 21 × 1,600 (past 32,768
+    // commands: the stores in parallel): the same states, bit for bit (their JSON), as
+    // the same commands one at a time.
+    for copies in [1usize, 1600] {
         let f = big_fleet(copies);
         let specs: Vec<RobotSpec> = f.iter().map(|(s, _, _)| s.clone()).collect();
         let (mut one, mut batch) = (World::new(), World::new());
@@ -1105,44 +1106,32 @@ fn a_batch_of_commands_is_the_commands_one_by_one_all_or_none() {
             .map(|(s, _, _)| batch.handle(&s.id).unwrap())
             .collect();
         for round in 0..3 {
-            let cmds: Vec<(Handle, &Command)> = f
+            let cmds: Vec<Command> = f
                 .iter()
-                .zip(&handles)
-                .map(|((_, a, b), h)| (*h, if round % 2 == 0 { a } else { b }))
+                .map(|(_, a, b)| if round % 2 == 0 { *a } else { *b })
                 .collect();
-            for ((s, a, b), _) in f.iter().zip(&handles) {
-                one.command(
-                    &s.id,
-                    if round % 2 == 0 { a } else { b },
-                    0.5 * round as f64,
-                )
-                .unwrap();
+            let batched: Vec<(Handle, &Command)> = handles.iter().copied().zip(&cmds).collect();
+            for ((s, _, _), c) in f.iter().zip(&cmds) {
+                one.command(&s.id, c, 0.5 * round as f64).unwrap();
             }
             let n = batch
-                .command_handles(&cmds, |_| "", 0.5 * round as f64)
+                .command_handles(&batched, |_| "", 0.5 * round as f64)
                 .unwrap();
             assert_eq!(n, f.len());
             for _ in 0..7 {
                 one.step(0.01);
                 batch.step(0.01);
             }
-            for (s, _, _) in &f {
-                let (a, b) = (one.state(&s.id).unwrap(), batch.state(&s.id).unwrap());
-                assert_eq!(
-                    serde_json::to_value(&a).unwrap(),
-                    serde_json::to_value(&b).unwrap(),
-                    "{} after round {round} of {copies} copies",
-                    s.id
-                );
-            }
+            assert!(
+                serde_json::to_string(&one.states()).unwrap()
+                    == serde_json::to_string(&batch.states()).unwrap(),
+                "the batched world differs after round {round} of {copies} copies"
+            );
         }
         // A bad command (wrong drive) among good ones: nothing applied, and the first
         // refusal in the batch's order is the one reported, whether a command or a
         // robot that is gone.
-        let before: Vec<_> = f
-            .iter()
-            .map(|(s, _, _)| batch.state(&s.id).unwrap())
-            .collect();
+        let before = batch.states();
         let wrong = Command::Wheels {
             left: 0.1,
             right: 0.1,
@@ -1183,17 +1172,19 @@ fn a_batch_of_commands_is_the_commands_one_by_one_all_or_none() {
             .unwrap_err();
         assert_eq!(e.code, ErrorCode::UnknownRobot, "{e:?}");
         assert!(e.message.contains("the-gone-one"), "{e:?}");
-        batch.spawn(vec![victim], 0.0, 0.0).unwrap();
-        for ((s, _, _), b) in f.iter().zip(&before) {
-            if s.id == f[ack + 1].0.id {
-                continue;
-            }
-            assert_eq!(
-                serde_json::to_value(batch.state(&s.id).unwrap()).unwrap(),
-                serde_json::to_value(b).unwrap(),
-                "{} untouched by the refused batches",
-                s.id
-            );
-        }
+        // Untouched by the refused batches: every robot as it was (the despawned one
+        // left out of the comparison).
+        let gone_id = &f[ack + 1].0.id;
+        let keep = |v: Vec<fleetsim_proto::RobotState>| -> String {
+            // By id: a despawn moves another robot into the freed place.
+            let mut v: Vec<_> = v.into_iter().filter(|s| &s.id != gone_id).collect();
+            v.sort_by(|a, b| a.id.cmp(&b.id));
+            serde_json::to_string(&v).unwrap()
+        };
+        assert!(
+            keep(batch.states()) == keep(before),
+            "a refused batch changed a robot"
+        );
+        drop(victim);
     }
 }

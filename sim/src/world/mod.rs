@@ -890,7 +890,7 @@ pub fn unknown_robot(id: &str) -> ProtoError {
 }
 
 /// Batches of more commands than this work out their stores' inputs in parallel.
-const PARALLEL_COMMANDS: usize = 4096;
+const PARALLEL_COMMANDS: usize = 32_768;
 
 /// The commands of a batch for one store: (robot index, command), and each one's place
 /// in the batch.

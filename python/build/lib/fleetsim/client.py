@@ -1,0 +1,324 @@
+"""Sessions, worlds and robots: the typed client of PROTOCOL.md over plain Zenoh."""
+
+from __future__ import annotations
+
+import json
+import queue
+import time
+from typing import Any, Iterator, Mapping, Sequence
+
+import numpy as np
+import zenoh
+
+from .batch import BATCH_ENCODING, Batch
+from .errors import FleetsimError, NoServerError, from_reply
+from .frames import Frame, decode_frame, frame_from_json, states_from_json
+
+Json = dict[str, Any]
+
+#: The endpoint a server listens on by default.
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def zenoh_config(connect: Sequence[str] = (DEFAULT_ENDPOINT,), mode: str = "peer",
+                 listen: Sequence[str] = (), config: str | None = None,
+                 multicast_scouting: bool = False) -> zenoh.Config:
+    """The `zenoh.Config` of the options every fleetsim tool shares (`--mode`,
+    `--connect`, `--listen`, `--zenoh-config`, `--multicast-scouting`): a config file, or
+    a peer that connects to `connect` and listens nowhere, multicast scouting off."""
+    conf = zenoh.Config.from_file(config) if config else zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(multicast_scouting))
+    return conf
+
+
+def connect(*endpoints: str, mode: str = "peer", listen: Sequence[str] = (),
+            config: str | None = None, multicast_scouting: bool = False,
+            timeout: float = 5.0) -> "Client":
+    """Open a Zenoh session to fleetsim: `connect("tcp/127.0.0.1:7447")`."""
+    conf = zenoh_config(endpoints or (DEFAULT_ENDPOINT,), mode, listen, config,
+                        multicast_scouting)
+    return Client(zenoh.open(conf), timeout)
+
+
+class Client:
+    """A Zenoh session; :meth:`world` opens a world on it. A context manager."""
+
+    def __init__(self, session: zenoh.Session, timeout: float = 5.0):
+        self.session = session
+        self.timeout = timeout
+        #: This session's controller tag: the attachment of every command put.
+        self.tag = str(session.zid())
+
+    def world(self, name: str = "demo", wait: float = 20.0) -> "World":
+        """World `name`, once one of its servers answers (at most `wait` s)."""
+        w = World(self, name)
+        w.wait(wait)
+        return w
+
+    def close(self) -> None:
+        self.session.close()
+
+    def __enter__(self) -> "Client":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class World:
+    """One world: its queries (spawn, despawn, robots, control, stats), lockstep steps,
+    frames and robots. Replies of every server are merged."""
+
+    def __init__(self, client: Client, name: str):
+        self.client = client
+        self.session = client.session
+        self.name = name
+        self.prefix = f"fleetsim/{name}"
+
+    # -- keys (PROTOCOL.md §3)
+    def robot_key(self, robot_id: str, topic: str) -> str:
+        return f"{self.prefix}/robot/{robot_id}/{topic}"
+
+    # -- queries
+    def servers(self) -> set[str]:
+        """The ids of the world's live `server/<id>` tokens."""
+        replies = self.session.liveliness().get(f"{self.prefix}/server/*",
+                                                timeout=self.client.timeout)
+        return {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
+
+    def query(self, verb: str, payload: Any = None, params: str = "",
+              server: str = "*") -> list[Json]:
+        """Every live server's reply to `verb`; the first error reply raises its
+        :class:`~fleetsim.errors.FleetsimError` subclass."""
+        selector = f"{self.prefix}/{verb}/{server}" + (f"?{params}" if params else "")
+        kwargs: dict[str, Any] = {}
+        if payload is not None:
+            kwargs["payload"] = json.dumps(payload, allow_nan=False)
+        replies = list(self.session.get(selector, target=zenoh.QueryTarget.ALL,
+                                        consolidation=zenoh.ConsolidationMode.NONE,
+                                        timeout=self.client.timeout, **kwargs))
+        live = self.servers()
+        out: list[Json] = []
+        error: FleetsimError | None = None
+        for r in replies:
+            if r.ok is not None:
+                if str(r.ok.key_expr).rsplit("/", 1)[-1] in live:
+                    out.append(json.loads(r.ok.payload.to_bytes()))
+            elif error is None:
+                try:
+                    error = from_reply(json.loads(r.err.payload.to_bytes()))
+                except (ValueError, AttributeError):
+                    pass  # Zenoh's own error (a timeout): no answer
+        if error is not None:
+            raise error
+        if not out:
+            raise NoServerError(f"no fleetsim server answered {selector}")
+        return out
+
+    def wait(self, timeout: float = 20.0) -> None:
+        """Wait (bounded) until a server of the world answers `stats`."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                self.stats()
+                return
+            except NoServerError:
+                if time.monotonic() > deadline:
+                    raise
+
+    def spawn(self, *specs: Json) -> list[str]:
+        """Spawn robots from specs (PROTOCOL.md, `spawn`); their ids."""
+        return [i for r in self.query("spawn", list(specs)) for i in r["spawned"]]
+
+    def despawn(self, *ids: str) -> list[str]:
+        return [i for r in self.query("despawn", {"ids": list(ids)}) for i in r["despawned"]]
+
+    def robots(self, id: str | None = None, drive: str | None = None) -> list[Json]:
+        """`{"spec", "state"}` of every robot, by id; `id` a pattern with `*`, `drive`
+        a comma-separated list of drive types."""
+        params = "&".join(f"{k}={v}" for k, v in (("id", id), ("drive", drive)) if v)
+        return sorted((r for rep in self.query("robots", params=params) for r in rep["robots"]),
+                      key=lambda r: r["spec"]["id"])
+
+    def states(self, id: str | None = None) -> np.ndarray:
+        """The robots' current states as a structured array (:data:`STATE_DTYPE`)."""
+        return states_from_json([r["state"] for r in self.robots(id=id)])
+
+    def stats(self) -> list[Json]:
+        return self.query("stats")
+
+    def control(self, request: Json) -> list[Json]:
+        """A control request (PROTOCOL.md, `control`): each server's reply."""
+        return self.query("control", request)
+
+    def set_mode(self, mode: str) -> list[Json]:
+        """`realtime`, `fast` or `lockstep`."""
+        return self.control({"op": "set_mode", "mode": mode})
+
+    def pause(self) -> list[Json]:
+        return self.control({"op": "pause"})
+
+    def resume(self) -> list[Json]:
+        return self.control({"op": "resume"})
+
+    def reset(self) -> list[Json]:
+        return self.control({"op": "reset"})
+
+    def step(self, steps: int = 1, commands: Mapping[str, Json] | None = None,
+             scans: Sequence[str] = ()) -> Frame:
+        """Lockstep: apply `commands` (robot id → command), take `steps` steps, and
+        return every server's robots (and the latest scans of the robots `scans` names)
+        as one :class:`Frame`."""
+        req: Json = {"op": "step", "steps": steps, "commands": dict(commands or {})}
+        if scans:
+            req["scans"] = list(scans)
+        frames = [frame_from_json(f) for f in self.control(req)]
+        return Frame(",".join(f.server for f in frames), max(f.step for f in frames),
+                     max(f.time for f in frames),
+                     np.concatenate([f.states for f in frames]),
+                     [s for f in frames for s in f.scans])
+
+    def step_batch(self, steps: int, batch: Batch | None = None) -> Frame:
+        """Lockstep, binary both ways: apply `batch`, take `steps` steps, and return every
+        server's robots from replies in the world's frame encoding (a `columns` world's
+        are read without a loop). No scans."""
+        payload = (batch or Batch()).encode_step(steps)
+        replies = list(self.session.get(f"{self.prefix}/control/*", payload=payload,
+                                        encoding=BATCH_ENCODING,
+                                        target=zenoh.QueryTarget.ALL,
+                                        consolidation=zenoh.ConsolidationMode.NONE,
+                                        timeout=self.client.timeout))
+        frames: list[Frame] = []
+        for r in replies:
+            if r.ok is not None:
+                frames.append(decode_frame(r.ok.payload.to_bytes(), str(r.ok.encoding)))
+            else:
+                try:
+                    raise from_reply(json.loads(r.err.payload.to_bytes()))
+                except (ValueError, AttributeError):
+                    continue
+        if not frames:
+            raise NoServerError(f"no fleetsim server answered a step of {self.prefix}")
+        if len(frames) == 1:
+            return frames[0]
+        return Frame(",".join(f.server for f in frames), max(f.step for f in frames),
+                     max(f.time for f in frames), np.concatenate([f.states for f in frames]))
+
+    # -- puts and subscriptions
+    def put_batch(self, batch: Batch) -> None:
+        """Put a command batch on `cmd_batch`: every server applies its robots'
+        commands, each as a `robot/<id>/cmd` put would be (latest per robot, the
+        controller interlock, counted in `stats`). Congestion control BLOCK: a client
+        faster than the link waits instead of losing batches on the way."""
+        self.session.put(f"{self.prefix}/cmd_batch", batch.encode(), encoding=BATCH_ENCODING,
+                         attachment=self.client.tag,
+                         congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def robot(self, robot_id: str) -> "Robot":
+        return Robot(self, robot_id)
+
+    def frames(self, server: str = "*", maxsize: int = 64) -> Iterator[Frame]:
+        """Frames as they are published (JSON or binary), newest kept when the reader
+        falls behind by `maxsize`."""
+        q: queue.Queue[Frame] = queue.Queue(maxsize)
+
+        def on(sample: zenoh.Sample) -> None:
+            try:
+                f = decode_frame(sample.payload.to_bytes(), str(sample.encoding))
+            except (ValueError, KeyError):
+                return
+            while True:
+                try:
+                    q.put_nowait(f)
+                    return
+                except queue.Full:
+                    try:
+                        q.get_nowait()
+                    except queue.Empty:
+                        pass
+
+        sub = self.session.declare_subscriber(f"{self.prefix}/frame/{server}", on)
+        try:
+            while True:
+                yield q.get()
+        finally:
+            sub.undeclare()
+
+
+class Robot:
+    """One robot: its commands (PROTOCOL.md §4 for each drive's native ones)."""
+
+    def __init__(self, world: World, robot_id: str):
+        self.world = world
+        self.id = robot_id
+
+    def command(self, command: Json) -> None:
+        """Put one command, with this session's controller tag as attachment."""
+        self.world.session.put(self.world.robot_key(self.id, "cmd"),
+                               json.dumps(command, allow_nan=False),
+                               attachment=self.world.client.tag)
+
+    def twist(self, vx: float = 0.0, vy: float = 0.0, omega: float = 0.0) -> None:
+        """The universal body twist: every drive takes it."""
+        self.command({"type": "twist", "vx": vx, "vy": vy, "omega": omega})
+
+    def stop(self) -> None:
+        self.command({"type": "stop"})
+
+    def wheels(self, left: float, right: float) -> None:
+        self.command({"type": "wheels", "left": left, "right": right})
+
+    def torques(self, left: float, right: float) -> None:
+        self.command({"type": "torques", "left": left, "right": right})
+
+    def synchronous(self, v: float, omega: float) -> None:
+        self.command({"type": "synchronous", "v": v, "omega": omega})
+
+    def tricycle(self, v: float, steer: float) -> None:
+        self.command({"type": "tricycle", "v": v, "steer": steer})
+
+    def ackermann(self, v: float, steer: float) -> None:
+        self.command({"type": "ackermann", "v": v, "steer": steer})
+
+    def ackermann_rate(self, v: float, steer_rate: float) -> None:
+        self.command({"type": "ackermann_rate", "v": v, "steer_rate": steer_rate})
+
+    def omni3(self, wheels: Sequence[float]) -> None:
+        self.command({"type": "omni3", "wheels": list(wheels)})
+
+    def mecanum(self, wheels: Sequence[float]) -> None:
+        self.command({"type": "mecanum", "wheels": list(wheels)})
+
+    def state(self) -> np.void:
+        """The robot's current state (a :data:`STATE_DTYPE` row)."""
+        return self.world.states(id=self.id)[0]
+
+    def control(self) -> "Controller":
+        """Exclusive control while the returned context lives: a liveliness token
+        `robot/<id>/controller/<tag>` makes the server refuse other sessions' commands
+        (`not_controller`), and stop the robot when the token goes."""
+        return Controller(self)
+
+
+class Controller(Robot):
+    """A robot under this session's controller token; a context manager."""
+
+    def __init__(self, robot: Robot):
+        super().__init__(robot.world, robot.id)
+        self._token = self.world.session.liveliness().declare_token(
+            f"{self.world.robot_key(self.id, 'controller')}/{self.world.client.tag}")
+
+    def release(self) -> None:
+        """Undeclare the token (the server stops the robot)."""
+        if self._token is not None:
+            self._token.undeclare()
+            self._token = None
+
+    def __enter__(self) -> "Controller":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
