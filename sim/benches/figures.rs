@@ -95,31 +95,19 @@ fn main() {
         for (threads, rates) in [(1usize, one), (2, two)] {
             let r = stats(rates);
             rec.point(n, threads, r);
-            let (target, pass) = if n == 1_000_000 && threads == 2 {
-                (Some("≥ 2e8"), Some(r.0 >= 2e8))
-            } else {
-                (None, None)
-            };
-            rec.figure(
+            rec.at_least(
                 &format!("step, {n} robots, {threads} thread(s), held commands"),
-                target,
+                (n == 1_000_000 && threads == 2).then_some(("≥ 2e8", 2e8)),
                 r,
                 "robot-steps/s",
-                pass,
             );
         }
         let r = stats(ratios);
-        let (target, pass) = if n == 100_000 {
-            (Some("≥ 1.8"), Some(r.0 >= 1.8))
-        } else {
-            (None, None)
-        };
-        rec.figure(
+        rec.at_least(
             &format!("step, {n} robots, 2 threads / 1 thread (paired runs)"),
-            target,
+            (n == 100_000).then_some(("≥ 1.8", 1.8)),
             r,
             "×",
-            pass,
         );
         // What the code itself scales to, with the host's noise (another guest's load on
         // a vCPU, a worker waiting for its vCPU) left out: the ratio of each pair's
@@ -325,31 +313,19 @@ fn commanded(rec: &mut Record, pools: &[rayon::ThreadPool; 2], n: usize) {
     for (threads, rates) in [(1usize, one), (2, two)] {
         let r = stats(rates);
         rec.point_of("commanded", n, threads, r);
-        let (target, pass) = if n == 100_000 && threads == 2 {
-            (Some("≥ 1.5e8"), Some(r.0 >= 1.5e8))
-        } else {
-            (None, None)
-        };
-        rec.figure(
+        rec.at_least(
             &format!("step, {n} robots, {threads} thread(s), a new command every step"),
-            target,
+            (n == 100_000 && threads == 2).then_some(("≥ 1.5e8", 1.5e8)),
             r,
             "robot-steps/s",
-            pass,
         );
     }
     let r = stats(ratios);
-    let (target, pass) = if n == 100_000 {
-        (Some("≥ 1.8"), Some(r.0 >= 1.8))
-    } else {
-        (None, None)
-    };
-    rec.figure(
+    rec.at_least(
         &format!("step, {n} robots, 2 threads / 1 thread, a new command every step (paired)"),
-        target,
+        (n == 100_000).then_some(("≥ 1.8", 1.8)),
         r,
         "×",
-        pass,
     );
     if n == 100_000 {
         // What a loop pays per step: the commands (by handle, each checked) and the step.

@@ -43,6 +43,20 @@ impl Record {
         }));
     }
 
+    /// A figure whose target, if `goal` gives one (its text and its threshold), is to be
+    /// at least the threshold.
+    #[allow(dead_code)]
+    pub fn at_least(
+        &mut self,
+        name: &str,
+        goal: Option<(&str, f64)>,
+        r: (f64, f64, f64),
+        unit: &str,
+    ) {
+        let (target, pass) = goal.map_or((None, None), |(t, v)| (Some(t), Some(r.0 >= v)));
+        self.figure(name, target, r, unit, pass);
+    }
+
     /// A figure measured once.
     pub fn single(
         &mut self,

@@ -391,6 +391,18 @@ impl<M: Stored> Store<M> {
         self.rolled[i] = clock.now();
     }
 
+    /// Robot `i` (settled) takes new inputs from a command stamped `stamp`: no longer
+    /// expired, saturated as the command's inverse kinematics said.
+    fn take_input(&mut self, i: usize, input: M::Input, saturated: bool, stamp: f64) {
+        self.motion[i].input = input;
+        let f = &mut self.flags[i];
+        *f &= !(EXPIRED | SATURATED);
+        if saturated {
+            *f |= SATURATED;
+        }
+        self.stamps[i] = stamp;
+    }
+
     /// Settle robot `i` and drop its cached displacement (its inputs are about to change).
     fn unsteady(&mut self, i: usize, clock: Clock) {
         self.settle(i, clock);
@@ -557,16 +569,7 @@ impl<M: Stored> AnyStore for Store<M> {
         self.unsteady(i, clock);
         let mut s = self.slot(i, self.motion[i]);
         let saturated = s.command(cmd)?;
-        self.motion[i] = Motion {
-            state: s.state,
-            input: s.input,
-        };
-        let f = &mut self.flags[i];
-        *f &= !(EXPIRED | SATURATED);
-        if saturated {
-            *f |= SATURATED;
-        }
-        self.stamps[i] = stamp;
+        self.take_input(i, s.input, saturated, stamp);
         Ok(self.class_of(i).timeout)
     }
 
@@ -596,13 +599,7 @@ impl<M: Stored> AnyStore for Store<M> {
         let staged = std::mem::take(&mut self.staged);
         for &(i, input, saturated) in &staged {
             self.unsteady(i, clock);
-            self.motion[i].input = input;
-            let f = &mut self.flags[i];
-            *f &= !(EXPIRED | SATURATED);
-            if saturated {
-                *f |= SATURATED;
-            }
-            self.stamps[i] = stamp;
+            self.take_input(i, input, saturated, stamp);
             let t = self.class_of(i).timeout;
             if t > 0.0 {
                 least = least.min(t);
