@@ -116,15 +116,28 @@ impl Server {
         self.world.set_foreign(robots);
     }
 
+    /// `f` on the world from inside the stepping pool (when there is one): the steps,
+    /// and the command batches before them, so that the threads that write a batch's
+    /// inputs are the ones that step those robots next (their columns are then in
+    /// those threads' caches; a batch written from elsewhere leaves them dirty in
+    /// another core's), and a large batch's parallel part runs on this pool rather than
+    /// rayon's global one.
+    pub(crate) fn on_pool<R: Send>(
+        &mut self,
+        f: impl FnOnce(&mut fleetsim_sim::World) -> R + Send,
+    ) -> R {
+        let world = &mut self.world;
+        match &self.pool {
+            Some(pool) => pool.install(|| f(world)),
+            None => f(world),
+        }
+    }
+
     pub(crate) fn step_once(&mut self) {
         self.update_foreign();
         let t0 = Instant::now();
         let dt = self.clock.dt();
-        let world = &mut self.world;
-        match &self.pool {
-            Some(pool) => pool.install(|| world.step(dt)),
-            None => world.step(dt),
-        }
+        self.on_pool(|world| world.step(dt));
         self.clock.stepped(t0, t0.elapsed(), self.world.time());
         self.report_non_finite();
         self.report_contacts();
@@ -160,11 +173,7 @@ impl Server {
         self.update_foreign();
         let t0 = Instant::now();
         let dt = self.clock.dt();
-        let world = &mut self.world;
-        match &self.pool {
-            Some(pool) => pool.install(|| world.step_many(dt, u64::from(steps))),
-            None => world.step_many(dt, u64::from(steps)),
-        }
+        self.on_pool(|world| world.step_many(dt, u64::from(steps)));
         let each = t0.elapsed().div_f64(f64::from(steps));
         for _ in 0..steps {
             self.clock.stepped(t0, each, self.world.time());

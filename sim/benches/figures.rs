@@ -205,13 +205,14 @@ fn main() {
     }
 
     // The transient: the 10 steps after every robot got a new command, where no step is
-    // cached and torque-driven wheels accelerate (commands applied outside the timing).
+    // cached and torque-driven wheels accelerate (commands applied outside the timing,
+    // on the pool that steps, as the server applies them: see `commanded`).
     for threads in [1usize, 2].into_iter().filter(|_| run("transient")) {
         let n = 100_000;
         let mut world = fleet(n);
         let mut rates = Vec::new();
         for k in 0..9 {
-            recommand(&mut world, k);
+            pools[threads - 1].install(|| recommand(&mut world, k));
             let t = Instant::now();
             pools[threads - 1].install(|| (0..10).for_each(|_| world.step(DT)));
             rates.push((n * 10) as f64 / t.elapsed().as_secs_f64());
@@ -227,7 +228,9 @@ fn main() {
 
     // A commanded fleet: a new command for every robot every step (a controller or a
     // policy in the loop), so that no step is cached. Commands are applied by handle
-    // between the steps, outside the timing; 1 and 2 threads alternate in pairs.
+    // between the steps, outside the timing, from inside the pool that steps (as the
+    // server applies a batch: the threads that write a robot's inputs step it next);
+    // 1 and 2 threads alternate in pairs.
     if run("commanded") {
         for &n in &[1_000usize, 10_000, 100_000, 1_000_000] {
             commanded(&mut rec, &pools, n);
@@ -296,7 +299,7 @@ fn commanded(rec: &mut Record, pools: &[rayon::ThreadPool; 2], n: usize) {
     let mut rate = |world: &mut World, pool: &rayon::ThreadPool| {
         let mut spent = 0.0;
         for _ in 0..reps {
-            command(world);
+            pool.install(|| command(world));
             let t = Instant::now();
             pool.install(|| world.step(DT));
             spent += t.elapsed().as_secs_f64();
@@ -333,7 +336,7 @@ fn commanded(rec: &mut Record, pools: &[rayon::ThreadPool; 2], n: usize) {
         for _ in 0..11 {
             let t = Instant::now();
             for _ in 0..reps {
-                command(&mut world);
+                pools[1].install(|| command(&mut world));
                 pools[1].install(|| world.step(DT));
             }
             rates.push((n * reps) as f64 / t.elapsed().as_secs_f64());
@@ -361,7 +364,7 @@ fn per_drive(rec: &mut Record, pool: &rayon::ThreadPool) {
         world.spawn(specs, 0.0, 0.0).expect("valid fleet");
         let mut rates = Vec::new();
         for rep in 0..60 {
-            recommand(&mut world, rep % 2);
+            pool.install(|| recommand(&mut world, rep % 2));
             let t = Instant::now();
             pool.install(|| world.step(DT));
             if rep >= 20 {

@@ -55,29 +55,163 @@ fn series(x: f64) -> (f64, f64) {
 }
 
 /// (sin x, cos x): for the small angles of one step (|x| < 0.25) by their Taylor series
-/// to within 1e-17 (a few multiplies, no range reduction, no division), else the
-/// library's `sin_cos`. Every step of a commanded robot turns by such an angle.
+/// to within 1e-17 (a few multiplies, no range reduction, no division); up to
+/// [`REDUCED_BELOW`] by [`sin_cos_reduced`]; past it, the library's `sin_cos`. Every step
+/// of a commanded robot turns by such an angle.
 #[inline]
 pub fn sin_cos(x: f64) -> (f64, f64) {
     if x.abs() >= SMALL_ANGLE {
-        return x.sin_cos();
+        return sin_cos_reduced(x);
     }
     let (a, b) = series(x);
     (x * a, 1.0 - x * b)
 }
 
+/// [`sin_cos`] of each of `x`, the same bits element by element (see
+/// [`sin_cos_ratios_lanes`]).
+#[inline]
+pub fn sin_cos_lanes<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
+    let [s, c, _, _] = sin_cos_ratios_lanes(x);
+    (s, c)
+}
+
+/// [`sin_cos_ratios`] of each of `x`, the same bits element by element: while every |x|
+/// is below the series' bound (0.25), as straight-line arithmetic over the lanes, which
+/// the compiler vectorises (the series' two lengths selected lane by lane); else element
+/// by element.
+#[inline(always)]
+pub fn sin_cos_ratios_lanes<const N: usize>(x: [f64; N]) -> [[f64; N]; 4] {
+    let mut out = [[0.0; N]; 4];
+    // (NaN fails `<`: it takes the element-by-element path.)
+    if !x.iter().all(|v| v.abs() < SMALL_ANGLE) {
+        return ratios_each(x);
+    }
+    for k in 0..N {
+        let (a, b) = series_select(x[k]);
+        out[0][k] = x[k] * a;
+        out[1][k] = 1.0 - x[k] * b;
+        out[2][k] = a;
+        out[3][k] = b;
+    }
+    out
+}
+
+/// [`sin_cos_ratios`] element by element.
+#[inline(never)]
+fn ratios_each<const N: usize>(x: [f64; N]) -> [[f64; N]; 4] {
+    let mut out = [[0.0; N]; 4];
+    for k in 0..N {
+        let [s, c, a, b] = sin_cos_ratios(x[k]);
+        (out[0][k], out[1][k], out[2][k], out[3][k]) = (s, c, a, b);
+    }
+    out
+}
+
+/// [`series`] without a branch: both lengths, selected by |x| (the same values).
+#[inline(always)]
+fn series_select(x: f64) -> (f64, f64) {
+    let x2 = x * x;
+    let x4 = x2 * x2;
+    let x8 = x4 * x4;
+    let short = |c: &[f64; 6]| (c[0] + c[1] * x2) + x4 * (c[2] + c[3] * x2);
+    let long = |c: &[f64; 6]| short(c) + x8 * (c[4] + c[5] * x2);
+    let tiny = x.abs() < TINY_ANGLE;
+    let pick = |a: f64, b: f64| if tiny { a } else { b };
+    (
+        pick(short(&SINC), long(&SINC)),
+        x * pick(short(&COSC), long(&COSC)),
+    )
+}
+
+/// Past this |x| (rad), [`sin_cos`] calls the library: the two-part reduction below
+/// keeps its error under an ulp of 1 to here.
+pub const REDUCED_BELOW: f64 = 1.0e5;
+
+/// π/2 in three parts (fdlibm's `pio2_1`, `pio2_2`, `pio2_2t`): the first two have 33
+/// significant bits, so that k·part is exact for |k| < 2²⁰.
+const PIO2: [f64; 3] = [
+    1.570_796_326_734_125_6,
+    6.077_100_506_303_966e-11,
+    2.022_266_248_795_950_6e-21,
+];
+
+/// 1.5·2⁵²: adding and subtracting it rounds an |x| < 2⁵¹ to the nearest integer.
+const ROUNDER: f64 = 6_755_399_441_055_744.0;
+
+/// Taylor coefficients of sin r/r to r¹⁶ and of cos r to r¹⁶: on |r| ≤ π/4 the next
+/// terms, r¹⁸/19! and r¹⁸/18!, are under 1e-19 and 3e-18.
+const SIN_R: [f64; 9] = [
+    1.0,
+    -1.0 / 6.0,
+    1.0 / 120.0,
+    -1.0 / 5040.0,
+    1.0 / 362_880.0,
+    -1.0 / 39_916_800.0,
+    1.0 / 6_227_020_800.0,
+    -1.0 / 1_307_674_368_000.0,
+    1.0 / 355_687_428_096_000.0,
+];
+const COS_R: [f64; 9] = [
+    1.0,
+    -1.0 / 2.0,
+    1.0 / 24.0,
+    -1.0 / 720.0,
+    1.0 / 40_320.0,
+    -1.0 / 3_628_800.0,
+    1.0 / 479_001_600.0,
+    -1.0 / 87_178_291_200.0,
+    1.0 / 20_922_789_888_000.0,
+];
+
+/// (sin x, cos x) for |x| < [`REDUCED_BELOW`] (else the library's): x = k·π/2 + r with
+/// |r| ≤ π/4 (Cody–Waite reduction on [`PIO2`], exact to within 1e-30·|k|), the Taylor
+/// polynomials of degree 17 and 16 in r in Estrin's form, and the quadrant k mod 4.
+/// Only multiplies and adds, no branch but the range check: within 2.5e-16 of the
+/// library's values (tested). Out of line: the small-angle paths that call it stay
+/// small where they are inlined.
+#[inline(never)]
+pub fn sin_cos_reduced(x: f64) -> (f64, f64) {
+    if x.abs() >= REDUCED_BELOW || x.is_nan() {
+        return x.sin_cos();
+    }
+    let k = (x * std::f64::consts::FRAC_2_PI + ROUNDER) - ROUNDER;
+    let r = ((x - k * PIO2[0]) - k * PIO2[1]) - k * PIO2[2];
+    let z = r * r;
+    let (z2, z4) = (z * z, z * z * (z * z));
+    let z8 = z4 * z4;
+    let poly = |c: &[f64; 9]| {
+        ((c[0] + c[1] * z) + z2 * (c[2] + c[3] * z))
+            + z4 * ((c[4] + c[5] * z) + z2 * (c[6] + c[7] * z))
+            + z8 * c[8]
+    };
+    let (s, c) = (r * poly(&SIN_R), poly(&COS_R));
+    match (k as i64) & 3 {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    }
+}
+
 /// (sin x, cos x, sin x/x, (1 − cos x)/x), each continuous through x = 0: by the series
-/// of [`sin_cos`] for |x| < 0.25, else from the library's `sin_cos` (and no digits
+/// of [`sin_cos`] for |x| < 0.25, else from [`sin_cos_reduced`] (and no digits
 /// cancel in 1 − cos x: it is formed as sin²x/(1 + cos x) where cos x > 0).
 #[inline]
 pub fn sin_cos_ratios(x: f64) -> [f64; 4] {
     if x.abs() >= SMALL_ANGLE {
-        let (s, c) = x.sin_cos();
-        let (a, b) = ratios(x, s, c);
-        return [s, c, a, b];
+        return ratios_reduced(x);
     }
     let (a, b) = series(x);
     [x * a, 1.0 - x * b, a, b]
+}
+
+/// [`sin_cos_ratios`] past the series (out of line: the step's inlined small-angle path
+/// stays small).
+#[inline(never)]
+fn ratios_reduced(x: f64) -> [f64; 4] {
+    let (s, c) = sin_cos_reduced(x);
+    let (a, b) = ratios(x, s, c);
+    [s, c, a, b]
 }
 
 /// 3-point Gauss–Legendre nodes on [0, 1] ((1 ∓ √(3/5))/2, 1/2) and their weights: exact
@@ -185,6 +319,57 @@ mod tests {
                 assert!((b - lb).abs() <= 2e-16, "(1 − cos x)/x at {x}: {b} {lb}");
             } else {
                 assert_eq!((a, b), (1.0, 0.0));
+            }
+        }
+    }
+
+    #[test]
+    fn the_reduced_sin_cos_is_within_an_ulp_or_two_of_the_library() {
+        // Densely over a few turns, then sparsely out to the library's range and past it.
+        let dense = (-200_000..=200_000).map(|k| f64::from(k) * 7.3e-5);
+        let sparse = (-100_000..=100_000).map(|k| f64::from(k) * 1.000_37);
+        let edges = [
+            0.25,
+            -0.25,
+            std::f64::consts::FRAC_PI_4,
+            std::f64::consts::FRAC_PI_2,
+            std::f64::consts::PI,
+            REDUCED_BELOW * (1.0 - f64::EPSILON),
+            REDUCED_BELOW,
+            1e9,
+        ];
+        for x in dense.chain(sparse).chain(edges) {
+            let (s, c) = sin_cos(x);
+            let (ls, lc) = x.sin_cos();
+            assert!((s - ls).abs() <= 2.5e-16, "sin {x}: {s} {ls}");
+            assert!((c - lc).abs() <= 2.5e-16, "cos {x}: {c} {lc}");
+        }
+        let (s, c) = sin_cos(f64::NAN);
+        assert!(s.is_nan() && c.is_nan());
+        let (s, c) = sin_cos(f64::INFINITY);
+        assert!(s.is_nan() && c.is_nan());
+    }
+
+    #[test]
+    fn sin_cos_over_lanes_is_sin_cos_of_each() {
+        let sets: [[f64; 4]; 5] = [
+            [0.0, 1e-3, -0.02, 0.031_25],
+            [0.1, -0.2, 0.249, 1e-300],
+            [0.3, 0.0, -2.0, 1e6],
+            [f64::NAN, 0.1, 0.2, 0.0],
+            [-0.031_25, 0.031_249, 0.24, -1e-9],
+        ];
+        let bits = |v: [f64; 4]| v.map(f64::to_bits);
+        for x in sets {
+            let (s, c) = sin_cos_lanes(x);
+            let lanes = sin_cos_ratios_lanes(x);
+            for k in 0..4 {
+                let (s1, c1) = sin_cos(x[k]);
+                assert_eq!(s[k].to_bits(), s1.to_bits(), "sin {}", x[k]);
+                assert_eq!(c[k].to_bits(), c1.to_bits(), "cos {}", x[k]);
+                let one = sin_cos_ratios(x[k]).map(f64::to_bits);
+                let each = [0, 1, 2, 3].map(|j| bits(lanes[j])[k]);
+                assert_eq!(each, one, "ratios {}", x[k]);
             }
         }
     }

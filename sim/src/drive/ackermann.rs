@@ -114,16 +114,6 @@ impl Ackermann {
     pub fn steering(v: f64, d: f64, a0: f64, rate: f64, t1: f64) -> (Isometry2<f64>, f64, f64) {
         let (sa, ca) = se2::sin_cos(a0);
         let v_per_d = v / d;
-        // (cos α(t), θ(t), path(t)) in closed form.
-        let at = |t: f64| {
-            let [sp, cp, s1, c1] = se2::sin_cos_ratios(rate * t);
-            let cos_a = ca * cp - sa * sp;
-            (
-                cos_a,
-                v_per_d * t * (sa * s1 + ca * c1),
-                v * t * (ca * s1 - sa * c1),
-            )
-        };
         // One panel for the steps of a simulation; a bound keeps a hostile step finite
         // in time.
         let turn = (rate.abs() + v_per_d.abs()) * t1;
@@ -133,19 +123,32 @@ impl Ackermann {
             (turn / PANEL_TURN).ceil().min(1024.0)
         };
         let h = t1 / panels;
+        let [(c0, w0), (c1, w1), (c2, w2)] = se2::GAUSS_LEGENDRE_3;
         let (mut x, mut y) = (0.0, 0.0);
+        let mut end = [0.0; 4];
         for p in 0..panels as u32 {
             let t0 = f64::from(p) * h;
-            for (c, w) in se2::GAUSS_LEGENDRE_3 {
-                let (cos_a, theta, _) = at(t0 + c * h);
-                let (st, ct) = se2::sin_cos(theta);
-                let u = w * v * cos_a;
-                x += u * ct;
-                y += u * st;
+            // Four lanes: the panel's three nodes and the step's end. At each, in closed
+            // form, cos α(t) = cos(α₀ + φ), θ(t) and path(t); then sin and cos of θ.
+            let t = [t0 + c0 * h, t0 + c1 * h, t0 + c2 * h, t1];
+            let [sp, cp, s1, c1] = se2::sin_cos_ratios_lanes(t.map(|t| rate * t));
+            let mut cos_a = [0.0; 4];
+            let mut theta = [0.0; 4];
+            let mut path = [0.0; 4];
+            for k in 0..4 {
+                cos_a[k] = ca * cp[k] - sa * sp[k];
+                theta[k] = v_per_d * t[k] * (sa * s1[k] + ca * c1[k]);
+                path[k] = v * t[k] * (ca * s1[k] - sa * c1[k]);
             }
+            let (st, ct) = se2::sin_cos_lanes(theta);
+            for (k, w) in [w0, w1, w2].into_iter().enumerate() {
+                let u = w * v * cos_a[k];
+                x += u * ct[k];
+                y += u * st[k];
+            }
+            end = [theta[3], path[3], st[3], ct[3]];
         }
-        let (_, theta, path) = at(t1);
-        let (st, ct) = se2::sin_cos(theta);
+        let [theta, path, st, ct] = end;
         (
             Isometry2::from_parts(
                 nalgebra::Translation2::new(x * h, y * h),

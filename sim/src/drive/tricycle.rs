@@ -63,7 +63,7 @@ pub fn steered_inverse(
 
 /// v = v_p cos α, ω = (v_p/d) sin α (lecture 2.2.3 and 2.2.4).
 pub fn steered_twist(wheelbase: f64, v: f64, steer: f64) -> Twist {
-    let (s, c) = steer.sin_cos();
+    let (s, c) = crate::se2::sin_cos(steer);
     Twist::new(v * c, 0.0, v * s / wheelbase)
 }
 
