@@ -42,16 +42,29 @@ const TINY_ANGLE: f64 = 1.0 / 32.0;
 /// multiplies only: within an ulp or two of the library's values.
 #[inline(always)]
 fn series(x: f64) -> (f64, f64) {
+    if x.abs() < TINY_ANGLE {
+        return series_short(x);
+    }
+    let (short, tail) = series_parts(x);
+    (short.0 + tail.0, x * (short.1 + tail.1))
+}
+
+/// The series' sums for sin x/x and (1 − cos x)/x², to x⁶ and from x⁸ to x¹⁰ (added in
+/// that order, the long sums are [`series`]'s).
+#[inline(always)]
+fn series_parts(x: f64) -> ((f64, f64), (f64, f64)) {
     let x2 = x * x;
     let x4 = x2 * x2;
-    if x.abs() < TINY_ANGLE {
-        let poly = |c: &[f64; 6]| (c[0] + c[1] * x2) + x4 * (c[2] + c[3] * x2);
-        return (poly(&SINC), x * poly(&COSC));
-    }
     let x8 = x4 * x4;
-    let poly =
-        |c: &[f64; 6]| (c[0] + c[1] * x2) + x4 * (c[2] + c[3] * x2) + x8 * (c[4] + c[5] * x2);
-    (poly(&SINC), x * poly(&COSC))
+    let tail = |c: &[f64; 6]| x8 * (c[4] + c[5] * x2);
+    (short_sums(x2, x4), (tail(&SINC), tail(&COSC)))
+}
+
+/// The sums to x⁶ of sin x/x and (1 − cos x)/x², from x² and x⁴.
+#[inline(always)]
+fn short_sums(x2: f64, x4: f64) -> (f64, f64) {
+    let short = |c: &[f64; 6]| (c[0] + c[1] * x2) + x4 * (c[2] + c[3] * x2);
+    (short(&SINC), short(&COSC))
 }
 
 /// (sin x, cos x): for the small angles of one step (|x| < 0.25) by their Taylor series
@@ -86,8 +99,14 @@ pub fn sin_cos_ratios_lanes<const N: usize>(x: [f64; N]) -> [[f64; N]; 4] {
     if !x.iter().all(|v| v.abs() < SMALL_ANGLE) {
         return ratios_each(x);
     }
+    // The turns of a step: the short series only.
+    let tiny = x.iter().all(|v| v.abs() < TINY_ANGLE);
     for k in 0..N {
-        let (a, b) = series_select(x[k]);
+        let (a, b) = if tiny {
+            series_short(x[k])
+        } else {
+            series_select(x[k])
+        };
         out[0][k] = x[k] * a;
         out[1][k] = 1.0 - x[k] * b;
         out[2][k] = a;
@@ -107,19 +126,23 @@ fn ratios_each<const N: usize>(x: [f64; N]) -> [[f64; N]; 4] {
     out
 }
 
+/// [`series`] for |x| < [`TINY_ANGLE`] (the same values there).
+#[inline(always)]
+fn series_short(x: f64) -> (f64, f64) {
+    let x2 = x * x;
+    let (a, b) = short_sums(x2, x2 * x2);
+    (a, x * b)
+}
+
 /// [`series`] without a branch: both lengths, selected by |x| (the same values).
 #[inline(always)]
 fn series_select(x: f64) -> (f64, f64) {
-    let x2 = x * x;
-    let x4 = x2 * x2;
-    let x8 = x4 * x4;
-    let short = |c: &[f64; 6]| (c[0] + c[1] * x2) + x4 * (c[2] + c[3] * x2);
-    let long = |c: &[f64; 6]| short(c) + x8 * (c[4] + c[5] * x2);
+    let (short, tail) = series_parts(x);
     let tiny = x.abs() < TINY_ANGLE;
     let pick = |a: f64, b: f64| if tiny { a } else { b };
     (
-        pick(short(&SINC), long(&SINC)),
-        x * pick(short(&COSC), long(&COSC)),
+        pick(short.0, short.0 + tail.0),
+        x * pick(short.1, short.1 + tail.1),
     )
 }
 

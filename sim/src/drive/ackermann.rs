@@ -66,6 +66,23 @@ impl Default for Input {
     }
 }
 
+/// What steps of one dt need of the parameters alone: the steering's closed-form lanes
+/// at the quadrature nodes for a turn at `max_steer_rate` throughout the step (a
+/// set-point the steering has not reached), see [`Ackermann::prepare`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Prepared {
+    table: Option<NodeTable>,
+}
+
+/// [`Ackermann::steering`]'s (sin φ, cos φ, sin φ/φ, (1 − cos φ)/φ) at the nodes and
+/// end of a one-panel step of `dt` turning at `rate`.
+#[derive(Debug, Clone, Copy)]
+struct NodeTable {
+    dt: f64,
+    rate: f64,
+    lanes: [[f64; 4]; 4],
+}
+
 /// The steering angle α and the rear wheels' rotations (rad), left then right.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct State {
@@ -112,6 +129,37 @@ impl Ackermann {
     /// on panels over which θ and α each turn by at most [`PANEL_TURN`] (an error of order
     /// h⁷ per panel: below 1e-15 m for a 10 ms step at 2 m/s on full lock).
     pub fn steering(v: f64, d: f64, a0: f64, rate: f64, t1: f64) -> (Isometry2<f64>, f64, f64) {
+        Self::steering_with(v, d, a0, rate, t1, None)
+    }
+
+    /// The lanes of φ = rate·t at a single panel's nodes and end, (sin φ, cos φ, sin φ/φ,
+    /// (1 − cos φ)/φ), for steps of `dt` turning the steering at `rate` throughout:
+    /// `None` unless rate·dt is within the series' range, where a turn the other way
+    /// has the same values with sin φ and (1 − cos φ)/φ negated, bit for bit (odd and
+    /// even series).
+    fn node_table(rate: f64, dt: f64) -> Option<NodeTable> {
+        if !(rate > 0.0 && dt > 0.0 && rate * dt < 0.25) {
+            return None;
+        }
+        let [(c0, _), (c1, _), (c2, _)] = se2::GAUSS_LEGENDRE_3;
+        let t = [c0 * dt, c1 * dt, c2 * dt, dt];
+        Some(NodeTable {
+            dt,
+            rate,
+            lanes: se2::sin_cos_ratios_lanes(t.map(|t| rate * t)),
+        })
+    }
+
+    /// [`Ackermann::steering`], with the nodes' lanes from `table` when it holds them
+    /// for this step (one panel over the whole step at ±its rate): the same bits.
+    fn steering_with(
+        v: f64,
+        d: f64,
+        a0: f64,
+        rate: f64,
+        t1: f64,
+        table: Option<&NodeTable>,
+    ) -> (Isometry2<f64>, f64, f64) {
         let (sa, ca) = se2::sin_cos(a0);
         let v_per_d = v / d;
         // One panel for the steps of a simulation; a bound keeps a hostile step finite
@@ -131,7 +179,17 @@ impl Ackermann {
             // Four lanes: the panel's three nodes and the step's end. At each, in closed
             // form, cos α(t) = cos(α₀ + φ), θ(t) and path(t); then sin and cos of θ.
             let t = [t0 + c0 * h, t0 + c1 * h, t0 + c2 * h, t1];
-            let [sp, cp, s1, c1] = se2::sin_cos_ratios_lanes(t.map(|t| rate * t));
+            let [sp, cp, s1, c1] = match table {
+                Some(tb) if panels == 1.0 && t1 == tb.dt && rate.abs() == tb.rate => {
+                    let [sp, cp, s1, c1] = tb.lanes;
+                    if rate > 0.0 {
+                        [sp, cp, s1, c1]
+                    } else {
+                        [sp.map(|x| -x), cp, s1, c1.map(|x| -x)]
+                    }
+                }
+                _ => se2::sin_cos_ratios_lanes(t.map(|t| rate * t)),
+            };
             let mut cos_a = [0.0; 4];
             let mut theta = [0.0; 4];
             let mut path = [0.0; 4];
@@ -164,7 +222,16 @@ impl DriveModel for Ackermann {
     type Input = Input;
     type State = State;
     const KIND: DriveKind = DriveKind::Ackermann;
-    type Prepared = ();
+
+    /// The nodes' lanes of a step that turns the steering at `max_steer_rate`
+    /// throughout (they depend on the rate and dt only).
+    type Prepared = Prepared;
+
+    fn prepare(&self, dt: f64) -> Prepared {
+        Prepared {
+            table: Self::node_table(self.max_steer_rate, dt),
+        }
+    }
 
     fn validate(&self) -> Result<(), ProtoError> {
         bounded("wheelbase", self.wheelbase, limits::LENGTH)?;
@@ -239,6 +306,17 @@ impl DriveModel for Ackermann {
     }
 
     fn step(&self, pose: &mut Isometry2<f64>, s: &mut State, i: &Input, dt: f64) {
+        self.step_prepared(&self.prepare(dt), pose, s, i, dt);
+    }
+
+    fn step_prepared(
+        &self,
+        prep: &Prepared,
+        pose: &mut Isometry2<f64>,
+        s: &mut State,
+        i: &Input,
+        dt: f64,
+    ) {
         let a0 = s.steer;
         let target = self.steer_target(s, i);
         let rate = match i.steer {
@@ -255,7 +333,8 @@ impl DriveModel for Ackermann {
         let mut turn = 0.0;
         let t1 = t_move.min(dt);
         if t1 > 0.0 {
-            let (delta, dist, turned) = Self::steering(v, d, a0, rate, t1);
+            let (delta, dist, turned) =
+                Self::steering_with(v, d, a0, rate, t1, prep.table.as_ref());
             se2::compose(pose, &delta);
             path += dist;
             turn += turned;
@@ -359,5 +438,46 @@ impl DriveModel for Ackermann {
 
     fn spec(&self) -> DriveSpec {
         DriveSpec::Ackermann(self.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_prepared_node_table_gives_the_same_bits_either_way_round() {
+        let dt = 0.01;
+        let rate = 1.3;
+        let table = Ackermann::node_table(rate, dt).expect("within the series' range");
+        let bits = |r: &(Isometry2<f64>, f64, f64)| {
+            let (p, path, theta) = r;
+            [
+                p.translation.x,
+                p.translation.y,
+                p.rotation.re,
+                p.rotation.im,
+                *path,
+                *theta,
+            ]
+            .map(f64::to_bits)
+        };
+        for v in [0.0, 0.4, -1.7, 2.0] {
+            for a0 in [0.0, 0.2, -0.5, 0.61] {
+                for r in [rate, -rate] {
+                    let plain = Ackermann::steering(v, 0.6, a0, r, dt);
+                    let tabled = Ackermann::steering_with(v, 0.6, a0, r, dt, Some(&table));
+                    assert_eq!(bits(&plain), bits(&tabled), "v {v} α₀ {a0} rate {r}");
+                }
+                // Another step length or rate does not take the table's values.
+                let short = Ackermann::steering_with(v, 0.6, a0, rate, dt / 2.0, Some(&table));
+                assert_eq!(
+                    bits(&short),
+                    bits(&Ackermann::steering(v, 0.6, a0, rate, dt / 2.0))
+                );
+            }
+        }
+        assert!(Ackermann::node_table(30.0, dt).is_none(), "past the series");
+        assert!(Ackermann::node_table(0.0, dt).is_none());
     }
 }

@@ -319,20 +319,24 @@ impl DriveModel for DiffDynamics {
         let (s1, s_int) = ms.advance(ns, s0);
         let (d1, d_int) = md.advance(nd, d0);
         // x = ∫ v cos θ, y = ∫ v sin θ in the step's start frame, v = r·s(t)/2 and
-        // θ(t) = (r/D)·∫δ exact, by Gauss–Legendre quadrature.
+        // θ(t) = (r/D)·∫δ exact, by Gauss–Legendre quadrature: the heading at the three
+        // nodes and at the step's end in four lanes.
+        let mut turned = [0.0; 4];
+        for (k, t) in turned.iter_mut().take(3).enumerate() {
+            *t = turn_per * md.at(nd, k, d0).1;
+        }
+        turned[3] = turn_per * d_int;
+        let (sn, c) = se2::sin_cos_lanes(turned);
         let (mut x, mut y) = (0.0, 0.0);
         for (k, (_, weight)) in GAUSS_LEGENDRE_3.into_iter().enumerate() {
             let (st, _) = ms.at(ns, k, s0);
-            let (_, turned) = md.at(nd, k, d0);
-            let (sn, c) = se2::sin_cos(turn_per * turned);
             let v = rad * st * 0.5;
-            x += weight * v * c;
-            y += weight * v * sn;
+            x += weight * v * c[k];
+            y += weight * v * sn[k];
         }
-        let (sn, c) = se2::sin_cos(turn_per * d_int);
         let delta = Isometry2::from_parts(
             nalgebra::Translation2::new(x * dt, y * dt),
-            nalgebra::UnitComplex::from_cos_sin_unchecked(c, sn),
+            nalgebra::UnitComplex::from_cos_sin_unchecked(c[3], sn[3]),
         );
         se2::compose(pose, &delta);
         s.wheel_rates = [(s1 - d1) / 2.0, (s1 + d1) / 2.0];
