@@ -1188,3 +1188,49 @@ fn a_batch_of_commands_is_the_commands_one_by_one_all_or_none() {
         drop(victim);
     }
 }
+
+#[test]
+fn robots_commanded_every_step_then_held_follow_their_models() {
+    // A robot given new inputs before every step writes no cached displacement and rolls
+    // its wheels from its roll mark; held, it caches the displacement at its second steady
+    // step. Against each drive's own model stepped beside it: poses bit for bit, twists
+    // exactly, wheel angles and the rest of the drive state within rounding (1e-9).
+    let fleet = fleet();
+    let mut world = World::new();
+    world
+        .spawn(fleet.iter().map(|f| f.0.clone()).collect(), 0.0, 0.0)
+        .unwrap();
+    let mut models: Vec<(Model, Isometry2<f64>)> = fleet
+        .iter()
+        .map(|(s, _, _)| (model(s.drive), s.pose.to_isometry()))
+        .collect();
+    // Every step for 40 steps, held for 40, every third step for 40, held again.
+    let commanded = |k: usize| k < 40 || (80..120).contains(&k) && k % 3 == 0;
+    for k in 0..160 {
+        if commanded(k) {
+            for ((spec, a, b), (m, _)) in fleet.iter().zip(&mut models) {
+                let cmd = if k % 2 == 0 { a } else { b };
+                world.command(&spec.id, cmd, 0.0).unwrap();
+                m.command(cmd).unwrap();
+            }
+        }
+        world.step(DT);
+        for ((spec, _, _), (m, pose)) in fleet.iter().zip(&mut models) {
+            m.step(pose, DT);
+            let s = world.state(&spec.id).unwrap();
+            let want = Pose::from_isometry(pose);
+            assert_eq!(
+                [s.pose.x, s.pose.y, s.pose.theta].map(f64::to_bits),
+                [want.x, want.y, want.theta].map(f64::to_bits),
+                "{} at step {k}",
+                spec.id
+            );
+            assert_eq!(s.twist, m.twist(), "{} at step {k}", spec.id);
+            let (d, e) = (
+                serde_json::to_value(&s.drive).unwrap(),
+                serde_json::to_value(m.report()).unwrap(),
+            );
+            assert_close_json(&d, &e, &format!("{} at step {k}", spec.id));
+        }
+    }
+}

@@ -10,11 +10,16 @@ use fleetsim_proto::{
 };
 use nalgebra::Isometry2;
 
-/// Flag bits: the cached displacement holds; the last command was clamped; the inputs
-/// came from a command that has since expired (or none came yet).
+/// Flag bits: the robot is steady (its state changes only by rolling its wheels, and its
+/// wheel angles are as of its roll mark); the last command was clamped; the inputs came
+/// from a command that has since expired (or none came yet).
 const STEADY: u8 = 1;
 const SATURATED: u8 = 2;
 const EXPIRED: u8 = 4;
+/// A steady robot's cached displacement holds (for dt = `Clock::delta_dt`). It is set at
+/// a robot's second steady step, so that a robot given new inputs before every step
+/// never writes one: its step writes its pose and flags only.
+const CACHED: u8 = 32;
 /// A step would have made the robot's pose or twist non-finite: it was undone and the
 /// robot stopped (reported once by [`AnyStore::take_non_finite`]).
 const NON_FINITE: u8 = 8;
@@ -406,7 +411,7 @@ impl<M: Stored> Store<M> {
     /// Settle robot `i` and drop its cached displacement (its inputs are about to change).
     fn unsteady(&mut self, i: usize, clock: Clock) {
         self.settle(i, clock);
-        self.flags[i] &= !STEADY;
+        self.flags[i] &= !(STEADY | CACHED);
     }
 
     /// The columns a step of `dt` writes, and the classes it reads, each prepared for
@@ -677,7 +682,7 @@ impl<M: Stored> AnyStore for Store<M> {
         for i in 0..self.len() {
             self.settle(i, clock);
             if unsteady {
-                self.flags[i] &= !STEADY;
+                self.flags[i] &= !(STEADY | CACHED);
             }
         }
     }
@@ -867,7 +872,7 @@ impl<'a, M: Stored> Cols<'a, M> {
             let mark = steps.first.wrapping_add(j);
             for k in 0..self.poses.len() {
                 let pose = &mut self.poses[k];
-                if self.flags[k] & STEADY != 0 {
+                if self.flags[k] & CACHED != 0 {
                     if GUARD {
                         let g = &mut self.guard[k];
                         g.before = *pose;
@@ -886,8 +891,11 @@ impl<'a, M: Stored> Cols<'a, M> {
                 let (before, was) = (*pose, *m);
                 // Steady already (a kinematic drive's every step, new command or not)
                 // and without encoders: the step is exactly this displacement and a roll
-                // of the wheels (see `DriveModel::steady`), one `se2::exp` for both the
-                // step and the steps after it.
+                // of the wheels (see `DriveModel::steady`). The robot becomes steady
+                // (its wheels roll from its roll mark on, nothing of its state is
+                // written) and at its next step, if its inputs still hold, caches the
+                // displacement. Only a robot that is not steady is here with its wheel
+                // angles current as of the step before this one (its roll mark).
                 let steady = if self.odometry.is_empty() {
                     drive::steady_delta_prepared(p, prep, &m.state, &m.input, dt)
                         .filter(finite_pose)
@@ -897,15 +905,28 @@ impl<'a, M: Stored> Cols<'a, M> {
                 match (self.odometry.get_mut(k), steady) {
                     (_, Some(d)) => {
                         crate::se2::compose(pose, &d);
-                        p.roll_steady(&mut m.state, &m.input, dt);
-                        if finite_pose(pose) {
+                        let f = &mut self.flags[k];
+                        if !finite_pose(pose) {
+                            leave_steady(p, m, f, self.rolled[k], mark, dt);
+                            let was = *m;
+                            undo(p, pose, m, (before, was), f, self.alarm);
+                            self.rolled[k] = mark;
+                        } else if *f & STEADY != 0 {
                             self.deltas[k] = d;
-                            self.flags[k] |= STEADY;
+                            *f |= CACHED;
                         } else {
-                            undo(p, pose, m, (before, was), &mut self.flags[k], self.alarm);
+                            *f |= STEADY;
                         }
+                        if GUARD {
+                            guard_step(&mut self.guard[k], &mut self.flags[k], &before, pose);
+                        }
+                        continue;
                     }
                     (None, None) => {
+                        // (A steady robot is here only if its displacement went
+                        // non-finite: the model steps it from the step before.)
+                        leave_steady(p, m, &mut self.flags[k], self.rolled[k], mark, dt);
+                        let was = *m;
                         p.step_prepared(prep, pose, &mut m.state, &m.input, dt);
                         if !finite_motion(p, pose, m) {
                             // The last guard: no accepted spec and command should get
@@ -917,7 +938,7 @@ impl<'a, M: Stored> Cols<'a, M> {
                         {
                             // From the next step on, compose the displacement while steady.
                             self.deltas[k] = d;
-                            self.flags[k] |= STEADY;
+                            self.flags[k] |= STEADY | CACHED;
                         }
                     }
                     // Encoders see every step (and lateral slip moves the truth).
@@ -936,16 +957,40 @@ impl<'a, M: Stored> Cols<'a, M> {
                     }
                 }
                 if GUARD {
-                    let g = &mut self.guard[k];
-                    g.before = before;
-                    let chord = (pose.translation.vector - before.translation.vector).norm();
-                    if g.spend(chord, turn(&pose.rotation, &before.rotation)) {
-                        self.flags[k] |= BREACH;
-                    }
+                    guard_step(&mut self.guard[k], &mut self.flags[k], &before, pose);
                 }
                 self.rolled[k] = mark;
             }
         }
+    }
+}
+
+/// A robot that is steady but without a cached displacement leaves its steady state:
+/// its wheels rolled up to the step before `mark` (from its roll mark `rolled`).
+#[inline]
+fn leave_steady<M: DriveModel>(
+    p: &M,
+    m: &mut Motion<M>,
+    flags: &mut u8,
+    rolled: u32,
+    mark: u32,
+    dt: f64,
+) {
+    if *flags & STEADY != 0 {
+        let steps = mark.wrapping_sub(1).wrapping_sub(rolled);
+        p.roll_steady(&mut m.state, &m.input, f64::from(steps) * dt);
+        *flags &= !(STEADY | CACHED);
+    }
+}
+
+/// Record a step from `before` to `pose` in a robot's guard: where it stood, and its
+/// budget spent by the step's chord and turn, flagging a breach.
+#[inline]
+fn guard_step(g: &mut Guard, flags: &mut u8, before: &Isometry2<f64>, pose: &Isometry2<f64>) {
+    g.before = *before;
+    let chord = (pose.translation.vector - before.translation.vector).norm();
+    if g.spend(chord, turn(&pose.rotation, &before.rotation)) {
+        *flags |= BREACH;
     }
 }
 
