@@ -896,9 +896,10 @@ impl<'a, M: Stored> Cols<'a, M> {
                 // written) and at its next step, if its inputs still hold, caches the
                 // displacement. Only a robot that is not steady is here with its wheel
                 // angles current as of the step before this one (its roll mark).
+                // (A non-finite displacement makes the composed pose non-finite: that
+                // check below covers both.)
                 let steady = if self.odometry.is_empty() {
                     drive::steady_delta_prepared(p, prep, &m.state, &m.input, dt)
-                        .filter(finite_pose)
                 } else {
                     None
                 };
