@@ -22,11 +22,29 @@ model_newtype!(
     Tricycle(TricycleParams)
 );
 
-/// Front wheel speed v_p (m/s) and steering angle α (rad).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// Front wheel speed v_p (m/s) and steering angle α (rad), with sin α and cos α (worked
+/// out once, when the inputs are set, rather than at every step).
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Input {
     pub v: f64,
     pub steer: f64,
+    sin_cos: (f64, f64),
+}
+
+impl Input {
+    pub fn new(v: f64, steer: f64) -> Self {
+        Input {
+            v,
+            steer,
+            sin_cos: crate::se2::sin_cos(steer),
+        }
+    }
+}
+
+impl Default for Input {
+    fn default() -> Self {
+        Input::new(0.0, 0.0)
+    }
 }
 
 /// Accumulated front wheel rotation (rad).
@@ -63,7 +81,12 @@ pub fn steered_inverse(
 
 /// v = v_p cos α, ω = (v_p/d) sin α (lecture 2.2.3 and 2.2.4).
 pub fn steered_twist(wheelbase: f64, v: f64, steer: f64) -> Twist {
-    let (s, c) = crate::se2::sin_cos(steer);
+    twist_of(wheelbase, v, crate::se2::sin_cos(steer))
+}
+
+/// [`steered_twist`] from (sin α, cos α).
+#[inline]
+fn twist_of(wheelbase: f64, v: f64, (s, c): (f64, f64)) -> Twist {
     Twist::new(v * c, 0.0, v * s / wheelbase)
 }
 
@@ -112,27 +135,24 @@ impl DriveModel for Tricycle {
             Command::Tricycle { v, steer } => {
                 within("v", v, self.max_speed)?;
                 within("steer", steer, self.max_steer_angle)?;
-                Ok(Input { v, steer })
+                Ok(Input::new(v, steer))
             }
             _ => Err(wrong_drive(Self::KIND, cmd)),
         }
     }
 
     fn stop(&self, _: &State, i: &Input) -> Input {
-        Input {
-            v: 0.0,
-            steer: i.steer,
-        }
+        Input { v: 0.0, ..*i }
     }
 
     fn forward(&self, _: &State, i: &Input) -> Twist {
-        steered_twist(self.wheelbase, i.v, i.steer)
+        twist_of(self.wheelbase, i.v, i.sin_cos)
     }
 
     fn inverse(&self, _: &State, t: Twist) -> Ik<Input> {
         let (v, steer) =
             steered_inverse(self.wheelbase, self.max_steer_angle, self.max_speed, 0.0, t);
-        let i = Input { v, steer };
+        let i = Input::new(v, steer);
         Ik::new(i, t, self.forward(&State::default(), &i))
     }
 
@@ -140,7 +160,7 @@ impl DriveModel for Tricycle {
     fn step(&self, pose: &mut Isometry2<f64>, s: &mut State, i: &Input, dt: f64) {
         se2::compose(
             pose,
-            &se2::exp(steered_twist(self.wheelbase, i.v, i.steer), dt),
+            &se2::exp(twist_of(self.wheelbase, i.v, i.sin_cos), dt),
         );
         s.wheel_angle += i.v * dt / self.wheel_radius;
     }
