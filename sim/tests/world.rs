@@ -1227,7 +1227,7 @@ fn robots_commanded_every_step_then_held_follow_their_models() {
             );
             assert_eq!(s.twist, m.twist(), "{} at step {k}", spec.id);
             let (d, e) = (
-                serde_json::to_value(&s.drive).unwrap(),
+                serde_json::to_value(s.drive).unwrap(),
                 serde_json::to_value(m.report()).unwrap(),
             );
             assert_close_json(&d, &e, &format!("{} at step {k}", spec.id));
