@@ -891,13 +891,12 @@ impl<'a, M: Stored> Cols<'a, M> {
                 let (before, was) = (*pose, *m);
                 // Steady already (a kinematic drive's every step, new command or not)
                 // and without encoders: the step is exactly this displacement and a roll
-                // of the wheels (see `DriveModel::steady`). The robot becomes steady
-                // (its wheels roll from its roll mark on, nothing of its state is
-                // written) and at its next step, if its inputs still hold, caches the
-                // displacement. Only a robot that is not steady is here with its wheel
-                // angles current as of the step before this one (its roll mark).
-                // (A non-finite displacement makes the composed pose non-finite: that
-                // check below covers both.)
+                // of the wheels (see `DriveModel::steady`). A robot not yet steady has
+                // its wheel angles current as of the step before this one (its roll
+                // mark): it becomes steady, its wheels rolling from that mark on, and
+                // nothing of its state is written. At its next step, if its inputs
+                // still hold, it caches the displacement. (A non-finite displacement
+                // makes the composed pose non-finite: that check covers both.)
                 let steady = if self.odometry.is_empty() {
                     drive::steady_delta_prepared(p, prep, &m.state, &m.input, dt)
                 } else {
