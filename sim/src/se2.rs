@@ -11,26 +11,24 @@ const SERIES_BELOW: f64 = 1e-4;
 const SMALL_ANGLE: f64 = 0.25;
 
 /// Taylor coefficients of sin x/x = Σ (−1)ᵏ x²ᵏ/(2k+1)! to x¹⁰ (the next term, x¹²/13!,
-/// is under 1e-17 at |x| = 0.25).
-const SINC: [f64; 6] = [
-    1.0,
-    -1.0 / 6.0,
-    1.0 / 120.0,
-    -1.0 / 5040.0,
-    1.0 / 362_880.0,
-    -1.0 / 39_916_800.0,
-];
+/// is under 1e-17 at |x| = 0.25): the first six of [`SIN_R`].
+const SINC: [f64; 6] = part(&SIN_R, 0, 1.0);
 
 /// Taylor coefficients of (1 − cos x)/x² = Σ (−1)ᵏ x²ᵏ/(2k+2)! to x¹⁰ (the next term of
-/// (1 − cos x)/x, x¹³/14!, is under 1e-18 at |x| = 0.25).
-const COSC: [f64; 6] = [
-    0.5,
-    -1.0 / 24.0,
-    1.0 / 720.0,
-    -1.0 / 40_320.0,
-    1.0 / 3_628_800.0,
-    -1.0 / 479_001_600.0,
-];
+/// (1 − cos x)/x, x¹³/14!, is under 1e-18 at |x| = 0.25): [`COS_R`] after its first,
+/// negated.
+const COSC: [f64; 6] = part(&COS_R, 1, -1.0);
+
+/// `N` coefficients of `c` from index `from`, each times `sign`.
+const fn part<const N: usize>(c: &[f64; 9], from: usize, sign: f64) -> [f64; N] {
+    let mut out = [0.0; N];
+    let mut k = 0;
+    while k < N {
+        out[k] = sign * c[from + k];
+        k += 1;
+    }
+    out
+}
 
 /// Below this |x| the series stop at x⁶: the next terms, x⁸/9! and x⁹/10!, are under
 /// 2e-18 here. The turn of one step of a robot is almost always this small.
@@ -146,7 +144,7 @@ fn series_select(x: f64) -> (f64, f64) {
     )
 }
 
-/// Past this |x| (rad), [`sin_cos`] calls the library: the two-part reduction below
+/// Past this |x| (rad), [`sin_cos`] calls the library: the three-part reduction below
 /// keeps its error under an ulp of 1 to here.
 pub const REDUCED_BELOW: f64 = 1.0e5;
 
