@@ -571,3 +571,33 @@ impl Drop for KillOnDrop {
         let _ = self.0.wait();
     }
 }
+
+/// The logger (`fleetsim-rerun`) on world `world` at `endpoint`, logging at `hz` (0:
+/// every frame) until it has logged `frames`, saved to `rrd`: its run, to await or spawn.
+pub fn record(
+    world: &str,
+    endpoint: &str,
+    hz: u32,
+    frames: u32,
+    rrd: &Path,
+) -> impl std::future::Future<Output = anyhow::Result<()>> {
+    let (hz, frames) = (hz.to_string(), frames.to_string());
+    let argv: Vec<std::ffi::OsString> = [
+        "fleetsim-rerun",
+        "--world",
+        world,
+        "--zenoh-connect",
+        endpoint,
+        "--hz",
+        &hz,
+        "--frames",
+        &frames,
+        "--save",
+        rrd.to_str().expect("a UTF-8 temporary path"),
+    ]
+    .iter()
+    .map(Into::into)
+    .collect();
+    let args = fleetsim_rerun::app::parse(argv).expect("valid logger arguments");
+    fleetsim_rerun::app::run(args, std::future::pending())
+}

@@ -240,26 +240,9 @@ async fn the_web_viewer_opens_a_recording_of_the_10k_example() {
     let dir = std::env::temp_dir().join(format!("fleetsim-browser-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let rrd = dir.join("big.rrd");
-    let argv: Vec<std::ffi::OsString> = [
-        "fleetsim-rerun",
-        "--world",
-        "big",
-        "--zenoh-connect",
-        &server.endpoint,
-        "--hz",
-        "10",
-        "--frames",
-        "30",
-        "--save",
-        rrd.to_str().unwrap(),
-    ]
-    .iter()
-    .map(Into::into)
-    .collect();
-    let args = fleetsim_rerun::app::parse(argv).unwrap();
     tokio::time::timeout(
         Duration::from_secs(120),
-        fleetsim_rerun::app::run(args, std::future::pending()),
+        fleetsim_tests::record("big", &server.endpoint, 10, 30, &rrd),
     )
     .await
     .expect("30 frames logged within 120 s")

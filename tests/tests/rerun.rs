@@ -38,25 +38,7 @@ fn record(
     frames: u32,
     rrd: &std::path::Path,
 ) -> tokio::task::JoinHandle<anyhow::Result<()>> {
-    let frames = frames.to_string();
-    let argv: Vec<std::ffi::OsString> = [
-        "fleetsim-rerun",
-        "--world",
-        world,
-        "--zenoh-connect",
-        endpoint,
-        "--hz",
-        "0",
-        "--frames",
-        &frames,
-        "--save",
-        rrd.to_str().unwrap(),
-    ]
-    .iter()
-    .map(Into::into)
-    .collect();
-    let args = fleetsim_rerun::app::parse(argv).unwrap();
-    tokio::spawn(fleetsim_rerun::app::run(args, std::future::pending()))
+    tokio::spawn(fleetsim_tests::record(world, endpoint, 0, frames, rrd))
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
