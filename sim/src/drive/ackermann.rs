@@ -171,14 +171,14 @@ impl Ackermann {
             (turn / PANEL_TURN).ceil().min(1024.0)
         };
         let h = t1 / panels;
-        let [(c0, w0), (c1, w1), (c2, w2)] = se2::GAUSS_LEGENDRE_3;
+        let [(n0, w0), (n1, w1), (n2, w2)] = se2::GAUSS_LEGENDRE_3;
         let (mut x, mut y) = (0.0, 0.0);
         let mut end = [0.0; 4];
         for p in 0..panels as u32 {
             let t0 = f64::from(p) * h;
             // Four lanes: the panel's three nodes and the step's end. At each, in closed
             // form, cos α(t) = cos(α₀ + φ), θ(t) and path(t); then sin and cos of θ.
-            let t = [t0 + c0 * h, t0 + c1 * h, t0 + c2 * h, t1];
+            let t = [t0 + n0 * h, t0 + n1 * h, t0 + n2 * h, t1];
             let [sp, cp, s1, c1] = match table {
                 Some(tb) if panels == 1.0 && t1 == tb.dt && rate.abs() == tb.rate => {
                     let [sp, cp, s1, c1] = tb.lanes;

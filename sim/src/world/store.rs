@@ -888,7 +888,7 @@ impl<'a, M: Stored> Cols<'a, M> {
                 let class = &classes[self.class[k] as usize];
                 let (p, prep) = (&class.params, &class.prepared);
                 let m = &mut self.motion[k];
-                let (before, was) = (*pose, *m);
+                let before = *pose;
                 // Steady already (a kinematic drive's every step, new command or not)
                 // and without encoders: the step is exactly this displacement and a roll
                 // of the wheels (see `DriveModel::steady`). A robot not yet steady has
@@ -943,6 +943,7 @@ impl<'a, M: Stored> Cols<'a, M> {
                     }
                     // Encoders see every step (and lateral slip moves the truth).
                     (Some(o), None) => {
+                        let was = *m;
                         p.step_prepared(prep, pose, &mut m.state, &m.input, dt);
                         if !finite_motion(p, pose, m) {
                             undo(p, pose, m, (before, was), &mut self.flags[k], self.alarm);
