@@ -162,54 +162,79 @@ impl Ackermann {
     ) -> (Isometry2<f64>, f64, f64) {
         let (sa, ca) = se2::sin_cos(a0);
         let v_per_d = v / d;
+        let [(n0, _), (n1, _), (n2, _)] = se2::GAUSS_LEGENDRE_3;
         // One panel for the steps of a simulation; a bound keeps a hostile step finite
         // in time.
         let turn = (rate.abs() + v_per_d.abs()) * t1;
+        if turn <= PANEL_TURN {
+            // The step of a commanded fleet: one panel whose lanes the class prepared
+            // (the same bits as computing them).
+            if let Some(tb) = table.filter(|tb| t1 == tb.dt && rate.abs() == tb.rate) {
+                let [sp, cp, s1, c1] = tb.lanes;
+                let lanes = if rate > 0.0 {
+                    [sp, cp, s1, c1]
+                } else {
+                    [sp.map(|x| -x), cp, s1, c1.map(|x| -x)]
+                };
+                let t = [n0 * t1, n1 * t1, n2 * t1, t1];
+                let (x, y, end) = Self::panel((v, v_per_d), (sa, ca), t, lanes, (0.0, 0.0));
+                return Self::moved(x * t1, y * t1, end);
+            }
+        }
         let panels = if turn <= PANEL_TURN {
             1.0
         } else {
             (turn / PANEL_TURN).ceil().min(1024.0)
         };
         let h = t1 / panels;
-        let [(n0, w0), (n1, w1), (n2, w2)] = se2::GAUSS_LEGENDRE_3;
         let (mut x, mut y) = (0.0, 0.0);
         let mut end = [0.0; 4];
         for p in 0..panels as u32 {
             let t0 = f64::from(p) * h;
-            // Four lanes: the panel's three nodes and the step's end. At each, in closed
-            // form, cos α(t) = cos(α₀ + φ), θ(t) and path(t); then sin and cos of θ.
             let t = [t0 + n0 * h, t0 + n1 * h, t0 + n2 * h, t1];
-            let [sp, cp, s1, c1] = match table {
-                Some(tb) if panels == 1.0 && t1 == tb.dt && rate.abs() == tb.rate => {
-                    let [sp, cp, s1, c1] = tb.lanes;
-                    if rate > 0.0 {
-                        [sp, cp, s1, c1]
-                    } else {
-                        [sp.map(|x| -x), cp, s1, c1.map(|x| -x)]
-                    }
-                }
-                _ => se2::sin_cos_ratios_lanes(t.map(|t| rate * t)),
-            };
-            let mut cos_a = [0.0; 4];
-            let mut theta = [0.0; 4];
-            let mut path = [0.0; 4];
-            for k in 0..4 {
-                cos_a[k] = ca * cp[k] - sa * sp[k];
-                theta[k] = v_per_d * t[k] * (sa * s1[k] + ca * c1[k]);
-                path[k] = v * t[k] * (ca * s1[k] - sa * c1[k]);
-            }
-            let (st, ct) = se2::sin_cos_lanes(theta);
-            for (k, w) in [w0, w1, w2].into_iter().enumerate() {
-                let u = w * v * cos_a[k];
-                x += u * ct[k];
-                y += u * st[k];
-            }
-            end = [theta[3], path[3], st[3], ct[3]];
+            let lanes = se2::sin_cos_ratios_lanes(t.map(|t| rate * t));
+            (x, y, end) = Self::panel((v, v_per_d), (sa, ca), t, lanes, (x, y));
         }
-        let [theta, path, st, ct] = end;
+        Self::moved(x * h, y * h, end)
+    }
+
+    /// One panel of [`Ackermann::steering`] in four lanes: its three nodes and the
+    /// step's end, at times `t`, with `lanes` the (sin φ, cos φ, sin φ/φ, (1 − cos φ)/φ)
+    /// of φ = rate·t there and (sin α₀, cos α₀). At each, in closed form,
+    /// cos α(t) = cos(α₀ + φ), θ(t) and path(t); then sin and cos of θ: the weighted
+    /// sums of v cos α·(cos θ, sin θ) (before the factor h) added to `(x, y)`, and
+    /// (θ, path, sin θ, cos θ) at the end.
+    #[inline(always)]
+    fn panel(
+        (v, v_per_d): (f64, f64),
+        (sa, ca): (f64, f64),
+        t: [f64; 4],
+        [sp, cp, s1, c1]: [[f64; 4]; 4],
+        (mut x, mut y): (f64, f64),
+    ) -> (f64, f64, [f64; 4]) {
+        let [(_, w0), (_, w1), (_, w2)] = se2::GAUSS_LEGENDRE_3;
+        let mut cos_a = [0.0; 4];
+        let mut theta = [0.0; 4];
+        for k in 0..4 {
+            cos_a[k] = ca * cp[k] - sa * sp[k];
+            theta[k] = v_per_d * t[k] * (sa * s1[k] + ca * c1[k]);
+        }
+        let path = v * t[3] * (ca * s1[3] - sa * c1[3]);
+        let (st, ct) = se2::sin_cos_lanes(theta);
+        for (k, w) in [w0, w1, w2].into_iter().enumerate() {
+            let u = w * v * cos_a[k];
+            x += u * ct[k];
+            y += u * st[k];
+        }
+        (x, y, [theta[3], path, st[3], ct[3]])
+    }
+
+    /// The moving phase's result from the weighted sums (times h) and the end lanes.
+    #[inline(always)]
+    fn moved(x: f64, y: f64, [theta, path, st, ct]: [f64; 4]) -> (Isometry2<f64>, f64, f64) {
         (
             Isometry2::from_parts(
-                nalgebra::Translation2::new(x * h, y * h),
+                nalgebra::Translation2::new(x, y),
                 nalgebra::UnitComplex::from_cos_sin_unchecked(ct, st),
             ),
             path,
