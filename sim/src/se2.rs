@@ -92,24 +92,34 @@ pub fn sin_cos_lanes<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
 /// by element.
 #[inline(always)]
 pub fn sin_cos_ratios_lanes<const N: usize>(x: [f64; N]) -> [[f64; N]; 4] {
-    let mut out = [[0.0; N]; 4];
-    // (NaN fails `<`: it takes the element-by-element path.)
-    if !x.iter().all(|v| v.abs() < SMALL_ANGLE) {
+    // Every lane at once (`&`, not a short circuit: one compare of the lanes, one
+    // branch); NaN fails `<`.
+    let below = |bound: f64| x.iter().fold(true, |all, v| all & (v.abs() < bound));
+    if !below(SMALL_ANGLE) {
         return ratios_each(x);
     }
-    // The turns of a step: the short series only.
-    let tiny = x.iter().all(|v| v.abs() < TINY_ANGLE);
-    for k in 0..N {
-        let (a, b) = if tiny {
-            series_short(x[k])
-        } else {
-            series_select(x[k])
-        };
-        out[0][k] = x[k] * a;
-        out[1][k] = 1.0 - x[k] * b;
-        out[2][k] = a;
-        out[3][k] = b;
+    let (mut a, mut b) = ([0.0; N], [0.0; N]);
+    if below(TINY_ANGLE) {
+        // The turns of a step: the short series only ([`series_short`], lane by lane
+        // in the same order of operations, so that the lanes pair up in vectors).
+        let x2 = x.map(|v| v * v);
+        let x4 = x2.map(|v| v * v);
+        for k in 0..N {
+            let (sa, sb) = short_sums(x2[k], x4[k]);
+            (a[k], b[k]) = (sa, x[k] * sb);
+        }
+    } else {
+        for k in 0..N {
+            (a[k], b[k]) = series_select(x[k]);
+        }
     }
+    let mut out = [[0.0; N]; 4];
+    for k in 0..N {
+        out[0][k] = x[k] * a[k];
+        out[1][k] = 1.0 - x[k] * b[k];
+    }
+    out[2] = a;
+    out[3] = b;
     out
 }
 
