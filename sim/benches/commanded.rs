@@ -1,0 +1,75 @@
+//! The commanded step for an instruction counter: 100k robots of one drive type (or the
+//! mixed fleet) given a new twist before every step, past the first transients, then
+//! `--steps` steps each through [`measured`], the one function `bench/instructions`
+//! tells callgrind to count. Counted instructions do not move with the machine's load,
+//! as this shared host's timings do (see bench/notes.md).
+//!
+//! `cargo bench -p fleetsim-sim --features parallel --bench commanded -- [--drive NAME|mixed] [--robots N] [--steps N]`
+
+mod common;
+
+use common::{arg, drives, specs};
+use fleetsim_proto::{Command, Twist};
+use fleetsim_sim::World;
+
+const DT: f64 = 0.01;
+
+/// One step of the world: the only code the instruction count covers.
+#[inline(never)]
+fn measured(world: &mut World) {
+    world.step(DT);
+}
+
+fn main() {
+    let drive: String = arg("--drive", "mixed".to_string());
+    let n: usize = arg("--robots", 100_000);
+    let steps: usize = arg("--steps", 10);
+    let mut specs = specs(n);
+    if drive != "mixed" {
+        let Some(d) = drives().into_iter().find(|d| d.kind().as_str() == drive) else {
+            eprintln!(
+                "error: no drive type `{drive}` (give one of the benchmark fleet's, or `mixed`)"
+            );
+            std::process::exit(2);
+        };
+        specs.iter_mut().for_each(|s| s.drive = d);
+    }
+    let mut world = World::new();
+    world.spawn(specs, 0.0, 0.0).expect("the benchmark fleet");
+    let handles: Vec<_> = (0..n)
+        .map(|i| world.handle(&format!("r{i}")).expect("spawned"))
+        .collect();
+    // The figures bench's two sets of twists, alternating, so that no step is cached.
+    let sets: Vec<Vec<Command>> = (0..2)
+        .map(|round| {
+            (0..n)
+                .map(|i| {
+                    let k = i as f64 * 1e-3 + round as f64;
+                    Command::twist(Twist::new(
+                        0.3 - 0.05 * round as f64,
+                        0.1,
+                        0.2 + k.sin() * 0.1,
+                    ))
+                })
+                .collect()
+        })
+        .collect();
+    let batches: Vec<Vec<_>> = sets
+        .iter()
+        .map(|set| handles.iter().copied().zip(set.iter()).collect())
+        .collect();
+    let pool = common::pool(1);
+    pool.install(|| {
+        for r in 0..20 + steps {
+            world
+                .command_handles(&batches[r & 1], |_| "", 0.0)
+                .expect("valid commands");
+            if r < 20 {
+                world.step(DT);
+            } else {
+                measured(&mut world);
+            }
+        }
+    });
+    println!("{drive}: {n} robots, {steps} measured steps");
+}
