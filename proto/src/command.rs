@@ -30,7 +30,20 @@ impl Twist {
     }
 
     /// Finite and each |component| ≤ [`crate::limits::TWIST`].
+    #[inline]
     pub fn validate(&self) -> Result<(), ProtoError> {
+        use crate::limits::TWIST;
+        // The common case in one test (NaN fails `<=`: it takes the checks that name it).
+        if self.vx.abs() <= TWIST && self.vy.abs() <= TWIST && self.omega.abs() <= TWIST {
+            return Ok(());
+        }
+        self.refusal()
+    }
+
+    /// The error [`Twist::validate`] reports, naming the first component at fault.
+    #[cold]
+    #[inline(never)]
+    fn refusal(&self) -> Result<(), ProtoError> {
         use crate::limits::TWIST;
         crate::error::within("vx", self.vx, TWIST)?;
         crate::error::within("vy", self.vy, TWIST)?;

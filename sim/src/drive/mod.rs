@@ -247,24 +247,9 @@ impl<M: DriveModel> Slot<M> {
     }
 
     pub(crate) fn command(&mut self, cmd: &Command) -> Result<bool, ProtoError> {
-        match *cmd {
-            Command::Stop {} => {
-                self.input = self.params.stop(&self.state, &self.input);
-                Ok(false)
-            }
-            Command::Twist { vx, vy, omega } => {
-                let twist = Twist { vx, vy, omega };
-                twist.validate()?;
-                let ik = self.params.inverse(&self.state, twist);
-                self.input = ik.input;
-                Ok(ik.saturated)
-            }
-            _ => {
-                cmd.validate()?;
-                self.input = self.params.native(&self.state, cmd)?;
-                Ok(false)
-            }
-        }
+        let (input, saturated) = command_input(&self.params, &self.state, &self.input, cmd)?;
+        self.input = input;
+        Ok(saturated)
     }
 
     #[inline]
@@ -275,6 +260,30 @@ impl<M: DriveModel> Slot<M> {
     /// The per-step displacement while steady (see [`DriveModel::steady`]).
     fn steady_delta(&self, dt: f64) -> Option<Isometry2<f64>> {
         steady_delta(&self.params, &self.state, &self.input, dt)
+    }
+}
+
+/// The inputs a command gives a model in `state` with `input` (validated against its
+/// limits, inverse kinematics for a twist), and whether they were clamped.
+#[inline]
+pub(crate) fn command_input<M: DriveModel>(
+    params: &M,
+    state: &M::State,
+    input: &M::Input,
+    cmd: &Command,
+) -> Result<(M::Input, bool), ProtoError> {
+    match *cmd {
+        Command::Stop {} => Ok((params.stop(state, input), false)),
+        Command::Twist { vx, vy, omega } => {
+            let twist = Twist { vx, vy, omega };
+            twist.validate()?;
+            let ik = params.inverse(state, twist);
+            Ok((ik.input, ik.saturated))
+        }
+        _ => {
+            cmd.validate()?;
+            Ok((params.native(state, cmd)?, false))
+        }
     }
 }
 

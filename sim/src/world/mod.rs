@@ -506,12 +506,24 @@ impl World {
     ) -> Result<usize, ProtoError> {
         // Each command under its robot's store, with its place in `commands`, up to the
         // first robot that is gone.
-        let mut per: Vec<StoreBatch> = (0..self.stores.len())
-            .map(|_| StoreBatch::default())
+        // (Sized first, so that a large batch's lists never grow: each handle's store is
+        // a lookup, the copies of growing lists were not.)
+        let found: Vec<Option<(usize, usize)>> =
+            commands.iter().map(|&(h, _)| self.locate(h)).collect();
+        let mut counts = vec![0usize; self.stores.len()];
+        for &(s, _) in found.iter().map_while(Option::as_ref) {
+            counts[s] += 1;
+        }
+        let mut per: Vec<StoreBatch> = counts
+            .iter()
+            .map(|&c| StoreBatch {
+                items: Vec::with_capacity(c),
+                at: Vec::with_capacity(c),
+            })
             .collect();
         let mut gone = None;
-        for (k, &(h, cmd)) in commands.iter().enumerate() {
-            let Some((s, i)) = self.locate(h) else {
+        for (k, (&(_, cmd), at)) in commands.iter().zip(&found).enumerate() {
+            let Some((s, i)) = *at else {
                 gone = Some(k);
                 break;
             };

@@ -255,8 +255,9 @@ struct Store<M: Stored> {
     /// Empty, or one per robot while the world checks contact.
     guard: Vec<Guard>,
     guarded: bool,
-    /// Inputs a batch of commands staged ([`AnyStore::stage`]): robot, inputs, saturated.
-    staged: Vec<(usize, M::Input, bool)>,
+    /// What a batch of commands staged ([`AnyStore::stage`]): robot, its state rolled
+    /// up to the batch's clock, inputs, saturated.
+    staged: Vec<(usize, M::State, M::Input, bool)>,
     classes: Vec<Class<M>>,
     free_classes: Vec<u32>,
     /// The class given last (a fleet's robots arrive together).
@@ -587,9 +588,9 @@ impl<M: Stored> AnyStore for Store<M> {
         self.staged.reserve(items.len());
         for (k, &(i, cmd)) in items.iter().enumerate() {
             // As `command` works it out: from the robot's state rolled up to now.
-            let mut s = self.slot(i, self.current(i, clock));
-            match s.command(cmd) {
-                Ok(saturated) => self.staged.push((i, s.input, saturated)),
+            let m = self.current(i, clock);
+            match drive::command_input(&self.class_of(i).params, &m.state, &m.input, cmd) {
+                Ok((input, saturated)) => self.staged.push((i, m.state, input, saturated)),
                 Err(e) => {
                     self.staged.clear();
                     return Err((k, e));
@@ -602,8 +603,12 @@ impl<M: Stored> AnyStore for Store<M> {
     fn commit(&mut self, stamp: f64, clock: Clock) -> f64 {
         let mut least = f64::INFINITY;
         let staged = std::mem::take(&mut self.staged);
-        for &(i, input, saturated) in &staged {
-            self.unsteady(i, clock);
+        for &(i, state, input, saturated) in &staged {
+            // `unsteady`, with the state `stage` rolled up to the same clock (a robot
+            // commanded twice in a batch rolls once: the second finds it settled).
+            self.motion[i].state = state;
+            self.rolled[i] = clock.now();
+            self.flags[i] &= !(STEADY | CACHED);
             self.take_input(i, input, saturated, stamp);
             let t = self.class_of(i).timeout;
             if t > 0.0 {
