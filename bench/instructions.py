@@ -6,8 +6,9 @@ instructions a step executes does not. For each drive type of the benchmark flee
 for the mixed fleet, the `commanded` bench (sim/benches/commanded.rs) steps 100k robots
 that get a new twist before every step, under `valgrind --tool=callgrind` counting only
 its measured steps (the function `commanded::measured`: the world's step, not the
-commands). At the IPC of about 3 this machine runs the step at, ~3 instructions are a
-nanosecond.
+commands); and, once, the instructions per command of the batches applied before the
+steps (`World::command_handles`). At the 3 to 4 instructions a cycle this host runs the
+step at, ~8 instructions are a nanosecond.
 
     python bench/instructions.py [--steps 10] [--out target/bench/instructions.json] [--bin B]
 
@@ -45,12 +46,12 @@ def bench_binary() -> str:
     raise SystemExit("error: cargo built no `commanded` bench")
 
 
-def count(binary: str, drive: str, steps: int) -> int:
-    """Instructions callgrind counted in the measured steps of one run."""
+def count(binary: str, drive: str, steps: int, what: str = "commanded::measured") -> int:
+    """Instructions callgrind counted in one run, in the calls of function `what`."""
     with tempfile.TemporaryDirectory() as tmp:
         proc = subprocess.run(
             ["valgrind", "--tool=callgrind", "--collect-atstart=no",
-             "--toggle-collect=commanded::measured",
+             f"--toggle-collect={what}",
              f"--callgrind-out-file={os.path.join(tmp, 'out')}",
              binary, "--drive", drive, "--robots", str(ROBOTS), "--steps", str(steps)],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -82,6 +83,14 @@ def main() -> int:
         figures.append({"name": name, "target": None, "median": per, "min": per,
                         "max": per, "unit": "instructions", "pass": None})
         print(f"| {name} | | {per:.1f} | | instructions |", flush=True)
+    # The commands applied before each step (all batches, the warm-up's too: 20 + steps).
+    per = count(binary, "mixed", args.steps, "*World::command_handles*") / (
+        ROBOTS * (20 + args.steps))
+    name = ("instructions per command applied (a batch of 100000 twists by handle, "
+            "mixed fleet; callgrind)")
+    figures.append({"name": name, "target": None, "median": per, "min": per,
+                    "max": per, "unit": "instructions", "pass": None})
+    print(f"| {name} | | {per:.1f} | | instructions |", flush=True)
     if os.path.dirname(args.out):
         os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as f:
