@@ -152,6 +152,7 @@ impl Ackermann {
 
     /// [`Ackermann::steering`], with the nodes' lanes from `table` when it holds them
     /// for this step (one panel over the whole step at ±its rate): the same bits.
+    #[inline(always)]
     fn steering_with(
         v: f64,
         d: f64,
@@ -334,6 +335,7 @@ impl DriveModel for Ackermann {
         self.step_prepared(&self.prepare(dt), pose, s, i, dt);
     }
 
+    #[inline(always)]
     fn step_prepared(
         &self,
         prep: &Prepared,

@@ -297,6 +297,7 @@ impl DriveModel for DiffDynamics {
         }
     }
 
+    #[inline(always)]
     fn step_prepared(
         &self,
         prep: &Prepared,
