@@ -306,17 +306,31 @@ impl DriveModel for DiffDynamics {
         tq: &Torques,
         dt: f64,
     ) {
-        let [ns, nd] = &prep.nodes;
-        let (ms, md) = Self::modes(&prep.rates, tq);
-        let [l, r] = s.wheel_rates;
-        let (s0, d0) = (r + l, r - l);
-        let (rad, turn_per) = (self.wheel_radius, prep.rates.rad_per_sep);
-        if ms.settled(s0) && md.settled(d0) {
+        if Self::steady_with(&prep.rates, s, tq) {
             // Settled: constant wheel rates, an exact arc (see `steady`).
             se2::compose(pose, &se2::exp(self.body_twist(s.wheel_rates), dt));
             self.roll_steady(s, tq, dt);
             return;
         }
+        self.step_moving_prepared(prep, pose, s, tq, dt);
+    }
+
+    /// The step while the wheel rates still change (the modes' exact exponentials, the
+    /// pose by quadrature).
+    #[inline(always)]
+    fn step_moving_prepared(
+        &self,
+        prep: &Prepared,
+        pose: &mut Isometry2<f64>,
+        s: &mut State,
+        tq: &Torques,
+        dt: f64,
+    ) {
+        let [ns, nd] = &prep.nodes;
+        let (ms, md) = Self::modes(&prep.rates, tq);
+        let [l, r] = s.wheel_rates;
+        let (s0, d0) = (r + l, r - l);
+        let (rad, turn_per) = (self.wheel_radius, prep.rates.rad_per_sep);
         let (s1, s_int) = ms.advance(ns, s0);
         let (d1, d_int) = md.advance(nd, d0);
         // x = ∫ v cos θ, y = ∫ v sin θ in the step's start frame, v = r·s(t)/2 and

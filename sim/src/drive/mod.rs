@@ -136,6 +136,21 @@ pub trait DriveModel: Copy {
         true
     }
 
+    /// [`DriveModel::step_prepared`] for a model [`DriveModel::steady_prepared`] has just
+    /// found not steady, with these inputs: the same result (a model whose step begins
+    /// by asking that may skip the question).
+    #[inline(always)]
+    fn step_moving_prepared(
+        &self,
+        prepared: &Self::Prepared,
+        pose: &mut Isometry2<f64>,
+        state: &mut Self::State,
+        input: &Self::Input,
+        dt: f64,
+    ) {
+        self.step_prepared(prepared, pose, state, input, dt);
+    }
+
     /// [`DriveModel::steady`] with `prepared = self.prepare(dt)`: the same answer.
     #[inline]
     fn steady_prepared(

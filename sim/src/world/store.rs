@@ -932,7 +932,7 @@ impl<'a, M: Stored> Cols<'a, M> {
                         // non-finite: the model steps it from the step before.)
                         leave_steady(p, m, &mut self.flags[k], self.rolled[k], mark, dt);
                         let was = *m;
-                        p.step_prepared(prep, pose, &mut m.state, &m.input, dt);
+                        p.step_moving_prepared(prep, pose, &mut m.state, &m.input, dt);
                         if !finite_motion(p, pose, m) {
                             // The last guard: no accepted spec and command should get
                             // here (their ranges are bounded); undo the step and stop.
