@@ -7,8 +7,8 @@ for the mixed fleet, the `commanded` bench (sim/benches/commanded.rs) steps 100k
 that get a new twist before every step, under `valgrind --tool=callgrind` counting only
 its measured steps (the function `commanded::measured`: the world's step, not the
 commands); and, once, the instructions per command of the batches applied before the
-steps (`World::command_handles`). At the 3 to 4 instructions a cycle this host runs the
-step at, ~8 instructions are a nanosecond.
+steps (`World::command_handles`). At the about 4 instructions a cycle this host runs the
+step at (at its 2.45 GHz), ~10 instructions are a nanosecond.
 
     python bench/instructions.py [--steps 10] [--out target/bench/instructions.json] [--bin B]
 
@@ -30,6 +30,8 @@ import tempfile
 DRIVES = ["mixed", "differential", "diff_dynamics", "synchronous", "tricycle",
           "ackermann", "omni3", "mecanum"]
 ROBOTS = 100_000
+# Steps with new commands before the measured ones (past the first transients).
+WARMUP = 20
 
 
 def bench_binary() -> str:
@@ -53,7 +55,8 @@ def count(binary: str, drive: str, steps: int, what: str = "commanded::measured"
             ["valgrind", "--tool=callgrind", "--collect-atstart=no",
              f"--toggle-collect={what}",
              f"--callgrind-out-file={os.path.join(tmp, 'out')}",
-             binary, "--drive", drive, "--robots", str(ROBOTS), "--steps", str(steps)],
+             binary, "--drive", drive, "--robots", str(ROBOTS), "--warmup", str(WARMUP),
+             "--steps", str(steps)],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     m = re.search(r"Collected\s*:\s*(\d+)", proc.stdout)
     if proc.returncode != 0 or not m:
@@ -63,11 +66,13 @@ def count(binary: str, drive: str, steps: int, what: str = "commanded::measured"
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--steps", type=int, default=10, help="measured steps per drive")
+    p.add_argument("--steps", type=int, default=10, help="measured steps per drive (≥ 1)")
     p.add_argument("--out", default="target/bench/instructions.json")
     p.add_argument("--bin", help="count this build of the `commanded` bench (another "
-                   "commit's, to compare) instead of building it here")
+                   "commit's from 4e84a1b on, which has the bench, to compare) instead of building it here")
     args = p.parse_args()
+    if args.steps < 1:
+        p.error("--steps must be at least 1")
     if shutil.which("valgrind") is None:
         print("instructions: no valgrind on PATH; skipped", file=sys.stderr)
         return 0
@@ -83,9 +88,10 @@ def main() -> int:
         figures.append({"name": name, "target": None, "median": per, "min": per,
                         "max": per, "unit": "instructions", "pass": None})
         print(f"| {name} | | {per:.1f} | | instructions |", flush=True)
-    # The commands applied before each step (all batches, the warm-up's too: 20 + steps).
-    per = count(binary, "mixed", args.steps, "*World::command_handles*") / (
-        ROBOTS * (20 + args.steps))
+    # The commands applied before each step (every batch, the warm-up's too). The exact
+    # name: a pattern would also toggle on any closure of it compiled on its own.
+    per = count(binary, "mixed", args.steps, "fleetsim_sim::world::World::command_handles") / (
+        ROBOTS * (WARMUP + args.steps))
     name = ("instructions per command applied (a batch of 100000 twists by handle, "
             "mixed fleet; callgrind)")
     figures.append({"name": name, "target": None, "median": per, "min": per,

@@ -1,10 +1,10 @@
 //! The commanded step for an instruction counter: 100k robots of one drive type (or the
-//! mixed fleet) given a new twist before every step, past the first transients, then
-//! `--steps` steps each through [`measured`], the one function `bench/instructions`
+//! mixed fleet) given a new twist before every step, `--warmup` steps past the first
+//! transients, then `--steps` steps each through [`measured`], the one function `bench/instructions`
 //! tells callgrind to count. Counted instructions do not move with the machine's load,
 //! as this shared host's timings do (see bench/notes.md).
 //!
-//! `cargo bench -p fleetsim-sim --features parallel --bench commanded -- [--drive NAME|mixed] [--robots N] [--steps N]`
+//! `cargo bench -p fleetsim-sim --features parallel --bench commanded -- [--drive NAME|mixed] [--robots N] [--warmup N] [--steps N]`
 
 mod common;
 
@@ -24,6 +24,7 @@ fn main() {
     let drive: String = arg("--drive", "mixed".to_string());
     let n: usize = arg("--robots", 100_000);
     let steps: usize = arg("--steps", 10);
+    let warmup: usize = arg("--warmup", 20);
     let mut specs = specs(n);
     if drive != "mixed" {
         let Some(d) = drives().into_iter().find(|d| d.kind().as_str() == drive) else {
@@ -60,11 +61,11 @@ fn main() {
         .collect();
     let pool = common::pool(1);
     pool.install(|| {
-        for r in 0..20 + steps {
+        for r in 0..warmup + steps {
             world
                 .command_handles(&batches[r & 1], |_| "", 0.0)
                 .expect("valid commands");
-            if r < 20 {
+            if r < warmup {
                 world.step(DT);
             } else {
                 measured(&mut world);

@@ -137,8 +137,9 @@ pub trait DriveModel: Copy {
     }
 
     /// [`DriveModel::step_prepared`] for a model [`DriveModel::steady_prepared`] has just
-    /// found not steady, with these inputs: the same result (a model whose step begins
-    /// by asking that may skip the question).
+    /// found not steady with these inputs (its wheel angles may have rolled since, which
+    /// no drive's answer depends on): the same result. A model whose step begins by
+    /// asking that may skip the question.
     #[inline(always)]
     fn step_moving_prepared(
         &self,

@@ -928,8 +928,8 @@ impl<'a, M: Stored> Cols<'a, M> {
                         continue;
                     }
                     (None, None) => {
-                        // (A steady robot is here only if its displacement went
-                        // non-finite: the model steps it from the step before.)
+                        // (A robot still flagged steady, whose model no longer is,
+                        // has its wheels rolled up to the step before first.)
                         leave_steady(p, m, &mut self.flags[k], self.rolled[k], mark, dt);
                         let was = *m;
                         p.step_moving_prepared(prep, pose, &mut m.state, &m.input, dt);
