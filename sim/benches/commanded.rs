@@ -9,7 +9,6 @@
 mod common;
 
 use common::{arg, drives, specs};
-use fleetsim_proto::{Command, Twist};
 use fleetsim_sim::World;
 
 const DT: f64 = 0.01;
@@ -37,24 +36,9 @@ fn main() {
     }
     let mut world = World::new();
     world.spawn(specs, 0.0, 0.0).expect("the benchmark fleet");
-    let handles: Vec<_> = (0..n)
-        .map(|i| world.handle(&format!("r{i}")).expect("spawned"))
-        .collect();
-    // The figures bench's two sets of twists, alternating, so that no step is cached.
-    let sets: Vec<Vec<Command>> = (0..2)
-        .map(|round| {
-            (0..n)
-                .map(|i| {
-                    let k = i as f64 * 1e-3 + round as f64;
-                    Command::twist(Twist::new(
-                        0.3 - 0.05 * round as f64,
-                        0.1,
-                        0.2 + k.sin() * 0.1,
-                    ))
-                })
-                .collect()
-        })
-        .collect();
+    let handles = common::handles(&world, n);
+    // Two sets of twists, alternating, so that no step is cached.
+    let sets = common::alternating_twists(n);
     let batches: Vec<Vec<_>> = sets
         .iter()
         .map(|set| handles.iter().copied().zip(set.iter()).collect())

@@ -262,23 +262,9 @@ fn main() {
 /// alone, their ratio, and (once) of steps with the commands applied inside the timing.
 fn commanded(rec: &mut Record, pools: &[rayon::ThreadPool; 2], n: usize) {
     let mut world = fleet(n);
-    let handles: Vec<_> = (0..n)
-        .map(|i| world.handle(&format!("r{i}")).expect("spawned"))
-        .collect();
-    let sets: Vec<Vec<fleetsim_proto::Command>> = (0..2)
-        .map(|round| {
-            (0..n)
-                .map(|i| {
-                    let k = i as f64 * 1e-3 + round as f64;
-                    fleetsim_proto::Command::twist(fleetsim_proto::Twist::new(
-                        0.3 - 0.05 * round as f64,
-                        0.1,
-                        0.2 + k.sin() * 0.1,
-                    ))
-                })
-                .collect()
-        })
-        .collect();
+    let handles = common::handles(&world, n);
+    // Two sets of twists, alternating, so that no step is cached.
+    let sets = common::alternating_twists(n);
     let batches: Vec<Vec<_>> = sets
         .iter()
         .map(|set| handles.iter().copied().zip(set.iter()).collect())

@@ -108,6 +108,30 @@ pub fn recommand(w: &mut World, round: usize) {
     }
 }
 
+/// The handles of a [`fleet`]'s robots (ids `r0` … `r{n-1}`).
+pub fn handles(w: &World, n: usize) -> Vec<fleetsim_sim::Handle> {
+    (0..n)
+        .map(|i| w.handle(&format!("r{i}")).expect("spawned"))
+        .collect()
+}
+
+/// Two sets of twists for robots `r0` … `r{n-1}` of a [`fleet`], to alternate step by step
+/// so that no step repeats the last one's inputs (a commanded fleet: nothing is cached).
+pub fn alternating_twists(n: usize) -> [Vec<Command>; 2] {
+    [0usize, 1].map(|round| {
+        (0..n)
+            .map(|i| {
+                let k = i as f64 * 1e-3 + round as f64;
+                Command::twist(Twist::new(
+                    0.3 - 0.05 * round as f64,
+                    0.1,
+                    0.2 + k.sin() * 0.1,
+                ))
+            })
+            .collect()
+    })
+}
+
 /// `count` walls of 2–6 m at random places and headings in a square of `side` (seeded).
 pub fn walls(side: f64, count: usize) -> Vec<fleetsim_proto::geometry::Obstacle> {
     use rand::{Rng, SeedableRng};
