@@ -273,6 +273,15 @@ async fn an_operator_operates_and_only_a_server_certificate_serves() -> anyhow::
         }
     })
     .await?;
+    // (The operator's own session learns of s1's liveliness token on its own schedule.)
+    eventually("server s1, as the operator's session lists it", || {
+        let operator = operator.clone();
+        async move {
+            let servers = operator.servers().await.ok()?;
+            servers.contains(&"s1".to_string()).then_some(())
+        }
+    })
+    .await?;
     // ...and one with an operator's certificate cannot: its token, queryables and
     // frames are refused, so nobody sees it. (s2 still starts: it cannot tell.)
     let mut c = d.server_config("server-b.toml")?;
