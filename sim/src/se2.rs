@@ -319,6 +319,62 @@ pub fn compose(pose: &mut Isometry2<f64>, delta: &Isometry2<f64>) {
     pose.rotation.renormalize_fast();
 }
 
+/// [`exp`] of `N` twists, given as lanes of v_x, v_y and ω, over one `dt`: the same bits
+/// lane by lane, as lanes of (Δx, Δy, cos φ, sin φ) for [`compose_lanes`]. Straight-line
+/// arithmetic over the lanes (the turns through [`sin_cos_ratios_lanes`]), which the
+/// compiler evaluates in vector registers, robots side by side.
+#[inline(always)]
+pub fn exp_lanes<const N: usize>([vx, vy, omega]: [[f64; N]; 3], dt: f64) -> [[f64; N]; 4] {
+    let [s, c, a, b] = sin_cos_ratios_lanes(omega.map(|w| w * dt));
+    let mut out = [[0.0; N]; 4];
+    for k in 0..N {
+        out[0][k] = (a[k] * vx[k] - b[k] * vy[k]) * dt;
+        out[1][k] = (b[k] * vx[k] + a[k] * vy[k]) * dt;
+    }
+    out[2] = c;
+    out[3] = s;
+    out
+}
+
+/// One lane of [`exp_lanes`] as a displacement.
+#[inline(always)]
+pub fn lane<const N: usize>(d: &[[f64; N]; 4], k: usize) -> Isometry2<f64> {
+    Isometry2::from_parts(
+        Translation2::new(d[0][k], d[1][k]),
+        UnitComplex::from_cos_sin_unchecked(d[2][k], d[3][k]),
+    )
+}
+
+/// [`compose`] of each pose with its displacement, lanes (Δx, Δy, cos φ, sin φ) from
+/// [`exp_lanes`]: the same bits pose by pose. Written out as [`compose`]'s operations
+/// are (nalgebra's `Isometry2 *= Isometry2`, then `renormalize_fast`, scaling by
+/// (3 − |z|²)/2), in their order, over the lanes.
+#[inline(always)]
+pub fn compose_lanes<const N: usize>(
+    poses: &mut [Isometry2<f64>; N],
+    [dx, dy, c, s]: &[[f64; N]; 4],
+) {
+    let mut p = [[0.0; N]; 4];
+    for (k, pose) in poses.iter().enumerate() {
+        let (t, r) = (&pose.translation.vector, pose.rotation.complex());
+        (p[0][k], p[1][k], p[2][k], p[3][k]) = (t.x, t.y, r.re, r.im);
+    }
+    let [x, y, re, im] = p;
+    let mut out = [[0.0; N]; 4];
+    for k in 0..N {
+        out[0][k] = x[k] + (re[k] * dx[k] - im[k] * dy[k]);
+        out[1][k] = y[k] + (im[k] * dx[k] + re[k] * dy[k]);
+        let r = re[k] * c[k] - im[k] * s[k];
+        let i = re[k] * s[k] + im[k] * c[k];
+        let scale = 0.5 * (3.0 - (r * r + i * i));
+        out[2][k] = r * scale;
+        out[3][k] = i * scale;
+    }
+    for (k, pose) in poses.iter_mut().enumerate() {
+        *pose = lane(&out, k);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -401,6 +457,58 @@ mod tests {
                 let one = sin_cos_ratios(x[k]).map(f64::to_bits);
                 let each = [0, 1, 2, 3].map(|j| bits(lanes[j])[k]);
                 assert_eq!(each, one, "ratios {}", x[k]);
+            }
+        }
+    }
+
+    #[test]
+    fn exp_and_compose_over_lanes_are_exp_and_compose_of_each() {
+        // Twists across the series' ranges (and past them), poses far from the origin
+        // and turned, the rotations a few ulps off unit: bit for bit.
+        let bits = |p: &Isometry2<f64>| {
+            [
+                p.translation.x,
+                p.translation.y,
+                p.rotation.re,
+                p.rotation.im,
+            ]
+            .map(f64::to_bits)
+        };
+        let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for round in 0..2000 {
+            let dt = [0.01, 0.002, 0.5, 1e-6][round % 4];
+            let scale = [1.0, 40.0, 1e-7, 3.0][round / 4 % 4];
+            let tw: [[f64; 4]; 3] = [(); 3].map(|_| [(); 4].map(|_| next() * scale));
+            let mut poses: [Isometry2<f64>; 4] = [(); 4].map(|_| {
+                let a = next() * 3.2;
+                let off = 1.0 + next() * 1e-15;
+                Isometry2::from_parts(
+                    Translation2::new(next() * 1e4, next() * 1e4),
+                    UnitComplex::from_cos_sin_unchecked(a.cos() * off, a.sin() * off),
+                )
+            });
+            let d = exp_lanes(tw, dt);
+            let mut each = poses;
+            compose_lanes(&mut poses, &d);
+            for k in 0..4 {
+                let one = exp(Twist::new(tw[0][k], tw[1][k], tw[2][k]), dt);
+                assert_eq!(
+                    bits(&lane(&d, k)),
+                    bits(&one),
+                    "exp, round {round} lane {k}"
+                );
+                compose(&mut each[k], &one);
+                assert_eq!(
+                    bits(&poses[k]),
+                    bits(&each[k]),
+                    "compose, round {round} lane {k}"
+                );
             }
         }
     }

@@ -772,7 +772,8 @@ fn fleet() -> Vec<(RobotSpec, Command, Command)> {
         Command::twist(Twist::new(0.1, 0.2, -0.7)),
         Command::Stop {},
     ];
-    for copy in 0..3 {
+    // Five of each: a kinematic drive's newly commanded robots step four side by side.
+    for copy in 0..5 {
         for (i, spec) in all_specs().into_iter().enumerate() {
             let id = format!("{}-{copy}", spec.kind());
             let f = copy as f64;

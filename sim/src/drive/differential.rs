@@ -72,6 +72,7 @@ impl DriveModel for Differential {
     type Input = Wheels;
     type State = State;
     const KIND: DriveKind = DriveKind::Differential;
+    const KINEMATIC: bool = true;
     type Prepared = ();
 
     fn validate(&self) -> Result<(), ProtoError> {

@@ -65,6 +65,7 @@ impl DriveModel for Mecanum {
     type Input = Wheels;
     type State = State;
     const KIND: DriveKind = DriveKind::Mecanum;
+    const KINEMATIC: bool = true;
     type Prepared = ();
 
     fn validate(&self) -> Result<(), ProtoError> {

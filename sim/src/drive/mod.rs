@@ -136,6 +136,11 @@ pub trait DriveModel: Copy {
         true
     }
 
+    /// A kinematic drive, whose inputs are its motion: [`DriveModel::steady`] (and
+    /// [`DriveModel::steady_prepared`]) true whatever the state and inputs. The world
+    /// then steps its newly commanded robots side by side ([`crate::se2::exp_lanes`]).
+    const KINEMATIC: bool = false;
+
     /// [`DriveModel::step_prepared`] for a model [`DriveModel::steady_prepared`] has just
     /// found not steady with these inputs (its wheel angles may have rolled since, which
     /// no drive's answer depends on): the same result. A model whose step begins by

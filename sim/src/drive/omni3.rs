@@ -58,6 +58,7 @@ impl DriveModel for Omni3 {
     type Input = Wheels;
     type State = State;
     const KIND: DriveKind = DriveKind::Omni3;
+    const KINEMATIC: bool = true;
     type Prepared = ();
 
     fn validate(&self) -> Result<(), ProtoError> {

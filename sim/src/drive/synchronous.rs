@@ -39,6 +39,7 @@ impl DriveModel for Synchronous {
     type Input = Input;
     type State = State;
     const KIND: DriveKind = DriveKind::Synchronous;
+    const KINEMATIC: bool = true;
     type Prepared = ();
 
     fn validate(&self) -> Result<(), ProtoError> {

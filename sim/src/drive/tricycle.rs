@@ -108,6 +108,7 @@ impl DriveModel for Tricycle {
     type Input = Input;
     type State = State;
     const KIND: DriveKind = DriveKind::Tricycle;
+    const KINEMATIC: bool = true;
     type Prepared = ();
 
     fn validate(&self) -> Result<(), ProtoError> {

@@ -4,6 +4,7 @@ use super::{bytes, Memory, Robot};
 use crate::drive::{self, DriveModel, Model, Slot, Stored};
 
 use crate::odometry::Odometry;
+use crate::se2;
 use fleetsim_proto::columns::Row;
 use fleetsim_proto::{
     Command, DriveKind, DriveSpec, ErrorCode, OdometrySpec, Pose, ProtoError, RobotState,
@@ -783,6 +784,9 @@ impl<M: Stored> AnyStore for Store<M> {
     }
 }
 
+/// Robots of a kinematic drive stepped side by side ([`Cols::lanes`]).
+const LANES: usize = 4;
+
 /// Robots per rayon task: large enough to amortise scheduling, small enough to balance.
 #[cfg(feature = "parallel")]
 pub(super) const CHUNK: usize = 4096;
@@ -871,101 +875,163 @@ impl<'a, M: Stored> Cols<'a, M> {
     }
 
     #[inline]
-    fn run<const GUARD: bool>(self, classes: &[Class<M>], steps: Steps) {
+    fn run<const GUARD: bool>(mut self, classes: &[Class<M>], steps: Steps) {
         let dt = steps.dt;
+        let n = self.poses.len();
         for j in 0..steps.count {
             let mark = steps.first.wrapping_add(j);
-            for k in 0..self.poses.len() {
-                let pose = &mut self.poses[k];
-                if self.flags[k] & CACHED != 0 {
-                    if GUARD {
-                        let g = &mut self.guard[k];
-                        g.before = *pose;
-                        let d = &self.deltas[k];
-                        let identity = nalgebra::UnitComplex::identity();
-                        if g.spend(d.translation.vector.norm(), turn(&d.rotation, &identity)) {
-                            self.flags[k] |= BREACH;
-                        }
-                    }
-                    crate::se2::compose(pose, &self.deltas[k]);
-                    continue;
-                }
-                let class = &classes[self.class[k] as usize];
-                let (p, prep) = (&class.params, &class.prepared);
-                let m = &mut self.motion[k];
-                let before = *pose;
-                // Steady already (a kinematic drive's every step, new command or not)
-                // and without encoders: the step is exactly this displacement and a roll
-                // of the wheels (see `DriveModel::steady`). A robot not yet steady has
-                // its wheel angles current as of the step before this one (its roll
-                // mark): it becomes steady, its wheels rolling from that mark on, and
-                // nothing of its state is written. At its next step, if its inputs
-                // still hold, it caches the displacement. (A non-finite displacement
-                // makes the composed pose non-finite: that check covers both.)
-                let steady = if self.odometry.is_empty() {
-                    drive::steady_delta_prepared(p, prep, &m.state, &m.input, dt)
+            let mut k = 0;
+            while k < n {
+                // A kinematic drive's newly commanded robots, LANES at a time.
+                if M::KINEMATIC
+                    && self.flags[k] & CACHED == 0
+                    && self.odometry.is_empty()
+                    && k + LANES <= n
+                    && self.flags[k..k + LANES].iter().fold(0, |a, f| a | f) & CACHED == 0
+                {
+                    self.lanes::<GUARD>(classes, k, dt, mark);
+                    k += LANES;
                 } else {
-                    None
-                };
-                match (self.odometry.get_mut(k), steady) {
-                    (_, Some(d)) => {
-                        crate::se2::compose(pose, &d);
-                        let f = &mut self.flags[k];
-                        if !finite_pose(pose) {
-                            leave_steady(p, m, f, self.rolled[k], mark, dt);
-                            let was = *m;
-                            undo(p, pose, m, (before, was), f, self.alarm);
-                            self.rolled[k] = mark;
-                        } else if *f & STEADY != 0 {
-                            self.deltas[k] = d;
-                            *f |= CACHED;
-                        } else {
-                            *f |= STEADY;
-                        }
-                        if GUARD {
-                            guard_step(&mut self.guard[k], &mut self.flags[k], &before, pose);
-                        }
-                        continue;
-                    }
-                    (None, None) => {
-                        // (A robot still flagged steady, whose model no longer is,
-                        // has its wheels rolled up to the step before first.)
-                        leave_steady(p, m, &mut self.flags[k], self.rolled[k], mark, dt);
-                        let was = *m;
-                        p.step_moving_prepared(prep, pose, &mut m.state, &m.input, dt);
-                        if !finite_motion(p, pose, m) {
-                            // The last guard: no accepted spec and command should get
-                            // here (their ranges are bounded); undo the step and stop.
-                            undo(p, pose, m, (before, was), &mut self.flags[k], self.alarm);
-                        } else if let Some(d) =
-                            drive::steady_delta_prepared(p, prep, &m.state, &m.input, dt)
-                                .filter(finite_pose)
-                        {
-                            // From the next step on, compose the displacement while steady.
-                            self.deltas[k] = d;
-                            self.flags[k] |= STEADY | CACHED;
-                        }
-                    }
-                    // Encoders see every step (and lateral slip moves the truth).
-                    (Some(o), None) => {
-                        let was = *m;
-                        p.step_prepared(prep, pose, &mut m.state, &m.input, dt);
-                        if !finite_motion(p, pose, m) {
-                            undo(p, pose, m, (before, was), &mut self.flags[k], self.alarm);
-                        } else {
-                            let model = M::wrap(Slot {
-                                params: *p,
-                                state: m.state,
-                                input: m.input,
-                            });
-                            o.observe(&model, &before, pose, dt);
-                        }
-                    }
+                    self.one::<GUARD>(classes, k, dt, mark);
+                    k += 1;
+                }
+            }
+        }
+    }
+
+    /// One step of robot `k`, roll mark `mark`.
+    #[inline(always)]
+    fn one<const GUARD: bool>(&mut self, classes: &[Class<M>], k: usize, dt: f64, mark: u32) {
+        let pose = &mut self.poses[k];
+        if self.flags[k] & CACHED != 0 {
+            if GUARD {
+                let g = &mut self.guard[k];
+                g.before = *pose;
+                let d = &self.deltas[k];
+                let identity = nalgebra::UnitComplex::identity();
+                if g.spend(d.translation.vector.norm(), turn(&d.rotation, &identity)) {
+                    self.flags[k] |= BREACH;
+                }
+            }
+            crate::se2::compose(pose, &self.deltas[k]);
+            return;
+        }
+        let class = &classes[self.class[k] as usize];
+        let (p, prep) = (&class.params, &class.prepared);
+        let m = &mut self.motion[k];
+        let before = *pose;
+        // Steady already (a kinematic drive's every step, new command or not)
+        // and without encoders: the step is exactly this displacement and a roll
+        // of the wheels (see `DriveModel::steady`). A robot not yet steady has
+        // its wheel angles current as of the step before this one (its roll
+        // mark): it becomes steady, its wheels rolling from that mark on, and
+        // nothing of its state is written. At its next step, if its inputs
+        // still hold, it caches the displacement. (A non-finite displacement
+        // makes the composed pose non-finite: that check covers both.)
+        let steady = if self.odometry.is_empty() {
+            drive::steady_delta_prepared(p, prep, &m.state, &m.input, dt)
+        } else {
+            None
+        };
+        match (self.odometry.get_mut(k), steady) {
+            (_, Some(d)) => {
+                crate::se2::compose(pose, &d);
+                let f = &mut self.flags[k];
+                if !finite_pose(pose) {
+                    leave_steady(p, m, f, self.rolled[k], mark, dt);
+                    let was = *m;
+                    undo(p, pose, m, (before, was), f, self.alarm);
+                    self.rolled[k] = mark;
+                } else if *f & STEADY != 0 {
+                    self.deltas[k] = d;
+                    *f |= CACHED;
+                } else {
+                    *f |= STEADY;
                 }
                 if GUARD {
                     guard_step(&mut self.guard[k], &mut self.flags[k], &before, pose);
                 }
-                self.rolled[k] = mark;
+                return;
+            }
+            (None, None) => {
+                // (A robot still flagged steady, whose model no longer is,
+                // has its wheels rolled up to the step before first.)
+                leave_steady(p, m, &mut self.flags[k], self.rolled[k], mark, dt);
+                let was = *m;
+                p.step_moving_prepared(prep, pose, &mut m.state, &m.input, dt);
+                if !finite_motion(p, pose, m) {
+                    // The last guard: no accepted spec and command should get
+                    // here (their ranges are bounded); undo the step and stop.
+                    undo(p, pose, m, (before, was), &mut self.flags[k], self.alarm);
+                } else if let Some(d) =
+                    drive::steady_delta_prepared(p, prep, &m.state, &m.input, dt)
+                        .filter(finite_pose)
+                {
+                    // From the next step on, compose the displacement while steady.
+                    self.deltas[k] = d;
+                    self.flags[k] |= STEADY | CACHED;
+                }
+            }
+            // Encoders see every step (and lateral slip moves the truth).
+            (Some(o), None) => {
+                let was = *m;
+                p.step_prepared(prep, pose, &mut m.state, &m.input, dt);
+                if !finite_motion(p, pose, m) {
+                    undo(p, pose, m, (before, was), &mut self.flags[k], self.alarm);
+                } else {
+                    let model = M::wrap(Slot {
+                        params: *p,
+                        state: m.state,
+                        input: m.input,
+                    });
+                    o.observe(&model, &before, pose, dt);
+                }
+            }
+        }
+        if GUARD {
+            guard_step(&mut self.guard[k], &mut self.flags[k], &before, pose);
+        }
+        self.rolled[k] = mark;
+    }
+
+    /// One step of the `LANES` robots from `k` of a kinematic drive
+    /// ([`DriveModel::KINEMATIC`]), none with a cached displacement, without odometry:
+    /// [`Cols::one`]'s steady arm for each, its displacement and compose evaluated over
+    /// the lanes ([`se2::exp_lanes`], [`se2::compose_lanes`]): the same bits.
+    #[inline(always)]
+    fn lanes<const GUARD: bool>(&mut self, classes: &[Class<M>], k: usize, dt: f64, mark: u32) {
+        let Some((poses, _)) = self.poses[k..].split_first_chunk_mut::<LANES>() else {
+            return;
+        };
+        let mut twist = [[0.0; LANES]; 3];
+        for l in 0..LANES {
+            let m = &self.motion[k + l];
+            let t = classes[self.class[k + l] as usize]
+                .params
+                .forward(&m.state, &m.input);
+            (twist[0][l], twist[1][l], twist[2][l]) = (t.vx, t.vy, t.omega);
+        }
+        let d = se2::exp_lanes(twist, dt);
+        let before = *poses;
+        se2::compose_lanes(poses, &d);
+        for (l, before) in before.iter().enumerate() {
+            let i = k + l;
+            let (pose, f) = (&mut self.poses[i], &mut self.flags[i]);
+            if !finite_pose(pose) {
+                let p = &classes[self.class[i] as usize].params;
+                let m = &mut self.motion[i];
+                leave_steady(p, m, f, self.rolled[i], mark, dt);
+                let was = *m;
+                undo(p, pose, m, (*before, was), f, self.alarm);
+                self.rolled[i] = mark;
+            } else if *f & STEADY != 0 {
+                self.deltas[i] = se2::lane(&d, l);
+                *f |= CACHED;
+            } else {
+                *f |= STEADY;
+            }
+            if GUARD {
+                guard_step(&mut self.guard[i], f, before, pose);
             }
         }
     }
