@@ -44,6 +44,7 @@ fn main() {
         .map(|set| handles.iter().copied().zip(set.iter()).collect())
         .collect();
     let pool = common::pool(1);
+    let mut times = Vec::with_capacity(steps);
     pool.install(|| {
         for r in 0..warmup + steps {
             world
@@ -52,9 +53,18 @@ fn main() {
             if r < warmup {
                 world.step(DT);
             } else {
+                let t = std::time::Instant::now();
                 measured(&mut world);
+                times.push(t.elapsed().as_secs_f64());
             }
         }
     });
-    println!("{drive}: {n} robots, {steps} measured steps");
+    times.sort_by(f64::total_cmp);
+    // The fastest step is the one least disturbed by the host's other load.
+    let ns = |t: f64| t * 1e9 / n as f64;
+    println!(
+        "{drive}: {n} robots, {steps} measured steps: fastest {:.2} ns, median {:.2} ns per robot-step",
+        times.first().map_or(f64::NAN, |&t| ns(t)),
+        times.get(times.len() / 2).map_or(f64::NAN, |&t| ns(t)),
+    );
 }
