@@ -721,12 +721,8 @@ impl<M: Stored> AnyStore for Store<M> {
         if !self.alarm.swap(false, std::sync::atomic::Ordering::Relaxed) {
             return;
         }
-        for (f, at) in self.flags.iter_mut().zip(&self.id_at) {
-            if *f & NON_FINITE != 0 {
-                *f &= !NON_FINITE;
-                out.push(*at);
-            }
-        }
+        let id_at = &self.id_at;
+        take_flag(&mut self.flags, NON_FINITE, |i| out.push(id_at[i]));
     }
 
     fn step(&mut self, steps: Steps) {
@@ -775,13 +771,31 @@ impl<M: Stored> AnyStore for Store<M> {
     }
 
     fn take_breaches(&mut self, out: &mut Vec<usize>) {
-        for (i, f) in self.flags.iter_mut().enumerate() {
-            if *f & BREACH != 0 {
-                *f &= !BREACH;
-                out.push(i);
+        take_flag(&mut self.flags, BREACH, |i| out.push(i));
+    }
+}
+
+/// Clear flag `bit` wherever it is set, calling `hit` with each such index in order:
+/// eight flags to a word, so that a scan that finds few costs little.
+fn take_flag(flags: &mut [u8], bit: u8, mut hit: impl FnMut(usize)) {
+    let mask = u64::from_ne_bytes([bit; 8]);
+    let tail = flags.len() - flags.len() % 8;
+    let mut take = |at: usize, run: &mut [u8]| {
+        for (j, f) in run.iter_mut().enumerate() {
+            if *f & bit != 0 {
+                *f &= !bit;
+                hit(at + j);
             }
         }
+    };
+    let (words, rest) = flags.split_at_mut(tail);
+    for (c, word) in words.chunks_exact_mut(8).enumerate() {
+        let w = <[u8; 8]>::try_from(&*word).map_or(mask, u64::from_ne_bytes);
+        if w & mask != 0 {
+            take(8 * c, word);
+        }
     }
+    take(tail, rest);
 }
 
 /// Robots of a kinematic drive stepped side by side ([`Cols::lanes`]).
@@ -1124,6 +1138,25 @@ fleetsim_proto::drives!(store_table);
 mod tests {
     use super::*;
     use crate::drive::Differential;
+
+    #[test]
+    fn taking_a_flag_finds_and_clears_it_alone_everywhere() {
+        // Lengths around the word size; the flag set at the ends, in the tail and in runs.
+        for n in [0usize, 1, 7, 8, 9, 16, 23, 64, 67] {
+            let mut flags: Vec<u8> = (0..n)
+                .map(|i| {
+                    let on = i == 0 || i + 1 == n || i % 5 == 3 || (16..20).contains(&i);
+                    (i as u8 % 4) | if on { BREACH } else { 0 } | STEADY
+                })
+                .collect();
+            let want: Vec<usize> = (0..n).filter(|&i| flags[i] & BREACH != 0).collect();
+            let kept: Vec<u8> = flags.iter().map(|f| f & !BREACH).collect();
+            let mut got = Vec::new();
+            take_flag(&mut flags, BREACH, |i| got.push(i));
+            assert_eq!(got, want, "n = {n}");
+            assert_eq!(flags, kept, "n = {n}");
+        }
+    }
 
     /// Parameters no spec can have (validation bounds them), to reach the last guard.
     fn unvalidated(separation: f64) -> Entry {
