@@ -65,6 +65,14 @@ pub struct Args {
 }
 
 impl Args {
+    /// The logger's options from `--trail` and `--plot-robots`.
+    pub fn options(&self) -> Options {
+        Options {
+            trail: self.trail,
+            plot_robots: self.plot_robots,
+        }
+    }
+
     /// How long to log: `--duration` (0 or absent: until Ctrl-C or SIGTERM, the demo
     /// included).
     pub fn run_for(&self) -> anyhow::Result<Option<Duration>> {
@@ -230,16 +238,29 @@ async fn drive_demo(world: World, specs: Vec<RobotSpec>) -> anyhow::Result<()> {
     }
 }
 
+/// Log every server's static geometry (replacing what was logged), and note which
+/// servers answered.
+async fn log_maps(
+    world: &World,
+    logger: &mut Logger,
+    mapped: &mut BTreeSet<String>,
+) -> anyhow::Result<()> {
+    match world.map().await {
+        Ok(maps) => {
+            mapped.extend(maps.iter().map(|m| m.server.clone()));
+            logger.log_map(&maps)
+        }
+        Err(e) => {
+            tracing::warn!(error = %e, "no map");
+            Ok(())
+        }
+    }
+}
+
 /// Log until `shutdown`, the duration or the frame limit; then flush the recording.
 pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
     let rec = args.recording()?;
-    let mut logger = Logger::new(
-        rec,
-        Options {
-            trail: args.trail,
-            ..Options::default()
-        },
-    );
+    let mut logger = Logger::new(rec, args.options());
     logger.add_specs(std::iter::empty());
 
     // The demo server, in this process: started (its listeners bound, an error here if
@@ -276,11 +297,10 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
         .filter(|s| glob(&args.robots, &s.id))
         .collect();
     logger.add_specs(specs.clone());
-    // The static geometry, once (a server without obstacles sends none).
-    match world.map().await {
-        Ok(maps) => logger.log_map(&maps)?,
-        Err(e) => tracing::warn!(error = %e, "no map"),
-    }
+    // The static geometry (a server without obstacles sends none); asked again when a
+    // server that had not answered sends its first frame.
+    let mut mapped: BTreeSet<String> = BTreeSet::new();
+    log_maps(&world, &mut logger, &mut mapped).await?;
     let mut frames = world.frames().await?;
     let mut events = world.events().await?;
     let mut odometry = world.odometry_of("*").await?;
@@ -320,6 +340,10 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
                 let last = last_logged.get(&frame.server).copied();
                 if args.hz > 0.0 && last.is_some_and(|t| frame.time - t < 1.0 / args.hz - 1e-9) {
                     continue;
+                }
+                if !mapped.contains(&frame.server) {
+                    mapped.insert(frame.server.clone());
+                    log_maps(&world, &mut logger, &mut mapped).await?;
                 }
                 if !logger.unknown(&frame).is_empty() {
                     let fresh = world.robots("").await.unwrap_or_default();
@@ -460,6 +484,14 @@ mod tests {
             Some(Duration::from_millis(2500))
         );
         assert!(args(&["--duration", "1e400"], true).run_for().is_ok());
+    }
+
+    #[test]
+    fn the_trail_and_plot_flags_reach_the_logger() {
+        let o = args(&["--trail", "64", "--plot-robots", "3"], true).options();
+        assert_eq!((o.trail, o.plot_robots), (64, 3));
+        let d = args(&[], true).options();
+        assert_eq!((d.trail, d.plot_robots), (200, 8));
     }
 
     #[test]
