@@ -311,9 +311,28 @@ impl Config {
             .set_geometry(&config.obstacles, config.grid.as_ref())
             .map_err(|e| invalid(None, "[[obstacle]]".into(), e))?;
         world.set_collisions(config.world.collisions);
-        world
-            .check_spawn(&config.specs())
-            .map_err(|e| invalid(None, "the config's robots".into(), e))?;
+        let specs = config.specs();
+        if let Err(e) = world.check_spawn(&specs) {
+            // The table to blame: the first whose robots, with those of the tables
+            // before it (in `specs` order: `[[robot]]`s, then `[[fleet]]`s), fail.
+            let mut ends: Vec<(usize, Option<usize>, String)> = Vec::new();
+            for (i, r) in config.robots.iter().enumerate() {
+                let place = format!("[[robot]] #{} ({:?})", i + 1, r.id);
+                ends.push((i + 1, line(spans.robot.get(i)), place));
+            }
+            let mut end = config.robots.len();
+            for (i, f) in config.fleets.iter().enumerate() {
+                end += f.count;
+                let place = format!("[[fleet]] #{} ({:?})", i + 1, f.prefix);
+                ends.push((end, line(spans.fleet.get(i)), place));
+            }
+            let fails = |end: usize| world.check_spawn(&specs[..end.min(specs.len())]).err();
+            let first = ends.partition_point(|(end, _, _)| fails(*end).is_none());
+            return Err(match ends.get(first) {
+                Some((end, line, place)) => invalid(*line, place.clone(), fails(*end).unwrap_or(e)),
+                None => invalid(None, "the config's robots".into(), e),
+            });
+        }
         Ok(config)
     }
 
@@ -363,6 +382,9 @@ impl FleetConfig {
             non_negative("command_timeout", t)?;
         }
         Model::new(&self.drive).map_err(|e| e.at("drive"))?;
+        if let Some(f) = &self.footprint {
+            f.validate()?;
+        }
         fleetsim_proto::sensor::validate_sensors(&self.sensors)?;
         match &self.layout {
             Layout::Grid {
@@ -668,13 +690,26 @@ mod tests {
             .expect_err("on a shelf")
             .to_string();
         assert!(e.contains("shelf") && e.contains("occupied"), "{e}");
+        assert!(e.starts_with("line 10: [[robot]] #1 (\"r\")"), "{e}");
         let tight = "[world]\ncollisions = \"stop\"\n[[fleet]]\nprefix = \"g\"\ncount = 4\nlayout = { type = \"grid\", spacing = 0.1 }\ndrive = { type = \"omni3\", wheel_radius = 0.03, base_radius = 0.15 }\n";
         let e = Config::parse(tight)
             .expect_err("a grid too tight")
             .to_string();
         assert!(e.contains("occupied"), "{e}");
+        assert!(e.starts_with("line 3: [[fleet]] #1 (\"g\")"), "{e}");
         Config::parse(&tight.replace("spacing = 0.1", "spacing = 1.0"))
             .expect("a grid wide enough");
+        // A fleet's footprint is checked with the fleet's table.
+        let e = Config::parse(&tight.replace(
+            "spacing = 0.1 }",
+            "spacing = 1.0 }\nfootprint = { type = \"circle\", radius = 0.0 }",
+        ))
+        .expect_err("a footprint of no size")
+        .to_string();
+        assert!(
+            e.starts_with("line 3: [[fleet]] #1") && e.contains("footprint.radius"),
+            "{e}"
+        );
     }
 
     #[test]
