@@ -1,6 +1,7 @@
 //! Contact figures for `docs/bench.md`: the benchmark's mixed fleet spread over a
 //! 1 km × 1 km world with 10,000 wall segments, contact on, stepped once about 1 % of the
-//! robots stand stalled; and the same fleet with contact off, for the ratio. Medians of
+//! robots stand stalled; the same fleet with contact off, for the ratio; and the same
+//! fleet in a world without geometry, which contact off must keep within 10 % of. Medians of
 //! alternating runs in one process. Writes `target/bench/contact.json`.
 //!
 //! `cargo bench -p fleetsim-sim --features parallel --bench contact [-- --robots N]`
@@ -19,11 +20,10 @@ const SIDE: f64 = 1000.0;
 const WALLS: usize = 10_000;
 
 /// `n` robots on a grid over the world, each moved along its row until it is free of
-/// every wall, contact `mode`.
-fn world(n: usize, mode: Collisions) -> World {
+/// every wall.
+fn placed(n: usize) -> Vec<fleetsim_proto::RobotSpec> {
     let mut w = World::new();
     w.set_obstacles(&walls(SIDE, WALLS)).expect("walls");
-    w.set_collisions(Some(mode));
     let cols = (n as f64).sqrt().ceil() as usize;
     let spacing = SIDE / cols as f64;
     let mut placed = Vec::with_capacity(n);
@@ -40,7 +40,18 @@ fn world(n: usize, mode: Collisions) -> World {
         nudge_free(&w, &mut s, 0.1);
         placed.push(s);
     }
-    w.spawn(placed, 0.0, 0.0).expect("a free fleet");
+    placed
+}
+
+/// The fleet `specs` among the walls with contact `mode`, or (`None`) in a world
+/// without geometry, as before worlds had any.
+fn world(specs: &[fleetsim_proto::RobotSpec], mode: Option<Collisions>) -> World {
+    let mut w = World::new();
+    if let Some(mode) = mode {
+        w.set_obstacles(&walls(SIDE, WALLS)).expect("walls");
+        w.set_collisions(Some(mode));
+    }
+    w.spawn(specs.to_vec(), 0.0, 0.0).expect("a free fleet");
     recommand(&mut w, 0);
     w
 }
@@ -58,13 +69,16 @@ fn rate(w: &mut World, pool: &rayon::ThreadPool, reps: usize) -> f64 {
 fn main() {
     let n = robots_arg(100_000);
     let pools = [pool(1), pool(2)];
-    let mut on = world(n, Collisions::Stop);
-    let mut off = world(n, Collisions::Off);
+    let fleet = placed(n);
+    let mut on = world(&fleet, Some(Collisions::Stop));
+    let mut off = world(&fleet, Some(Collisions::Off));
+    let mut bare = world(&fleet, None);
     // Drive until about 1 % of the fleet stands at a contact (bounded: 60 s of sim time).
     let mut t = 0;
     while stalled(&on) * 100 < n && t < 6000 {
         pools[1].install(|| on.step(DT));
         off.step(DT);
+        bare.step(DT);
         t += 1;
     }
     let in_contact = stalled(&on) as f64 / n as f64;
@@ -79,13 +93,17 @@ fn main() {
     let reps = 100;
     let mut rec = Record::new();
     let (mut on1, mut on2, mut off2, mut ratio) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut bare2, mut kept) = (Vec::new(), Vec::new());
     for _ in 0..7 {
         on1.push(rate(&mut on, &pools[0], reps));
         let a = rate(&mut on, &pools[1], reps);
         let b = rate(&mut off, &pools[1], reps);
+        let c = rate(&mut bare, &pools[1], reps);
         on2.push(a);
         off2.push(b);
+        bare2.push(c);
         ratio.push(a / b);
+        kept.push(b / c);
     }
     let on2s = stats(on2);
     rec.figure(
@@ -111,6 +129,21 @@ fn main() {
         stats(off2),
         "robot-steps/s",
         None,
+    );
+    rec.figure(
+        "the same fleet in a world without geometry, 2 threads",
+        None,
+        stats(bare2),
+        "robot-steps/s",
+        None,
+    );
+    let kept = stats(kept);
+    rec.figure(
+        "contact off among the walls / no geometry, 2 threads (same run)",
+        Some("≥ 0.9"),
+        kept,
+        "ratio",
+        Some(kept.0 >= 0.9),
     );
     rec.figure(
         "contact on / off, 2 threads",
