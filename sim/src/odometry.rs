@@ -61,6 +61,24 @@ pub struct Odometry {
     steer_count: i64,
     /// The estimate of `world_from_robot`.
     estimate: Isometry2<f64>,
+    /// The last step observed, until anything else changes the estimate: what it
+    /// changed, as it was before, so that a contact can take the step back
+    /// ([`Odometry::retake`]).
+    last: Option<Observed>,
+}
+
+/// An observed step: where it began, how long it was, and the sensed state before it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Observed {
+    before: Isometry2<f64>,
+    dt: f64,
+    rng: Rng,
+    rotation: [f64; MAX_ENCODERS],
+    counts: [i64; MAX_ENCODERS],
+    speed: [f64; MAX_ENCODERS],
+    steer_rotation: f64,
+    steer_count: i64,
+    estimate: Isometry2<f64>,
 }
 
 impl Odometry {
@@ -89,6 +107,7 @@ impl Odometry {
             steer_rotation: 0.0,
             steer_count: 0,
             estimate: pose,
+            last: None,
         };
         if o.steer == SteerSensor::Absolute {
             o.steer_count = o.quantise_steer(model.steer_angle());
@@ -107,6 +126,23 @@ impl Odometry {
     /// Set the estimate (encoder counts keep counting).
     pub fn reset(&mut self, pose: Isometry2<f64>) {
         self.estimate = pose;
+        self.last = None;
+    }
+
+    /// Take the last observed step back and sense instead the motion from where it began
+    /// to `pose`, where a contact stopped the robot short of the step's end: the encoders
+    /// count what the wheels rolled up to the contact (its lateral slip is not added
+    /// again: the contact placed the robot). The same random draws as the step's, for
+    /// the wheels. Nothing to take back (no step observed since the estimate was last
+    /// set): nothing changes.
+    pub fn retake(&mut self, model: &Model, pose: &Isometry2<f64>) {
+        let Some(o) = self.last else {
+            return;
+        };
+        (self.rng, self.rotation, self.counts, self.speed) = (o.rng, o.rotation, o.counts, o.speed);
+        (self.steer_rotation, self.steer_count, self.estimate) =
+            (o.steer_rotation, o.steer_count, o.estimate);
+        self.sense(model, &o.before, pose, o.dt);
     }
 
     fn quantise_steer(&self, angle: f64) -> i64 {
@@ -122,6 +158,30 @@ impl Odometry {
         pose: &mut Isometry2<f64>,
         dt: f64,
     ) {
+        self.last = Some(Observed {
+            before: *before,
+            dt,
+            rng: self.rng,
+            rotation: self.rotation,
+            counts: self.counts,
+            speed: self.speed,
+            steer_rotation: self.steer_rotation,
+            steer_count: self.steer_count,
+            estimate: self.estimate,
+        });
+        let xi = self.sense(model, before, pose, dt);
+        self.slide(xi, dt, pose);
+    }
+
+    /// Steps 1–4 of [`Odometry::observe`] (the module documentation) for the motion from
+    /// `before` to `pose` in `dt`; the motion's arc ξ.
+    fn sense(
+        &mut self,
+        model: &Model,
+        before: &Isometry2<f64>,
+        pose: &Isometry2<f64>,
+        dt: f64,
+    ) -> Twist {
         let xi = se2::log(&(before.inverse() * *pose));
         let travel = model.encoder_travel(xi);
         let per_count = TAU / f64::from(self.spec.counts_per_rev);
@@ -162,7 +222,7 @@ impl Odometry {
             &mut self.estimate,
             &se2::exp(model.reckon(&measured, steer), 1.0),
         );
-        self.slide(xi, dt, pose);
+        xi
     }
 
     /// Lateral slip: move the ground truth sideways, outward in a turn.

@@ -95,6 +95,40 @@ fn a_robot_stops_at_a_wall_after_the_closed_form_time() {
 }
 
 #[test]
+fn the_encoders_count_the_contact_step_up_to_the_contact_only() {
+    // At 0.95 m/s a step covers 9.5 mm and the contact falls half-way through one: had
+    // the encoders counted the whole step, the estimate would run 4.75 mm ahead of the
+    // truth. Noise-free encoders of 4096 counts a revolution (a count is 77 µm of rim).
+    let (d, v) = (3.0, 0.95);
+    let mut world = World::new();
+    world
+        .set_obstacles(&[wall("east", [d, -5.0], [d, 5.0])])
+        .expect("obstacles");
+    let mut spec = disc("r", d - R - (143.5 * v * DT), 0.0, 0.0);
+    spec.odometry = Some(fleetsim_proto::OdometrySpec::default());
+    world.spawn(vec![spec], 0.0, 0.0).expect("spawn");
+    forward(&mut world, "r", v);
+    let steps = until_stalled(&mut world, "r", 1000);
+    assert_eq!(steps, 144, "stalled in the wrong step");
+    let count = std::f64::consts::TAU * diff_p().wheel_radius / 4096.0;
+    let o = world.odom_state("r").expect("odometry");
+    assert!(
+        (o.pose.x - o.truth.x).abs() < 2.0 * count && o.position_error < 2.0 * count,
+        "estimate {} against the truth {}",
+        o.pose.x,
+        o.truth.x
+    );
+    // Stalled, pushing on: the wheels stand still and count nothing.
+    for _ in 0..50 {
+        forward(&mut world, "r", v);
+        world.step(DT);
+    }
+    let later = world.odom_state("r").expect("odometry");
+    assert_eq!(later.pose, o.pose, "the estimate moved while stalled");
+    assert!(world.state("r").expect("robot").stalled);
+}
+
+#[test]
 fn two_robots_head_on_stop_touching() {
     let mut world = World::new();
     world.set_collisions(Some(Collisions::Stop));

@@ -196,7 +196,9 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
     fn stop(&mut self, i: usize, clock: Clock);
     /// Stop robot `i` dead (a contact): its inputs stopped and its wheels at rest.
     fn halt(&mut self, i: usize, clock: Clock);
-    /// Put robot `i` at `pose` (a contact's), keeping its state and inputs.
+    /// Put robot `i` at `pose` (a contact's, short of where its last step took it),
+    /// keeping its state and inputs; its odometry takes that step back and counts the
+    /// motion to `pose` instead.
     fn place(&mut self, i: usize, pose: Isometry2<f64>, clock: Clock);
     /// Stop the robots whose command is older than their timeout; push their id offsets,
     /// and lower `next` to the earliest time another robot's command could expire.
@@ -629,6 +631,16 @@ impl<M: Stored> AnyStore for Store<M> {
     fn place(&mut self, i: usize, pose: Isometry2<f64>, clock: Clock) {
         self.unsteady(i, clock);
         self.poses[i] = pose;
+        // The encoders count the step up to the contact only.
+        if let Some(o) = self.odometry.get_mut(i) {
+            let m = self.motion[i];
+            let model = M::wrap(Slot {
+                params: self.classes[self.class[i] as usize].params,
+                state: m.state,
+                input: m.input,
+            });
+            o.retake(&model, &pose);
+        }
     }
 
     fn stop(&mut self, i: usize, clock: Clock) {
