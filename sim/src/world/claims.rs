@@ -145,13 +145,25 @@ fn up(v: f64) -> f32 {
     }
 }
 
+/// Slack (m) on a cell's edges for the rounding of `cell_of`: far more than an ulp of
+/// any coordinate a world accepts.
+const EDGE: f64 = 1e-6;
+
+/// The claims listed under one grid cell, and a bound on their radii.
+#[derive(Debug, Clone, Default)]
+struct Cell {
+    briefs: Vec<Brief>,
+    /// No claim listed here since the cell was made has a larger radius.
+    big: f64,
+}
+
 /// Every robot's claim, by handle slot, and each again in brief under the grid cell of
 /// its centre.
 #[derive(Debug, Clone, Default)]
 pub(super) struct Claims {
     /// The cell each robot's claim is listed under.
     by_slot: Vec<Option<(i64, i64)>>,
-    cells: HashMap<(i64, i64), Vec<Brief>, CellHash>,
+    cells: HashMap<(i64, i64), Cell, CellHash>,
     /// No listed claim's radius exceeds this.
     pub big: f64,
 }
@@ -164,7 +176,8 @@ impl Claims {
     }
 
     fn unlist(&mut self, slot: u32, c: (i64, i64)) {
-        if let Some(v) = self.cells.get_mut(&c) {
+        if let Some(cell) = self.cells.get_mut(&c) {
+            let v = &mut cell.briefs;
             if let Some(at) = v.iter().position(|b| b.slot == slot) {
                 v.swap_remove(at);
             }
@@ -187,22 +200,24 @@ impl Claims {
             budget: up(claim.budget),
             pose: claim.pose,
         };
-        self.big = self.big.max(brief.radius());
+        let radius = brief.radius();
+        self.big = self.big.max(radius);
         let old = self.by_slot[at].replace(cell);
         if old == Some(cell) {
-            if let Some(e) = self
-                .cells
-                .get_mut(&cell)
-                .and_then(|v| v.iter_mut().find(|b| b.slot == slot))
-            {
-                *e = brief;
-                return;
+            if let Some(c) = self.cells.get_mut(&cell) {
+                if let Some(e) = c.briefs.iter_mut().find(|b| b.slot == slot) {
+                    *e = brief;
+                    c.big = c.big.max(radius);
+                    return;
+                }
             }
         }
         if let Some(old) = old {
             self.unlist(slot, old);
         }
-        self.cells.entry(cell).or_default().push(brief);
+        let c = self.cells.entry(cell).or_default();
+        c.briefs.push(brief);
+        c.big = c.big.max(radius);
     }
 
     pub fn remove(&mut self, slot: u32) {
@@ -211,15 +226,26 @@ impl Claims {
         }
     }
 
-    /// Call `f` with every claim that may come within `by` of box `b`.
+    /// Call `f` with every claim that may come within `by` of box `b`: those of the
+    /// cells within reach of the largest claim, except a cell whose own claims, by its
+    /// bound on their radii, cannot reach (its claims' briefs are then not read).
     pub fn near(&self, b: &Aabb, by: f64, mut f: impl FnMut(&Brief)) {
-        let b = b.grown(by + self.big);
-        let (x0, y0) = cell_of(&b.min);
-        let (x1, y1) = cell_of(&b.max);
+        let b = b.grown(by);
+        let wide = b.grown(self.big);
+        let (x0, y0) = cell_of(&wide.min);
+        let (x1, y1) = cell_of(&wide.max);
         for x in x0..=x1 {
             for y in y0..=y1 {
-                if let Some(v) = self.cells.get(&(x, y)) {
-                    v.iter().for_each(&mut f);
+                let Some(c) = self.cells.get(&(x, y)) else {
+                    continue;
+                };
+                let cell = Aabb {
+                    min: Point2::new(x as f64 * CELL, y as f64 * CELL),
+                    max: Point2::new((x + 1) as f64 * CELL, (y + 1) as f64 * CELL),
+                };
+                // (A centre rounds into its cell from up to an ulp outside it.)
+                if cell.grown(c.big + EDGE).overlaps(&b) {
+                    c.briefs.iter().for_each(&mut f);
                 }
             }
         }
