@@ -135,7 +135,7 @@ impl Brief {
 }
 
 /// `v` (≥ 0) as an f32 no smaller than it.
-fn up(v: f64) -> f32 {
+pub(super) fn up(v: f64) -> f32 {
     let f = v as f32;
     if f64::from(f) < v {
         // The next f32 up (f is finite and ≥ 0 here).

@@ -539,7 +539,7 @@ impl World {
             |near: &mut Vec<u32>, foreign: &mut Vec<u32>, &(s, i, slot): &(usize, usize, u32)| {
                 let st = &this.stores[s];
                 let end = st.pose(i);
-                let start = st.guard(i).map_or(*end, |g| g.before);
+                let start = st.before(i, clock).unwrap_or(*end);
                 let reach = this
                     .contact
                     .reaches
@@ -617,7 +617,7 @@ impl World {
             .map(|(&(s, i, _), shape)| {
                 let end = *self.stores[s].pose(i);
                 Mover {
-                    start: self.stores[s].guard(i).map_or(end, |g| g.before),
+                    start: self.stores[s].before(i, clock).unwrap_or(end),
                     end,
                     shape,
                 }

@@ -28,36 +28,60 @@ const NON_FINITE: u8 = 8;
 /// contact pass must check this step (see [`Guard`]).
 const BREACH: u8 = 16;
 
-/// A robot's contact guard, kept while the world checks contact: where the robot stood
-/// before its last step, and how much farther (m) its reference point may travel before
-/// it could leave the disc it has claimed (`crate::world::contact`). A budget below 0
-/// makes every step a breach; 0 lets the robot stand still unchecked.
+/// A robot's contact guard, kept while the world checks contact: how much farther (m)
+/// its reference point may travel before it could leave the disc it has claimed
+/// (`crate::world::contact`), and since when its `before` pose holds (see
+/// [`AnyStore::before`]). A budget below 0 makes every step a breach; 0 lets the robot
+/// stand still unchecked. Read and written by every step, so kept small; the poses
+/// apart, written only by the steps that need to.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Guard {
-    pub(super) before: Isometry2<f64>,
     pub(super) budget: f64,
-    /// The footprint's reach: how far its farthest point is from the reference point.
-    pub(super) lever: f64,
+    /// The footprint's reach, rounded up: how far its farthest point is from the
+    /// reference point.
+    lever: f32,
+    /// The step (modulo 2³²) after which the robot stood at its `before` pose.
+    from: u32,
+    /// What a step of the cached displacement spends ([`Guard::cost`]; while cached).
+    cached: f64,
 }
+
+/// The most cached steps a robot's `before` pose is behind: a cached step that would
+/// leave it further behind writes it afresh.
+const REPLAY: u32 = 8;
 
 impl Guard {
     /// A guard that breaches at the next step, whatever the robot does.
-    pub(super) fn breached(pose: Isometry2<f64>) -> Guard {
+    pub(super) fn breached() -> Guard {
         Guard {
-            before: pose,
             budget: -1.0,
             lever: 0.0,
+            from: 0,
+            cached: 0.0,
         }
     }
 
-    /// Spend a step that moved the reference point by `chord` (m) and turned the robot
-    /// by `turn` (|Δ(cos θ, sin θ)|): no point of the footprint moved farther from where
-    /// it was than `chord + turn·lever` (a chord of its own arc), nor strayed farther
-    /// along the arc. `true` if the budget did not suffice (a breach). The budget
-    /// shrinks by a few ulps more, so rounding never lets a robot creep past it.
+    /// What a step that moved the reference point by `chord` (m) and turned the robot
+    /// by `turn` (|Δ(cos θ, sin θ)|) spends: no point of the footprint moved farther
+    /// from where it was than `chord + turn·lever` (a chord of its own arc), nor strayed
+    /// farther along the arc.
     #[inline]
-    fn spend(&mut self, chord: f64, turn: f64) -> bool {
-        let d = chord + turn * self.lever;
+    fn cost(&self, chord: f64, turn: f64) -> f64 {
+        chord + turn * f64::from(self.lever)
+    }
+
+    /// [`Guard::cost`] of a step by displacement `d`, kept for the cached steps.
+    #[inline]
+    fn cache(&mut self, d: &Isometry2<f64>) {
+        let identity = nalgebra::UnitComplex::identity();
+        self.cached = self.cost(d.translation.vector.norm(), turn(&d.rotation, &identity));
+    }
+
+    /// Spend a step that cost `d` ([`Guard::cost`]): `true` if the budget did not
+    /// suffice (a breach). The budget shrinks by a few ulps more, so rounding never lets
+    /// a robot creep past it.
+    #[inline]
+    fn spend(&mut self, d: f64) -> bool {
         if self.budget < d {
             self.budget = -1.0;
             return true;
@@ -227,6 +251,10 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
     /// Every guard breached (at the next step).
     fn breach_all(&mut self);
     fn guard(&self, i: usize) -> Option<&Guard>;
+    /// Where robot `i` stood before the last step (with guards): its `before` pose, with
+    /// its cached displacement composed for each cached step since, as those steps
+    /// composed it (at most [`REPLAY`]); the same bits as the pose before the step.
+    fn before(&self, i: usize, clock: Clock) -> Option<Isometry2<f64>>;
     fn set_budget(&mut self, i: usize, budget: f64, lever: f64);
     /// Push the indices of the robots whose last step breached their guard, clearing
     /// the flag.
@@ -257,6 +285,8 @@ struct Store<M: Stored> {
     odometry: Vec<Odometry>,
     /// Empty, or one per robot while the world checks contact.
     guard: Vec<Guard>,
+    /// Beside `guard`: where each robot stood after step `Guard::from`.
+    befores: Vec<Isometry2<f64>>,
     guarded: bool,
     /// What a batch of commands staged ([`AnyStore::stage`]): robot, its state rolled
     /// up to the batch's clock, inputs, saturated.
@@ -287,6 +317,7 @@ macro_rules! every_column {
         }
         if $store.guarded {
             $store.guard.$method($($arg),*);
+            $store.befores.$method($($arg),*);
         }
     }};
 }
@@ -309,6 +340,7 @@ impl<M: Stored> Store<M> {
             id_at: Vec::new(),
             odometry: Vec::new(),
             guard: Vec::new(),
+            befores: Vec::new(),
             guarded: false,
             staged: Vec::new(),
             classes: Vec::new(),
@@ -436,6 +468,7 @@ impl<M: Stored> Store<M> {
             rolled,
             odometry,
             guard,
+            befores,
             classes,
             alarm,
             ..
@@ -449,6 +482,7 @@ impl<M: Stored> Store<M> {
             rolled,
             odometry,
             guard,
+            befores,
             alarm,
         };
         (cols, classes)
@@ -494,7 +528,8 @@ impl<M: Stored> AnyStore for Store<M> {
         self.id_at.push(u32::MAX);
         self.odometry.extend(e.odometry);
         if self.guarded {
-            self.guard.push(Guard::breached(e.pose.to_isometry()));
+            self.guard.push(Guard::breached());
+            self.befores.push(e.pose.to_isometry());
         }
         Ok(())
     }
@@ -718,7 +753,7 @@ impl<M: Stored> AnyStore for Store<M> {
             + bytes(&self.spawn)
             + bytes(&self.id_at);
         out.odometry += bytes(&self.odometry);
-        out.pose += bytes(&self.guard);
+        out.pose += bytes(&self.guard) + bytes(&self.befores);
         out.classes += bytes(&self.classes) + bytes(&self.free_classes);
     }
 
@@ -755,10 +790,13 @@ impl<M: Stored> AnyStore for Store<M> {
 
     fn set_guarded(&mut self, on: bool) {
         self.guarded = on;
-        self.guard = if on {
-            self.poses.iter().map(|&p| Guard::breached(p)).collect()
+        (self.guard, self.befores) = if on {
+            (
+                vec![Guard::breached(); self.poses.len()],
+                self.poses.clone(),
+            )
         } else {
-            Vec::new()
+            (Vec::new(), Vec::new())
         };
         for f in &mut self.flags {
             *f &= !BREACH;
@@ -775,10 +813,23 @@ impl<M: Stored> AnyStore for Store<M> {
         self.guard.get(i)
     }
 
+    fn before(&self, i: usize, clock: Clock) -> Option<Isometry2<f64>> {
+        let g = self.guard.get(i)?;
+        let mut p = *self.befores.get(i)?;
+        // Only cached steps since `from` (any other writes `before`), each composing
+        // the displacement cached now.
+        let behind = clock.now().wrapping_sub(1).wrapping_sub(g.from).min(REPLAY);
+        for _ in 0..behind {
+            se2::compose(&mut p, &self.deltas[i]);
+        }
+        Some(p)
+    }
+
     fn set_budget(&mut self, i: usize, budget: f64, lever: f64) {
         if let Some(g) = self.guard.get_mut(i) {
             g.budget = budget;
-            g.lever = lever;
+            g.lever = super::claims::up(lever);
+            g.cache(&self.deltas[i]);
         }
     }
 
@@ -831,8 +882,9 @@ struct Cols<'a, M: Stored> {
     rolled: &'a mut [u32],
     /// Empty, or one per robot.
     odometry: &'a mut [Odometry],
-    /// Empty, or one per robot.
+    /// Empty, or one per robot (both).
     guard: &'a mut [Guard],
+    befores: &'a mut [Isometry2<f64>],
     alarm: &'a std::sync::atomic::AtomicBool,
 }
 
@@ -856,6 +908,11 @@ impl<'a, M: Stored> Cols<'a, M> {
         } else {
             self.guard.split_at_mut(at)
         };
+        let (b0, b1) = if self.befores.is_empty() {
+            (Default::default(), Default::default())
+        } else {
+            self.befores.split_at_mut(at)
+        };
         (
             Cols {
                 poses: p0,
@@ -866,6 +923,7 @@ impl<'a, M: Stored> Cols<'a, M> {
                 rolled: r0,
                 odometry: o0,
                 guard: g0,
+                befores: b0,
                 alarm: self.alarm,
             },
             Cols {
@@ -877,6 +935,7 @@ impl<'a, M: Stored> Cols<'a, M> {
                 rolled: r1,
                 odometry: o1,
                 guard: g1,
+                befores: b1,
                 alarm: self.alarm,
             },
         )
@@ -931,11 +990,17 @@ impl<'a, M: Stored> Cols<'a, M> {
         let pose = &mut self.poses[k];
         if self.flags[k] & CACHED != 0 {
             if GUARD {
+                // A breach needs where the robot stood (the contact pass reads it), and
+                // so does a `before` pose that would fall too far behind; else it
+                // holds, as of `from`, with this step's displacement cached.
                 let g = &mut self.guard[k];
-                g.before = *pose;
-                let d = &self.deltas[k];
-                let identity = nalgebra::UnitComplex::identity();
-                if g.spend(d.translation.vector.norm(), turn(&d.rotation, &identity)) {
+                let breach = g.spend(g.cached);
+                let prior = mark.wrapping_sub(1);
+                if breach || prior.wrapping_sub(g.from) >= REPLAY {
+                    g.from = prior;
+                    self.befores[k] = *pose;
+                }
+                if breach {
                     self.flags[k] |= BREACH;
                 }
             }
@@ -971,11 +1036,20 @@ impl<'a, M: Stored> Cols<'a, M> {
                 } else if *f & STEADY != 0 {
                     self.deltas[k] = d;
                     *f |= CACHED;
+                    if GUARD {
+                        self.guard[k].cache(&d);
+                    }
                 } else {
                     *f |= STEADY;
                 }
                 if GUARD {
-                    guard_step(&mut self.guard[k], &mut self.flags[k], &before, pose);
+                    guard_step(
+                        (&mut self.guard[k], &mut self.befores[k]),
+                        &mut self.flags[k],
+                        mark,
+                        &before,
+                        pose,
+                    );
                 }
                 return;
             }
@@ -989,6 +1063,13 @@ impl<'a, M: Stored> Cols<'a, M> {
                     // The last guard: no accepted spec and command should get
                     // here (their ranges are bounded); undo the step and stop.
                     undo(p, pose, m, (before, was), &mut self.flags[k], self.alarm);
+                } else if GUARD {
+                    // Steady from the next step on, which caches the displacement (a
+                    // cached step's `before` pose is composed from the step before it,
+                    // which must then have moved by the same displacement).
+                    if p.steady_prepared(prep, &m.state, &m.input, dt) {
+                        self.flags[k] |= STEADY;
+                    }
                 } else if let Some(d) =
                     drive::steady_delta_prepared(p, prep, &m.state, &m.input, dt)
                         .filter(finite_pose)
@@ -1015,7 +1096,13 @@ impl<'a, M: Stored> Cols<'a, M> {
             }
         }
         if GUARD {
-            guard_step(&mut self.guard[k], &mut self.flags[k], &before, pose);
+            guard_step(
+                (&mut self.guard[k], &mut self.befores[k]),
+                &mut self.flags[k],
+                mark,
+                &before,
+                pose,
+            );
         }
         self.rolled[k] = mark;
     }
@@ -1053,11 +1140,20 @@ impl<'a, M: Stored> Cols<'a, M> {
             } else if *f & STEADY != 0 {
                 self.deltas[i] = se2::lane(&d, l);
                 *f |= CACHED;
+                if GUARD {
+                    self.guard[i].cache(&self.deltas[i]);
+                }
             } else {
                 *f |= STEADY;
             }
             if GUARD {
-                guard_step(&mut self.guard[i], f, before, pose);
+                guard_step(
+                    (&mut self.guard[i], &mut self.befores[i]),
+                    f,
+                    mark,
+                    before,
+                    pose,
+                );
             }
         }
     }
@@ -1081,13 +1177,21 @@ fn leave_steady<M: DriveModel>(
     }
 }
 
-/// Record a step from `before` to `pose` in a robot's guard: where it stood, and its
-/// budget spent by the step's chord and turn, flagging a breach.
+/// Record step `mark`, from `before` to `pose`, in a robot's guard: where it stood (its
+/// `before` pose, as of the step before `mark`), and its budget spent by the step's
+/// chord and turn, flagging a breach.
 #[inline]
-fn guard_step(g: &mut Guard, flags: &mut u8, before: &Isometry2<f64>, pose: &Isometry2<f64>) {
-    g.before = *before;
+fn guard_step(
+    (g, at): (&mut Guard, &mut Isometry2<f64>),
+    flags: &mut u8,
+    mark: u32,
+    before: &Isometry2<f64>,
+    pose: &Isometry2<f64>,
+) {
+    *at = *before;
+    g.from = mark.wrapping_sub(1);
     let chord = (pose.translation.vector - before.translation.vector).norm();
-    if g.spend(chord, turn(&pose.rotation, &before.rotation)) {
+    if g.spend(g.cost(chord, turn(&pose.rotation, &before.rotation))) {
         *flags |= BREACH;
     }
 }
