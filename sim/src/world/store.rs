@@ -245,8 +245,9 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
     /// The same, as tasks of at most [`CHUNK`] robots each, pushed to `out`.
     #[cfg(feature = "parallel")]
     fn step_tasks<'s>(&'s mut self, steps: Steps, out: &mut Vec<Task<'s>>);
-    /// Keep a [`Guard`] per robot (every step then records where each robot stood and
-    /// flags a breach of its budget), or drop the guards. Turning them on breaches all.
+    /// Keep a [`Guard`] per robot (every step then spends its budget, flags a breach,
+    /// and keeps where the robot stood: [`AnyStore::before`]), or drop the guards.
+    /// Turning them on breaches all.
     fn set_guarded(&mut self, on: bool);
     /// Every guard breached (at the next step).
     fn breach_all(&mut self);
@@ -947,9 +948,10 @@ impl<'a, M: Stored> Cols<'a, M> {
     /// for the one before.) The result is the same, bit for bit, as taking each step
     /// across the whole fleet.
     ///
-    /// With guards (contact on), each robot's guard records where it stood and spends
-    /// the step's chord, the straight distance its reference point moved, flagging a
-    /// breach: along the step's arc the point stays within one chord of where it began.
+    /// With guards (contact on), each robot's guard spends the step's chord, the
+    /// straight distance its reference point moved, flagging a breach (along the step's
+    /// arc the point stays within one chord of where it began), and keeps where it stood
+    /// ([`AnyStore::before`]).
     #[inline]
     fn step(self, classes: &[Class<M>], steps: Steps) {
         if self.guard.is_empty() {
