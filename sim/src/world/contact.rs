@@ -712,21 +712,37 @@ impl World {
             let g = stores[s].guard(i)?;
             Some((*stores[s].pose(i), g.budget))
         };
-        let one = |scratch: &mut Scratch, &(s, i, slot): &(usize, usize, u32)| -> f64 {
-            let Some(body) = c.shape(slot) else {
-                return 0.0;
+        // Each robot's fresh claim (in parallel: every robot's answer depends on the
+        // others' poses only).
+        let one = |scratch: &mut Scratch, &(s, i, slot): &(usize, usize, u32)| -> Claim {
+            let pose = *stores[s].pose(i);
+            let room = match c.shape(slot) {
+                None => 0.0,
+                Some(body) => {
+                    let p = Point2::from(pose.translation.vector);
+                    let shape = body.moved(&pose);
+                    let step = ThisStep {
+                        fresh: &fresh,
+                        now: &now,
+                    };
+                    let b = c.room(slot, &p, &shape, reach(slot), &step, scratch);
+                    match &c.statics {
+                        Some(st) if b > 0.0 => b.min(st.gap(&shape, &p, reach(slot), b)),
+                        _ => b,
+                    }
+                }
             };
-            let pose = stores[s].pose(i);
-            let p = Point2::from(pose.translation.vector);
-            let shape = body.moved(pose);
-            let step = ThisStep {
-                fresh: &fresh,
-                now: &now,
+            let spare = room - CLAIM_MARGIN;
+            // A stalled robot is checked as soon as it moves.
+            let budget = if spare > 0.0 && c.stalled(slot).is_empty() {
+                spare
+            } else {
+                0.0
             };
-            let b = c.room(slot, &p, &shape, reach(slot), &step, scratch);
-            match &c.statics {
-                Some(st) if b > 0.0 => b.min(st.gap(&shape, &p, reach(slot), b)),
-                _ => b,
+            Claim {
+                pose,
+                reach: reach(slot),
+                budget,
             }
         };
         let serial = || {
@@ -734,35 +750,17 @@ impl World {
             who.iter().map(|w| one(&mut scratch, w)).collect()
         };
         #[cfg(feature = "parallel")]
-        let rooms: Vec<f64> = if who.len() > PARALLEL_FROM {
+        let claims: Vec<Claim> = if who.len() > PARALLEL_FROM {
             use rayon::prelude::*;
             who.par_iter().map_init(Scratch::default, one).collect()
         } else {
             serial()
         };
         #[cfg(not(feature = "parallel"))]
-        let rooms: Vec<f64> = serial();
-        for (&(s, i, slot), room) in who.iter().zip(rooms) {
-            let spare = room - CLAIM_MARGIN;
-            // A stalled robot is checked as soon as it moves.
-            let budget = if spare > 0.0 && self.contact.stalled(slot).is_empty() {
-                spare
-            } else {
-                0.0
-            };
-            let reach = self
-                .contact
-                .reaches
-                .get(slot as usize)
-                .copied()
-                .unwrap_or(0.0);
-            let claim = Claim {
-                pose: *self.stores[s].pose(i),
-                reach,
-                budget,
-            };
+        let claims: Vec<Claim> = serial();
+        for (&(s, i, slot), claim) in who.iter().zip(claims) {
             self.contact.claims.set(slot, claim);
-            self.stores[s].set_budget(i, budget, reach);
+            self.stores[s].set_budget(i, claim.budget, claim.reach);
         }
     }
 
