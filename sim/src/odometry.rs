@@ -50,6 +50,17 @@ pub struct Odometry {
     radius: f64,
     /// The radius the odometry assumes per wheel, r·(1 + ε_i).
     assumed: [f64; MAX_ENCODERS],
+    /// What each step changes.
+    s: Sensed,
+    /// The last step observed, until anything else changes the estimate, with the
+    /// sensed state before it, so that a contact can take the step back
+    /// ([`Odometry::retake`]).
+    last: Option<Observed>,
+}
+
+/// The part of the odometry that each step changes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Sensed {
     rng: Rng,
     /// Accumulated measured wheel rotations φ_i (rad), slip and noise included.
     rotation: [f64; MAX_ENCODERS],
@@ -61,10 +72,6 @@ pub struct Odometry {
     steer_count: i64,
     /// The estimate of `world_from_robot`.
     estimate: Isometry2<f64>,
-    /// The last step observed, until anything else changes the estimate: what it
-    /// changed, as it was before, so that a contact can take the step back
-    /// ([`Odometry::retake`]).
-    last: Option<Observed>,
 }
 
 /// An observed step: where it began, how long it was, and the sensed state before it.
@@ -72,13 +79,7 @@ pub struct Odometry {
 struct Observed {
     before: Isometry2<f64>,
     dt: f64,
-    rng: Rng,
-    rotation: [f64; MAX_ENCODERS],
-    counts: [i64; MAX_ENCODERS],
-    speed: [f64; MAX_ENCODERS],
-    steer_rotation: f64,
-    steer_count: i64,
-    estimate: Isometry2<f64>,
+    sensed: Sensed,
 }
 
 impl Odometry {
@@ -100,17 +101,19 @@ impl Odometry {
             steer,
             radius,
             assumed,
-            rng: Rng(spec.seed.unwrap_or(seed)),
-            rotation: [0.0; MAX_ENCODERS],
-            counts: [0; MAX_ENCODERS],
-            speed: [0.0; MAX_ENCODERS],
-            steer_rotation: 0.0,
-            steer_count: 0,
-            estimate: pose,
+            s: Sensed {
+                rng: Rng(spec.seed.unwrap_or(seed)),
+                rotation: [0.0; MAX_ENCODERS],
+                counts: [0; MAX_ENCODERS],
+                speed: [0.0; MAX_ENCODERS],
+                steer_rotation: 0.0,
+                steer_count: 0,
+                estimate: pose,
+            },
             last: None,
         };
         if o.steer == SteerSensor::Absolute {
-            o.steer_count = o.quantise_steer(model.steer_angle());
+            o.s.steer_count = o.quantise_steer(model.steer_angle());
         }
         o
     }
@@ -120,12 +123,12 @@ impl Odometry {
     }
 
     pub fn estimate(&self) -> &Isometry2<f64> {
-        &self.estimate
+        &self.s.estimate
     }
 
     /// Set the estimate (encoder counts keep counting).
     pub fn reset(&mut self, pose: Isometry2<f64>) {
-        self.estimate = pose;
+        self.s.estimate = pose;
         self.last = None;
     }
 
@@ -139,9 +142,7 @@ impl Odometry {
         let Some(o) = self.last else {
             return;
         };
-        (self.rng, self.rotation, self.counts, self.speed) = (o.rng, o.rotation, o.counts, o.speed);
-        (self.steer_rotation, self.steer_count, self.estimate) =
-            (o.steer_rotation, o.steer_count, o.estimate);
+        self.s = o.sensed;
         self.sense(model, &o.before, pose, o.dt);
     }
 
@@ -161,13 +162,7 @@ impl Odometry {
         self.last = Some(Observed {
             before: *before,
             dt,
-            rng: self.rng,
-            rotation: self.rotation,
-            counts: self.counts,
-            speed: self.speed,
-            steer_rotation: self.steer_rotation,
-            steer_count: self.steer_count,
-            estimate: self.estimate,
+            sensed: self.s,
         });
         let xi = self.sense(model, before, pose, dt);
         self.slide(xi, dt, pose);
@@ -189,37 +184,37 @@ impl Odometry {
         for i in 0..self.wheels {
             let s = travel[i];
             let v = s / dt;
-            let a = (v - self.speed[i]) / dt;
-            self.speed[i] = v;
+            let a = (v - self.s.speed[i]) / dt;
+            self.s.speed[i] = v;
             let mut rolled = s;
             if self.spec.slip_accel > 0.0 {
                 rolled += s * (self.spec.slip_accel * a * v.signum()).clamp(-1.0, 1.0);
             }
             if self.spec.noise > 0.0 {
-                rolled += self.spec.noise * s.abs().sqrt() * self.rng.normal();
+                rolled += self.spec.noise * s.abs().sqrt() * self.s.rng.normal();
             }
-            self.rotation[i] += rolled / self.radius;
-            let n = (self.rotation[i] / per_count).floor() as i64;
-            measured[i] = (n - self.counts[i]) as f64 * per_count * self.assumed[i];
-            self.counts[i] = n;
+            self.s.rotation[i] += rolled / self.radius;
+            let n = (self.s.rotation[i] / per_count).floor() as i64;
+            measured[i] = (n - self.s.counts[i]) as f64 * per_count * self.assumed[i];
+            self.s.counts[i] = n;
         }
         let steer = match self.steer {
             SteerSensor::Incremental => {
                 let per = TAU / f64::from(self.spec.steer_counts_per_rev);
-                self.steer_rotation += xi.omega;
-                let n = (self.steer_rotation / per).floor() as i64;
-                let d = (n - self.steer_count) as f64 * per;
-                self.steer_count = n;
+                self.s.steer_rotation += xi.omega;
+                let n = (self.s.steer_rotation / per).floor() as i64;
+                let d = (n - self.s.steer_count) as f64 * per;
+                self.s.steer_count = n;
                 d
             }
             SteerSensor::Absolute => {
-                self.steer_count = self.quantise_steer(model.steer_angle());
+                self.s.steer_count = self.quantise_steer(model.steer_angle());
                 0.0
             }
             SteerSensor::None => 0.0,
         };
         se2::compose(
-            &mut self.estimate,
+            &mut self.s.estimate,
             &se2::exp(model.reckon(&measured, steer), 1.0),
         );
         xi
@@ -237,7 +232,7 @@ impl Odometry {
         let (mut dx, mut dy) = (kw * xi.vy, -kw * xi.vx);
         let dist = xi.vx.hypot(xi.vy);
         if sigma > 0.0 && dist > 0.0 {
-            let n = sigma * dist.sqrt() * self.rng.normal();
+            let n = sigma * dist.sqrt() * self.s.rng.normal();
             dx += -xi.vy / dist * n;
             dy += xi.vx / dist * n;
         }
@@ -246,20 +241,20 @@ impl Odometry {
 
     /// The message for `robot/<id>/odom`, beside the ground truth `truth`.
     pub fn state(&self, id: &str, time: f64, truth: &Isometry2<f64>) -> OdomState {
-        let e = truth.translation.vector - self.estimate.translation.vector;
+        let e = truth.translation.vector - self.s.estimate.translation.vector;
         let encoders = self.spec.encoders.then(|| EncoderCounts {
-            wheels: self.counts[..self.wheels].to_vec(),
-            steer: (self.steer != SteerSensor::None).then_some(self.steer_count),
+            wheels: self.s.counts[..self.wheels].to_vec(),
+            steer: (self.steer != SteerSensor::None).then_some(self.s.steer_count),
             counts_per_rev: self.spec.counts_per_rev,
             steer_counts_per_rev: self.spec.steer_counts_per_rev,
         });
         OdomState {
             id: id.to_owned(),
             time,
-            pose: Pose::from_isometry(&self.estimate),
+            pose: Pose::from_isometry(&self.s.estimate),
             truth: Pose::from_isometry(truth),
             position_error: e.norm(),
-            heading_error: (self.estimate.rotation.inverse() * truth.rotation).angle(),
+            heading_error: (self.s.estimate.rotation.inverse() * truth.rotation).angle(),
             encoders,
         }
     }
