@@ -668,14 +668,11 @@ impl<M: Stored> AnyStore for Store<M> {
         self.unsteady(i, clock);
         self.poses[i] = pose;
         // The encoders count the step up to the contact only.
-        if let Some(o) = self.odometry.get_mut(i) {
-            let m = self.motion[i];
-            let model = M::wrap(Slot {
-                params: self.classes[self.class[i] as usize].params,
-                state: m.state,
-                input: m.input,
-            });
-            o.retake(&model, &pose);
+        if self.odometric {
+            let model = M::wrap(self.slot(i, self.motion[i]));
+            if let Some(o) = self.odometry.get_mut(i) {
+                o.retake(&model, &pose);
+            }
         }
     }
 
@@ -1029,30 +1026,7 @@ impl<'a, M: Stored> Cols<'a, M> {
         match (self.odometry.get_mut(k), steady) {
             (_, Some(d)) => {
                 crate::se2::compose(pose, &d);
-                let f = &mut self.flags[k];
-                if !finite_pose(pose) {
-                    leave_steady(p, m, f, self.rolled[k], mark, dt);
-                    let was = *m;
-                    undo(p, pose, m, (before, was), f, self.alarm);
-                    self.rolled[k] = mark;
-                } else if *f & STEADY != 0 {
-                    self.deltas[k] = d;
-                    *f |= CACHED;
-                    if GUARD {
-                        self.guard[k].cache(&d);
-                    }
-                } else {
-                    *f |= STEADY;
-                }
-                if GUARD {
-                    guard_step(
-                        (&mut self.guard[k], &mut self.befores[k]),
-                        &mut self.flags[k],
-                        mark,
-                        &before,
-                        pose,
-                    );
-                }
+                self.steady_stepped::<GUARD>(classes, k, &d, &before, (mark, dt));
                 return;
             }
             (None, None) => {
@@ -1130,33 +1104,47 @@ impl<'a, M: Stored> Cols<'a, M> {
         let before = *poses;
         se2::compose_lanes(poses, &d);
         for (l, before) in before.iter().enumerate() {
-            let i = k + l;
-            let (pose, f) = (&mut self.poses[i], &mut self.flags[i]);
-            if !finite_pose(pose) {
-                let p = &classes[self.class[i] as usize].params;
-                let m = &mut self.motion[i];
-                leave_steady(p, m, f, self.rolled[i], mark, dt);
-                let was = *m;
-                undo(p, pose, m, (*before, was), f, self.alarm);
-                self.rolled[i] = mark;
-            } else if *f & STEADY != 0 {
-                self.deltas[i] = se2::lane(&d, l);
-                *f |= CACHED;
-                if GUARD {
-                    self.guard[i].cache(&self.deltas[i]);
-                }
-            } else {
-                *f |= STEADY;
-            }
+            self.steady_stepped::<GUARD>(classes, k + l, &se2::lane(&d, l), before, (mark, dt));
+        }
+    }
+
+    /// The rest of a steady step of robot `i` by `d` from `before`, its pose composed:
+    /// undone and stopped if the pose is not finite; else steady, with the displacement
+    /// cached from its second steady step on; with guards, the step spent.
+    #[inline(always)]
+    fn steady_stepped<const GUARD: bool>(
+        &mut self,
+        classes: &[Class<M>],
+        i: usize,
+        d: &Isometry2<f64>,
+        before: &Isometry2<f64>,
+        (mark, dt): (u32, f64),
+    ) {
+        let (pose, f) = (&mut self.poses[i], &mut self.flags[i]);
+        if !finite_pose(pose) {
+            let p = &classes[self.class[i] as usize].params;
+            let m = &mut self.motion[i];
+            leave_steady(p, m, f, self.rolled[i], mark, dt);
+            let was = *m;
+            undo(p, pose, m, (*before, was), f, self.alarm);
+            self.rolled[i] = mark;
+        } else if *f & STEADY != 0 {
+            self.deltas[i] = *d;
+            *f |= CACHED;
             if GUARD {
-                guard_step(
-                    (&mut self.guard[i], &mut self.befores[i]),
-                    f,
-                    mark,
-                    before,
-                    pose,
-                );
+                self.guard[i].cache(d);
             }
+        } else {
+            *f |= STEADY;
+        }
+        if GUARD {
+            guard_step(
+                (&mut self.guard[i], &mut self.befores[i]),
+                f,
+                mark,
+                before,
+                pose,
+            );
         }
     }
 }
