@@ -39,10 +39,7 @@ fn main() {
     let handles = common::handles(&world, n);
     // Two sets of twists, alternating, so that no step is cached.
     let sets = common::alternating_twists(n);
-    let batches: Vec<Vec<_>> = sets
-        .iter()
-        .map(|set| handles.iter().copied().zip(set.iter()).collect())
-        .collect();
+    let batches = common::batches(&handles, &sets);
     let pool = common::pool(1);
     let mut times = Vec::with_capacity(steps);
     pool.install(|| {

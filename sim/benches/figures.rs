@@ -265,10 +265,7 @@ fn commanded(rec: &mut Record, pools: &[rayon::ThreadPool; 2], n: usize) {
     let handles = common::handles(&world, n);
     // Two sets of twists, alternating, so that no step is cached.
     let sets = common::alternating_twists(n);
-    let batches: Vec<Vec<_>> = sets
-        .iter()
-        .map(|set| handles.iter().copied().zip(set.iter()).collect())
-        .collect();
+    let batches = common::batches(&handles, &sets);
     let mut round = 0usize;
     let mut command = |world: &mut World| {
         world

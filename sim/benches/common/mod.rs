@@ -132,6 +132,17 @@ pub fn alternating_twists(n: usize) -> [Vec<Command>; 2] {
     })
 }
 
+/// Each of `sets` (a command per robot of `handles`, in order) as a batch by handle, for
+/// `World::command_handles`.
+pub fn batches<'a>(
+    handles: &[fleetsim_sim::Handle],
+    sets: &'a [Vec<Command>],
+) -> Vec<Vec<(fleetsim_sim::Handle, &'a Command)>> {
+    sets.iter()
+        .map(|set| handles.iter().copied().zip(set.iter()).collect())
+        .collect()
+}
+
 /// `count` walls of 2–6 m at random places and headings in a square of `side` (seeded).
 pub fn walls(side: f64, count: usize) -> Vec<fleetsim_proto::geometry::Obstacle> {
     use rand::{Rng, SeedableRng};
