@@ -61,7 +61,11 @@ fn world(n: usize, sensors: bool) -> World {
             y0,
             (i as f64 * 2.399_963).rem_euclid(std::f64::consts::TAU),
         );
-        nudge_free(&w, &mut s, 0.05);
+        assert!(
+            nudge_free(&w, &mut s, 0.05, 0.45),
+            "no free place for {}",
+            s.id
+        );
         if sensors {
             s.sensors = vec![lidar()];
         }

@@ -95,17 +95,14 @@ pub fn fleet(n: usize) -> World {
 /// `round` (and without collecting the ids, so that memory figures see only the world).
 pub fn recommand(w: &mut World, round: usize) {
     for i in 0..w.len() {
-        let k = i as f64 * 1e-3 + round as f64;
-        let _ = w.command(
-            &format!("r{i}"),
-            &Command::twist(Twist::new(
-                0.3 - 0.02 * round as f64,
-                0.1,
-                0.2 + k.sin() * 0.1,
-            )),
-            0.0,
-        );
+        let _ = w.command(&format!("r{i}"), &Command::twist(twist_of(i, round)), 0.0);
     }
+}
+
+/// The twist [`recommand`] gives robot `r{i}` in `round`.
+pub fn twist_of(i: usize, round: usize) -> Twist {
+    let k = i as f64 * 1e-3 + round as f64;
+    Twist::new(0.3 - 0.02 * round as f64, 0.1, 0.2 + k.sin() * 0.1)
 }
 
 /// The handles of a [`fleet`]'s robots (ids `r0` … `r{n-1}`).
@@ -186,16 +183,16 @@ pub fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
         .unwrap_or(default)
 }
 
-/// Move `s` off anything it was put on in `w`: up to 9 tries on a spiral of `step` m
-/// per try about where it stands (it stays put if none is free).
-pub fn nudge_free(w: &World, s: &mut RobotSpec, step: f64) {
+/// Move `s` off anything it was put on in `w`: tries on a spiral of `step` m per try
+/// about where it stands, out to `reach` m; `false` (and `s` on the spiral's last
+/// point) if none is free.
+pub fn nudge_free(w: &World, s: &mut RobotSpec, step: f64, reach: f64) -> bool {
     let (x0, y0) = (s.pose.x, s.pose.y);
-    for k in 0..10 {
+    let tries = (reach / step).floor() as usize + 1;
+    (0..tries).any(|k| {
         let (r, a) = (step * k as f64, 2.4 * k as f64);
         s.pose.x = x0 + r * a.cos();
         s.pose.y = y0 + r * a.sin();
-        if w.check_spawn(std::slice::from_ref(s)).is_ok() {
-            break;
-        }
-    }
+        w.check_spawn(std::slice::from_ref(s)).is_ok()
+    })
 }
