@@ -157,6 +157,50 @@ fn two_robots_head_on_stop_touching() {
     assert_eq!(sb.contacts, ["a"]);
 }
 
+/// A robot that has claimed much room, and a newcomer beside it that moves within what
+/// is left and stops: the first, driving at it, still stops at the contact (the
+/// newcomer's checked steps make it claim afresh, or it would drive on unchecked).
+#[test]
+fn a_robot_with_a_large_claim_stops_at_a_newcomer_beside_it() {
+    let mut world = World::new();
+    world.set_collisions(Some(Collisions::Stop));
+    world
+        .spawn(vec![disc("n", 0.0, 0.0, 0.0)], 0.0, 0.0)
+        .expect("spawn");
+    // Alone, n claims the most room a claim takes (1 m).
+    world.step(DT);
+    // a stands 1.2 m from n, within n's claim's reach of it.
+    let gap = 1.2;
+    world
+        .spawn(
+            vec![disc("a", 2.0 * R + gap, 0.0, std::f64::consts::PI)],
+            0.0,
+            0.0,
+        )
+        .expect("spawn");
+    world.step(DT);
+    // a moves 0.4 m towards n and stops.
+    forward(&mut world, "a", 0.5);
+    for _ in 0..80 {
+        world.step(DT);
+    }
+    forward(&mut world, "a", 0.0);
+    world.step(DT);
+    let xa = x_of(&world, "a");
+    assert!((xa - (2.0 * R + gap - 0.4)).abs() < 1e-9, "a at {xa}");
+    assert!(!world.state("a").expect("a").stalled);
+    // n drives at a: 0.8 m of free way, less than the claim it first had.
+    forward(&mut world, "n", 0.5);
+    let steps = until_stalled(&mut world, "n", 1000);
+    let (xn, xa) = (x_of(&world, "n"), x_of(&world, "a"));
+    let between = xa - xn - 2.0 * R;
+    assert!(
+        (0.0..1e-3).contains(&between),
+        "gap {between} after {steps} steps"
+    );
+    assert_eq!(world.state("n").expect("n").contacts, ["a"]);
+}
+
 #[test]
 fn a_robot_stopped_in_the_way_stops_the_one_behind() {
     let mut world = World::new();
