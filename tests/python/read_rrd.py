@@ -2,7 +2,8 @@
 reader: every robot position logged, {"entity", "tick", "id", "x", "y"}, every
 odometry drift value logged with a tick, {"entity", "tick", "value"}, the static
 obstacles, {"entity", "labels"}, each tick with stalled robots, {"entity", "tick",
-"stalled"}, and each tick's lidar returns, {"entity", "tick", "hits": [[x, y], ...]}."""
+"stalled"}, each tick's lidar returns, {"entity", "tick", "hits": [[x, y], ...]}, and
+each tick's trail points of a drive type, {"entity", "tick", "trail": [[x, y], ...]}."""
 
 import json
 import sys
@@ -29,6 +30,10 @@ for chunk in RrdReader(sys.argv[1]).stream():
         for tick, positions in zip(column("tick"), column("Points2D:positions")):
             if positions:
                 print(json.dumps({"entity": path, "tick": tick, "stalled": len(positions)}))
+        continue
+    if path.startswith("/world/trails/") and not path.startswith("/world/trails/odometry/"):
+        for tick, positions in zip(column("tick"), column("Points2D:positions")):
+            print(json.dumps({"entity": path, "tick": tick, "trail": positions}))
         continue
     if not (path.startswith("/world/robots/") and path.endswith("/position")):
         continue

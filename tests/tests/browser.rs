@@ -1,7 +1,9 @@
 //! The web viewer in a real browser: `fleetsim-rerun --demo --serve` opened in headless
 //! Chromium (Debian's `chromium`, driven by `playwright-core` from `tests/browser/`), and
-//! a screenshot taken. Set `FLEETSIM_SCREENSHOT=path.png` to keep the screenshot (this is
-//! how `docs/viewer.png` was made).
+//! a screenshot taken. Set `FLEETSIM_SCREENSHOT=path.png` to keep the screenshot.
+//! (`docs/viewer.png` is the same script's screenshot of a 15 s demo recording,
+//! `fleetsim-rerun --demo --duration 15 --save demo.rrd`, served by `rerun --serve-web`,
+//! so that its trails view has trails to show.)
 //!
 //! Needs `chromium` on `PATH`, `node` and `npm install` in `tests/browser/` (`.ci/run`
 //! does all three before it builds). `tests/build.rs` looks for them: without them the

@@ -95,6 +95,8 @@ async fn a_recorded_run_holds_the_servers_poses() {
     let (odom_rows, rows): (Vec<_>, Vec<_>) = all_rows
         .into_iter()
         .partition(|r| r["entity"].as_str().unwrap().starts_with("/odometry/"));
+    let (trail_rows, rows): (Vec<_>, Vec<_>) =
+        rows.into_iter().partition(|r| r.get("trail").is_some());
     let ticks: BTreeSet<u64> = rows.iter().map(|r| r["tick"].as_u64().unwrap()).collect();
     assert_eq!(ticks.len(), 40, "40 logged frames");
     let entities: BTreeSet<&str> = rows.iter().map(|r| r["entity"].as_str().unwrap()).collect();
@@ -123,6 +125,35 @@ async fn a_recorded_run_holds_the_servers_poses() {
                 s.id,
                 s.pose
             );
+        }
+    }
+    // Each logged frame adds one trail point per robot, where it stood, and re-logs none:
+    // the trails view draws the trail over a visible time range.
+    for kind in fleetsim_proto::DriveKind::ALL {
+        let entity = format!("/world/trails/{kind}");
+        let mut per_tick: BTreeMap<u64, Vec<(f64, f64)>> = BTreeMap::new();
+        for r in trail_rows.iter().filter(|r| r["entity"] == entity.as_str()) {
+            let points = r["trail"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| (p[0].as_f64().unwrap(), p[1].as_f64().unwrap()));
+            per_tick
+                .entry(r["tick"].as_u64().unwrap())
+                .or_default()
+                .extend(points);
+        }
+        assert_eq!(per_tick.len(), 40, "{entity}: a point set per logged frame");
+        for (tick, points) in &per_tick {
+            let of_kind: Vec<&fleetsim_proto::RobotState> = frames[tick]
+                .robots
+                .iter()
+                .filter(|s| s.drive.kind() == *kind)
+                .collect();
+            assert_eq!(points.len(), of_kind.len(), "{entity} tick {tick}");
+            for (s, (x, y)) in of_kind.iter().zip(points) {
+                assert!((x - s.pose.x).abs() < 1e-5 && (y - s.pose.y).abs() < 1e-5);
+            }
         }
     }
     // The drift of every robot with odometry, as the server computed it, each tick.

@@ -36,10 +36,10 @@ fn main() -> anyhow::Result<()> {
         .collect::<Result<_, fleetsim_proto::ProtoError>>()?;
     let path = std::env::temp_dir().join(format!("fleetsim-logger-{}.rrd", std::process::id()));
     let rec = rerun::RecordingStreamBuilder::new("fleetsim-bench")
-        .with_blueprint(Logger::blueprint())
         .batcher_config(save_batching())
         .save(&path)?;
     let mut logger = Logger::new(rec, Options::default());
+    logger.log_layout()?;
     logger.add_specs(specs);
     let dt = 0.01;
     let mut each = Vec::with_capacity(frames);

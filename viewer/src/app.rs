@@ -30,9 +30,10 @@ pub struct Args {
     /// Log at most this many frames per second of sim time (decimation); 0: every frame.
     #[arg(long, default_value_t = 20.0)]
     pub hz: f64,
-    /// Points kept per trajectory.
-    #[arg(long, default_value_t = 200)]
-    pub trail: usize,
+    /// Seconds of sim time each trail reaches back (the trails view's visible time
+    /// range).
+    #[arg(long, default_value_t = 10.0, value_parser = seconds)]
+    pub trail: f64,
     /// Robots (first by id) that get velocity and steering time series.
     #[arg(long, default_value_t = 8)]
     pub plot_robots: usize,
@@ -62,6 +63,14 @@ pub struct Args {
     pub zenoh: ZenohArgs,
     #[command(flatten)]
     pub rerun: rerun::clap::RerunArgs,
+}
+
+/// A number of seconds: finite and not negative.
+fn seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a number of seconds (finite, ≥ 0)")),
+    }
 }
 
 impl Args {
@@ -97,7 +106,6 @@ impl Args {
     fn recording(&self) -> anyhow::Result<rerun::RecordingStream> {
         if let Some(path) = &self.save {
             return rerun::RecordingStreamBuilder::new("fleetsim")
-                .with_blueprint(Logger::blueprint())
                 .batcher_config(save_batching())
                 .save(path)
                 .with_context(|| format!("recording to {}", path.display()));
@@ -105,14 +113,13 @@ impl Args {
         if !self.serve {
             let (rec, guard) = self
                 .rerun
-                .init_with_blueprint("fleetsim", Logger::blueprint())
+                .init("fleetsim")
                 .context("starting the rerun recording")?;
             // rerun's guard sleeps for ever when dropped; nothing here needs it.
             std::mem::forget(guard);
             return Ok(rec);
         }
         let rec = rerun::RecordingStreamBuilder::new("fleetsim")
-            .with_blueprint(Logger::blueprint())
             .serve_grpc_opts("127.0.0.1", self.grpc_port, rerun::ServerOptions::default())
             .context("serving rerun's gRPC proxy")?;
         rerun::serve_web_viewer(rerun::web_viewer::WebViewerConfig {
@@ -261,6 +268,7 @@ async fn log_maps(
 pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
     let rec = args.recording()?;
     let mut logger = Logger::new(rec, args.options());
+    logger.log_layout()?;
     logger.add_specs(std::iter::empty());
 
     // The demo server, in this process: started (its listeners bound, an error here if
@@ -489,9 +497,14 @@ mod tests {
     #[test]
     fn the_trail_and_plot_flags_reach_the_logger() {
         let o = args(&["--trail", "64", "--plot-robots", "3"], true).options();
-        assert_eq!((o.trail, o.plot_robots), (64, 3));
+        assert_eq!((o.trail, o.plot_robots), (64.0, 3));
         let d = args(&[], true).options();
-        assert_eq!((d.trail, d.plot_robots), (200, 8));
+        assert_eq!((d.trail, d.plot_robots), (10.0, 8));
+        assert_eq!(args(&["--trail=0"], true).options().trail, 0.0);
+        for bad in ["-1", "nan", "inf", "ten", "1e400"] {
+            let err = seconds(bad).expect_err(bad);
+            assert!(err.contains("seconds"), "{bad}: {err}");
+        }
     }
 
     #[test]

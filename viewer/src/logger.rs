@@ -4,10 +4,10 @@
 //! - `world/robots/<drive>/position`: `Points2D`, one point per robot, labelled by id;
 //! - `world/robots/<drive>/body`, `.../wheels`: `LineStrips2D` (outlines, wheels);
 //! - `world/robots/<drive>/heading`: `Arrows2D`;
-//! - `world/trails/<drive>/<slot>`: `LineStrips2D`, every robot's recent path in
-//!   chunks of [`TRAIL_CHUNK`] points, one entity per chunk in a ring of slots: each
-//!   logged frame re-logs only the current chunk, so the data per robot and frame is
-//!   bounded by the chunk, not the trail;
+//! - `world/trails/<drive>`: `Points2D`, every robot's reference point again, unlabelled:
+//!   one point per robot and logged frame, never re-logged. The layout's trails view
+//!   ([`crate::layout`]) shows it over a visible time range of the last `--trail`
+//!   seconds, which draws each robot's recent path;
 //! - `world/map/obstacles`: `LineStrips2D`, the static obstacles (logged once, static);
 //! - `world/map/grid`: `LineStrips2D`, the occupancy grid's occupied cells, a rectangle
 //!   per run of a row (static);
@@ -15,8 +15,8 @@
 //! - `world/scans/lidar/hits`: `Points2D`, where every lidar's latest scan returned (one
 //!   batch for all sensors, logged with each frame); `world/scans/lidar/sensors`: each
 //!   sensor's pose, labelled `<robot>/<sensor>`;
-//! - `world/odometry/<id>/estimate`, `world/odometry/<id>/trail/<slot>`: the
-//!   dead-reckoning estimate (a heading arrow) and its own trail, in chunks as above;
+//! - `world/odometry/<id>/estimate`: the dead-reckoning estimate (a heading arrow);
+//!   `world/trails/odometry/<id>`: its point at each estimate, a trail as above;
 //! - `plots/<id>/{vx,vy,omega,steer}`: `Scalars` for the first robots (bounded);
 //! - `odometry/<id>/{position_error,heading_error}`: `Scalars`, the estimate's drift;
 //! - `events`: `TextLog` of spawns, despawns, stops and errors.
@@ -30,56 +30,11 @@ use fleetsim_proto::{DriveKind, DriveState, Frame, OdomState, RobotSpec};
 use rerun::RecordingStream;
 use std::collections::{BTreeMap, HashMap};
 
-/// Points per trail chunk: the most points a robot's trail adds to one logged frame.
-pub const TRAIL_CHUNK: usize = 16;
-
-/// A trail kept as a ring of chunks: the current chunk's points per robot, and which
-/// chunk it is.
-#[derive(Debug, Default)]
-struct Trails {
-    /// Chunks begun so far; the current one is logged to slot `chunk % slots`.
-    chunk: u64,
-    /// Points in the current chunk (the first repeats the previous chunk's last).
-    len: usize,
-    /// Each robot's points in the current chunk.
-    points: HashMap<String, Vec<[f32; 2]>>,
-}
-
-impl Trails {
-    /// Add this frame's point of every robot (`(id, point)`); returns the slot the
-    /// current chunk goes to.
-    fn push<'a>(&mut self, points: impl Iterator<Item = (&'a str, [f32; 2])>, slots: u64) -> u64 {
-        if self.len >= TRAIL_CHUNK {
-            self.chunk += 1;
-            self.len = 1;
-            for v in self.points.values_mut() {
-                let last = v.last().copied();
-                v.clear();
-                v.extend(last);
-            }
-        } else {
-            self.len += 1;
-        }
-        for (id, p) in points {
-            self.points.entry(id.to_string()).or_default().push(p);
-        }
-        self.chunk % slots.max(1)
-    }
-
-    fn strip(&self, id: &str) -> Option<&[[f32; 2]]> {
-        self.points.get(id).map(Vec::as_slice)
-    }
-
-    fn forget(&mut self, id: &str) {
-        self.points.remove(id);
-    }
-}
-
 /// How much to log.
 #[derive(Debug, Clone)]
 pub struct Options {
-    /// Points kept per trail (rounded up to whole chunks of [`TRAIL_CHUNK`]).
-    pub trail: usize,
+    /// Seconds of sim time a trail reaches back (the trails view's visible time range).
+    pub trail: f64,
     /// Robots (first by id) that get time series.
     pub plot_robots: usize,
 }
@@ -87,7 +42,7 @@ pub struct Options {
 impl Default for Options {
     fn default() -> Self {
         Options {
-            trail: 200,
+            trail: 10.0,
             plot_robots: 8,
         }
     }
@@ -98,8 +53,6 @@ pub struct Logger {
     rec: RecordingStream,
     opts: Options,
     specs: HashMap<String, RobotSpec>,
-    trails: BTreeMap<DriveKind, Trails>,
-    odom_trails: HashMap<String, Trails>,
     plotted: Vec<String>,
     frames: u64,
 }
@@ -118,8 +71,6 @@ impl Logger {
             rec,
             opts,
             specs: HashMap::new(),
-            trails: BTreeMap::new(),
-            odom_trails: HashMap::new(),
             plotted: Vec::new(),
             frames: 0,
         }
@@ -160,15 +111,11 @@ impl Logger {
 
     pub fn forget(&mut self, id: &str) {
         self.specs.remove(id);
-        for t in self.trails.values_mut() {
-            t.forget(id);
-        }
-        self.odom_trails.remove(id);
     }
 
-    /// Slots in a trail's ring.
-    fn slots(&self) -> u64 {
-        self.opts.trail.div_ceil(TRAIL_CHUNK - 1).max(1) as u64
+    /// Send the viewer's layout ([`crate::layout`]) with the recording.
+    pub fn log_layout(&self) -> anyhow::Result<()> {
+        crate::layout::send(&self.rec, self.opts.trail)
     }
 
     fn time(&self, frame: &Frame) {
@@ -232,7 +179,6 @@ impl Logger {
         for r in &frame.robots {
             by_kind.entry(r.drive.kind()).or_default().push(r);
         }
-        let slots = self.slots();
         for (kind, robots) in &by_kind {
             let c = draw::color(*kind);
             let color = rerun::Color::from_rgb(c[0], c[1], c[2]);
@@ -279,19 +225,9 @@ impl Logger {
                     .with_origins(origins)
                     .with_colors([color]),
             )?;
-            let trails = self.trails.entry(*kind).or_default();
-            let slot = trails.push(
-                robots
-                    .iter()
-                    .map(|r| r.id.as_str())
-                    .zip(positions.iter().copied()),
-                slots,
-            );
-            let strips: Vec<&[[f32; 2]]> =
-                robots.iter().filter_map(|r| trails.strip(&r.id)).collect();
             self.rec.log(
-                format!("world/trails/{}/{slot}", kind.as_str()),
-                &rerun::LineStrips2D::new(strips)
+                format!("world/trails/{}", kind.as_str()),
+                &rerun::Points2D::new(positions)
                     .with_colors([color])
                     .with_radii([0.008]),
             )?;
@@ -363,14 +299,14 @@ impl Logger {
 
     /// Log one robot's odometry estimate (from `robot/<id>/odom` or a frame) at its
     /// sim time: the estimated pose and its trail in the map, the drift as time series.
-    pub fn log_odometry(&mut self, o: &OdomState) -> anyhow::Result<()> {
+    pub fn log_odometry(&self, o: &OdomState) -> anyhow::Result<()> {
         self.rec.set_duration_secs("sim_time", o.time);
         // The message carries no step count: leave it off the `tick` timeline.
         self.rec.disable_timeline("tick");
         self.log_odom(o)
     }
 
-    fn log_odom(&mut self, o: &OdomState) -> anyhow::Result<()> {
+    fn log_odom(&self, o: &OdomState) -> anyhow::Result<()> {
         let kind = self.specs.get(&o.id).map(|s| s.drive.kind());
         let c = kind.map_or([128, 128, 128], draw::color);
         // the estimate is drawn lighter than the robot's ground truth
@@ -386,13 +322,9 @@ impl Logger {
                 .with_labels([format!("{} (odom)", o.id)])
                 .with_colors([color]),
         )?;
-        let slots = self.slots();
-        let t = self.odom_trails.entry(o.id.clone()).or_default();
-        let slot = t.push(std::iter::once((o.id.as_str(), p)), slots);
-        let strip = t.strip(&o.id).unwrap_or_default();
         self.rec.log(
-            format!("{base}/trail/{slot}"),
-            &rerun::LineStrips2D::new([strip])
+            format!("world/trails/odometry/{}", o.id),
+            &rerun::Points2D::new([p])
                 .with_colors([color])
                 .with_radii([0.006]),
         )?;
@@ -429,25 +361,5 @@ impl Logger {
         self.rec
             .log("events", &rerun::TextLog::new(text).with_level(level))?;
         Ok(())
-    }
-
-    /// The default layout: the 2D map beside the time series and the event log.
-    pub fn blueprint() -> rerun::blueprint::Blueprint {
-        use rerun::blueprint::{
-            Blueprint, Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical,
-        };
-        Blueprint::new(Horizontal::new([
-            Spatial2DView::new("map").with_origin("world").into(),
-            Vertical::new([
-                TimeSeriesView::new("velocities and steering")
-                    .with_origin("plots")
-                    .into(),
-                TimeSeriesView::new("odometry drift (m, rad)")
-                    .with_origin("odometry")
-                    .into(),
-                TextLogView::new("events").with_origin("events").into(),
-            ])
-            .into(),
-        ]))
     }
 }
