@@ -189,9 +189,11 @@ async fn server_process(world: &str, robots: Vec<RobotSpec>) -> (ServerProcess, 
 
 /// The share of wall time between two stats that the server's clock lost (0 when sim
 /// time kept up, 1 when it stood still). A loop that waits on the network loses nearly
-/// all of it (the old server managed 0.5 steps/s at 100 Hz: 99.5 %). These tests run
-/// beside each other on 2 cores, a flood sender among them, and a starved server loses
-/// time too (seen: up to 55 %), so the tests allow three quarters: a stall still fails.
+/// all of it (the old server managed 0.5 steps/s at 100 Hz: 99.5 %). A starved server
+/// loses time too: the two tests that measure it ran beside each other on 2 cores, and
+/// one CI run saw the jammed peer's server lose 77 % (the flood sender, or the jammed
+/// peer's replies, starving the other's server). They now take [`JAM`] in turn, and
+/// allow three quarters: a stall still fails.
 fn lag(a: &Stats, at_a: Instant, b: &Stats, at_b: Instant) -> f64 {
     let wall = (at_b - at_a).as_secs_f64();
     (wall - (b.clock.time - a.clock.time)) / wall
@@ -200,8 +202,13 @@ fn lag(a: &Stats, at_a: Instant, b: &Stats, at_b: Instant) -> f64 {
 /// The share of wall time a server may lose while it is flooded or jammed.
 const LAG_ALLOWED: f64 = 0.75;
 
+/// Held by each test that measures [`lag`] under load while it loads the machine, so
+/// that one test's flood or jammed peer does not starve the other's server.
+static JAM: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_flood_of_bad_puts_neither_stops_stepping_nor_floods_events() {
+    let _jam = JAM.lock().await;
     let (server, _c, watcher) = server_process("flood", vec![differential("d")]).await;
     // Read events all along: an unread subscription would hold up this session.
     let mut events = watcher.events().await.unwrap();
@@ -272,6 +279,7 @@ async fn a_flood_of_bad_puts_neither_stops_stepping_nor_floods_events() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_peer_that_stops_reading_neither_stalls_stepping_nor_shutdown() {
+    let _jam = JAM.lock().await;
     // Big replies: 500 robots (120 kB) listed per `robots` query.
     let robots = (0..500).map(|i| differential(&format!("r{i}"))).collect();
     let (mut server, _c, watcher) = server_process("stall", robots).await;
