@@ -2,15 +2,26 @@
 reader: every robot position logged, {"entity", "tick", "id", "x", "y"}, every
 odometry drift value logged with a tick, {"entity", "tick", "value"}, the static
 obstacles, {"entity", "labels"}, each tick with stalled robots, {"entity", "tick",
-"stalled"}, each tick's lidar returns, {"entity", "tick", "hits": [[x, y], ...]}, and
-each tick's trail points of a drive type, {"entity", "tick", "trail": [[x, y], ...]}."""
+"stalled"}, each tick's lidar returns, {"entity", "tick", "hits": [[x, y], ...]},
+each tick's trail points of a drive type or of an odometry estimate, {"entity", "tick",
+"trail": [[x, y], ...]}, and what the recording's layout (its blueprint) logs,
+{"blueprint", "components": {name: values}}."""
 
 import json
 import sys
 
 from rerun.experimental import RrdReader
 
-for chunk in RrdReader(sys.argv[1]).stream():
+reader = RrdReader(sys.argv[1])
+for store in reader.blueprints():
+    for chunk in reader.stream(store=store):
+        batch = chunk.to_record_batch()
+        components = {name: batch.column(name).to_pylist() for name in batch.schema.names
+                      if ":" in name}
+        print(json.dumps({"blueprint": str(chunk.entity_path), "components": components},
+                         default=str))
+
+for chunk in reader.stream():
     path = str(chunk.entity_path)
     batch = chunk.to_record_batch()
     column = lambda name: batch.column(name).to_pylist()
@@ -31,7 +42,7 @@ for chunk in RrdReader(sys.argv[1]).stream():
             if positions:
                 print(json.dumps({"entity": path, "tick": tick, "stalled": len(positions)}))
         continue
-    if path.startswith("/world/trails/") and not path.startswith("/world/trails/odometry/"):
+    if path.startswith("/world/trails/") and "tick" in batch.schema.names:
         for tick, positions in zip(column("tick"), column("Points2D:positions")):
             print(json.dumps({"entity": path, "tick": tick, "trail": positions}))
         continue

@@ -9,10 +9,31 @@ use fleetsim_tests::*;
 use std::collections::{BTreeMap, BTreeSet};
 use std::process::Command as Process;
 
-/// Every robot position in a recording, read back with rerun-sdk's reader
-/// (`tests/python/read_rrd.py`): `{"entity", "tick", "id", "x", "y"}` rows. A truncated
-/// recording fails to read.
+/// What a recording holds, read back with rerun-sdk's reader (`tests/python/read_rrd.py`,
+/// whose doc lists the rows): positions, odometry drift, obstacles, stalls, lidar hits
+/// and trail points, each a row with an `entity`; the layout's rows are left out (see
+/// [`read_layout`]). A truncated recording fails to read.
 fn read_rrd(rrd: &std::path::Path) -> Vec<serde_json::Value> {
+    read_all(rrd)
+        .into_iter()
+        .filter(|r| r.get("blueprint").is_none())
+        .collect()
+}
+
+/// The recording's layout: each blueprint entity the reader found, with its components.
+fn read_layout(rrd: &std::path::Path) -> BTreeMap<String, serde_json::Value> {
+    read_all(rrd)
+        .into_iter()
+        .filter_map(|r| {
+            Some((
+                r.get("blueprint")?.as_str()?.to_string(),
+                r["components"].clone(),
+            ))
+        })
+        .collect()
+}
+
+fn read_all(rrd: &std::path::Path) -> Vec<serde_json::Value> {
     let out = Process::new(python())
         .arg(repo().join("tests/python/read_rrd.py"))
         .arg(rrd)
@@ -91,6 +112,24 @@ async fn a_recorded_run_holds_the_servers_poses() {
     }
     logger.await.unwrap().unwrap();
 
+    // The layout travels with the recording: its viewport, the trails view's range of
+    // the last 10 s (the default `--trail`) up to the cursor, the time panel on sim time.
+    let layout = read_layout(&rrd);
+    assert!(layout.contains_key("/viewport"), "{layout:?}");
+    let panel = &layout["/time_panel"]["TimePanelBlueprint:timeline"];
+    assert_eq!(panel, &serde_json::json!([["sim_time"]]));
+    let ranges: Vec<&serde_json::Value> = layout
+        .iter()
+        .filter(|(k, _)| k.ends_with("/VisibleTimeRanges"))
+        .map(|(_, v)| v)
+        .collect();
+    assert_eq!(ranges.len(), 1, "{layout:?}");
+    let range = ranges[0].to_string();
+    assert!(
+        range.contains("sim_time") && range.contains("-10000000000"),
+        "{range}"
+    );
+
     let all_rows = read_rrd(&rrd);
     let (odom_rows, rows): (Vec<_>, Vec<_>) = all_rows
         .into_iter()
@@ -155,6 +194,21 @@ async fn a_recorded_run_holds_the_servers_poses() {
                 assert!((x - s.pose.x).abs() < 1e-5 && (y - s.pose.y).abs() < 1e-5);
             }
         }
+    }
+    // And one trail point per odometry estimate, where the estimate stood.
+    for id in &with_odometry {
+        let entity = format!("/world/trails/odometry/{id}");
+        let mut points = 0;
+        for r in trail_rows.iter().filter(|r| r["entity"] == entity.as_str()) {
+            let tick = r["tick"].as_u64().unwrap();
+            let o = frames[&tick].odometry.iter().find(|o| &o.id == id).unwrap();
+            let p = &r["trail"][0];
+            assert_eq!(r["trail"].as_array().unwrap().len(), 1, "{entity}");
+            assert!((p[0].as_f64().unwrap() - o.pose.x).abs() < 1e-5);
+            assert!((p[1].as_f64().unwrap() - o.pose.y).abs() < 1e-5);
+            points += 1;
+        }
+        assert_eq!(points, 40, "{entity}: a point per logged frame");
     }
     // The drift of every robot with odometry, as the server computed it, each tick.
     for tick in &ticks {

@@ -30,8 +30,9 @@ pub struct Args {
     /// Log at most this many frames per second of sim time (decimation); 0: every frame.
     #[arg(long, default_value_t = 20.0)]
     pub hz: f64,
-    /// Seconds of sim time each trail reaches back (the trails view's visible time
-    /// range).
+    /// Seconds of sim time each trail reaches back: the trails view shows the trail
+    /// points of that range on the `sim_time` timeline (the layout opens on it). 0: no
+    /// trails (no trail points logged, no trails view).
     #[arg(long, default_value_t = 10.0, value_parser = seconds)]
     pub trail: f64,
     /// Robots (first by id) that get velocity and steering time series.

@@ -1,6 +1,8 @@
 //! The viewer's layout, sent with every recording as its blueprint: the world as it
 //! stands beside the world with its recent trails (a visible time range on the trail
-//! points, see [`crate::logger`]), the time series and the events.
+//! points, see [`crate::logger`]), the time series and the events; the time panel on
+//! `sim_time`, the timeline the trails' range is on. With trails of 0 s the world view
+//! takes the whole top row.
 //!
 //! ```text
 //! ┌─────────────── world ────────────────┬──────────────── trails ───────────────┐
@@ -96,17 +98,20 @@ pub fn messages(app: ApplicationId, trail: f64) -> anyhow::Result<Vec<LogMsg>> {
         "/world",
         &["+ $origin/**", "- $origin/trails/**"],
     )?;
-    view(
-        &TRAILS,
-        "2D",
-        "trails",
-        "/world",
-        &["+ $origin/map/**", "+ $origin/trails/**"],
-    )?;
-    rec.log(
-        format!("{}/VisibleTimeRanges", path("view", &TRAILS)),
-        &bp::VisibleTimeRanges::new([VisibleTimeRange(trail_range(trail))]),
-    )?;
+    let trails = trail > 0.0;
+    if trails {
+        view(
+            &TRAILS,
+            "2D",
+            "trails",
+            "/world",
+            &["+ $origin/map/**", "+ $origin/trails/**"],
+        )?;
+        rec.log(
+            format!("{}/VisibleTimeRanges", path("view", &TRAILS)),
+            &bp::VisibleTimeRanges::new([VisibleTimeRange(trail_range(trail))]),
+        )?;
+    }
     view(
         &MOTION,
         "TimeSeries",
@@ -133,12 +138,12 @@ pub fn messages(app: ApplicationId, trail: f64) -> anyhow::Result<Vec<LogMsg>> {
     };
     let views =
         |ids: &[&[u8; 16]]| -> Vec<String> { ids.iter().map(|i| path("view", i)).collect() };
-    container(
-        &TOP,
-        ContainerKind::Horizontal,
-        &views(&[&WORLD, &TRAILS]),
-        &[1.0, 1.0],
-    )?;
+    let (top, shares): (&[&[u8; 16]], &[f32]) = if trails {
+        (&[&WORLD, &TRAILS], &[1.0, 1.0])
+    } else {
+        (&[&WORLD], &[1.0])
+    };
+    container(&TOP, ContainerKind::Horizontal, &views(top), shares)?;
     container(
         &BOTTOM,
         ContainerKind::Horizontal,
@@ -157,6 +162,11 @@ pub fn messages(app: ApplicationId, trail: f64) -> anyhow::Result<Vec<LogMsg>> {
             .with_root_container(RootContainer(rerun::datatypes::Uuid { bytes: ROOT }))
             .with_auto_layout(false)
             .with_auto_views(false),
+    )?;
+    // The trails' range is on sim time: a panel on `tick` would show no trail.
+    rec.log(
+        "time_panel",
+        &bp::TimePanelBlueprint::new().with_timeline(TIMELINE),
     )?;
     rec.flush_blocking()?;
     Ok(storage.take())
@@ -204,9 +214,9 @@ mod tests {
         assert_eq!(r.range.end, TimeRangeBoundary::CursorRelative(TimeInt(0)));
     }
 
-    #[test]
-    fn the_blueprint_lays_out_every_view_and_the_trails_range() {
-        let msgs = messages("fleetsim".into(), 10.0).expect("blueprint");
+    /// The entity paths the blueprint of `trail` seconds logs to.
+    fn paths(trail: f64) -> Vec<String> {
+        let msgs = messages("fleetsim".into(), trail).expect("blueprint");
         let mut paths = Vec::new();
         for m in &msgs {
             if let LogMsg::ArrowMsg(_, arrow) = m {
@@ -214,17 +224,37 @@ mod tests {
                 paths.push(chunk.entity_path().to_string());
             }
         }
+        paths
+    }
+
+    #[test]
+    fn the_blueprint_lays_out_every_view_and_the_trails_range() {
+        let paths = paths(10.0);
         for want in [
             format!("/{}", path("view", &WORLD)),
+            format!("/{}/ViewContents", path("view", &WORLD)),
+            format!("/{}", path("view", &TRAILS)),
             format!("/{}/ViewContents", path("view", &TRAILS)),
             format!("/{}/VisibleTimeRanges", path("view", &TRAILS)),
             format!("/{}", path("view", &MOTION)),
             format!("/{}", path("view", &DRIFT)),
             format!("/{}", path("view", &EVENTS)),
+            format!("/{}", path("container", &TOP)),
+            format!("/{}", path("container", &BOTTOM)),
             format!("/{}", path("container", &ROOT)),
             "/viewport".to_string(),
+            "/time_panel".to_string(),
         ] {
             assert!(paths.contains(&want), "{want} missing from {paths:?}");
         }
+    }
+
+    #[test]
+    fn trails_of_no_seconds_leave_the_trails_view_out() {
+        let paths = paths(0.0);
+        let trails = format!("/{}", path("view", &TRAILS));
+        assert!(paths.iter().all(|p| !p.starts_with(&trails)), "{paths:?}");
+        assert!(paths.contains(&format!("/{}", path("view", &WORLD))));
+        assert!(paths.contains(&format!("/{}", path("container", &TOP))));
     }
 }

@@ -7,7 +7,7 @@
 //! - `world/trails/<drive>`: `Points2D`, every robot's reference point again, unlabelled:
 //!   one point per robot and logged frame, never re-logged. The layout's trails view
 //!   ([`crate::layout`]) shows it over a visible time range of the last `--trail`
-//!   seconds, which draws each robot's recent path;
+//!   seconds, which draws each robot's recent path (not logged with `--trail 0`);
 //! - `world/map/obstacles`: `LineStrips2D`, the static obstacles (logged once, static);
 //! - `world/map/grid`: `LineStrips2D`, the occupancy grid's occupied cells, a rectangle
 //!   per run of a row (static);
@@ -33,7 +33,8 @@ use std::collections::{BTreeMap, HashMap};
 /// How much to log.
 #[derive(Debug, Clone)]
 pub struct Options {
-    /// Seconds of sim time a trail reaches back (the trails view's visible time range).
+    /// Seconds of sim time a trail reaches back (the trails view's visible time range);
+    /// 0: no trail points and no trails view.
     pub trail: f64,
     /// Robots (first by id) that get time series.
     pub plot_robots: usize,
@@ -124,7 +125,6 @@ impl Logger {
             .set_time_sequence("tick", i64::try_from(frame.step).unwrap_or(i64::MAX));
     }
 
-    /// Log one frame.
     /// The servers' static obstacles (`map/*`), once, as static data.
     pub fn log_map(&self, maps: &[fleetsim_proto::control::MapReply]) -> anyhow::Result<()> {
         let cells: Vec<Vec<[f32; 2]>> = maps
@@ -161,6 +161,7 @@ impl Logger {
         Ok(())
     }
 
+    /// Log one frame: every robot's drawing, trail point, time series and odometry.
     pub fn log_frame(&mut self, frame: &Frame) -> anyhow::Result<()> {
         self.time(frame);
         let stalled: Vec<[f32; 2]> = frame
@@ -225,12 +226,14 @@ impl Logger {
                     .with_origins(origins)
                     .with_colors([color]),
             )?;
-            self.rec.log(
-                format!("world/trails/{}", kind.as_str()),
-                &rerun::Points2D::new(positions)
-                    .with_colors([color])
-                    .with_radii([0.008]),
-            )?;
+            if self.opts.trail > 0.0 {
+                self.rec.log(
+                    format!("world/trails/{}", kind.as_str()),
+                    &rerun::Points2D::new(positions)
+                        .with_colors([color])
+                        .with_radii([0.008]),
+                )?;
+            }
         }
         for o in &frame.odometry {
             self.log_odom(o)?;
@@ -298,7 +301,8 @@ impl Logger {
     }
 
     /// Log one robot's odometry estimate (from `robot/<id>/odom` or a frame) at its
-    /// sim time: the estimated pose and its trail in the map, the drift as time series.
+    /// sim time: the estimated pose, its trail point (`world/trails/odometry/<id>`, in
+    /// the trails view) and the drift as time series.
     pub fn log_odometry(&self, o: &OdomState) -> anyhow::Result<()> {
         self.rec.set_duration_secs("sim_time", o.time);
         // The message carries no step count: leave it off the `tick` timeline.
@@ -322,12 +326,14 @@ impl Logger {
                 .with_labels([format!("{} (odom)", o.id)])
                 .with_colors([color]),
         )?;
-        self.rec.log(
-            format!("world/trails/odometry/{}", o.id),
-            &rerun::Points2D::new([p])
-                .with_colors([color])
-                .with_radii([0.006]),
-        )?;
+        if self.opts.trail > 0.0 {
+            self.rec.log(
+                format!("world/trails/odometry/{}", o.id),
+                &rerun::Points2D::new([p])
+                    .with_colors([color])
+                    .with_radii([0.006]),
+            )?;
+        }
         let plots = format!("odometry/{}", o.id);
         self.rec.log(
             format!("{plots}/position_error"),
