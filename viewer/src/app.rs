@@ -35,6 +35,11 @@ pub struct Args {
     /// trails (no trail points logged, no trails view).
     #[arg(long, default_value_t = 10.0, value_parser = seconds)]
     pub trail: f64,
+    /// The most trail points the trails view holds at once, over all robots: a fleet
+    /// whose trails would hold more gets a trail point less often than every frame (at
+    /// 10,000 robots, 10 s trails: one every 0.4 s of sim time).
+    #[arg(long, default_value_t = 250_000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub trail_points: u64,
     /// Robots (first by id) that get velocity and steering time series.
     #[arg(long, default_value_t = 8)]
     pub plot_robots: usize,
@@ -79,6 +84,7 @@ impl Args {
     pub fn options(&self) -> Options {
         Options {
             trail: self.trail,
+            trail_points: usize::try_from(self.trail_points).unwrap_or(usize::MAX),
             plot_robots: self.plot_robots,
         }
     }
@@ -502,6 +508,9 @@ mod tests {
         let d = args(&[], true).options();
         assert_eq!((d.trail, d.plot_robots), (10.0, 8));
         assert_eq!(args(&["--trail=0"], true).options().trail, 0.0);
+        assert_eq!(d.trail_points, 250_000);
+        let o = args(&["--trail-points", "1000"], true).options();
+        assert_eq!(o.trail_points, 1000);
         for bad in ["-1", "nan", "inf", "ten", "1e400"] {
             let err = seconds(bad).expect_err(bad);
             assert!(err.contains("seconds"), "{bad}: {err}");

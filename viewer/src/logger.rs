@@ -5,9 +5,11 @@
 //! - `world/robots/<drive>/body`, `.../wheels`: `LineStrips2D` (outlines, wheels);
 //! - `world/robots/<drive>/heading`: `Arrows2D`;
 //! - `world/trails/<drive>`: `Points2D`, every robot's reference point again, unlabelled:
-//!   one point per robot and logged frame, never re-logged. The layout's trails view
+//!   at most one point per robot and logged frame, never re-logged. The layout's trails view
 //!   ([`crate::layout`]) shows it over a visible time range of the last `--trail`
-//!   seconds, which draws each robot's recent path (not logged with `--trail 0`);
+//!   seconds, which draws each robot's recent path (not logged with `--trail 0`; a
+//!   fleet whose trails would hold more than `--trail-points` points gets a point per
+//!   robot less often, see [`trail_interval`]);
 //! - `world/map/obstacles`: `LineStrips2D`, the static obstacles (logged once, static);
 //! - `world/map/grid`: `LineStrips2D`, the occupancy grid's occupied cells, a rectangle
 //!   per run of a row (static);
@@ -36,6 +38,10 @@ pub struct Options {
     /// Seconds of sim time a trail reaches back (the trails view's visible time range);
     /// 0: no trail points and no trails view.
     pub trail: f64,
+    /// The most trail points the trails view holds at once, over all robots (what a
+    /// viewer draws each frame): a large fleet's robots get a trail point less often than
+    /// every frame, see [`trail_interval`].
+    pub trail_points: usize,
     /// Robots (first by id) that get time series.
     pub plot_robots: usize,
 }
@@ -44,9 +50,23 @@ impl Default for Options {
     fn default() -> Self {
         Options {
             trail: 10.0,
+            trail_points: 250_000,
             plot_robots: 8,
         }
     }
+}
+
+/// The sim time between two trail points of a robot, so that `trails` trails (robots
+/// and odometry estimates) of `seconds` hold at most about `points` points together:
+/// 0 (every frame) while they fit.
+pub fn trail_interval(seconds: f64, trails: usize, points: usize) -> f64 {
+    seconds * trails as f64 / points.max(1) as f64
+}
+
+/// Whether a trail last given a point at `last` is due one at `now`, `interval` apart (a
+/// clock that went back, as after a reset, starts afresh).
+fn trail_due(last: Option<f64>, now: f64, interval: f64) -> bool {
+    last.is_none_or(|t| now < t || now - t >= interval * (1.0 - 1e-9))
 }
 
 /// Turns frames into rerun logs.
@@ -56,6 +76,10 @@ pub struct Logger {
     specs: HashMap<String, RobotSpec>,
     plotted: Vec<String>,
     frames: u64,
+    /// The sim time of the last robot trail points.
+    trailed: Option<f64>,
+    /// The sim time of each odometry estimate's last trail point.
+    odom_trailed: HashMap<String, f64>,
 }
 
 impl std::fmt::Debug for Logger {
@@ -74,6 +98,8 @@ impl Logger {
             specs: HashMap::new(),
             plotted: Vec::new(),
             frames: 0,
+            trailed: None,
+            odom_trailed: HashMap::new(),
         }
     }
 
@@ -112,6 +138,14 @@ impl Logger {
 
     pub fn forget(&mut self, id: &str) {
         self.specs.remove(id);
+        self.odom_trailed.remove(id);
+    }
+
+    /// The sim time between two trail points of a robot, for trails of this many robots
+    /// and the odometry estimates seen.
+    fn interval(&self, robots: usize) -> f64 {
+        let trails = robots.max(self.specs.len()) + self.odom_trailed.len();
+        trail_interval(self.opts.trail, trails, self.opts.trail_points)
     }
 
     /// Send the viewer's layout ([`crate::layout`]) with the recording.
@@ -176,6 +210,11 @@ impl Logger {
                 .with_colors([rerun::Color::from_rgb(229, 57, 53)])
                 .with_radii([0.12]),
         )?;
+        let trail = self.opts.trail > 0.0
+            && trail_due(self.trailed, frame.time, self.interval(frame.robots.len()));
+        if trail {
+            self.trailed = Some(frame.time);
+        }
         let mut by_kind: BTreeMap<DriveKind, Vec<&fleetsim_proto::RobotState>> = BTreeMap::new();
         for r in &frame.robots {
             by_kind.entry(r.drive.kind()).or_default().push(r);
@@ -226,7 +265,7 @@ impl Logger {
                     .with_origins(origins)
                     .with_colors([color]),
             )?;
-            if self.opts.trail > 0.0 {
+            if trail {
                 self.rec.log(
                     format!("world/trails/{}", kind.as_str()),
                     &rerun::Points2D::new(positions)
@@ -303,14 +342,14 @@ impl Logger {
     /// Log one robot's odometry estimate (from `robot/<id>/odom` or a frame) at its
     /// sim time: the estimated pose, its trail point (`world/trails/odometry/<id>`, in
     /// the trails view) and the drift as time series.
-    pub fn log_odometry(&self, o: &OdomState) -> anyhow::Result<()> {
+    pub fn log_odometry(&mut self, o: &OdomState) -> anyhow::Result<()> {
         self.rec.set_duration_secs("sim_time", o.time);
         // The message carries no step count: leave it off the `tick` timeline.
         self.rec.disable_timeline("tick");
         self.log_odom(o)
     }
 
-    fn log_odom(&self, o: &OdomState) -> anyhow::Result<()> {
+    fn log_odom(&mut self, o: &OdomState) -> anyhow::Result<()> {
         let kind = self.specs.get(&o.id).map(|s| s.drive.kind());
         let c = kind.map_or([128, 128, 128], draw::color);
         // the estimate is drawn lighter than the robot's ground truth
@@ -326,7 +365,11 @@ impl Logger {
                 .with_labels([format!("{} (odom)", o.id)])
                 .with_colors([color]),
         )?;
-        if self.opts.trail > 0.0 {
+        let interval = self.interval(0);
+        if self.opts.trail > 0.0
+            && trail_due(self.odom_trailed.get(&o.id).copied(), o.time, interval)
+        {
+            self.odom_trailed.insert(o.id.clone(), o.time);
             self.rec.log(
                 format!("world/trails/odometry/{}", o.id),
                 &rerun::Points2D::new([p])
@@ -367,5 +410,34 @@ impl Logger {
         self.rec
             .log("events", &rerun::TextLog::new(text).with_level(level))?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_large_fleets_trails_thin_out_to_the_point_budget() {
+        // 7 robots, 10 s: every frame.
+        let small = trail_interval(10.0, 7, 250_000);
+        assert!(small < 1e-3, "{small}");
+        // 10,000 robots, 10 s, 250k points: a point every 0.4 s, 25 per trail.
+        let big = trail_interval(10.0, 10_000, 250_000);
+        assert!((big - 0.4).abs() < 1e-12, "{big}");
+        // Frames at 10 Hz: due at 0, 0.4, 0.8 … (not at 0.1–0.3), whatever the rounding.
+        let mut last = None;
+        let mut due = Vec::new();
+        for k in 0..13 {
+            let now = f64::from(k) * 0.1;
+            if trail_due(last, now, big) {
+                last = Some(now);
+                due.push(k);
+            }
+        }
+        assert_eq!(due, [0, 4, 8, 12]);
+        // A clock that went back starts afresh.
+        assert!(trail_due(Some(5.0), 1.0, big));
+        assert!(!trail_due(Some(1.0), 1.1, big));
     }
 }
