@@ -115,13 +115,10 @@ impl Backoff {
                 break;
             };
             self.queued[i] = false;
-            let Some(back) = self.reversed.get_mut(i) else {
-                continue;
-            };
-            *back = !*back;
+            self.reversed[i] = !self.reversed[i];
             // `recommand`'s round-0 twist for robot i, in the chosen direction.
             let mut t = twist_of(i, 0);
-            if *back {
+            if self.reversed[i] {
                 t = Twist::new(-t.vx, -t.vy, -t.omega);
             }
             let _ = w.command(&format!("r{i}"), &Command::twist(t), 0.0);
