@@ -1,6 +1,6 @@
 //! The `fleetsim-rerun` binary: arguments, the optional demo, the logging loop.
 
-use crate::logger::{Logger, Options};
+use crate::logger::{due, Logger, Options};
 use anyhow::Context;
 use clap::{CommandFactory, FromArgMatches, Parser};
 use fleetsim_client::{Client, World, ZenohArgs, ZenohSettings};
@@ -80,7 +80,7 @@ fn seconds(s: &str) -> Result<f64, String> {
 }
 
 impl Args {
-    /// The logger's options from `--trail` and `--plot-robots`.
+    /// The logger's options from `--trail`, `--trail-points` and `--plot-robots`.
     pub fn options(&self) -> Options {
         Options {
             trail: self.trail,
@@ -353,7 +353,7 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
                 let Ok(mut frame) = frame else { continue };
                 frame.robots.retain(|r| glob(&args.robots, &r.id));
                 let last = last_logged.get(&frame.server).copied();
-                if args.hz > 0.0 && last.is_some_and(|t| frame.time - t < 1.0 / args.hz - 1e-9) {
+                if args.hz > 0.0 && !due(last, frame.time, 1.0 / args.hz) {
                     continue;
                 }
                 if !mapped.contains(&frame.server) {
@@ -379,7 +379,7 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
                     continue;
                 }
                 let last = odom_logged.get(&o.id).copied();
-                if args.hz > 0.0 && last.is_some_and(|t| o.time - t < 1.0 / args.hz - 1e-9) {
+                if args.hz > 0.0 && !due(last, o.time, 1.0 / args.hz) {
                     continue;
                 }
                 odom_logged.insert(o.id.clone(), o.time);

@@ -63,10 +63,11 @@ pub fn trail_interval(seconds: f64, trails: usize, points: usize) -> f64 {
     seconds * trails as f64 / points.max(1) as f64
 }
 
-/// Whether a trail last given a point at `last` is due one at `now`, `interval` apart (a
-/// clock that went back, as after a reset, starts afresh).
-fn trail_due(last: Option<f64>, now: f64, interval: f64) -> bool {
-    last.is_none_or(|t| now < t || now - t >= interval * (1.0 - 1e-9))
+/// Whether what was last logged at sim time `last` is due again at `now`, `interval`
+/// apart (within 1 ns): a frame under `--hz`, a trail point. A clock that went back, as
+/// after a `reset`, starts afresh.
+pub fn due(last: Option<f64>, now: f64, interval: f64) -> bool {
+    last.is_none_or(|t| now < t || now - t >= interval - 1e-9)
 }
 
 /// Turns frames into rerun logs.
@@ -211,7 +212,7 @@ impl Logger {
                 .with_radii([0.12]),
         )?;
         let trail = self.opts.trail > 0.0
-            && trail_due(self.trailed, frame.time, self.interval(frame.robots.len()));
+            && due(self.trailed, frame.time, self.interval(frame.robots.len()));
         if trail {
             self.trailed = Some(frame.time);
         }
@@ -366,9 +367,7 @@ impl Logger {
                 .with_colors([color]),
         )?;
         let interval = self.interval(0);
-        if self.opts.trail > 0.0
-            && trail_due(self.odom_trailed.get(&o.id).copied(), o.time, interval)
-        {
+        if self.opts.trail > 0.0 && due(self.odom_trailed.get(&o.id).copied(), o.time, interval) {
             self.odom_trailed.insert(o.id.clone(), o.time);
             self.rec.log(
                 format!("world/trails/odometry/{}", o.id),
@@ -427,17 +426,17 @@ mod tests {
         assert!((big - 0.4).abs() < 1e-12, "{big}");
         // Frames at 10 Hz: due at 0, 0.4, 0.8 … (not at 0.1–0.3), whatever the rounding.
         let mut last = None;
-        let mut due = Vec::new();
+        let mut logged = Vec::new();
         for k in 0..13 {
             let now = f64::from(k) * 0.1;
-            if trail_due(last, now, big) {
+            if due(last, now, big) {
                 last = Some(now);
-                due.push(k);
+                logged.push(k);
             }
         }
-        assert_eq!(due, [0, 4, 8, 12]);
+        assert_eq!(logged, [0, 4, 8, 12]);
         // A clock that went back starts afresh.
-        assert!(trail_due(Some(5.0), 1.0, big));
-        assert!(!trail_due(Some(1.0), 1.1, big));
+        assert!(due(Some(5.0), 1.0, big));
+        assert!(!due(Some(1.0), 1.1, big));
     }
 }
