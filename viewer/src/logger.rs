@@ -275,8 +275,9 @@ impl Logger {
                 )?;
             }
         }
+        // A frame's estimates get trail points with its robots.
         for o in &frame.odometry {
-            self.log_odom(o)?;
+            self.log_odom(o, trail)?;
         }
         for r in &frame.robots {
             if !self.plotted.contains(&r.id) {
@@ -347,10 +348,17 @@ impl Logger {
         self.rec.set_duration_secs("sim_time", o.time);
         // The message carries no step count: leave it off the `tick` timeline.
         self.rec.disable_timeline("tick");
-        self.log_odom(o)
+        let trail = self.opts.trail > 0.0
+            && due(
+                self.odom_trailed.get(&o.id).copied(),
+                o.time,
+                self.interval(0),
+            );
+        self.log_odom(o, trail)
     }
 
-    fn log_odom(&mut self, o: &OdomState) -> anyhow::Result<()> {
+    /// Log an estimate, and a trail point of it if `trail`.
+    fn log_odom(&mut self, o: &OdomState, trail: bool) -> anyhow::Result<()> {
         let kind = self.specs.get(&o.id).map(|s| s.drive.kind());
         let c = kind.map_or([128, 128, 128], draw::color);
         // the estimate is drawn lighter than the robot's ground truth
@@ -366,8 +374,7 @@ impl Logger {
                 .with_labels([format!("{} (odom)", o.id)])
                 .with_colors([color]),
         )?;
-        let interval = self.interval(0);
-        if self.opts.trail > 0.0 && due(self.odom_trailed.get(&o.id).copied(), o.time, interval) {
+        if trail {
             self.odom_trailed.insert(o.id.clone(), o.time);
             self.rec.log(
                 format!("world/trails/odometry/{}", o.id),
