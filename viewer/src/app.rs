@@ -28,7 +28,7 @@ pub struct Args {
     #[arg(long, default_value = "*")]
     pub robots: String,
     /// Log at most this many frames per second of sim time (decimation); 0: every frame.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, value_parser = per_second)]
     pub hz: f64,
     /// Seconds of sim time each trail reaches back: the trails view shows the trail
     /// points of that range on the `sim_time` timeline (the layout opens on it). 0: no
@@ -73,9 +73,19 @@ pub struct Args {
 
 /// A number of seconds: finite and not negative.
 fn seconds(s: &str) -> Result<f64, String> {
+    finite_non_negative(s, "a number of seconds")
+}
+
+/// A rate in frames per second of sim time: finite and not negative.
+fn per_second(s: &str) -> Result<f64, String> {
+    finite_non_negative(s, "a rate in frames per second")
+}
+
+/// `s` as a finite number ≥ 0, else why it is not `what`.
+fn finite_non_negative(s: &str, what: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
-        _ => Err(format!("`{s}` is not a number of seconds (finite, ≥ 0)")),
+        _ => Err(format!("`{s}` is not {what} (finite, ≥ 0)")),
     }
 }
 
@@ -514,6 +524,18 @@ mod tests {
         for bad in ["-1", "nan", "inf", "ten", "1e400"] {
             let err = seconds(bad).expect_err(bad);
             assert!(err.contains("seconds"), "{bad}: {err}");
+        }
+    }
+
+    #[test]
+    fn the_decimation_rate_is_a_finite_rate_of_zero_or_more() {
+        assert_eq!(args(&[], true).hz, 20.0);
+        assert_eq!(args(&["--hz", "0"], true).hz, 0.0);
+        assert_eq!(args(&["--hz=2.5"], true).hz, 2.5);
+        // (A usage error prints and exits, as clap's own do: the parser is checked alone.)
+        for bad in ["-3", "nan", "inf", "fast"] {
+            let err = per_second(bad).expect_err(bad);
+            assert!(err.contains("frames per second"), "{bad}: {err}");
         }
     }
 
