@@ -7,6 +7,7 @@ use anyhow::Context as _;
 use clap::{Parser, Subcommand};
 use fleetsim_proto::control::{ClockMode, RobotInfo};
 use fleetsim_proto::{Command, DriveSpec, Pose, RobotSpec, RobotState};
+use fleetsim_zenoh_args::values;
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
@@ -70,10 +71,10 @@ pub enum Cmd {
         #[arg(long)]
         cmd: Option<String>,
         /// Seconds (wall clock; in lockstep, sim seconds stepped by this tool).
-        #[arg(long, default_value_t = 2.0)]
+        #[arg(long, default_value_t = 2.0, value_parser = values::seconds)]
         duration: f64,
         /// Re-send rate (Hz), keeping the command timeout from firing.
-        #[arg(long, default_value_t = 20.0)]
+        #[arg(long, default_value_t = 20.0, value_parser = values::rate)]
         hz: f64,
     },
     /// Drive a robot to a pose with the go-to-pose controller of its drive type.
@@ -85,12 +86,12 @@ pub enum Cmd {
         y: f64,
         #[arg(allow_negative_numbers = true)]
         theta: f64,
-        #[arg(long, default_value_t = 0.05)]
+        #[arg(long, default_value_t = 0.05, value_parser = values::tolerance)]
         tol_position: f64,
-        #[arg(long, default_value_t = 0.05)]
+        #[arg(long, default_value_t = 0.05, value_parser = values::tolerance)]
         tol_heading: f64,
         /// Give up after this many seconds (wall clock in realtime, sim time in lockstep).
-        #[arg(long, default_value_t = 120.0)]
+        #[arg(long, default_value_t = 120.0, value_parser = values::seconds)]
         limit: f64,
     },
     /// A live table of robot states, refreshing in place.
@@ -102,7 +103,7 @@ pub enum Cmd {
         #[arg(long, default_value_t = 0)]
         count: u32,
         /// Refreshes per second.
-        #[arg(long, default_value_t = 5.0)]
+        #[arg(long, default_value_t = 5.0, value_parser = values::rate)]
         hz: f64,
     },
     /// Lockstep: take steps, optionally applying commands `ID=JSON` first.
@@ -329,11 +330,12 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
                     .await?;
             } else {
                 let ctl = robot.control().await?;
-                let period = secs("1 / --hz", 1.0 / hz.max(0.1))?;
+                let period = secs("1 / --hz", 1.0 / hz)?;
                 let end = tokio::time::Instant::now() + secs("--duration", duration.min(1e9))?;
                 while tokio::time::Instant::now() < end {
                     ctl.send(&c).await?;
-                    tokio::time::sleep(period).await;
+                    // Until the next send, or the end: the drive lasts `--duration`.
+                    tokio::time::sleep_until(end.min(tokio::time::Instant::now() + period)).await;
                 }
                 ctl.stop().await?;
                 ctl.release().await?;
@@ -366,7 +368,7 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
         Cmd::Watch { pattern, count, hz } => {
             let mut sub = world.states_of(&pattern).await?;
             let mut latest: BTreeMap<String, RobotState> = BTreeMap::new();
-            let mut tick = tokio::time::interval(secs("1 / --hz", 1.0 / hz.max(0.1))?);
+            let mut tick = tokio::time::interval(secs("1 / --hz", 1.0 / hz)?);
             let mut shown = 0;
             loop {
                 tokio::select! {

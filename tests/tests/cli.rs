@@ -129,3 +129,28 @@ async fn cli_commands_against_a_server() {
     );
     server.stop().await.unwrap();
 }
+
+#[test]
+fn the_cli_refuses_numbers_out_of_range_before_it_connects() {
+    let drive = ["fleetsim", "drive", "r", "--twist", "0.1", "0", "0"];
+    let with = |extra: &[&'static str]| -> Vec<&'static str> {
+        drive.iter().chain(extra).copied().collect()
+    };
+    for argv in [
+        with(&["--duration", "nan"]),
+        with(&["--duration", "inf"]),
+        with(&["--duration=-1"]),
+        with(&["--hz", "0"]),
+        with(&["--hz=-5"]),
+        with(&["--hz", "nan"]),
+        vec!["fleetsim", "watch", "--hz", "inf"],
+        vec!["fleetsim", "goto", "r", "1", "1", "0", "--limit", "nan"],
+        vec!["fleetsim", "goto", "r", "1", "1", "0", "--tol-position=-1"],
+    ] {
+        let err = Args::try_parse_from(&argv)
+            .expect_err(&argv.join(" "))
+            .to_string();
+        assert!(err.contains("is not a"), "{argv:?}: {err}");
+    }
+    assert!(Args::try_parse_from(with(&["--duration", "0.5", "--hz", "0.5"])).is_ok());
+}

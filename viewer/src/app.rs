@@ -8,6 +8,7 @@ use fleetsim_proto::control::EventKind;
 use fleetsim_proto::keys::glob;
 use fleetsim_proto::sensor::LaserScan;
 use fleetsim_proto::RobotSpec;
+use fleetsim_zenoh_args::values;
 use std::collections::{BTreeMap, BTreeSet};
 use std::ffi::OsString;
 use std::future::Future;
@@ -28,12 +29,12 @@ pub struct Args {
     #[arg(long, default_value = "*")]
     pub robots: String,
     /// Log at most this many frames per second of sim time (decimation); 0: every frame.
-    #[arg(long, default_value_t = 20.0, value_parser = per_second)]
+    #[arg(long, default_value_t = 20.0, value_parser = values::rate_or_zero)]
     pub hz: f64,
     /// Seconds of sim time each trail reaches back: the trails view shows the trail
     /// points of that range on the `sim_time` timeline (the layout opens on it). 0: no
     /// trails (no trail points logged, no trails view).
-    #[arg(long, default_value_t = 10.0, value_parser = seconds)]
+    #[arg(long, default_value_t = 10.0, value_parser = values::seconds)]
     pub trail: f64,
     /// The most trail points the trails view holds at once, over all robots: a fleet
     /// whose trails would hold more gets a trail point less often than every frame (at
@@ -69,24 +70,6 @@ pub struct Args {
     pub zenoh: ZenohArgs,
     #[command(flatten)]
     pub rerun: rerun::clap::RerunArgs,
-}
-
-/// A number of seconds: finite and not negative.
-fn seconds(s: &str) -> Result<f64, String> {
-    finite_non_negative(s, "a number of seconds")
-}
-
-/// A rate in frames per second of sim time: finite and not negative.
-fn per_second(s: &str) -> Result<f64, String> {
-    finite_non_negative(s, "a rate in frames per second")
-}
-
-/// `s` as a finite number ≥ 0, else why it is not `what`.
-fn finite_non_negative(s: &str, what: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
-        _ => Err(format!("`{s}` is not {what} (finite, ≥ 0)")),
-    }
 }
 
 impl Args {
@@ -522,7 +505,7 @@ mod tests {
         let o = args(&["--trail-points", "1000"], true).options();
         assert_eq!(o.trail_points, 1000);
         for bad in ["-1", "nan", "inf", "ten", "1e400"] {
-            let err = seconds(bad).expect_err(bad);
+            let err = values::seconds(bad).expect_err(bad);
             assert!(err.contains("seconds"), "{bad}: {err}");
         }
     }
@@ -534,8 +517,8 @@ mod tests {
         assert_eq!(args(&["--hz=2.5"], true).hz, 2.5);
         // (A usage error prints and exits, as clap's own do: the parser is checked alone.)
         for bad in ["-3", "nan", "inf", "fast"] {
-            let err = per_second(bad).expect_err(bad);
-            assert!(err.contains("frames per second"), "{bad}: {err}");
+            let err = values::rate_or_zero(bad).expect_err(bad);
+            assert!(err.contains("rate per second"), "{bad}: {err}");
         }
     }
 

@@ -12,6 +12,9 @@
 //!   for a secured deployment (`examples/secure/`).
 //! - `support`: [`check_supported`], which refuses a Zenoh option this build cannot honour
 //!   (a link, an authentication or a plugin it was built without) instead of ignoring it.
+//! - `values`: the numbers the binaries' command lines take (seconds, rates,
+//!   tolerances), as clap value parsers that refuse NaN, infinities and out-of-range
+//!   values with a short error.
 //!
 //! Defaults are safe for a shared machine: peer mode, multicast scouting **off**, and (for
 //! the server) listening on `tcp/127.0.0.1:7447` only. Clients connect to that endpoint
@@ -21,6 +24,7 @@
 pub mod certs;
 mod process;
 mod support;
+pub mod values;
 
 pub use process::{init_tracing, shutdown_signal};
 pub use support::{check_supported, LINK_PROTOCOLS};
