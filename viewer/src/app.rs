@@ -47,8 +47,8 @@ pub struct Args {
     /// Start the embedded mixed fleet and drive it with demo motions.
     #[arg(long)]
     pub demo: bool,
-    /// Stop after this many wall seconds (default: until Ctrl-C or SIGTERM).
-    #[arg(long)]
+    /// Stop after this many wall seconds (default, or 0: until Ctrl-C or SIGTERM).
+    #[arg(long, value_parser = values::seconds)]
     pub duration: Option<f64>,
     /// Stop after logging this many frames.
     #[arg(long)]
@@ -491,7 +491,8 @@ mod tests {
                 .unwrap(),
             Some(Duration::from_millis(2500))
         );
-        assert!(args(&["--duration", "1e400"], true).run_for().is_ok());
+        assert!(args(&["--duration", "1e300"], true).run_for().is_ok());
+        // (NaN, infinite and negative durations are usage errors, `values::seconds`.)
     }
 
     #[test]
