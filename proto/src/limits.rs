@@ -39,6 +39,10 @@ pub const ODOMETRY_COEFFICIENT: f64 = 1e3;
 /// A command timeout (s); 0 disables.
 pub const COMMAND_TIMEOUT: f64 = 1e6;
 
+/// Most stepping threads a server's `world.threads` asks for (each is an OS thread and
+/// its stack; 0 is one per core).
+pub const STEP_THREADS: usize = 1024;
+
 /// Largest payload of a put on `robot/<id>/cmd` (bytes).
 pub const COMMAND_BYTES: usize = 4 * 1024;
 /// Live controller tags kept per robot (`robot/<id>/controller/<tag>` tokens); a

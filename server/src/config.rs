@@ -124,7 +124,18 @@ impl WorldConfig {
             "world.command_timeout",
             self.command_timeout,
             (0.0, fleetsim_proto::limits::COMMAND_TIMEOUT),
-        )
+        )?;
+        let most = fleetsim_proto::limits::STEP_THREADS;
+        if self.threads > most {
+            return Err(ProtoError::new(
+                ErrorCode::OutOfRange,
+                format!(
+                    "`world.threads` = {} must be at most {most} (0: one per core)",
+                    self.threads
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -587,6 +598,17 @@ mod tests {
             .to_string();
         assert!(unknown.contains("line 2"), "{unknown}");
         assert!(unknown.contains("nmae"), "{unknown}");
+    }
+
+    #[test]
+    fn a_world_asks_for_at_most_its_limit_of_stepping_threads() {
+        let most = fleetsim_proto::limits::STEP_THREADS;
+        let ok = Config::parse(&format!("[world]\nthreads = {most}\n")).expect("at the limit");
+        assert_eq!(ok.world.threads, most);
+        let e = Config::parse(&format!("[world]\nthreads = {}\n", most + 1))
+            .expect_err("past the limit")
+            .to_string();
+        assert!(e.contains("world.threads") && e.contains("1024"), "{e}");
     }
 
     #[test]
