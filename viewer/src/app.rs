@@ -50,8 +50,8 @@ pub struct Args {
     /// Stop after this many wall seconds (default, or 0: until Ctrl-C or SIGTERM).
     #[arg(long, value_parser = values::seconds)]
     pub duration: Option<f64>,
-    /// Stop after logging this many frames.
-    #[arg(long)]
+    /// Stop after logging this many frames (at least 1).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub frames: Option<u64>,
     /// With `--serve`: the web viewer's HTTP port (on 127.0.0.1).
     #[arg(long, default_value_t = 9090)]
