@@ -125,17 +125,12 @@ impl WorldConfig {
             self.command_timeout,
             (0.0, fleetsim_proto::limits::COMMAND_TIMEOUT),
         )?;
-        let most = fleetsim_proto::limits::STEP_THREADS;
-        if self.threads > most {
-            return Err(ProtoError::new(
-                ErrorCode::OutOfRange,
-                format!(
-                    "`world.threads` = {} must be at most {most} (0: one per core)",
-                    self.threads
-                ),
-            ));
-        }
-        Ok(())
+        // (0: one per core.)
+        fleetsim_proto::limits::between(
+            "world.threads",
+            self.threads as f64,
+            (0.0, fleetsim_proto::limits::STEP_THREADS as f64),
+        )
     }
 }
 
