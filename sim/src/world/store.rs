@@ -1039,20 +1039,16 @@ impl<'a, M: Stored> Cols<'a, M> {
                     // The last guard: no accepted spec and command should get
                     // here (their ranges are bounded); undo the step and stop.
                     undo(p, pose, m, (before, was), &mut self.flags[k], self.alarm);
-                } else if GUARD {
-                    // Steady from the next step on, which caches the displacement (a
-                    // cached step's `before` pose is composed from the step before it,
-                    // which must then have moved by the same displacement).
-                    if p.steady_prepared(prep, &m.state, &m.input, dt) {
-                        self.flags[k] |= STEADY;
-                    }
-                } else if let Some(d) =
-                    drive::steady_delta_prepared(p, prep, &m.state, &m.input, dt)
-                        .filter(finite_pose)
-                {
-                    // From the next step on, compose the displacement while steady.
-                    self.deltas[k] = d;
-                    self.flags[k] |= STEADY | CACHED;
+                } else if p.steady_prepared(prep, &m.state, &m.input, dt) {
+                    // Steady from the next step on. That step caches the displacement
+                    // if the inputs still hold, as a kinematic robot's second steady
+                    // step does: a robot given new inputs before every step (an
+                    // Ackermann robot whose steering reached its set-point within this
+                    // one) never works out a displacement it would not use. (With
+                    // guards it must wait anyway: a cached step's `before` pose is
+                    // composed from the step before it, which must then have moved by
+                    // the same displacement.)
+                    self.flags[k] |= STEADY;
                 }
             }
             // Encoders see every step (and lateral slip moves the truth).
