@@ -24,12 +24,18 @@ impl Pose {
         Isometry2::new(Vector2::new(self.x, self.y), self.theta)
     }
 
-    /// From a transform `world_from_robot`; θ in (−π, π].
+    /// From a transform `world_from_robot`; θ in (−π, π]. (atan2 gives −π for a
+    /// heading of −π, which is published as π.)
     pub fn from_isometry(iso: &Isometry2<f64>) -> Self {
+        let theta = iso.rotation.angle();
         Pose {
             x: iso.translation.vector.x,
             y: iso.translation.vector.y,
-            theta: iso.rotation.angle(),
+            theta: if theta <= -std::f64::consts::PI {
+                theta + std::f64::consts::TAU
+            } else {
+                theta
+            },
         }
     }
 
@@ -121,3 +127,34 @@ pub use crate::drive::{
     AckermannParams, DiffDynamicsParams, DifferentialParams, DriveKind, DriveSpec, MecanumParams,
     Omni3Params, SynchronousParams, TricycleParams,
 };
+
+#[cfg(test)]
+mod tests {
+    use super::Pose;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn a_published_heading_is_in_minus_pi_exclusive_to_pi() {
+        // A heading of −π (as spawned, or turned to) comes back as π; every other one
+        // keeps its value within (−π, π].
+        let cases = [
+            (-PI, PI),
+            (PI, PI),
+            // (These two come back within an ulp or two of ±π, either side.)
+            (3.0 * PI, PI),
+            (-3.0 * PI, PI),
+            (7.0, 7.0 - 2.0 * PI),
+            (-PI + 1e-9, -PI + 1e-9),
+            (0.0, 0.0),
+        ];
+        for (given, want) in cases {
+            let theta = Pose::from_isometry(&Pose::new(1.0, 2.0, given).to_isometry()).theta;
+            assert!(
+                theta > -PI && theta <= PI,
+                "θ = {given} published as {theta}"
+            );
+            let off = (theta - want + PI).rem_euclid(2.0 * PI) - PI;
+            assert!(off.abs() < 1e-12, "θ = {given}: {theta}, want {want}");
+        }
+    }
+}
