@@ -41,6 +41,9 @@ use zenoh::{Session, Wait};
 pub const PENDING_ROBOTS: usize = 262_144;
 /// Refused puts kept for error events between two drains (the rest are only counted).
 pub const REFUSED_KEPT: usize = 256;
+/// Superseded commands kept between two drains, to be checked against their robots
+/// (the rest are only counted as superseded).
+pub const SUPERSEDED_CHECKED: usize = 4096;
 /// Queries waiting for the decoder, at most (further ones are dropped unanswered).
 pub const QUERY_QUEUE: usize = 256;
 /// Decoded requests waiting for the server task.
@@ -103,6 +106,10 @@ pub struct Refused {
 struct Pending {
     /// The newest valid command per robot.
     commands: HashMap<String, Command>,
+    /// Commands replaced by a newer one for the same robot, in arrival order: the
+    /// server task checks them (without applying them), so that a bad one is still
+    /// reported. At most [`SUPERSEDED_CHECKED`].
+    superseded: Vec<(String, Command)>,
     refused: Vec<Refused>,
     /// Refused puts beyond [`REFUSED_KEPT`], by code.
     refused_uncounted: HashMap<ErrorCode, u64>,
@@ -117,6 +124,8 @@ struct Pending {
 #[derive(Debug, Default)]
 pub struct Drained {
     pub commands: Vec<(String, Command)>,
+    /// Commands replaced before they were applied, to check, in arrival order.
+    pub superseded: Vec<(String, Command)>,
     pub refused: Vec<Refused>,
     pub refused_uncounted: HashMap<ErrorCode, u64>,
     pub controllers_gone: Vec<String>,
@@ -210,7 +219,10 @@ impl Shared {
             Ok(cmd) => {
                 add(&self.counts.commands_received, 1);
                 if let Some(old) = p.commands.get_mut(id) {
-                    *old = cmd;
+                    let replaced = std::mem::replace(old, cmd);
+                    if p.superseded.len() < SUPERSEDED_CHECKED {
+                        p.superseded.push((id.to_string(), replaced));
+                    }
                     add(&self.counts.commands_superseded, 1);
                 } else if p.commands.len() < PENDING_ROBOTS {
                     p.commands.insert(id.to_string(), cmd);
@@ -787,6 +799,7 @@ impl Net {
         let mut p = lock(&self.shared.pending);
         Drained {
             commands: take(&mut p.commands).into_iter().collect(),
+            superseded: take(&mut p.superseded),
             refused: take(&mut p.refused),
             refused_uncounted: take(&mut p.refused_uncounted),
             controllers_gone: take(&mut p.controllers_gone),

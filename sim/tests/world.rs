@@ -374,6 +374,46 @@ fn native_commands_of_another_drive_are_wrong_drive() {
 }
 
 #[test]
+fn checking_a_command_answers_as_applying_it_would_and_changes_nothing() {
+    // Every native command on every drive, and a twist beyond the bounds: `check_command`
+    // gives the result `command` then gives, and the world is as it was after the check.
+    let mut specs = Vec::new();
+    for (k, spec) in all_specs().into_iter().enumerate() {
+        specs.push(RobotSpec {
+            id: format!("r{k}"),
+            drive: spec,
+            pose: Pose::default(),
+            command_timeout: None,
+            server: None,
+            sensors: Vec::new(),
+            footprint: None,
+            collisions: None,
+            odometry: None,
+        });
+    }
+    let mut w = World::new();
+    w.spawn(specs.clone(), 0.0, 0.0).unwrap();
+    let mut cmds = native_commands();
+    cmds.push(Command::twist(Twist::new(2e6, 0.0, 0.0)));
+    cmds.push(Command::twist(Twist::new(0.3, 0.0, 0.2)));
+    for s in &specs {
+        for cmd in &cmds {
+            let before = w.states();
+            let checked = w.check_command(&s.id, cmd);
+            assert_eq!(w.states(), before, "checking {cmd:?} changed the world");
+            let applied = w.command(&s.id, cmd, 0.0);
+            assert_eq!(checked, applied, "{cmd:?} on {}", s.id);
+        }
+    }
+    assert_eq!(
+        w.check_command("ghost", &Command::Stop {})
+            .unwrap_err()
+            .code,
+        ErrorCode::UnknownRobot
+    );
+}
+
+#[test]
 fn native_commands_beyond_the_limits_are_out_of_range() {
     let cases: [(DriveSpec, Command, Command); 12] = [
         // (spec, at the limit: accepted, beyond it: rejected)

@@ -12,11 +12,28 @@ impl Server {
     pub(crate) fn drain(&mut self) {
         let Drained {
             commands,
+            superseded,
             refused,
             refused_uncounted,
             controllers_gone,
         } = self.net.drain();
         let stamp = self.stamp();
+        // Replaced before they were applied: checked all the same (against the robot as
+        // it stands, as they would have been applied), so that a bad put is reported
+        // whenever it arrived.
+        for (id, cmd) in superseded {
+            let refused = if self.world.contains(&id) {
+                self.world.check_command(&id, &cmd).err()
+            } else if self.responsible(&id) {
+                Some(fleetsim_sim::world::unknown_robot(&id))
+            } else {
+                None
+            };
+            if let Some(e) = refused {
+                let key = self.keys().robot(&id, RobotTopic::Cmd);
+                self.reject(e, Some(id), Some(key));
+            }
+        }
         for (id, cmd) in commands {
             if self.world.contains(&id) {
                 match self.world.command(&id, &cmd, stamp) {

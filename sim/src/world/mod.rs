@@ -464,6 +464,14 @@ impl World {
         Some(spec)
     }
 
+    /// Whether [`World::command`] would take this command now: the same error if not,
+    /// and nothing changes either way (a command replaced before it was applied is
+    /// still checked).
+    pub fn check_command(&self, id: &str, cmd: &Command) -> Result<(), ProtoError> {
+        let (s, i) = self.find_or_unknown(id)?;
+        self.stores[s].check(i, cmd, self.clock())
+    }
+
     /// Apply a command to a robot; `stamp` restarts its command timeout.
     pub fn command(&mut self, id: &str, cmd: &Command, stamp: f64) -> Result<(), ProtoError> {
         let (s, i) = self.find_or_unknown(id)?;

@@ -209,6 +209,8 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
     fn commit(&mut self, stamp: f64, clock: Clock) -> f64;
     /// Drop what [`AnyStore::stage`] kept.
     fn discard(&mut self);
+    /// Whether [`AnyStore::command`] would take this command now (nothing changes).
+    fn check(&self, i: usize, cmd: &Command, clock: Clock) -> Result<(), ProtoError>;
     /// Apply a command; returns the robot's command timeout.
     fn command(
         &mut self,
@@ -616,6 +618,11 @@ impl<M: Stored> AnyStore for Store<M> {
         let saturated = s.command(cmd)?;
         self.take_input(i, s.input, saturated, stamp);
         Ok(self.class_of(i).timeout)
+    }
+
+    fn check(&self, i: usize, cmd: &Command, clock: Clock) -> Result<(), ProtoError> {
+        let m = self.current(i, clock);
+        drive::command_input(&self.class_of(i).params, &m.state, &m.input, cmd).map(|_| ())
     }
 
     fn stage(
