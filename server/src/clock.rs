@@ -160,9 +160,18 @@ impl Clock {
     /// step period of real time, so that steps landing a little early on their own
     /// schedule do not skip a tick.
     pub fn publish_due(&self) -> bool {
-        let slack = secs(0.5 / (self.step_hz * self.realtime_factor));
+        let slack = self.publish_slack();
         self.next_publish
             .is_none_or(|t| t.saturating_duration_since(Instant::now()) <= slack)
+    }
+
+    /// How early [`Clock::publish_due`] takes a tick: half a realtime step period; none
+    /// in fast mode, whose steps follow each other without a schedule.
+    fn publish_slack(&self) -> Duration {
+        match self.mode {
+            ClockMode::Fast => Duration::ZERO,
+            _ => secs(0.5 / (self.step_hz * self.realtime_factor)),
+        }
     }
 
     /// A frame went out: the next tick is due one period after this one was (not after
@@ -178,9 +187,12 @@ impl Clock {
             .checked_add(period)
             .unwrap_or(from_now);
         // Far behind: skip. Ahead of now by more than a period (frames published off the
-        // schedule, by lockstep steps or a reset): the schedule starts from now.
+        // schedule, by lockstep steps or a reset): the schedule starts from now. A tick
+        // taken early by up to the slack keeps the schedule (restarting it from now
+        // would shorten every period by that much).
         let behind = now.saturating_duration_since(next);
-        let next = if behind >= period.saturating_mul(CATCH_UP) || next > from_now {
+        let ahead = next.saturating_duration_since(from_now);
+        let next = if behind >= period.saturating_mul(CATCH_UP) || ahead > self.publish_slack() {
             from_now
         } else {
             next
@@ -245,6 +257,27 @@ mod tests {
         }
         let next = c.next_publish.expect("scheduled");
         assert!(next <= Instant::now() + Duration::from_millis(50));
+    }
+
+    #[test]
+    fn ticks_taken_as_they_fall_due_never_outpace_the_publish_rate() {
+        // A loop that asks at every turn, as the fast mode's does between its steps, and
+        // the realtime mode's on steps half a step period early: over 0.3 s at 100 Hz, at
+        // most 31 ticks (a slow host can only take fewer).
+        for mode in [ClockMode::Fast, ClockMode::Realtime] {
+            let mut c = Clock::new(mode, 100.0, 100.0, 1.0);
+            let start = Instant::now();
+            let mut ticks = 0;
+            while start.elapsed() < Duration::from_millis(300) {
+                if c.publish_due() {
+                    c.published();
+                    ticks += 1;
+                }
+                std::thread::sleep(Duration::from_micros(200));
+            }
+            assert!(ticks <= 31, "{mode:?}: {ticks} ticks in 0.3 s at 100 Hz");
+            assert!(ticks >= 1, "{mode:?}: no tick");
+        }
     }
 
     #[test]
