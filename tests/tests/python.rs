@@ -209,3 +209,47 @@ async fn the_rl_example_brings_a_100_robot_fleet_to_its_goals() {
     );
     server.stop().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_protocols_worked_example_runs_as_written() {
+    // PROTOCOL.md §8's Python, taken from the document itself, with only the world and
+    // the endpoint changed: it must run and print what its comment says.
+    let doc = std::fs::read_to_string(repo().join("PROTOCOL.md")).unwrap();
+    let section = doc
+        .split("## 8. Worked example")
+        .nth(1)
+        .expect("PROTOCOL.md has its §8");
+    let code = section
+        .split("```python\n")
+        .nth(1)
+        .and_then(|s| s.split("```").next())
+        .expect("§8 has a Python block");
+    let comment = code
+        .lines()
+        .find(|l| l.trim_start().starts_with("# {'x'"))
+        .expect("§8 prints its pose in a comment");
+    let theta = comment
+        .split("'theta': ")
+        .nth(1)
+        .and_then(|s| s.split('}').next())
+        .expect("the comment gives theta");
+    let server = mixed_server("py-doc").await;
+    assert!(code.contains("\"fleetsim/demo\"") && code.contains("tcp/127.0.0.1:7447"));
+    let script = code
+        .replace(
+            "\"fleetsim/demo\"",
+            &format!("\"fleetsim/{}\"", server.world),
+        )
+        .replace("tcp/127.0.0.1:7447", &server.endpoint);
+    let mut c = Command::new(python());
+    c.args(["-c", &script]);
+    let out = tokio::task::spawn_blocking(move || run_python("PROTOCOL.md §8", c))
+        .await
+        .unwrap();
+    assert!(
+        out.contains(&format!("'theta': {theta}")),
+        "§8 promises theta {theta}; it printed:\n{out}"
+    );
+    assert!(out.contains("'x': 0.3180980"), "{out}");
+    server.stop().await.unwrap();
+}
