@@ -132,6 +132,56 @@ fn one_step() -> u32 {
     1
 }
 
+/// The `robots/<server>` selector's filter: `id` (comma-separated, `*` globs) and
+/// `drive` (comma-separated drive types); its parameters parsed, or why not.
+#[derive(Debug, Default)]
+pub struct RobotFilter {
+    ids: Vec<String>,
+    drives: Vec<crate::DriveKind>,
+}
+
+impl RobotFilter {
+    pub fn parse<'a>(
+        params: impl Iterator<Item = (&'a str, &'a str)>,
+    ) -> Result<RobotFilter, crate::ProtoError> {
+        let mut f = RobotFilter::default();
+        for (k, v) in params {
+            match k {
+                "id" => f
+                    .ids
+                    .extend(v.split(',').filter(|s| !s.is_empty()).map(String::from)),
+                "drive" => {
+                    for d in v.split(',').filter(|s| !s.is_empty()) {
+                        f.drives.push(crate::DriveKind::parse(d).ok_or_else(|| {
+                            crate::ProtoError::new(
+                                crate::ErrorCode::Schema,
+                                format!("unknown drive type {:?}", crate::limits::echo(d)),
+                            )
+                        })?);
+                    }
+                }
+                // Zenoh's own parameters start with an underscore.
+                k if k.starts_with('_') => {}
+                k => {
+                    return Err(crate::ProtoError::new(
+                        crate::ErrorCode::UnknownField,
+                        format!(
+                            "unknown selector parameter {:?} (use `id` and `drive`)",
+                            crate::limits::echo(k)
+                        ),
+                    ))
+                }
+            }
+        }
+        Ok(f)
+    }
+
+    pub fn matches(&self, s: &crate::RobotSpec) -> bool {
+        (self.ids.is_empty() || self.ids.iter().any(|p| crate::keys::glob(p, &s.id)))
+            && (self.drives.is_empty() || self.drives.contains(&s.drive.kind()))
+    }
+}
+
 /// The most steps one `step` request may ask for.
 pub const MAX_STEPS_PER_REQUEST: u32 = 1_000_000;
 
