@@ -5,7 +5,8 @@ use crate::goto::{self, Tolerance};
 use crate::{Client, ClientError, World, ZenohArgs, ZenohSettings};
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
-use fleetsim_proto::control::{ClockMode, RobotInfo};
+use fleetsim_proto::control::{ClockMode, ControlRequest, EventKind, RobotFilter, RobotInfo};
+use fleetsim_proto::spec::validate_id;
 use fleetsim_proto::{Command, DriveSpec, Pose, RobotSpec, RobotState};
 use fleetsim_zenoh_args::values;
 use std::collections::BTreeMap;
@@ -21,7 +22,7 @@ pub struct Args {
     #[arg(long, default_value = "demo", global = true)]
     pub world: String,
     /// Seconds to wait for servers to answer.
-    #[arg(long, default_value_t = 5.0, global = true)]
+    #[arg(long, default_value_t = 5.0, global = true, value_parser = values::timeout)]
     pub timeout: f64,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
@@ -49,23 +50,26 @@ pub enum Cmd {
         /// Drive parameters, `name=value` (repeatable).
         #[arg(long = "param", value_name = "NAME=VALUE")]
         params: Vec<String>,
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, value_parser = values::finite)]
         x: f64,
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, value_parser = values::finite)]
         y: f64,
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, value_parser = values::finite)]
         theta: f64,
         /// Target server (default: the world's default server).
         #[arg(long)]
         server: Option<String>,
     },
     /// Despawn robots.
-    Despawn { ids: Vec<String> },
+    Despawn {
+        #[arg(required = true)]
+        ids: Vec<String>,
+    },
     /// Drive a robot for a while with a twist or a native command (JSON), then stop.
     Drive {
         id: String,
         /// Body twist `VX VY OMEGA`.
-        #[arg(long, num_args = 3, value_names = ["VX", "VY", "OMEGA"], allow_negative_numbers = true, conflicts_with = "cmd")]
+        #[arg(long, num_args = 3, value_names = ["VX", "VY", "OMEGA"], allow_negative_numbers = true, conflicts_with = "cmd", value_parser = values::finite)]
         twist: Option<Vec<f64>>,
         /// A command as JSON, e.g. '{"type":"wheels","left":0.2,"right":0.3}'.
         #[arg(long)]
@@ -80,11 +84,11 @@ pub enum Cmd {
     /// Drive a robot to a pose with the go-to-pose controller of its drive type.
     Goto {
         id: String,
-        #[arg(allow_negative_numbers = true)]
+        #[arg(allow_negative_numbers = true, value_parser = values::finite)]
         x: f64,
-        #[arg(allow_negative_numbers = true)]
+        #[arg(allow_negative_numbers = true, value_parser = values::finite)]
         y: f64,
-        #[arg(allow_negative_numbers = true)]
+        #[arg(allow_negative_numbers = true, value_parser = values::finite)]
         theta: f64,
         #[arg(long, default_value_t = 0.05, value_parser = values::tolerance)]
         tol_position: f64,
@@ -245,11 +249,118 @@ fn certs(dir: &std::path::Path, roles: &[String], out: &mut dyn Write) -> anyhow
     Ok(())
 }
 
+/// The command a `drive` sends: its twist, or its JSON.
+fn drive_command(twist: &Option<Vec<f64>>, cmd: &Option<String>) -> anyhow::Result<Command> {
+    match (twist, cmd) {
+        (Some(t), _) => Ok(Command::Twist {
+            vx: t[0],
+            vy: t[1],
+            omega: t[2],
+        }),
+        (None, Some(json)) => parse_command(json),
+        (None, None) => anyhow::bail!("give --twist VX VY OMEGA or --cmd JSON"),
+    }
+}
+
+/// The specs a `spawn` sends: from its TOML file, or from its flags.
+fn spawn_specs(cmd: &Cmd) -> anyhow::Result<Vec<RobotSpec>> {
+    let Cmd::Spawn {
+        toml,
+        id,
+        drive,
+        params,
+        x,
+        y,
+        theta,
+        server,
+    } = cmd
+    else {
+        return Ok(Vec::new());
+    };
+    Ok(match (toml, id, drive) {
+        (Some(path), _, _) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let file: SpawnFile =
+                ::toml::from_str(&text).with_context(|| format!("in {}", path.display()))?;
+            file.robots
+        }
+        (None, Some(id), Some(drive)) => vec![spec_from_flags(
+            id.clone(),
+            drive.clone(),
+            params,
+            Pose::new(*x, *y, *theta),
+            server.clone(),
+        )?],
+        _ => anyhow::bail!("give --toml FILE, or --id and --drive"),
+    })
+}
+
+/// Everything about a command that can be checked without a server, with the checks
+/// the server makes (the protocol's own and, for specs, the world's): a mistake on the
+/// command line is reported before any session opens.
+fn check(cmd: &Cmd) -> anyhow::Result<()> {
+    let command = |c: &Command| c.validate().context("the command");
+    match cmd {
+        Cmd::List { filter } => {
+            let params = zenoh::query::Parameters::from(filter.as_str());
+            RobotFilter::parse(params.iter()).context("--filter")?;
+        }
+        Cmd::Spawn { .. } => {
+            fleetsim_sim::World::new().check_spawn(&spawn_specs(cmd)?)?;
+        }
+        Cmd::Despawn { ids } => {
+            for id in ids {
+                validate_id(id)?;
+            }
+        }
+        Cmd::Drive { id, twist, cmd, .. } => {
+            validate_id(id)?;
+            command(&drive_command(twist, cmd)?)?;
+        }
+        Cmd::Goto {
+            id, x, y, theta, ..
+        } => {
+            validate_id(id)?;
+            Pose::new(*x, *y, *theta).validate().context("the goal")?;
+        }
+        Cmd::Step { steps, commands } => {
+            ControlRequest::Step {
+                steps: *steps,
+                commands: step_commands(commands)?,
+                scans: Vec::new(),
+            }
+            .validate()?;
+        }
+        Cmd::Mode { mode: m } => {
+            mode(m)?;
+        }
+        Cmd::Watch { pattern, .. } => {
+            fleetsim_proto::keys::validate_pattern(pattern).context("--pattern")?;
+        }
+        Cmd::Pause | Cmd::Resume | Cmd::Reset | Cmd::Stats | Cmd::Certs { .. } => {}
+    }
+    Ok(())
+}
+
+/// A `step`'s `--cmd ID=JSON` arguments.
+fn step_commands(commands: &[String]) -> anyhow::Result<BTreeMap<String, Command>> {
+    let mut map = BTreeMap::new();
+    for c in commands {
+        let (id, json) = c
+            .split_once('=')
+            .ok_or_else(|| anyhow::anyhow!("--cmd {c:?}: expected ID=JSON"))?;
+        map.insert(id.to_string(), parse_command(json)?);
+    }
+    Ok(map)
+}
+
 /// Run one command, writing its output to `out`.
 pub async fn run(args: Args, out: &mut (dyn Write + Send)) -> anyhow::Result<()> {
     if let Cmd::Certs { dir, roles } = &args.command {
         return certs(dir, roles, out);
     }
+    check(&args.command)?;
     let settings = args.zenoh.apply(ZenohSettings::client_default());
     let client = Client::connect(settings)
         .await?
@@ -267,35 +378,8 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
             let states: Vec<RobotState> = infos.into_iter().map(|i| i.state).collect();
             table(out, &states)?;
         }
-        Cmd::Spawn {
-            toml,
-            id,
-            drive,
-            params,
-            x,
-            y,
-            theta,
-            server,
-        } => {
-            let specs = match (toml, id, drive) {
-                (Some(path), _, _) => {
-                    let text = std::fs::read_to_string(&path)
-                        .with_context(|| format!("reading {}", path.display()))?;
-                    let file: SpawnFile = ::toml::from_str(&text)
-                        .with_context(|| format!("in {}", path.display()))?;
-                    file.robots
-                }
-                (None, Some(id), Some(drive)) => {
-                    vec![spec_from_flags(
-                        id,
-                        drive,
-                        &params,
-                        Pose::new(x, y, theta),
-                        server,
-                    )?]
-                }
-                _ => anyhow::bail!("give --toml FILE, or --id and --drive"),
-            };
+        Cmd::Spawn { .. } => {
+            let specs = spawn_specs(&cmd)?;
             let ids = world.spawn(&specs).await?;
             writeln!(out, "spawned {}", ids.join(", "))?;
         }
@@ -311,15 +395,7 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
             duration,
             hz,
         } => {
-            let c = match (twist, cmd) {
-                (Some(t), _) => Command::Twist {
-                    vx: t[0],
-                    vy: t[1],
-                    omega: t[2],
-                },
-                (None, Some(json)) => parse_command(&json)?,
-                (None, None) => anyhow::bail!("give --twist VX VY OMEGA or --cmd JSON"),
-            };
+            let c = drive_command(&twist, &cmd)?;
             let robot = world.robot(&id)?;
             if lockstep(world).await? {
                 let dt = 1.0 / world.stats().await?[0].clock.step_hz;
@@ -329,16 +405,45 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
                     .step(1, BTreeMap::from([(id.clone(), Command::Stop {})]))
                     .await?;
             } else {
+                // A put has no reply: the server reports a command it refuses (out of
+                // the robot's range, for another drive) on its events.
+                let mut events = world.events().await?;
                 let ctl = robot.control().await?;
                 let period = secs("1 / --hz", 1.0 / hz)?;
                 let end = tokio::time::Instant::now() + secs("--duration", duration.min(1e9))?;
-                while tokio::time::Instant::now() < end {
+                let mut refused = None;
+                while refused.is_none() && tokio::time::Instant::now() < end {
                     ctl.send(&c).await?;
                     // Until the next send, or the end: the drive lasts `--duration`.
-                    tokio::time::sleep_until(end.min(tokio::time::Instant::now() + period)).await;
+                    let next = end.min(tokio::time::Instant::now() + period);
+                    loop {
+                        tokio::select! {
+                            _ = tokio::time::sleep_until(next) => break,
+                            e = events.next() => match e {
+                                Some(Ok(e)) if e.kind == EventKind::Error
+                                    && e.robot.as_deref() == Some(id.as_str()) => {
+                                    refused = Some(e);
+                                    break;
+                                }
+                                Some(_) => {}
+                                None => {
+                                    tokio::time::sleep_until(next).await;
+                                    break;
+                                }
+                            },
+                        }
+                    }
                 }
                 ctl.stop().await?;
                 ctl.release().await?;
+                if let Some(e) = refused {
+                    let code = e.code.map_or("error", |c| c.as_str());
+                    anyhow::bail!(
+                        "server {} refused the command: {code}: {}",
+                        e.server,
+                        e.message
+                    );
+                }
             }
             table(out, &[robot.state().await?])?;
         }
@@ -390,14 +495,7 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
             }
         }
         Cmd::Step { steps, commands } => {
-            let mut map = BTreeMap::new();
-            for c in commands {
-                let (id, json) = c
-                    .split_once('=')
-                    .ok_or_else(|| anyhow::anyhow!("--cmd {c:?}: expected ID=JSON"))?;
-                map.insert(id.to_string(), parse_command(json)?);
-            }
-            let states = world.step_states(steps, map).await?;
+            let states = world.step_states(steps, step_commands(&commands)?).await?;
             table(out, &states)?;
         }
         Cmd::Pause => status(out, world.pause().await?)?,

@@ -117,6 +117,24 @@ async fn cli_commands_against_a_server() {
     );
     assert!(out.contains("mecanum"), "{out}");
 
+    // A put has no reply: a command the server refuses comes back from its events, and
+    // the drive fails with it (it exited 0 with the robot unmoved).
+    let err = cli(
+        &ep,
+        &w,
+        &[
+            "drive",
+            "differential",
+            "--cmd",
+            r#"{"type":"wheels","left":50,"right":1}"#,
+            "--duration",
+            "5",
+        ],
+    )
+    .await
+    .unwrap_err();
+    assert!(err.to_string().contains("out_of_range"), "{err}");
+
     // Server errors come back with their code; no server gives a clear message.
     let err = cli(&ep, &w, &["despawn", "ghost"]).await.unwrap_err();
     assert!(err.to_string().contains("unknown_robot"), "{err}");
@@ -146,6 +164,21 @@ fn the_cli_refuses_numbers_out_of_range_before_it_connects() {
         vec!["fleetsim", "watch", "--hz", "inf"],
         vec!["fleetsim", "goto", "r", "1", "1", "0", "--limit", "nan"],
         vec!["fleetsim", "goto", "r", "1", "1", "0", "--tol-position=-1"],
+        vec!["fleetsim", "drive", "r", "--twist", "nan", "0", "0"],
+        vec!["fleetsim", "drive", "r", "--twist", "1e400", "0", "0"],
+        vec!["fleetsim", "goto", "r", "nan", "1", "1"],
+        vec![
+            "fleetsim",
+            "spawn",
+            "--id",
+            "a",
+            "--drive",
+            "differential",
+            "--x",
+            "nan",
+        ],
+        vec!["fleetsim", "--timeout", "nan", "list"],
+        vec!["fleetsim", "--timeout", "0", "list"],
     ] {
         let err = Args::try_parse_from(&argv)
             .expect_err(&argv.join(" "))
@@ -153,4 +186,55 @@ fn the_cli_refuses_numbers_out_of_range_before_it_connects() {
         assert!(err.contains("is not a"), "{argv:?}: {err}");
     }
     assert!(Args::try_parse_from(with(&["--duration", "0.5", "--hz", "0.5"])).is_ok());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_cli_refuses_bad_arguments_before_it_asks_a_server() {
+    // No server listens here: each mistake must be caught on the command line, with
+    // what the server would have said, not as "no server answered".
+    let dead = endpoint(port());
+    let cases: [(&[&str], &str); 10] = [
+        (&["mode", "warp"], "unknown mode"),
+        (&["drive", "r", "--cmd", "{bad"], "bad command"),
+        (
+            &[
+                "drive",
+                "r",
+                "--cmd",
+                r#"{"type":"wheels","left":1e400,"right":0}"#,
+            ],
+            "non_finite",
+        ),
+        (&["drive", "a b", "--twist", "0", "0", "0"], "invalid_id"),
+        (&["despawn", "a/b"], "invalid_id"),
+        (&["spawn", "--toml", "/nonexistent/robots.toml"], "reading"),
+        (
+            &[
+                "spawn",
+                "--id",
+                "a",
+                "--drive",
+                "differential",
+                "--param",
+                "wheel_separation=0.4",
+                "--param",
+                "wheel_radius=-1",
+            ],
+            "wheel_radius",
+        ),
+        (&["list", "--filter", "colour=red"], "colour"),
+        (&["step", "0"], "steps"),
+        (&["goto", "r", "1e9", "0", "0"], "out_of_range"),
+    ];
+    for (args, want) in cases {
+        let err = cli(&dead, "nobody", args).await.expect_err(&args.join(" "));
+        let text = format!("{err:#}");
+        assert!(text.contains(want), "{args:?}: {text}");
+        assert!(
+            !text.contains("no fleetsim server answered"),
+            "{args:?}: {text}"
+        );
+    }
+    // And a despawn names at least one robot.
+    assert!(Args::try_parse_from(["fleetsim", "despawn"]).is_err());
 }

@@ -22,6 +22,17 @@ pub fn tolerance(s: &str) -> Result<f64, String> {
     number(s, "a tolerance (finite, ≥ 0)", |v| v >= 0.0)
 }
 
+/// A number of seconds to wait: finite and > 0.
+pub fn timeout(s: &str) -> Result<f64, String> {
+    number(s, "a timeout in seconds (finite, > 0)", |v| v > 0.0)
+}
+
+/// Any finite number (a coordinate, a heading, a speed): the range is the server's to
+/// check.
+pub fn finite(s: &str) -> Result<f64, String> {
+    number(s, "a finite number", |_| true)
+}
+
 /// `s` as a finite number that passes `ok`, else why it is not `what`.
 fn number(s: &str, what: &str, ok: impl Fn(f64) -> bool) -> Result<f64, String> {
     match s.parse::<f64>() {
@@ -49,5 +60,11 @@ mod tests {
             assert!(tolerance(bad).is_err(), "{bad}");
         }
         assert!(rate("0").is_err(), "a rate of 0 never comes round");
+        assert_eq!(timeout("0.5"), Ok(0.5));
+        assert!(timeout("0").is_err(), "a timeout of 0 waits for nothing");
+        assert_eq!(finite("-2.5"), Ok(-2.5));
+        for bad in ["nan", "inf", "-inf", "1e400", "x"] {
+            assert!(timeout(bad).is_err() && finite(bad).is_err(), "{bad}");
+        }
     }
 }
