@@ -8,6 +8,7 @@ use fleetsim_proto::{Command, Frame, Twist};
 use fleetsim_tests::*;
 use std::collections::{BTreeMap, BTreeSet};
 use std::process::Command as Process;
+use std::time::Duration;
 
 /// What a recording holds, read back with rerun-sdk's reader (`tests/python/read_rrd.py`,
 /// whose doc lists the rows): positions, odometry drift, obstacles, stalls, lidar hits
@@ -419,4 +420,39 @@ async fn the_logger_draws_obstacles_and_stalled_robots() {
         );
     }
     let _ = std::fs::remove_dir_all(dir);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_no_server_the_logger_ends_at_its_duration() {
+    // `--duration` counts the wait for a first server too: with none there, the logger
+    // gives up when the duration is over (it waited its 20 s for a server first), and
+    // says so.
+    let dir = std::env::temp_dir().join(format!("fleetsim-none-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("none.rrd");
+    let argv: Vec<std::ffi::OsString> = [
+        "fleetsim-rerun",
+        "--world",
+        "nobody",
+        "--zenoh-connect",
+        &endpoint(port()),
+        "--duration",
+        "1",
+        "--save",
+        rrd.to_str().unwrap(),
+    ]
+    .iter()
+    .map(Into::into)
+    .collect();
+    let args = fleetsim_rerun::app::parse_with(argv, true).unwrap();
+    let run = fleetsim_rerun::app::run(args, std::future::pending());
+    let err = tokio::time::timeout(Duration::from_secs(15), run)
+        .await
+        .expect("the logger ended well before its 20 s wait for a server")
+        .expect_err("no server answered");
+    assert!(
+        format!("{err:#}").contains("no fleetsim server answered"),
+        "{err:#}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

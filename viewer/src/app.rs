@@ -29,12 +29,12 @@ pub struct Args {
     #[arg(long, default_value = "*")]
     pub robots: String,
     /// Log at most this many frames per second of sim time (decimation); 0: every frame.
-    #[arg(long, default_value_t = 20.0, value_parser = values::rate_or_zero)]
+    #[arg(long, default_value_t = 20.0, value_parser = values::rate_or_zero, allow_negative_numbers = true)]
     pub hz: f64,
     /// Seconds of sim time each trail reaches back: the trails view shows the trail
     /// points of that range on the `sim_time` timeline (the layout opens on it). 0: no
     /// trails (no trail points logged, no trails view).
-    #[arg(long, default_value_t = 10.0, value_parser = values::seconds)]
+    #[arg(long, default_value_t = 10.0, value_parser = values::seconds, allow_negative_numbers = true)]
     pub trail: f64,
     /// The most trail points the trails view holds at once, over all robots: a fleet
     /// whose trails would hold more gets a trail point less often than every frame (at
@@ -48,7 +48,7 @@ pub struct Args {
     #[arg(long)]
     pub demo: bool,
     /// Stop after this many wall seconds (default, or 0: until Ctrl-C or SIGTERM).
-    #[arg(long, value_parser = values::seconds)]
+    #[arg(long, value_parser = values::seconds, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Stop after logging this many frames (at least 1).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
@@ -215,15 +215,21 @@ pub fn parse_with(mut argv: Vec<OsString>, viewer: bool) -> anyhow::Result<Args>
             None => anyhow::bail!("--save needs a path"),
         };
     }
-    let cmd = Args::command()
-        .mut_arg("zenoh_connect", |a| a.long("zenoh-connect"))
-        .mut_arg("bind", |a| a.default_value("127.0.0.1"));
     // `--help`, `--version` and usage errors print and exit as clap's own do.
-    let matches = cmd.try_get_matches_from(argv).unwrap_or_else(|e| e.exit());
+    let matches = command()
+        .try_get_matches_from(argv)
+        .unwrap_or_else(|e| e.exit());
     let mut args = Args::from_arg_matches(&matches)?;
     args.serve = serve;
     args.save = save;
     Ok(args)
+}
+
+/// The command line [`parse_with`] parses: [`Args`], Zenoh's `--connect` renamed.
+fn command() -> clap::Command {
+    Args::command()
+        .mut_arg("zenoh_connect", |a| a.long("zenoh-connect"))
+        .mut_arg("bind", |a| a.default_value("127.0.0.1"))
 }
 
 /// Drive every robot of `specs` with its demo motion, under controller tokens.
@@ -266,6 +272,9 @@ async fn log_maps(
 
 /// Log until `shutdown`, the duration or the frame limit; then flush the recording.
 pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+    // `--duration` counts wall seconds from here, the wait for a server included.
+    let until = args.run_for()?.map(|d| tokio::time::Instant::now() + d);
+    tokio::pin!(shutdown);
     let rec = args.recording()?;
     let mut logger = Logger::new(rec, args.options());
     logger.log_layout()?;
@@ -299,7 +308,11 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     };
     let client = Client::connect(settings).await?;
     let world = client.world(&args.world)?;
-    let specs = wait_for_robots(&world).await?;
+    // Stopped while waiting for a server: nothing to log, the recording still closed.
+    let (specs, stopped) = tokio::select! {
+        specs = wait_for_robots(&world, until) => (specs?, false),
+        () = &mut shutdown => (Vec::new(), true),
+    };
     let specs: Vec<RobotSpec> = specs
         .into_iter()
         .filter(|s| glob(&args.robots, &s.id))
@@ -328,16 +341,18 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
         if args.demo { " with demo motions" } else { "" }
     ));
 
-    let duration = args.run_for()?;
     let deadline = async move {
-        match duration {
-            Some(d) => tokio::time::sleep(d).await,
+        match until {
+            Some(t) => tokio::time::sleep_until(t).await,
             None => std::future::pending().await,
         }
     };
-    tokio::pin!(shutdown, deadline);
+    tokio::pin!(deadline);
     let mut last_logged: BTreeMap<String, f64> = BTreeMap::new();
     loop {
+        if stopped {
+            break;
+        }
         tokio::select! {
             _ = &mut shutdown => break,
             _ = &mut deadline => break,
@@ -437,21 +452,32 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     Ok(())
 }
 
-async fn wait_for_robots(world: &World) -> anyhow::Result<Vec<RobotSpec>> {
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+/// The robots of the world's servers, once one answers: within 20 s, or by `until`
+/// (the end of `--duration`) if that comes first.
+async fn wait_for_robots(
+    world: &World,
+    until: Option<tokio::time::Instant>,
+) -> anyhow::Result<Vec<RobotSpec>> {
+    let start = tokio::time::Instant::now();
+    let limit = start + WAIT_FOR_SERVER;
+    let deadline = until.map_or(limit, |u| u.min(limit));
     loop {
         match world.robots("").await {
             Ok(infos) => return Ok(infos.into_iter().map(|i| i.spec).collect()),
             Err(e) if tokio::time::Instant::now() >= deadline => {
                 return Err(e).context(format!(
-                    "no server of world {:?} answered",
-                    world.keys().prefix()
+                    "no fleetsim server answered under {}/ within {:.1} s",
+                    world.keys().prefix(),
+                    start.elapsed().as_secs_f64()
                 ))
             }
             Err(_) => tokio::time::sleep(Duration::from_millis(100)).await,
         }
     }
 }
+
+/// How long the logger waits for a first server (`--duration` may end it sooner).
+const WAIT_FOR_SERVER: Duration = Duration::from_secs(20);
 
 /// The whole binary.
 pub fn main() -> anyhow::Result<()> {
@@ -492,7 +518,21 @@ mod tests {
             Some(Duration::from_millis(2500))
         );
         assert!(args(&["--duration", "1e300"], true).run_for().is_ok());
-        // (NaN, infinite and negative durations are usage errors, `values::seconds`.)
+        // NaN, infinite and negative numbers are usage errors that say what was wanted
+        // (a negative number, not taken for a flag).
+        for bad in [
+            ["--duration", "-1"],
+            ["--duration", "nan"],
+            ["--hz", "-1"],
+            ["--trail", "-2"],
+        ] {
+            let argv = std::iter::once("fleetsim-rerun").chain(bad);
+            let err = command()
+                .try_get_matches_from(argv)
+                .expect_err(bad[1])
+                .to_string();
+            assert!(err.contains("is not a"), "{bad:?}: {err}");
+        }
     }
 
     #[test]
