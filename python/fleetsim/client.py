@@ -139,7 +139,8 @@ class World:
     def robots(self, id: str | None = None, drive: str | None = None) -> list[Json]:
         """`{"spec", "state"}` of every robot, by id; `id` a pattern with `*`, `drive`
         a comma-separated list of drive types."""
-        params = "&".join(f"{k}={v}" for k, v in (("id", id), ("drive", drive)) if v)
+        # Zenoh selector parameters are separated by `;` (PROTOCOL.md, robots/<server>).
+        params = ";".join(f"{k}={v}" for k, v in (("id", id), ("drive", drive)) if v)
         return sorted((r for rep in self.query("robots", params=params) for r in rep["robots"]),
                       key=lambda r: r["spec"]["id"])
 

@@ -53,6 +53,10 @@ def test_spawn_robots_despawn_round_trip(world):
     assert world.spawn(spec("py-a", 100.0), spec("py-b", 102.0)) == ["py-a", "py-b"]
     robots = world.robots(id="py-*")
     assert [r["spec"]["id"] for r in robots] == ["py-a", "py-b"]
+    # Both filters at once: robots that pass both.
+    both = world.robots(id="py-a", drive="differential")
+    assert [r["spec"]["id"] for r in both] == ["py-a"]
+    assert world.robots(id="py-a", drive="omni3") == []
     states = world.states(id="py-*")
     assert states.dtype == fleetsim.STATE_DTYPE
     assert list(states["id"]) == ["py-a", "py-b"]
