@@ -7,7 +7,12 @@
 
 **Observation** (``float32``): the goal's position in the robot frame (x ahead, y to
 the left, m), the robot's body twist (v_x, v_y, ω), then, for a robot with a lidar, its
-first lidar's ranges (no return → ``range_max``).
+first lidar's ranges (no return → ``range_max``; too near, nearer than ``range_min`` →
+0).
+
+Each environment owns the robots it names: it spawns them at ``reset`` (despawning any of
+the same ids first), so two environments on one world need different ids. ``reset`` does
+not reset the world's time.
 
 **Action**: the universal body twist, ``[v_x, ω]`` for a drive that cannot move sideways,
 ``[v_x, v_y, ω]`` for an omnidirectional one, within the ``twist_max`` the server reports
