@@ -159,7 +159,8 @@ pub struct ZenohArgs {
     /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7448` (repeatable).
     #[arg(short = 'l', long = "listen", value_name = "ENDPOINT")]
     pub listen: Vec<String>,
-    /// A Zenoh json5 config file; the other options override it.
+    /// A Zenoh json5 config file: its mode and endpoints replace those of a fleet
+    /// config's `[zenoh]` table (or the built-in default); `-m`, `-l` and `-e` override it.
     #[arg(long = "zenoh-config", value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Enable UDP multicast scouting (off by default).
@@ -173,18 +174,22 @@ pub struct ZenohArgs {
 impl ZenohArgs {
     /// Apply the command line over `base` (a config file's `[zenoh]` or a default).
     ///
-    /// A `--zenoh-config` file given over a built-in default (no `[zenoh]` table of
-    /// the user's) brings its own endpoints: the default listen or connect endpoint
-    /// steps aside, and only `--listen`/`--connect` override the file.
+    /// A `--zenoh-config` file brings its own mode and endpoints: those of `base` (a
+    /// fleet config's `[zenoh]` table, the embedded fleet's, or a built-in default)
+    /// step aside, and only `--mode`, `--listen` and `--connect` override the file.
+    /// A session put in client mode by `--mode client` listens on nothing unless
+    /// `--listen` says so (a Zenoh client takes no connections).
     pub fn apply(&self, mut base: ZenohSettings) -> ZenohSettings {
-        if self.config.is_some()
-            && (base == ZenohSettings::server_default() || base == ZenohSettings::client_default())
-        {
+        if self.config.is_some() {
+            base.mode = None;
             base.listen.clear();
             base.connect.clear();
         }
         if let Some(m) = self.mode {
             base.mode = Some(m);
+            if m == Mode::Client {
+                base.listen.clear();
+            }
         }
         if !self.connect.is_empty() {
             base.connect = self.connect.clone();
@@ -285,6 +290,40 @@ mod tests {
             c.get_json("connect/endpoints").expect("connect"),
             r#"["tcp/127.0.0.1:9003"]"#
         );
+        // Over a fleet config's own `[zenoh]` table (the embedded fleet's: peer,
+        // listening on the default endpoint), the file still brings its own.
+        let table = ZenohSettings {
+            mode: Some(Mode::Peer),
+            ..ZenohSettings::server_default()
+        };
+        let args = ZenohArgs {
+            config: Some(dir.join("router.json5")),
+            ..ZenohArgs::default()
+        };
+        let c = args.apply(table).to_config().expect("valid");
+        assert_eq!(c.get_json("mode").expect("mode"), "\"router\"");
+        assert_eq!(
+            c.get_json("listen/endpoints").expect("listen"),
+            r#"["tcp/127.0.0.1:9001"]"#
+        );
         let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn client_mode_listens_on_nothing_unless_told_to() {
+        let client = ZenohArgs {
+            mode: Some(Mode::Client),
+            connect: vec!["tcp/127.0.0.1:9004".into()],
+            ..ZenohArgs::default()
+        };
+        let s = client.apply(ZenohSettings::server_default());
+        assert!(s.listen.is_empty(), "{s:?}");
+        assert_eq!(s.connect, vec!["tcp/127.0.0.1:9004".to_string()]);
+        let listening = ZenohArgs {
+            listen: vec!["tcp/127.0.0.1:9005".into()],
+            ..client
+        };
+        let s = listening.apply(ZenohSettings::server_default());
+        assert_eq!(s.listen, vec!["tcp/127.0.0.1:9005".to_string()]);
     }
 }
