@@ -366,9 +366,20 @@ pub async fn run(args: Args, out: &mut (dyn Write + Send)) -> anyhow::Result<()>
         .await?
         .with_timeout(secs("--timeout", args.timeout)?);
     let world = client.world(&args.world)?;
-    let result = command(&world, args.command, out).await;
+    // Ctrl-C or SIGTERM ends a long command (`watch`, `drive`, `goto`) cleanly: its
+    // controller token goes with it, which stops the robot, and the session closes.
+    let finished = tokio::select! {
+        r = command(&world, args.command, &mut *out) => Some(r),
+        () = fleetsim_zenoh_args::shutdown_signal() => None,
+    };
     let _ = client.close().await;
-    result
+    match finished {
+        Some(result) => result,
+        None => {
+            writeln!(out, "fleetsim: interrupted")?;
+            Ok(())
+        }
+    }
 }
 
 async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyhow::Result<()> {

@@ -238,3 +238,63 @@ async fn the_cli_refuses_bad_arguments_before_it_asks_a_server() {
     // And a despawn names at least one robot.
     assert!(Args::try_parse_from(["fleetsim", "despawn"]).is_err());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ctrl_c_ends_a_drive_cleanly_and_the_robot_stops() {
+    let mut cfg = config("cli-int", ClockMode::Realtime);
+    cfg.robots = mixed_specs("");
+    let server = TestServer::start(cfg).await.unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-test-cli"))
+        .args(["--world", "cli-int", "-e", &server.endpoint])
+        .args([
+            "drive",
+            "differential",
+            "--twist",
+            "0.2",
+            "0",
+            "0",
+            "--duration",
+            "60",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let robot = world.robot("differential").unwrap();
+    eventually("the CLI to drive the robot", || async {
+        let s = robot.state().await.ok()?;
+        (s.twist.vx > 0.1).then_some(())
+    })
+    .await
+    .unwrap();
+    let pid = child.id().to_string();
+    assert!(std::process::Command::new("kill")
+        .args(["-INT", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let deadline = std::time::Instant::now() + WAIT;
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the CLI did not exit on SIGINT"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    };
+    assert_eq!(status.code(), Some(0), "{status:?}");
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
+    assert!(out.contains("fleetsim: interrupted"), "{out}");
+    // Its controller token went with it: the robot stops.
+    eventually("the robot to stop", || async {
+        let s = robot.state().await.ok()?;
+        (s.twist.vx == 0.0).then_some(())
+    })
+    .await
+    .unwrap();
+    server.stop().await.unwrap();
+}
