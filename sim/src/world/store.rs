@@ -447,6 +447,20 @@ impl<M: Stored> Store<M> {
         self.stamps[i] = stamp;
     }
 
+    /// Robot `i`'s state rolled up to now and the inputs `cmd` gives it there, with
+    /// whether they are saturated: as [`AnyStore::command`] works them out.
+    fn worked_out(
+        &self,
+        i: usize,
+        cmd: &Command,
+        clock: Clock,
+    ) -> Result<(M::State, M::Input, bool), ProtoError> {
+        let m = self.current(i, clock);
+        let (input, saturated) =
+            drive::command_input(&self.class_of(i).params, &m.state, &m.input, cmd)?;
+        Ok((m.state, input, saturated))
+    }
+
     /// Settle robot `i` and drop its cached displacement (its inputs are about to change).
     fn unsteady(&mut self, i: usize, clock: Clock) {
         self.settle(i, clock);
@@ -621,8 +635,7 @@ impl<M: Stored> AnyStore for Store<M> {
     }
 
     fn check(&self, i: usize, cmd: &Command, clock: Clock) -> Result<(), ProtoError> {
-        let m = self.current(i, clock);
-        drive::command_input(&self.class_of(i).params, &m.state, &m.input, cmd).map(|_| ())
+        self.worked_out(i, cmd, clock).map(|_| ())
     }
 
     fn stage(
@@ -633,10 +646,8 @@ impl<M: Stored> AnyStore for Store<M> {
         self.staged.clear();
         self.staged.reserve(items.len());
         for (k, &(i, cmd)) in items.iter().enumerate() {
-            // As `command` works it out: from the robot's state rolled up to now.
-            let m = self.current(i, clock);
-            match drive::command_input(&self.class_of(i).params, &m.state, &m.input, cmd) {
-                Ok((input, saturated)) => self.staged.push((i, m.state, input, saturated)),
+            match self.worked_out(i, cmd, clock) {
+                Ok((state, input, saturated)) => self.staged.push((i, state, input, saturated)),
                 Err(e) => {
                     self.staged.clear();
                     return Err((k, e));
