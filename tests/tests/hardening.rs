@@ -362,18 +362,46 @@ os.kill(os.getpid(), signal.SIGSTOP)
     drop(peer);
 }
 
+/// A lockstep server with one differential robot `d`, kept busy by a long lockstep
+/// request from a second client while the test's puts arrive: each put replaces the one
+/// before it in the pending table until the server is free to apply them.
+struct Busy {
+    server: TestServer,
+    _clients: (Client, Client),
+    world: World,
+    long: tokio::task::JoinHandle<(World, Result<Vec<Frame>, fleetsim_client::ClientError>)>,
+}
+
+impl Busy {
+    async fn start(name: &str) -> Busy {
+        let mut cfg = config(name, ClockMode::Lockstep);
+        cfg.robots = vec![differential("d")];
+        let server = TestServer::start(cfg).await.unwrap();
+        let (c, world) = server.connect().await.unwrap();
+        let (c2, stepper) = server.connect().await.unwrap();
+        let long = tokio::spawn(async move {
+            let r = stepper.step(1_000_000, BTreeMap::new()).await;
+            (stepper, r)
+        });
+        Busy {
+            server,
+            _clients: (c, c2),
+            world,
+            long,
+        }
+    }
+
+    /// Wait for the long request to end (the puts are then applied or refused).
+    async fn free(&mut self) {
+        let (_stepper, r) = (&mut self.long).await.unwrap();
+        r.unwrap();
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn puts_while_the_server_is_busy_are_latest_per_robot_and_counted() {
-    let mut cfg = config("busy", ClockMode::Lockstep);
-    cfg.robots = vec![differential("d")];
-    let server = TestServer::start(cfg).await.unwrap();
-    let (_c, world) = server.connect().await.unwrap();
-    let (_c2, stepper) = server.connect().await.unwrap();
-    // A long lockstep request keeps the server busy while the puts arrive.
-    let long = tokio::spawn(async move {
-        let r = stepper.step(1_000_000, BTreeMap::new()).await;
-        (stepper, r)
-    });
+    let mut busy = Busy::start("busy").await;
+    let world = busy.world.clone();
     let robot = world.robot("d").unwrap();
     let n = 5_000u64;
     for i in 0..n {
@@ -381,8 +409,7 @@ async fn puts_while_the_server_is_busy_are_latest_per_robot_and_counted() {
         robot.wheels(v, v).await.unwrap();
     }
     let last = ((n - 1) % 100) as f64 / 1000.0;
-    let (_stepper, r) = long.await.unwrap();
-    r.unwrap();
+    busy.free().await;
     let s = eventually("every put accounted for", || async {
         let s = stats(&world).await;
         (s.commands + s.inbound.commands_superseded + s.inbound.commands_dropped == n).then_some(s)
@@ -395,22 +422,13 @@ async fn puts_while_the_server_is_busy_are_latest_per_robot_and_counted() {
     let frames = world.step(1, BTreeMap::new()).await.unwrap();
     let d = &frames[0].robots[0];
     assert!((d.twist.vx - last).abs() < 1e-12, "{d:?}");
-    server.stop().await.unwrap();
+    busy.server.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_bad_put_replaced_before_it_was_applied_is_still_refused_and_counted() {
-    let mut cfg = config("replaced", ClockMode::Lockstep);
-    cfg.robots = vec![differential("d")];
-    let server = TestServer::start(cfg).await.unwrap();
-    let (_c, world) = server.connect().await.unwrap();
-    let (_c2, stepper) = server.connect().await.unwrap();
-    // A long lockstep request keeps the server busy while the puts arrive: each
-    // replaces the one before it in the pending table.
-    let long = tokio::spawn(async move {
-        let r = stepper.step(1_000_000, BTreeMap::new()).await;
-        (stepper, r)
-    });
+    let mut busy = Busy::start("replaced").await;
+    let world = busy.world.clone();
     let robot = world.robot("d").unwrap();
     // Wheel speeds past the robot's limit (out_of_range), then one good command.
     let bad = 300u64;
@@ -418,8 +436,7 @@ async fn a_bad_put_replaced_before_it_was_applied_is_still_refused_and_counted()
         robot.wheels(50.0, 0.0).await.unwrap();
     }
     robot.wheels(0.2, 0.2).await.unwrap();
-    let (_stepper, r) = long.await.unwrap();
-    r.unwrap();
+    busy.free().await;
     let n = bad + 1;
     // Each put is applied (the good one), or refused (every bad one, replaced or not).
     let s = eventually("every bad put refused", || async {
@@ -440,7 +457,7 @@ async fn a_bad_put_replaced_before_it_was_applied_is_still_refused_and_counted()
         s.inbound.commands_superseded > 0,
         "no put was replaced: the test did not test replacement ({s:?})"
     );
-    server.stop().await.unwrap();
+    busy.server.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
