@@ -339,26 +339,12 @@ impl ServerProcess {
 
     /// Send `signal` (e.g. "TERM", "INT", "STOP") to the process.
     pub fn signal(&self, signal: &str) {
-        let pid = self.child.id().to_string();
-        let sent = Command::new("kill")
-            .args([format!("-{signal}"), pid])
-            .status()
-            .expect("kill runs");
-        assert!(sent.success(), "kill -{signal} failed");
+        send_signal(&self.child, signal);
     }
 
     /// Wait (at most `within`) for the process to exit.
     pub fn wait(&mut self, within: Duration) -> Option<std::process::ExitStatus> {
-        let deadline = std::time::Instant::now() + within;
-        loop {
-            if let Some(status) = self.child.try_wait().expect("try_wait") {
-                return Some(status);
-            }
-            if std::time::Instant::now() >= deadline {
-                return None;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        wait_exit(&mut self.child, within)
     }
 
     /// SIGTERM, then wait (bounded) for the exit.
@@ -537,17 +523,9 @@ pub fn run_python(what: &str, mut cmd: Command) -> String {
             .take()
             .map(|p| Box::new(p) as Box<dyn Read + Send>),
     );
-    let deadline = Instant::now() + Duration::from_secs(120);
-    let status = loop {
-        match child.try_wait() {
-            Ok(Some(status)) => break status,
-            Ok(None) if Instant::now() > deadline => {
-                let _ = child.kill();
-                panic!("{what} did not finish in 120 s");
-            }
-            Ok(None) => std::thread::sleep(Duration::from_millis(50)),
-            Err(e) => panic!("waiting for {what}: {e}"),
-        }
+    let Some(status) = wait_exit(&mut child, Duration::from_secs(120)) else {
+        let _ = child.kill();
+        panic!("{what} did not finish in 120 s");
     };
     let (stdout, stderr) = (
         stdout.join().unwrap_or_default(),
@@ -558,6 +536,33 @@ pub fn run_python(what: &str, mut cmd: Command) -> String {
         "{what} failed ({status}):\n{stdout}\n{stderr}"
     );
     stdout
+}
+
+/// Send `signal` (e.g. "TERM", "INT", "STOP") to `child` with `kill(1)`.
+pub fn send_signal(child: &std::process::Child, signal: &str) {
+    let sent = Command::new("kill")
+        .args([format!("-{signal}"), child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(sent.success(), "kill -{signal} failed");
+}
+
+/// Wait (at most `within`, polling every 20 ms) for `child` to exit: its status, or
+/// `None` if it still runs. It blocks the thread: call it from a multi-threaded runtime.
+pub fn wait_exit(
+    child: &mut std::process::Child,
+    within: Duration,
+) -> Option<std::process::ExitStatus> {
+    let deadline = Instant::now() + within;
+    loop {
+        if let Some(status) = child.try_wait().expect("try_wait") {
+            return Some(status);
+        }
+        if Instant::now() >= deadline {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 /// A child process killed (and reaped) when dropped: a test that fails half-way leaves

@@ -268,23 +268,8 @@ async fn ctrl_c_ends_a_drive_cleanly_and_the_robot_stops() {
     })
     .await
     .unwrap();
-    let pid = child.id().to_string();
-    assert!(std::process::Command::new("kill")
-        .args(["-INT", &pid])
-        .status()
-        .unwrap()
-        .success());
-    let deadline = std::time::Instant::now() + WAIT;
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            std::time::Instant::now() < deadline,
-            "the CLI did not exit on SIGINT"
-        );
-        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
-    };
+    send_signal(&child, "INT");
+    let status = wait_exit(&mut child, WAIT).expect("the CLI did not exit on SIGINT");
     assert_eq!(status.code(), Some(0), "{status:?}");
     let mut out = String::new();
     std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();

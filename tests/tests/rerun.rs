@@ -308,23 +308,8 @@ async fn sigterm_flushes_and_closes_the_recording() {
         "{} frames after the logger started, the robot moving: {moved}",
         ticks.len()
     );
-    let pid = child.id().to_string();
-    assert!(Process::new("kill")
-        .args(["-TERM", &pid])
-        .status()
-        .unwrap()
-        .success());
-    let deadline = std::time::Instant::now() + WAIT;
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            std::time::Instant::now() < deadline,
-            "the logger did not exit on SIGTERM"
-        );
-        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
-    };
+    send_signal(&child, "TERM");
+    let status = wait_exit(&mut child, WAIT).expect("the logger did not exit on SIGTERM");
     assert_eq!(status.code(), Some(0));
     // The whole recording reads back: frames of every robot, to the end.
     let ticks: BTreeSet<u64> = read_rrd(&rrd)
