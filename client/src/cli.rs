@@ -296,18 +296,28 @@ fn spawn_specs(cmd: &Cmd) -> anyhow::Result<Vec<RobotSpec>> {
     })
 }
 
+/// What a command sends, worked out (and checked) once before any session opens: the
+/// specs of a `spawn`, the command of a `drive`, the commands of a `step`.
+#[derive(Default)]
+struct Checked {
+    specs: Vec<RobotSpec>,
+    drive: Option<Command>,
+    step: BTreeMap<String, Command>,
+}
+
 /// Everything about a command that can be checked without a server, with the checks
 /// the server makes (the protocol's own and, for specs, the world's): a mistake on the
 /// command line is reported before any session opens.
-fn check(cmd: &Cmd) -> anyhow::Result<()> {
-    let command = |c: &Command| c.validate().context("the command");
+fn check(cmd: &Cmd) -> anyhow::Result<Checked> {
+    let mut checked = Checked::default();
     match cmd {
         Cmd::List { filter } => {
             let params = zenoh::query::Parameters::from(filter.as_str());
             RobotFilter::parse(params.iter()).context("--filter")?;
         }
         Cmd::Spawn { .. } => {
-            fleetsim_sim::World::new().check_spawn(&spawn_specs(cmd)?)?;
+            checked.specs = spawn_specs(cmd)?;
+            fleetsim_sim::World::new().check_spawn(&checked.specs)?;
         }
         Cmd::Despawn { ids } => {
             for id in ids {
@@ -316,7 +326,9 @@ fn check(cmd: &Cmd) -> anyhow::Result<()> {
         }
         Cmd::Drive { id, twist, cmd, .. } => {
             validate_id(id)?;
-            command(&drive_command(twist, cmd)?)?;
+            let c = drive_command(twist, cmd)?;
+            c.validate().context("the command")?;
+            checked.drive = Some(c);
         }
         Cmd::Goto {
             id, x, y, theta, ..
@@ -325,12 +337,15 @@ fn check(cmd: &Cmd) -> anyhow::Result<()> {
             Pose::new(*x, *y, *theta).validate().context("the goal")?;
         }
         Cmd::Step { steps, commands } => {
-            ControlRequest::Step {
+            let request = ControlRequest::Step {
                 steps: *steps,
                 commands: step_commands(commands)?,
                 scans: Vec::new(),
+            };
+            request.validate()?;
+            if let ControlRequest::Step { commands, .. } = request {
+                checked.step = commands;
             }
-            .validate()?;
         }
         Cmd::Mode { mode: m } => {
             mode(m)?;
@@ -340,7 +355,7 @@ fn check(cmd: &Cmd) -> anyhow::Result<()> {
         }
         Cmd::Pause | Cmd::Resume | Cmd::Reset | Cmd::Stats | Cmd::Certs { .. } => {}
     }
-    Ok(())
+    Ok(checked)
 }
 
 /// A `step`'s `--cmd ID=JSON` arguments.
@@ -360,7 +375,7 @@ pub async fn run(args: Args, out: &mut (dyn Write + Send)) -> anyhow::Result<()>
     if let Cmd::Certs { dir, roles } = &args.command {
         return certs(dir, roles, out);
     }
-    check(&args.command)?;
+    let checked = check(&args.command)?;
     let settings = args.zenoh.apply(ZenohSettings::client_default());
     let client = Client::connect(settings)
         .await?
@@ -369,7 +384,7 @@ pub async fn run(args: Args, out: &mut (dyn Write + Send)) -> anyhow::Result<()>
     // Ctrl-C or SIGTERM ends a long command (`watch`, `drive`, `goto`) cleanly: its
     // controller token goes with it, which stops the robot, and the session closes.
     let finished = tokio::select! {
-        r = command(&world, args.command, &mut *out) => Some(r),
+        r = command(&world, args.command, checked, &mut *out) => Some(r),
         () = fleetsim_zenoh_args::shutdown_signal() => None,
     };
     let _ = client.close().await;
@@ -382,7 +397,12 @@ pub async fn run(args: Args, out: &mut (dyn Write + Send)) -> anyhow::Result<()>
     }
 }
 
-async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyhow::Result<()> {
+async fn command(
+    world: &World,
+    cmd: Cmd,
+    checked: Checked,
+    out: &mut (dyn Write + Send),
+) -> anyhow::Result<()> {
     match cmd {
         Cmd::List { filter } => {
             let infos: Vec<RobotInfo> = world.robots(&filter).await?;
@@ -390,8 +410,7 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
             table(out, &states)?;
         }
         Cmd::Spawn { .. } => {
-            let specs = spawn_specs(&cmd)?;
-            let ids = world.spawn(&specs).await?;
+            let ids = world.spawn(&checked.specs).await?;
             writeln!(out, "spawned {}", ids.join(", "))?;
         }
         Cmd::Despawn { ids } => {
@@ -400,13 +419,11 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
             writeln!(out, "despawned {}", gone.join(", "))?;
         }
         Cmd::Drive {
-            id,
-            twist,
-            cmd,
-            duration,
-            hz,
+            id, duration, hz, ..
         } => {
-            let c = drive_command(&twist, &cmd)?;
+            let c = checked
+                .drive
+                .ok_or_else(|| anyhow::anyhow!("give --twist VX VY OMEGA or --cmd JSON"))?;
             let robot = world.robot(&id)?;
             if lockstep(world).await? {
                 let dt = 1.0 / world.stats().await?[0].clock.step_hz;
@@ -505,8 +522,8 @@ async fn command(world: &World, cmd: Cmd, out: &mut (dyn Write + Send)) -> anyho
                 }
             }
         }
-        Cmd::Step { steps, commands } => {
-            let states = world.step_states(steps, step_commands(&commands)?).await?;
+        Cmd::Step { steps, .. } => {
+            let states = world.step_states(steps, checked.step).await?;
             table(out, &states)?;
         }
         Cmd::Pause => status(out, world.pause().await?)?,
