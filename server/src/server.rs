@@ -246,9 +246,10 @@ impl Server {
         let mut out = String::new();
         let _ = writeln!(
             out,
-            "fleetsim server {:?} serving world {:?}: {robots} robots ({}), clock {}, {} Hz step, {} Hz publish",
+            "fleetsim server {:?} serving world {:?}: {robots} robot{} ({}), clock {}, {} Hz step, {} Hz publish",
             self.cfg.server,
             self.cfg.name,
+            if robots == 1 { "" } else { "s" },
             drives.join(", "),
             self.cfg.clock.as_str(),
             self.cfg.step_hz,
