@@ -84,6 +84,7 @@ impl Obstacle {
             Obstacle::Polyline { points, .. } => points_ok("points", points, 2),
             Obstacle::Polygon { points, .. } => {
                 points_ok("points", points, 3)?;
+                spread("points", points)?;
                 let (first, last) = (points[0], points[points.len() - 1]);
                 if first == last {
                     return Ok(()); // closed explicitly: the zero edge is the closing one
@@ -124,6 +125,33 @@ fn edge(field: &str, a: &Point, b: &Point) -> Result<(), ProtoError> {
             format!(
                 "{field}: an edge of {len} m from {a:?} to {b:?}; edges are at least {MIN_EDGE} m"
             ),
+        ));
+    }
+    Ok(())
+}
+
+/// A polygon's points must not all lie on one line (within [`MIN_EDGE`]): a polygon
+/// encloses an area. The line runs from the first point to the point farthest from it.
+fn spread(field: &str, points: &[Point]) -> Result<(), ProtoError> {
+    let o = points[0];
+    let rel = |p: &Point| (p[0] - o[0], p[1] - o[1]);
+    let far = points
+        .iter()
+        .map(rel)
+        .max_by(|a, b| a.0.hypot(a.1).total_cmp(&b.0.hypot(b.1)))
+        .unwrap_or((0.0, 0.0));
+    let len = far.0.hypot(far.1);
+    let off = points
+        .iter()
+        .map(|p| {
+            let (x, y) = rel(p);
+            (far.0 * y - far.1 * x).abs() / len.max(f64::MIN_POSITIVE)
+        })
+        .fold(0.0, f64::max);
+    if off < MIN_EDGE {
+        return Err(ProtoError::new(
+            ErrorCode::OutOfRange,
+            format!("{field}: the points lie on one line; a polygon encloses an area"),
         ));
     }
     Ok(())
@@ -289,7 +317,10 @@ impl Footprint {
                     ));
                 }
                 limits::count("footprint.points", points.len(), FOOTPRINT_POINTS)?;
-                points.iter().try_for_each(|p| near("footprint.points", p))
+                points
+                    .iter()
+                    .try_for_each(|p| near("footprint.points", p))?;
+                spread("footprint.points", points)
             }
         }
     }

@@ -682,6 +682,10 @@ mod tests {
                 "at least 3",
             ),
             (
+                "[[obstacle]]\ntype = \"polygon\"\npoints = [[0.0, 0.0], [0.1, 0.3], [0.2, 0.6]]\n",
+                "on one line",
+            ),
+            (
                 "[[obstacle]]\ntype = \"circle\"\ncenter = [nan, 0.0]\nradius = 1.0\n",
                 "center",
             ),
@@ -725,6 +729,18 @@ mod tests {
         .to_string();
         assert!(
             e.starts_with("line 3: [[fleet]] #1") && e.contains("footprint.radius"),
+            "{e}"
+        );
+        let e = Config::parse(&tight.replace(
+            "spacing = 0.1 }",
+            "spacing = 1.0 }\nfootprint = { type = \"polygon\", points = [[-0.2, 0.0], [0.0, 0.0], [0.2, 0.0]] }",
+        ))
+        .expect_err("a flat footprint")
+        .to_string();
+        assert!(
+            e.starts_with("line 3: [[fleet]] #1")
+                && e.contains("footprint.points")
+                && e.contains("one line"),
             "{e}"
         );
     }
