@@ -27,13 +27,13 @@ pub struct Args {
     #[arg(long, value_parser = parse_clock)]
     pub clock: Option<ClockMode>,
     /// Override `world.step_hz`.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub step_hz: Option<f64>,
     /// Override `world.publish_hz`.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub publish_hz: Option<f64>,
     /// Override `world.realtime_factor`.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub realtime_factor: Option<f64>,
     /// Override `world.threads` (0: one per core).
     #[arg(long)]

@@ -113,6 +113,8 @@ async fn the_server_binary_refuses_rates_outside_their_ranges() {
         ["--publish-hz", "1e-300"],
         ["--step-hz", "1e-300"],
         ["--realtime-factor", "1e-19"],
+        // A negative number after a space is the flag's value, not another flag.
+        ["--step-hz", "-1"],
     ] {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-test-server"))
             .args(args)
