@@ -243,6 +243,10 @@ async fn the_cli_refuses_bad_arguments_before_it_asks_a_server() {
 async fn ctrl_c_ends_a_drive_cleanly_and_the_robot_stops() {
     let mut cfg = config("cli-int", ClockMode::Realtime);
     cfg.robots = mixed_specs("");
+    // No command timeout: only the controller token's going can stop the robot.
+    for r in &mut cfg.robots {
+        r.command_timeout = Some(0.0);
+    }
     let server = TestServer::start(cfg).await.unwrap();
     let (_c, world) = server.connect().await.unwrap();
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-test-cli"))
@@ -274,7 +278,7 @@ async fn ctrl_c_ends_a_drive_cleanly_and_the_robot_stops() {
     let mut out = String::new();
     std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
     assert!(out.contains("fleetsim: interrupted"), "{out}");
-    // Its controller token went with it: the robot stops.
+    // Its controller token went with it: the robot stops (no timeout could stop it).
     eventually("the robot to stop", || async {
         let s = robot.state().await.ok()?;
         (s.twist.vx == 0.0).then_some(())
