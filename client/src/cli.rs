@@ -7,6 +7,7 @@ use anyhow::Context as _;
 use clap::{Parser, Subcommand};
 use fleetsim_proto::control::{ClockMode, ControlRequest, EventKind, RobotFilter, RobotInfo};
 use fleetsim_proto::spec::validate_id;
+use fleetsim_proto::ErrorCode;
 use fleetsim_proto::{Command, DriveSpec, Pose, RobotSpec, RobotState};
 use fleetsim_zenoh_args::values;
 use std::collections::BTreeMap;
@@ -190,7 +191,7 @@ struct SpawnFile {
     robots: Vec<RobotSpec>,
 }
 
-fn table(out: &mut dyn Write, states: &[RobotState]) -> std::io::Result<()> {
+fn table(out: &mut (dyn Write + Send), states: &[RobotState]) -> std::io::Result<()> {
     writeln!(
         out,
         "{:<16} {:<14} {:>9} {:>9} {:>8} {:>7} {:>7} {:>7} {:>8}",
@@ -229,7 +230,11 @@ fn secs(what: &str, s: f64) -> anyhow::Result<Duration> {
     Duration::try_from_secs_f64(s).with_context(|| format!("{what} = {s} s"))
 }
 
-fn certs(dir: &std::path::Path, roles: &[String], out: &mut dyn Write) -> anyhow::Result<()> {
+fn certs(
+    dir: &std::path::Path,
+    roles: &[String],
+    out: &mut (dyn Write + Send),
+) -> anyhow::Result<()> {
     use fleetsim_zenoh_args::certs;
     let roles: Vec<&str> = if roles.is_empty() {
         certs::ROLES.to_vec()
@@ -371,6 +376,10 @@ fn step_commands(commands: &[String]) -> anyhow::Result<BTreeMap<String, Command
 }
 
 /// Run one command, writing its output to `out`.
+///
+/// Ctrl-C or SIGTERM while it runs ends the command (`fleetsim: interrupted`). The
+/// handlers are tokio's and stay installed once it returns: a process that calls `run`
+/// no longer ends on Ctrl-C by default.
 pub async fn run(args: Args, out: &mut (dyn Write + Send)) -> anyhow::Result<()> {
     if let Cmd::Certs { dir, roles } = &args.command {
         return certs(dir, roles, out);
@@ -425,6 +434,14 @@ async fn command(
                 .drive
                 .ok_or_else(|| anyhow::anyhow!("give --twist VX VY OMEGA or --cmd JSON"))?;
             let robot = world.robot(&id)?;
+            // The robot's own drive checks the command first, with the pure core the
+            // server steps with: a command out of the robot's range, or for another
+            // drive, fails here, before anything is sent.
+            let info = robot.info().await?;
+            let mut own = fleetsim_sim::World::new();
+            own.spawn(vec![info.spec], 0.0, 0.0)?;
+            own.check_command(&id, &c)
+                .with_context(|| format!("robot {id:?} refuses the command"))?;
             if lockstep(world).await? {
                 let dt = 1.0 / world.stats().await?[0].clock.step_hz;
                 let steps = (duration / dt).round().max(1.0) as u32;
@@ -433,8 +450,9 @@ async fn command(
                     .step(1, BTreeMap::from([(id.clone(), Command::Stop {})]))
                     .await?;
             } else {
-                // A put has no reply: the server reports a command it refuses (out of
-                // the robot's range, for another drive) on its events.
+                // A put has no reply: the server reports a command it refuses on its
+                // events (the robot despawned meanwhile, say). While this session
+                // controls the robot, a `not_controller` error is another session's.
                 let mut events = world.events().await?;
                 let ctl = robot.control().await?;
                 let period = secs("1 / --hz", 1.0 / hz)?;
@@ -449,7 +467,8 @@ async fn command(
                             _ = tokio::time::sleep_until(next) => break,
                             e = events.next() => match e {
                                 Some(Ok(e)) if e.kind == EventKind::Error
-                                    && e.robot.as_deref() == Some(id.as_str()) => {
+                                    && e.robot.as_deref() == Some(id.as_str())
+                                    && e.code != Some(ErrorCode::NotController) => {
                                     refused = Some(e);
                                     break;
                                 }
@@ -467,7 +486,7 @@ async fn command(
                 if let Some(e) = refused {
                     let code = e.code.map_or("error", |c| c.as_str());
                     anyhow::bail!(
-                        "server {} refused the command: {code}: {}",
+                        "server {} refused a command for {id:?}: {code}: {}",
                         e.server,
                         e.message
                     );
@@ -541,7 +560,7 @@ async fn command(
 }
 
 fn status(
-    out: &mut dyn Write,
+    out: &mut (dyn Write + Send),
     st: Vec<fleetsim_proto::control::ClockStatus>,
 ) -> std::io::Result<()> {
     for s in st {

@@ -117,8 +117,8 @@ async fn cli_commands_against_a_server() {
     );
     assert!(out.contains("mecanum"), "{out}");
 
-    // A put has no reply: a command the server refuses comes back from its events, and
-    // the drive fails with it (it exited 0 with the robot unmoved).
+    // A command out of the robot's range is refused by the robot's own drive model
+    // before anything is sent (it exited 0 with the robot unmoved).
     let err = cli(
         &ep,
         &w,
@@ -133,7 +133,49 @@ async fn cli_commands_against_a_server() {
     )
     .await
     .unwrap_err();
-    assert!(err.to_string().contains("out_of_range"), "{err}");
+    let err = format!("{err:#}");
+    assert!(
+        err.contains("refuses the command") && err.contains("out_of_range"),
+        "{err}"
+    );
+
+    // A put has no reply: a command the server refuses while the drive runs (its robot
+    // despawned) comes back from its events, and the drive fails with it.
+    let (client, world) = server.connect().await.unwrap();
+    let synchronous = world.robot("synchronous").unwrap();
+    let start = synchronous.state().await.unwrap().pose;
+    let (ep2, w2) = (ep.clone(), w.clone());
+    let drive = tokio::spawn(async move {
+        cli(
+            &ep2,
+            &w2,
+            &[
+                "drive",
+                "synchronous",
+                "--twist",
+                "0.2",
+                "0",
+                "0",
+                "--duration",
+                "60",
+            ],
+        )
+        .await
+    });
+    eventually("the drive to move the robot", || async {
+        let p = synchronous.state().await.ok()?.pose;
+        ((p.x - start.x).hypot(p.y - start.y) > 0.01).then_some(())
+    })
+    .await
+    .unwrap();
+    world.despawn(&["synchronous"]).await.unwrap();
+    let err = tokio::time::timeout(WAIT, drive)
+        .await
+        .expect("the drive ends once its robot is gone")
+        .unwrap()
+        .unwrap_err();
+    assert!(err.to_string().contains("unknown_robot"), "{err}");
+    client.close().await.unwrap();
 
     // Server errors come back with their code; no server gives a clear message.
     let err = cli(&ep, &w, &["despawn", "ghost"]).await.unwrap_err();
