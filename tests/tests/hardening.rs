@@ -429,37 +429,42 @@ async fn puts_while_the_server_is_busy_are_latest_per_robot_and_counted() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_bad_put_replaced_before_it_was_applied_is_still_refused_and_counted() {
-    let mut busy = Busy::start("replaced").await;
-    let world = busy.world.clone();
-    let robot = world.robot("d").unwrap();
-    // Wheel speeds past the robot's limit (out_of_range), then one good command.
-    let bad = 300u64;
-    for _ in 0..bad {
-        robot.wheels(50.0, 0.0).await.unwrap();
+    // The puts race the long request to the server: the first of them may arrive before
+    // it and be applied one by one. A try in which none was replaced tested nothing, and
+    // another one starts (on a fresh server).
+    for attempt in 1..=5 {
+        let mut busy = Busy::start(&format!("replaced{attempt}")).await;
+        let world = busy.world.clone();
+        let robot = world.robot("d").unwrap();
+        // Wheel speeds past the robot's limit (out_of_range), then one good command.
+        let bad = 300u64;
+        for _ in 0..bad {
+            robot.wheels(50.0, 0.0).await.unwrap();
+        }
+        robot.wheels(0.2, 0.2).await.unwrap();
+        busy.free().await;
+        let n = bad + 1;
+        // Each put is applied (the good one), or refused (every bad one, replaced or not).
+        let s = eventually("every bad put refused", || async {
+            let s = stats(&world).await;
+            let refused = s.errors.get(&ErrorCode::OutOfRange).copied().unwrap_or(0);
+            (s.commands == 1 && refused == bad).then_some(s)
+        })
+        .await
+        .unwrap();
+        assert_eq!(s.inbound.commands_received, n);
+        assert_eq!(s.inbound.commands_refused, bad);
+        assert_eq!(s.errors_total, bad);
+        // Replaced or not, a bad put never took effect: the robot holds the good one.
+        let frames = world.step(1, BTreeMap::new()).await.unwrap();
+        let d = &frames[0].robots[0];
+        assert!((d.twist.vx - 0.2).abs() < 1e-12, "{d:?}");
+        busy.server.stop().await.unwrap();
+        if s.inbound.commands_superseded > 0 {
+            return;
+        }
     }
-    robot.wheels(0.2, 0.2).await.unwrap();
-    busy.free().await;
-    let n = bad + 1;
-    // Each put is applied (the good one), or refused (every bad one, replaced or not).
-    let s = eventually("every bad put refused", || async {
-        let s = stats(&world).await;
-        let refused = s.errors.get(&ErrorCode::OutOfRange).copied().unwrap_or(0);
-        (s.commands == 1 && refused == bad).then_some(s)
-    })
-    .await
-    .unwrap();
-    assert_eq!(s.inbound.commands_received, n);
-    assert_eq!(s.inbound.commands_refused, bad);
-    assert_eq!(s.errors_total, bad);
-    // Replaced or not, a bad put never took effect: the robot holds the good one.
-    let frames = world.step(1, BTreeMap::new()).await.unwrap();
-    let d = &frames[0].robots[0];
-    assert!((d.twist.vx - 0.2).abs() < 1e-12, "{d:?}");
-    assert!(
-        s.inbound.commands_superseded > 0,
-        "no put was replaced: the test did not test replacement ({s:?})"
-    );
-    busy.server.stop().await.unwrap();
+    panic!("in 5 tries no put was replaced: the test did not test replacement");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
