@@ -178,7 +178,8 @@ impl ZenohArgs {
     /// fleet config's `[zenoh]` table, the embedded fleet's, or a built-in default)
     /// step aside, and only `--mode`, `--listen` and `--connect` override the file.
     /// A session put in client mode by `--mode client` listens on nothing unless
-    /// `--listen` says so (a Zenoh client takes no connections).
+    /// `--listen`, or the `--zenoh-config` file, says so (a Zenoh client takes no
+    /// connections).
     pub fn apply(&self, mut base: ZenohSettings) -> ZenohSettings {
         if self.config.is_some() {
             base.mode = None;
