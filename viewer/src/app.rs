@@ -321,7 +321,9 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     // The static geometry (a server without obstacles sends none); asked again when a
     // server that had not answered sends its first frame.
     let mut mapped: BTreeSet<String> = BTreeSet::new();
-    log_maps(&world, &mut logger, &mut mapped).await?;
+    if !stopped {
+        log_maps(&world, &mut logger, &mut mapped).await?;
+    }
     let mut frames = world.frames().await?;
     let mut events = world.events().await?;
     let mut odometry = world.odometry_of("*").await?;
@@ -334,12 +336,14 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     let demo_task = args
         .demo
         .then(|| tokio::spawn(drive_demo(world.clone(), specs.clone())));
-    say(format_args!(
-        "fleetsim-rerun: logging world {:?} ({} robots){}; Ctrl-C to stop",
-        args.world,
-        specs.len(),
-        if args.demo { " with demo motions" } else { "" }
-    ));
+    if !stopped {
+        say(format_args!(
+            "fleetsim-rerun: logging world {:?} ({} robots){}; Ctrl-C to stop",
+            args.world,
+            specs.len(),
+            if args.demo { " with demo motions" } else { "" }
+        ));
+    }
 
     let deadline = async move {
         match until {
