@@ -95,7 +95,10 @@ impl Server {
         let mut ev = self.new_event(EventKind::Error, e.message);
         ev.code = Some(e.code);
         ev.robot = robot.map(|r| echo(&r));
-        ev.key = key.map(|k| echo(&k));
+        // Keys come cut already: a refused put's by `Net::refuse`, which keeps it (cutting
+        // it again would count the bytes of the first cut's note), the others built here
+        // from valid ids.
+        ev.key = key;
         self.event(ev);
     }
 }

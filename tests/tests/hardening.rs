@@ -512,6 +512,15 @@ async fn echoed_input_is_cut_short() {
         .expect("an error event");
     let size = codec::encode(&ev).len();
     assert!(size < 1024, "a {size} byte event: {ev:?}");
+    // Its key is cut once, and says how many of its bytes it left out.
+    let shown = ev.key.as_deref().expect("the event names the key");
+    let (head, note) = shown.split_once('…').expect("the key is cut");
+    assert!(key.starts_with(head), "{shown}");
+    assert_eq!(
+        note,
+        format!(" ({} more bytes)", key.len() - head.len()),
+        "{shown}"
+    );
     server.stop().await.unwrap();
 }
 
