@@ -100,7 +100,20 @@ impl Validate for ControlRequest {
 impl Validate for DespawnRequest {
     fn validate(&self) -> Result<(), ProtoError> {
         crate::limits::count("ids", self.ids.len(), crate::limits::IDS_PER_REQUEST)?;
-        self.ids.iter().try_for_each(|id| validate_id(id))
+        let mut seen = std::collections::HashSet::with_capacity(self.ids.len());
+        for id in &self.ids {
+            validate_id(id)?;
+            if !seen.insert(id.as_str()) {
+                return Err(ProtoError::new(
+                    crate::ErrorCode::DuplicateId,
+                    format!(
+                        "robot {:?} is named twice in one despawn",
+                        crate::limits::echo(id)
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 }
 impl Validate for crate::state::Frame {
@@ -234,6 +247,19 @@ mod tests {
 
     fn code<T: DeserializeOwned + Validate + std::fmt::Debug>(s: &str) -> ErrorCode {
         decode::<T>(s.as_bytes()).expect_err("must fail").code
+    }
+
+    #[test]
+    fn a_despawn_names_each_robot_once() {
+        assert_eq!(
+            code::<DespawnRequest>(r#"{"ids":["n1","n2","n1"]}"#),
+            ErrorCode::DuplicateId
+        );
+        assert_eq!(
+            code::<DespawnRequest>(r#"{"ids":["a/b"]}"#),
+            ErrorCode::InvalidId
+        );
+        assert!(decode::<DespawnRequest>(br#"{"ids":["n1","n2"]}"#).is_ok());
     }
 
     #[test]
