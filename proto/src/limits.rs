@@ -86,7 +86,7 @@ pub fn count(field: &str, n: usize, limit: usize) -> Result<(), ProtoError> {
     } else {
         Err(ProtoError::new(
             ErrorCode::TooLarge,
-            format!("`{field}` names {n} items; at most {limit} per request"),
+            format!("`{field}` names {n} items; at most {limit}"),
         ))
     }
 }

@@ -81,9 +81,10 @@ impl Server {
                 )));
             }
         }
-        for s in &mine {
+        // Named as the world's own checks name a spec: its place and its id.
+        for (i, s) in mine.iter().enumerate() {
             fleetsim_proto::sensor::check_rates(&s.sensors, self.clock.step_hz)
-                .map_err(|e| Refusal::owned(e.at(format!("robot {:?}", s.id))))?;
+                .map_err(|e| Refusal::owned(e.at(format!("robot {i} ({:?})", echo(&s.id)))))?;
         }
         let stamp = self.stamp();
         let handles = self
