@@ -325,9 +325,8 @@ fn check(cmd: &Cmd) -> anyhow::Result<Checked> {
             fleetsim_sim::World::new().check_spawn(&checked.specs)?;
         }
         Cmd::Despawn { ids } => {
-            for id in ids {
-                validate_id(id)?;
-            }
+            use fleetsim_proto::codec::Validate as _;
+            fleetsim_proto::control::DespawnRequest { ids: ids.clone() }.validate()?;
         }
         Cmd::Drive { id, twist, cmd, .. } => {
             validate_id(id)?;

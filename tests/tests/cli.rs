@@ -235,7 +235,7 @@ async fn the_cli_refuses_bad_arguments_before_it_asks_a_server() {
     // No server listens here: each mistake must be caught on the command line, with
     // what the server would have said, not as "no server answered".
     let dead = endpoint(port());
-    let cases: [(&[&str], &str); 10] = [
+    let cases: [(&[&str], &str); 11] = [
         (&["mode", "warp"], "unknown mode"),
         (&["drive", "r", "--cmd", "{bad"], "bad command"),
         (
@@ -249,6 +249,7 @@ async fn the_cli_refuses_bad_arguments_before_it_asks_a_server() {
         ),
         (&["drive", "a b", "--twist", "0", "0", "0"], "invalid_id"),
         (&["despawn", "a/b"], "invalid_id"),
+        (&["despawn", "a", "b", "a"], "duplicate_id"),
         (&["spawn", "--toml", "/nonexistent/robots.toml"], "reading"),
         (
             &[
