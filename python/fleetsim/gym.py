@@ -11,17 +11,24 @@ first lidar's ranges (no return → ``range_max``; too near, nearer than ``range
 0).
 
 Each environment owns the robots it names: it spawns them at ``reset`` (despawning any of
-the same ids first), so two environments on one world need different ids. ``reset`` does
-not reset the world's time.
+the same ids first). ``reset`` does not reset the world's time. Each action is one
+lockstep ``step`` of the **whole world**: two environments on one world step each other's
+robots too (on their held commands), so give each environment a world of its own (its
+own server) for independent episodes.
 
 **Action**: the universal body twist, ``[v_x, ω]`` for a drive that cannot move sideways,
 ``[v_x, v_y, ω]`` for an omnidirectional one, within the ``twist_max`` the server reports
-for the robot (its drive's own inverse kinematics and limits). Each action holds for
-``steps_per_action`` steps.
+for the robot (its drive's own inverse kinematics and limits), clipped into them; an
+action of another shape, or with a NaN or infinite component, is a ``ValueError``. Each
+action holds for ``steps_per_action`` steps.
+
+An environment given an ``endpoint`` (no ``world``) opens its own session, and ``close``
+closes it.
 
 **Reward and termination** are callbacks ``reward_fn(info) -> float`` and
 ``termination_fn(info) -> bool`` of the step's ``info`` (``distance``, ``progress``
-(distance gained this action), ``stalled``, ``state``). The defaults: reward =
+(distance gained this action), ``reached`` (``distance`` ≤ ``goal_tolerance``),
+``stalled``, ``state``). The defaults: reward =
 ``progress − 0.01``, plus 1 on reaching the goal; terminated once ``distance`` ≤
 ``goal_tolerance``. Truncated after ``max_episode_steps`` actions.
 """
@@ -65,6 +72,7 @@ class _Agent:
         self.lidar = lidars[0] if lidars else None
         self.distance = 0.0
         self.twist_max: dict | None = None
+        self._action_space: spaces.Box | None = None
 
     def spawn(self, pose: dict) -> None:
         if self.world.robots(id=self.id):
@@ -78,18 +86,30 @@ class _Agent:
         return bool(self.twist_max and self.twist_max["vy"] > 0.0)
 
     def action_space(self) -> spaces.Box:
+        """The box of `twist_max` (kept once the server has reported it)."""
+        if self._action_space is not None:
+            return self._action_space
         m = self.twist_max or {"vx": 1.0, "vy": 0.0, "omega": 1.0}
         high = [m["vx"], m["vy"], m["omega"]] if self.holonomic else [m["vx"], m["omega"]]
         high = np.array(high, dtype=np.float32)
-        return spaces.Box(-high, high, dtype=np.float32)
+        space = spaces.Box(-high, high, dtype=np.float32)
+        if self.twist_max is not None:
+            self._action_space = space
+        return space
 
     def observation_space(self) -> spaces.Box:
         beams = int(self.lidar["beams"]) if self.lidar else 0
         return spaces.Box(-np.inf, np.inf, shape=(5 + beams,), dtype=np.float32)
 
     def command(self, action: np.ndarray) -> dict:
-        a = np.clip(np.asarray(action, dtype=np.float64), self.action_space().low,
-                    self.action_space().high)
+        space = self.action_space()
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != space.shape:
+            raise ValueError(f"the action for {self.id!r} has shape {a.shape}; "
+                             f"its action space's is {space.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"the action for {self.id!r} is not finite: {a.tolist()}")
+        a = np.clip(a, space.low, space.high)
         if self.holonomic:
             return {"type": "twist", "vx": float(a[0]), "vy": float(a[1]), "omega": float(a[2])}
         return {"type": "twist", "vx": float(a[0]), "omega": float(a[1])}
@@ -101,7 +121,7 @@ class _Agent:
         c, sn = math.cos(s["theta"]), math.sin(s["theta"])
         obs = [c * dx + sn * dy, -sn * dx + c * dy, s["vx"], s["vy"], s["omega"]]
         if self.lidar:
-            scan = scans.get(self.id)
+            scan = scans.get((self.id, self.lidar["id"]))
             rmax = float(self.lidar["range_max"])
             ranges = [rmax] * int(self.lidar["beams"]) if scan is None else [
                 rmax if r is None else max(0.0, float(r)) for r in scan["ranges"]]
@@ -117,7 +137,20 @@ class _Agent:
 
 
 def _scans(frame) -> dict:
-    return {s["robot"]: s for s in frame.scans}
+    """The frame's scans by (robot, sensor)."""
+    return {(s["robot"], s["sensor"]): s for s in frame.scans}
+
+
+def _open(world: World | None, endpoint: str, world_name: str):
+    """`world`, or a world on a session of the environment's own (returned to close)."""
+    if world is not None:
+        return world, None
+    client = connect(endpoint)
+    try:
+        return client.world(world_name), client
+    except BaseException:
+        client.close()
+        raise
 
 
 class RobotEnv(gymnasium.Env):
@@ -135,7 +168,7 @@ class RobotEnv(gymnasium.Env):
                  max_episode_steps: int = 200,
                  reward_fn: Callable[[Info], float] = default_reward,
                  termination_fn: Callable[[Info], bool] = default_termination):
-        self.world = world or connect(endpoint).world(world_name)
+        self.world, self._client = _open(world, endpoint, world_name)
         spec = dict(spec or {"drive": DIFFERENTIAL}, id=robot_id)
         self.agent = _Agent(self.world, spec, goal, goal_tolerance)
         self.start, self.start_noise = start, start_noise
@@ -177,6 +210,7 @@ class RobotEnv(gymnasium.Env):
             self.world.despawn(self.agent.id)
         except Exception:  # noqa: BLE001 — closing must not fail on a gone server
             pass
+        _close(self)
 
 
 try:
@@ -200,7 +234,7 @@ class FleetEnv(ParallelEnv):
                  max_episode_steps: int = 200,
                  reward_fn: Callable[[Info], float] = default_reward,
                  termination_fn: Callable[[Info], bool] = default_termination):
-        self.world = world or connect(endpoint).world(world_name)
+        self.world, self._client = _open(world, endpoint, world_name)
         specs = specs or [{"drive": DIFFERENTIAL} for _ in range(n)]
         self._starts: dict[str, tuple[float, float, float]] = {}
         self._agents: dict[str, _Agent] = {}
@@ -278,4 +312,15 @@ class FleetEnv(ParallelEnv):
         try:
             self.world.despawn(*self.possible_agents)
         except Exception:  # noqa: BLE001 — closing must not fail on a gone server
+            pass
+        _close(self)
+
+
+def _close(env) -> None:
+    """Close the session an environment opened itself (none when it was given a world)."""
+    client, env._client = env._client, None
+    if client is not None:
+        try:
+            client.close()
+        except Exception:  # noqa: BLE001 — a session already closed
             pass

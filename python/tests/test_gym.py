@@ -68,15 +68,49 @@ def test_fleet_env_passes_pettingzoos_parallel_api_test(world):
         env.close()
 
 
-def test_a_lidar_robot_observes_its_ranges(world):
+def test_a_lidar_robot_observes_its_first_lidars_ranges(world):
+    lidar = {"type": "lidar", "pose": [0.0, 0.0, 0.0], "fov": 1.0, "range_min": 0.05,
+             "rate_hz": 100.0}
+    # Two lidars: the observation holds the first one's 5 ranges, not the second's 7.
     spec = {"drive": {"type": "omni3", "wheel_radius": 0.03, "base_radius": 0.15},
-            "sensors": [{"type": "lidar", "id": "front", "pose": [0.0, 0.0, 0.0], "fov": 1.0,
-                         "beams": 5, "range_min": 0.05, "range_max": 4.0, "rate_hz": 100.0}]}
+            "sensors": [dict(lidar, id="front", beams=5, range_max=4.0),
+                        dict(lidar, id="rear", beams=7, range_max=3.0)]}
     env = RobotEnv(world, spec=spec, robot_id="gym-lidar", start=(230.0, 0.0, 0.0),
                    start_noise=0.0, goal=(231.0, 0.0))
     try:
         obs, _ = env.reset(seed=0)
         assert env.observation_space.shape == (10,) and env.action_space.shape == (3,)
         assert obs.shape == (10,) and obs[5:].tolist() == [4.0] * 5  # nothing in range
+        obs, *_ = env.step(np.zeros(3, dtype=np.float32))
+        assert env.observation_space.contains(obs), obs.shape
     finally:
         env.close()
+
+
+def test_a_bad_action_is_a_value_error(world):
+    env = RobotEnv(world, robot_id="gym-bad", start=(240.0, 0.0, 0.0), goal=(242.0, 0.0))
+    try:
+        env.reset(seed=0)
+        for action in (np.array([0.7]), 0.7, np.zeros(3), np.zeros((2, 1))):
+            with pytest.raises(ValueError, match="shape"):
+                env.step(action)
+        with pytest.raises(ValueError, match="not finite"):
+            env.step(np.array([np.nan, 0.0]))
+    finally:
+        env.close()
+
+
+def test_an_environment_closes_the_session_it_opened():
+    env = RobotEnv(endpoint=ENDPOINT, world_name=WORLD, robot_id="gym-own",
+                   start=(250.0, 0.0, 0.0), goal=(252.0, 0.0))
+    client = env._client
+    assert client is not None
+    env.close()
+    assert client.session.is_closed()
+    # One given a world leaves its session open.
+    with fleetsim.connect(ENDPOINT) as c:
+        env = RobotEnv(c.world(WORLD), robot_id="gym-given", start=(255.0, 0.0, 0.0),
+                       goal=(257.0, 0.0))
+        env.close()
+        assert not c.session.is_closed()
+        c.world(WORLD).set_mode("realtime")
