@@ -88,11 +88,13 @@ class Batch:
         return self.add("ackermann_rate", ids, v=v, steer_rate=steer_rate)
 
     def omni3(self, ids: Sequence[str], wheels) -> "Batch":
-        w = np.asarray(wheels, dtype="<f8").reshape(-1, 3)
+        """`wheels`: one row of 3 wheel speeds per robot, shape (len(ids), 3)."""
+        w = _rows(wheels, len(ids), 3)
         return self.add("omni3", ids, w1=w[:, 0], w2=w[:, 1], w3=w[:, 2])
 
     def mecanum(self, ids: Sequence[str], wheels) -> "Batch":
-        w = np.asarray(wheels, dtype="<f8").reshape(-1, 4)
+        """`wheels`: one row of 4 wheel speeds per robot, shape (len(ids), 4)."""
+        w = _rows(wheels, len(ids), 4)
         return self.add("mecanum", ids, w1=w[:, 0], w2=w[:, 1], w3=w[:, 2], w4=w[:, 3])
 
     def __len__(self) -> int:
@@ -119,4 +121,18 @@ class Batch:
 
     def encode_step(self, steps: int) -> bytes:
         """A binary lockstep step of `steps` steps with these commands (`FSQ1`)."""
+        if not 0 <= steps < 2**32:
+            raise ValueError(f"steps = {steps}: a step count is 0 to 2³² − 1 "
+                             "(the server takes 1 to 1,000,000)")
         return b"FSQ1" + struct.pack("<I", steps) + self._body()
+
+
+def _rows(values, n: int, k: int) -> np.ndarray:
+    """`values` as `n` rows of `k` (one row, for `n` = 1, may be given flat)."""
+    w = np.asarray(values, dtype="<f8")
+    if w.shape == (k,) and n == 1:
+        w = w.reshape(1, k)
+    if w.shape != (n, k):
+        raise ValueError(f"wheel speeds of shape {w.shape}; expected ({n}, {k}), "
+                         f"one row of {k} per robot")
+    return w

@@ -11,7 +11,7 @@ import numpy as np
 import zenoh
 
 from .batch import BATCH_ENCODING, Batch
-from .errors import FleetsimError, NoServerError, from_reply
+from .errors import FleetsimError, NonFiniteError, NoServerError, UnknownRobotError, from_reply
 from .frames import Frame, decode_frame, frame_from_json, states_from_json
 
 Json = dict[str, Any]
@@ -41,6 +41,15 @@ def connect(*endpoints: str, mode: str = "peer", listen: Sequence[str] = (),
     conf = zenoh_config(endpoints or (DEFAULT_ENDPOINT,), mode, listen, config,
                         multicast_scouting)
     return Client(zenoh.open(conf), timeout)
+
+
+def _json(payload: Any) -> str:
+    """`payload` as JSON; a NaN or infinite number is refused here, as the server would
+    refuse it (:class:`~fleetsim.errors.NonFiniteError`)."""
+    try:
+        return json.dumps(payload, allow_nan=False)
+    except ValueError as e:
+        raise NonFiniteError(f"{e} (in {payload!r:.200})") from None
 
 
 class Client:
@@ -90,16 +99,17 @@ class World:
         return {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
 
     def query(self, verb: str, payload: Any = None, params: str = "",
-              server: str = "*") -> list[Json]:
-        """Every live server's reply to `verb`; the first error reply raises its
-        :class:`~fleetsim.errors.FleetsimError` subclass."""
+              server: str = "*", timeout: float | None = None) -> list[Json]:
+        """Every live server's reply to `verb` within `timeout` s (default the client's);
+        the first error reply raises its :class:`~fleetsim.errors.FleetsimError`
+        subclass."""
         selector = f"{self.prefix}/{verb}/{server}" + (f"?{params}" if params else "")
         kwargs: dict[str, Any] = {}
         if payload is not None:
-            kwargs["payload"] = json.dumps(payload, allow_nan=False)
+            kwargs["payload"] = _json(payload)
         replies = list(self.session.get(selector, target=zenoh.QueryTarget.ALL,
                                         consolidation=zenoh.ConsolidationMode.NONE,
-                                        timeout=self.client.timeout, **kwargs))
+                                        timeout=timeout or self.client.timeout, **kwargs))
         live = self.servers()
         out: list[Json] = []
         error: FleetsimError | None = None
@@ -128,6 +138,7 @@ class World:
             except NoServerError:
                 if time.monotonic() > deadline:
                     raise
+                time.sleep(0.1)
 
     def spawn(self, *specs: Json) -> list[str]:
         """Spawn robots from specs (PROTOCOL.md, `spawn`); their ids."""
@@ -151,9 +162,9 @@ class World:
     def stats(self) -> list[Json]:
         return self.query("stats")
 
-    def control(self, request: Json) -> list[Json]:
+    def control(self, request: Json, timeout: float | None = None) -> list[Json]:
         """A control request (PROTOCOL.md, `control`): each server's reply."""
-        return self.query("control", request)
+        return self.query("control", request, timeout=timeout)
 
     def set_mode(self, mode: str) -> list[Json]:
         """`realtime`, `fast` or `lockstep`."""
@@ -169,29 +180,31 @@ class World:
         return self.control({"op": "reset"})
 
     def step(self, steps: int = 1, commands: Mapping[str, Json] | None = None,
-             scans: Sequence[str] = ()) -> Frame:
+             scans: Sequence[str] = (), timeout: float | None = None) -> Frame:
         """Lockstep: apply `commands` (robot id → command), take `steps` steps, and
         return every server's robots (and the latest scans of the robots `scans` names)
-        as one :class:`Frame`."""
+        as one :class:`Frame`. A step that takes longer than the client's timeout (many
+        steps of a large fleet) needs a `timeout` of its own."""
         req: Json = {"op": "step", "steps": steps, "commands": dict(commands or {})}
         if scans:
             req["scans"] = list(scans)
-        frames = [frame_from_json(f) for f in self.control(req)]
+        frames = [frame_from_json(f) for f in self.control(req, timeout)]
         return Frame(",".join(f.server for f in frames), max(f.step for f in frames),
                      max(f.time for f in frames),
                      np.concatenate([f.states for f in frames]),
                      [s for f in frames for s in f.scans])
 
-    def step_batch(self, steps: int, batch: Batch | None = None) -> Frame:
+    def step_batch(self, steps: int, batch: Batch | None = None,
+                   timeout: float | None = None) -> Frame:
         """Lockstep, binary both ways: apply `batch`, take `steps` steps, and return every
         server's robots from replies in the world's frame encoding (a `columns` world's
-        are read without a loop). No scans."""
+        are read without a loop). No scans. `timeout` as for :meth:`step`."""
         payload = (batch or Batch()).encode_step(steps)
         replies = list(self.session.get(f"{self.prefix}/control/*", payload=payload,
                                         encoding=BATCH_ENCODING,
                                         target=zenoh.QueryTarget.ALL,
                                         consolidation=zenoh.ConsolidationMode.NONE,
-                                        timeout=self.client.timeout))
+                                        timeout=timeout or self.client.timeout))
         frames: list[Frame] = []
         for r in replies:
             if r.ok is not None:
@@ -258,8 +271,7 @@ class Robot:
 
     def command(self, command: Json) -> None:
         """Put one command, with this session's controller tag as attachment."""
-        self.world.session.put(self.world.robot_key(self.id, "cmd"),
-                               json.dumps(command, allow_nan=False),
+        self.world.session.put(self.world.robot_key(self.id, "cmd"), _json(command),
                                attachment=self.world.client.tag)
 
     def twist(self, vx: float = 0.0, vy: float = 0.0, omega: float = 0.0) -> None:
@@ -295,7 +307,10 @@ class Robot:
 
     def state(self) -> np.void:
         """The robot's current state (a :data:`STATE_DTYPE` row)."""
-        return self.world.states(id=self.id)[0]
+        states = self.world.states(id=self.id)
+        if len(states) == 0:
+            raise UnknownRobotError(f"no robot {self.id!r} in world {self.world.name!r}")
+        return states[0]
 
     def control(self) -> "Controller":
         """Exclusive control while the returned context lives: a liveliness token

@@ -81,8 +81,19 @@ def test_server_errors_raise_their_exception_classes(world):
             world.step(1)
     finally:
         world.despawn("py-dup")
-    with pytest.raises(ValueError):  # NaN never leaves this client
+    # NaN never leaves this client: refused here with the server's own error class.
+    with pytest.raises(fleetsim.NonFiniteError):
         world.robot("py-dup").twist(vx=math.nan)
+    with pytest.raises(fleetsim.NonFiniteError):
+        world.step(1, {"py-dup": {"type": "twist", "vx": math.inf}})
+    # A robot that is not there is an UnknownRobotError, not an empty row.
+    with pytest.raises(fleetsim.UnknownRobotError):
+        world.robot("py-dup").state()
+    # Steps and wheel rows of the wrong shape are refused before anything is sent.
+    with pytest.raises(ValueError, match="step count"):
+        world.step_batch(-1)
+    with pytest.raises(ValueError, match=r"expected \(2, 3\)"):
+        fleetsim.Batch().omni3(["a", "b"], np.zeros((3, 2)))
 
 
 def test_lockstep_twist_follows_the_exact_arc(world):
