@@ -192,46 +192,64 @@ pub enum Layout {
 /// (the config then fails with `occupied`).
 pub const RANDOM_TRIES: usize = 1000;
 
-/// Whether `spec` (contact on) stands free of everything `placer` holds.
-fn free(placer: &fleetsim_sim::collide::Placer, spec: &RobotSpec) -> bool {
-    if spec.collisions == Some(fleetsim_proto::geometry::Collisions::Off) {
-        return true;
-    }
-    match Model::new(&spec.drive) {
-        Ok(m) => placer
-            .blocker(&fleetsim_sim::World::shape_of(spec, &m).moved(&spec.pose.to_isometry()))
-            .is_none(),
-        Err(_) => true,
-    }
+/// Where a config's robots stand, for those that take part in contact: each robot's
+/// own setting, else the world's (`on`).
+pub struct Placing<'a> {
+    placer: fleetsim_sim::collide::Placer<'a>,
+    on: bool,
 }
 
-/// Add `spec`'s footprint to `placer` (contact on).
-fn place(placer: &mut fleetsim_sim::collide::Placer, spec: &RobotSpec) {
-    if spec.collisions == Some(fleetsim_proto::geometry::Collisions::Off) {
-        return;
+impl Placing<'_> {
+    fn takes_part(&self, spec: &RobotSpec) -> bool {
+        spec.collisions
+            .map_or(self.on, |c| c == fleetsim_proto::geometry::Collisions::Stop)
     }
-    if let Ok(m) = Model::new(&spec.drive) {
-        let shape = fleetsim_sim::World::shape_of(spec, &m).moved(&spec.pose.to_isometry());
-        placer.put(shape, format!("robot {:?}", spec.id));
+
+    /// `spec`'s footprint at its pose, if it takes part in contact.
+    fn shape(&self, spec: &RobotSpec) -> Option<fleetsim_sim::collide::shape::Shape> {
+        if !self.takes_part(spec) {
+            return None;
+        }
+        let m = Model::new(&spec.drive).ok()?;
+        Some(fleetsim_sim::World::shape_of(spec, &m).moved(&spec.pose.to_isometry()))
+    }
+
+    /// Whether `spec` stands free of everything placed (always, if it takes no part).
+    fn free(&self, spec: &RobotSpec) -> bool {
+        self.shape(spec)
+            .is_none_or(|shape| self.placer.blocker(&shape).is_none())
+    }
+
+    /// Add `spec`'s footprint (if it takes part).
+    fn place(&mut self, spec: &RobotSpec) {
+        if let Some(shape) = self.shape(spec) {
+            self.placer.put(shape, format!("robot {:?}", spec.id));
+        }
     }
 }
 
 /// An error in a fleet config, pointing at the line and field where possible.
+///
+/// Each message is whole (it says its cause), and has no `source`: a chain of causes
+/// printed under it (anyhow's `Caused by:`) would say the same again.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read {path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    #[error("cannot read {path}: {error}")]
+    Io { path: String, error: std::io::Error },
     #[error("{0}")]
-    Toml(#[from] toml::de::Error),
-    #[error("{}{place}: {source}", line.map(|l| format!("line {l}: ")).unwrap_or_default())]
+    Toml(toml::de::Error),
+    #[error("{}{place}: {error}", line.map(|l| format!("line {l}: ")).unwrap_or_default())]
     Invalid {
         line: Option<usize>,
         place: String,
-        source: ProtoError,
+        error: ProtoError,
     },
+}
+
+impl From<toml::de::Error> for ConfigError {
+    fn from(e: toml::de::Error) -> Self {
+        ConfigError::Toml(e)
+    }
 }
 
 impl Config {
@@ -241,9 +259,9 @@ impl Config {
     }
 
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Io {
             path: path.display().to_string(),
-            source,
+            error,
         })?;
         Config::parse_at(&text, path.parent())
     }
@@ -264,12 +282,9 @@ impl Config {
         let line = |span: Option<&toml::Spanned<toml::Value>>| {
             span.map(|s| 1 + text[..s.span().start.min(text.len())].matches('\n').count())
         };
-        let invalid =
-            |line: Option<usize>, place: String, source: ProtoError| ConfigError::Invalid {
-                line,
-                place,
-                source,
-            };
+        let invalid = |line: Option<usize>, place: String, error: ProtoError| {
+            ConfigError::Invalid { line, place, error }
+        };
         config
             .world
             .validate()
@@ -351,16 +366,17 @@ impl Config {
             Some(s) if !s.is_empty() => fleetsim_proto::geometry::Collisions::Stop,
             _ => fleetsim_proto::geometry::Collisions::Off,
         }) == fleetsim_proto::geometry::Collisions::Stop;
-        let mut placer = on.then(|| fleetsim_sim::collide::Placer::new(statics.as_ref()));
+        let mut placing = Placing {
+            placer: fleetsim_sim::collide::Placer::new(statics.as_ref()),
+            on,
+        };
         let mut out = Vec::new();
         for r in &self.robots {
-            if let Some(p) = placer.as_mut() {
-                place(p, r);
-            }
+            placing.place(r);
             out.push(r.clone());
         }
         for (i, f) in self.fleets.iter().enumerate() {
-            out.extend(f.specs_placed(self.world.seed, i as u64, placer.as_mut()));
+            out.extend(f.specs_placed(self.world.seed, i as u64, Some(&mut placing)));
         }
         out
     }
@@ -448,7 +464,7 @@ impl FleetConfig {
         &self,
         seed: u64,
         stream: u64,
-        mut placer: Option<&mut fleetsim_sim::collide::Placer>,
+        mut placing: Option<&mut Placing<'_>>,
     ) -> Vec<RobotSpec> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(stream);
@@ -456,13 +472,13 @@ impl FleetConfig {
         (0..self.count)
             .map(|i| {
                 let mut spec = self.spec(i, &mut rng);
-                if let Some(p) = placer.as_deref_mut() {
+                if let Some(p) = placing.as_deref_mut() {
                     let mut tries = 1;
-                    while random && tries < RANDOM_TRIES && !free(p, &spec) {
+                    while random && tries < RANDOM_TRIES && !p.free(&spec) {
                         spec.pose = self.pose(i, &mut rng);
                         tries += 1;
                     }
-                    place(p, &spec);
+                    p.place(&spec);
                 }
                 spec
             })
@@ -720,6 +736,17 @@ mod tests {
         assert!(e.starts_with("line 3: [[fleet]] #1 (\"g\")"), "{e}");
         Config::parse(&tight.replace("spacing = 0.1", "spacing = 1.0"))
             .expect("a grid wide enough");
+        // The fleet's own contact setting counts as the world's does.
+        let own = tight
+            .replace("collisions = \"stop\"\n", "")
+            .replace("count = 4\n", "count = 4\ncollisions = \"stop\"\n");
+        assert!(!own.starts_with("[world]\ncollisions"), "{own}");
+        let e = Config::parse(&own)
+            .expect_err("a grid too tight, contact on for the fleet")
+            .to_string();
+        assert!(e.contains("occupied"), "{e}");
+        Config::parse(&own.replace("collisions = \"stop\"", "collisions = \"off\""))
+            .expect("the fleet passes through itself");
         // A fleet's footprint is checked with the fleet's table.
         let e = Config::parse(&tight.replace(
             "spacing = 0.1 }",

@@ -410,7 +410,8 @@ impl World {
         models: &[crate::Model],
     ) -> Result<(), ProtoError> {
         let c = &self.contact;
-        if !c.active() {
+        // Contact off, and no new robot turns it on for itself.
+        if !c.active() && !specs.iter().any(|s| c.takes_part(s.collisions)) {
             return Ok(());
         }
         // Everyone standing (other servers' robots too, where they were last seen), then
