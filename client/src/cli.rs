@@ -585,5 +585,16 @@ pub fn main() -> anyhow::Result<()> {
         .enable_all()
         .build()?;
     let mut stdout = std::io::stdout();
-    rt.block_on(run(args, &mut stdout))
+    match rt.block_on(run(args, &mut stdout)) {
+        // The reader went away (`fleetsim stats | head`): done, as other tools are.
+        Err(e)
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) =>
+        {
+            Ok(())
+        }
+        r => r,
+    }
 }
