@@ -97,7 +97,10 @@ impl ZenohSettings {
     /// The endpoints the session listens on: [`listen`](Self::listen), or else its
     /// Zenoh file's `listen/endpoints`.
     pub fn listen_endpoints(&self) -> Result<Vec<String>, ZenohArgsError> {
-        Ok(support::endpoints(&self.to_config()?, "listen/endpoints"))
+        Ok(support::mode_endpoints(
+            &self.to_config()?,
+            "listen/endpoints",
+        ))
     }
 
     /// Build the Zenoh config, refusing options this build does not support
@@ -244,6 +247,32 @@ mod tests {
         let s = args.apply(ZenohSettings::server_default());
         assert!(s.multicast_scouting);
         assert_eq!(s.listen, vec!["tcp/127.0.0.1:9000".to_string()]);
+    }
+
+    #[test]
+    fn a_client_config_file_without_endpoints_listens_on_nothing() {
+        let dir =
+            std::env::temp_dir().join(format!("fleetsim-zenoh-args-c-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let file = dir.join("client.json5");
+        std::fs::write(
+            &file,
+            r#"{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:9004"] } }"#,
+        )
+        .expect("write");
+        let args = ZenohArgs {
+            config: Some(file.clone()),
+            ..ZenohArgs::default()
+        };
+        // Zenoh's defaults list endpoints for routers and peers; a client uses none.
+        let s = args.apply(ZenohSettings::server_default());
+        assert_eq!(s.listen_endpoints().expect("valid"), Vec::<String>::new());
+        std::fs::write(&file, r#"{ mode: "peer" }"#).expect("write");
+        let s = args.apply(ZenohSettings::server_default());
+        assert!(
+            !s.listen_endpoints().expect("valid").is_empty(),
+            "a peer's default listener"
+        );
     }
 
     #[test]

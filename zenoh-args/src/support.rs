@@ -74,6 +74,25 @@ pub(crate) fn endpoints(c: &zenoh::Config, key: &str) -> Vec<String> {
     found
 }
 
+/// The endpoint strings of `key` that the config's own mode uses: where a list is given
+/// per mode (`{ router: [...], peer: [...], client: [...] }`, Zenoh's defaults), its
+/// mode's list (Zenoh's default mode is peer).
+pub(crate) fn mode_endpoints(c: &zenoh::Config, key: &str) -> Vec<String> {
+    let v = match json(c, key) {
+        Value::Object(mut per_mode) => {
+            let mode = match json(c, "mode") {
+                Value::String(m) => m,
+                _ => "peer".to_string(),
+            };
+            per_mode.remove(&mode).unwrap_or(Value::Null)
+        }
+        v => v,
+    };
+    let mut found = Vec::new();
+    strings(&v, &mut found);
+    found
+}
+
 fn json(c: &zenoh::Config, key: &str) -> Value {
     c.get_json(key)
         .ok()
