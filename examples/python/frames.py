@@ -11,6 +11,11 @@ parser.add_argument("--count", type=int, default=5, help="frames to print (0: fo
 args = parser.parse_args()
 
 world = fleetsim.World.connect(args.endpoint, args.world)
+# A world in lockstep publishes a frame only after a step: say so, not wait in silence.
+lockstep = [s["server"] for s in world.stats() if s["clock"]["mode"] == "lockstep"]
+if lockstep:
+    print(f"servers {', '.join(lockstep)} of world {args.world!r} are in lockstep: frames come "
+          "only with steps (`fleetsim mode realtime` to watch them run)")
 frames = world.subscribe(f"{world.prefix}/frame/*")
 seen = 0
 for sample in frames:
