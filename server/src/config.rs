@@ -199,6 +199,14 @@ pub struct Placing<'a> {
     on: bool,
 }
 
+impl std::fmt::Debug for Placing<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Placing")
+            .field("on", &self.on)
+            .finish_non_exhaustive()
+    }
+}
+
 impl Placing<'_> {
     fn takes_part(&self, spec: &RobotSpec) -> bool {
         spec.collisions
