@@ -519,7 +519,11 @@ async fn command(
         Cmd::Watch { pattern, count, hz } => {
             let mut sub = world.states_of(&pattern).await?;
             let mut latest: BTreeMap<String, RobotState> = BTreeMap::new();
-            let mut tick = tokio::time::interval(secs("1 / --hz", 1.0 / hz)?);
+            // The first refresh one period in, when states have come (not at once, on
+            // an empty table).
+            let period = secs("1 / --hz", 1.0 / hz)?;
+            let now = tokio::time::Instant::now();
+            let mut tick = tokio::time::interval_at(now.checked_add(period).unwrap_or(now), period);
             let mut shown = 0;
             loop {
                 tokio::select! {
