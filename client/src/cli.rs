@@ -254,6 +254,8 @@ fn certs(
     Ok(())
 }
 
+const NO_DRIVE_COMMAND: &str = "give --twist VX VY OMEGA or --cmd JSON";
+
 /// The command a `drive` sends: its twist, or its JSON.
 fn drive_command(twist: &Option<Vec<f64>>, cmd: &Option<String>) -> anyhow::Result<Command> {
     match (twist, cmd) {
@@ -263,7 +265,7 @@ fn drive_command(twist: &Option<Vec<f64>>, cmd: &Option<String>) -> anyhow::Resu
             omega: t[2],
         }),
         (None, Some(json)) => parse_command(json),
-        (None, None) => anyhow::bail!("give --twist VX VY OMEGA or --cmd JSON"),
+        (None, None) => anyhow::bail!(NO_DRIVE_COMMAND),
     }
 }
 
@@ -431,7 +433,7 @@ async fn command(
         } => {
             let c = checked
                 .drive
-                .ok_or_else(|| anyhow::anyhow!("give --twist VX VY OMEGA or --cmd JSON"))?;
+                .ok_or_else(|| anyhow::anyhow!(NO_DRIVE_COMMAND))?;
             let robot = world.robot(&id)?;
             // The robot's own drive checks the command first, with the pure core the
             // server steps with: a command out of the robot's range, or for another

@@ -339,3 +339,20 @@ pub enum Collisions {
     /// A robot stops at first contact (PROTOCOL.md §4, "Contact").
     Stop,
 }
+
+impl Collisions {
+    /// A world's setting: the one it names, else `stop` if it has obstacles.
+    pub fn of_world(named: Option<Collisions>, has_obstacles: bool) -> Collisions {
+        named.unwrap_or(if has_obstacles {
+            Collisions::Stop
+        } else {
+            Collisions::Off
+        })
+    }
+
+    /// Whether a robot with its own setting `own` (none: the world's `world`) takes part
+    /// in contact.
+    pub fn takes_part(own: Option<Collisions>, world: Collisions) -> bool {
+        own.unwrap_or(world) == Collisions::Stop
+    }
+}

@@ -2,6 +2,7 @@
 
 use fleetsim_proto::control::ClockMode;
 use fleetsim_proto::error::{non_negative, positive};
+use fleetsim_proto::geometry::Collisions;
 use fleetsim_proto::spec::validate_id;
 use fleetsim_proto::{DriveSpec, ErrorCode, Pose, ProtoError, RobotSpec};
 use fleetsim_sim::Model;
@@ -85,7 +86,7 @@ pub struct WorldConfig {
     /// Contact: `off` or `stop`; absent: `stop` when the world has obstacles, else `off`
     /// (PROTOCOL.md §4, "Contact").
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub collisions: Option<fleetsim_proto::geometry::Collisions>,
+    pub collisions: Option<Collisions>,
 }
 
 impl Default for WorldConfig {
@@ -153,7 +154,7 @@ pub struct FleetConfig {
     pub footprint: Option<fleetsim_proto::geometry::Footprint>,
     /// Contact for the fleet's robots; absent: the world's setting.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub collisions: Option<fleetsim_proto::geometry::Collisions>,
+    pub collisions: Option<Collisions>,
     /// Sensors every robot of the fleet carries (each with its own noise stream).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub sensors: Vec<fleetsim_proto::sensor::SensorSpec>,
@@ -193,29 +194,24 @@ pub enum Layout {
 pub const RANDOM_TRIES: usize = 1000;
 
 /// Where a config's robots stand, for those that take part in contact: each robot's
-/// own setting, else the world's (`on`).
+/// own setting, else the world's.
 pub struct Placing<'a> {
     placer: fleetsim_sim::collide::Placer<'a>,
-    on: bool,
+    world: Collisions,
 }
 
 impl std::fmt::Debug for Placing<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Placing")
-            .field("on", &self.on)
+            .field("world", &self.world)
             .finish_non_exhaustive()
     }
 }
 
 impl Placing<'_> {
-    fn takes_part(&self, spec: &RobotSpec) -> bool {
-        spec.collisions
-            .map_or(self.on, |c| c == fleetsim_proto::geometry::Collisions::Stop)
-    }
-
     /// `spec`'s footprint at its pose, if it takes part in contact.
     fn shape(&self, spec: &RobotSpec) -> Option<fleetsim_sim::collide::shape::Shape> {
-        if !self.takes_part(spec) {
+        if !Collisions::takes_part(spec.collisions, self.world) {
             return None;
         }
         let m = Model::new(&spec.drive).ok()?;
@@ -370,13 +366,13 @@ impl Config {
     /// until its footprint is free of the obstacles and of the robots before it.
     pub fn specs(&self) -> Vec<RobotSpec> {
         let statics = fleetsim_sim::collide::Static::new(&self.obstacles, self.grid.as_ref()).ok();
-        let on = self.world.collisions.unwrap_or(match &statics {
-            Some(s) if !s.is_empty() => fleetsim_proto::geometry::Collisions::Stop,
-            _ => fleetsim_proto::geometry::Collisions::Off,
-        }) == fleetsim_proto::geometry::Collisions::Stop;
+        let world = Collisions::of_world(
+            self.world.collisions,
+            statics.as_ref().is_some_and(|s| !s.is_empty()),
+        );
         let mut placing = Placing {
             placer: fleetsim_sim::collide::Placer::new(statics.as_ref()),
-            on,
+            world,
         };
         let mut out = Vec::new();
         for r in &self.robots {

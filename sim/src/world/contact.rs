@@ -129,15 +129,15 @@ pub const NEWS_KEPT: usize = 4096;
 impl Contact {
     /// The world's effective setting.
     pub fn mode(&self) -> Collisions {
-        self.mode.unwrap_or(match &self.statics {
-            Some(s) if !s.is_empty() => Collisions::Stop,
-            _ => Collisions::Off,
-        })
+        Collisions::of_world(
+            self.mode,
+            self.statics.as_ref().is_some_and(|s| !s.is_empty()),
+        )
     }
 
     /// Whether a robot with this override takes part in contact.
     pub fn takes_part(&self, over: Option<Collisions>) -> bool {
-        over.unwrap_or(self.mode()) == Collisions::Stop
+        Collisions::takes_part(over, self.mode())
     }
 
     /// Whether any robot can touch anything (a step must be checked).
