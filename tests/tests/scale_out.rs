@@ -198,3 +198,65 @@ async fn robots_of_two_servers_stop_at_each_other() {
     assert!(gap > -0.06 && gap < 0.06, "gap {gap}: {sa:?} {sb:?}");
     drop((a, b));
 }
+
+/// In lockstep a spawn onto another server's robot is refused as soon as that robot's
+/// frame has arrived, without a step of the spawning server in between (it takes the
+/// other servers' robots from their latest frames, not from its own last step).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_lockstep_spawn_onto_another_servers_robot_is_refused() {
+    use fleetsim_proto::geometry::{Collisions, Footprint};
+    let one = |id: &str, robots: Vec<fleetsim_proto::RobotSpec>| {
+        let mut c = config("lock", ClockMode::Lockstep);
+        c.world.server = id.into();
+        c.world.collisions = Some(Collisions::Stop);
+        c.robots = robots;
+        c
+    };
+    let round = |id: &str, x: f64| {
+        let mut r = differential(id);
+        r.pose = fleetsim_proto::Pose::new(x, 0.0, 0.0);
+        r.footprint = Some(Footprint::Circle {
+            radius: 0.3,
+            offset: [0.0, 0.0],
+        });
+        r
+    };
+    let a = start(&one("a", vec![round("a-bot", -5.0)]), &[]);
+    let b = start(
+        &one("b", vec![round("b-bot", 1.0)]),
+        &["--connect", &a.endpoint],
+    );
+    let client = Client::connect(client_settings(&a.endpoint)).await.unwrap();
+    let world = client.world("lock").unwrap();
+    world.wait_for_servers(2, WAIT).await.unwrap();
+    eventually("both robots listed", || async {
+        (ids(&world).await.len() == 2).then_some(())
+    })
+    .await
+    .unwrap();
+    // One step: b publishes the frame that shows its robot; a steps no more after it.
+    world
+        .step(1, std::collections::BTreeMap::new())
+        .await
+        .unwrap();
+    let mut on_b = round("x", 1.1);
+    on_b.server = Some("a".into());
+    let refusal = eventually("the spawn onto b-bot refused", || {
+        let (world, on_b) = (&world, on_b.clone());
+        async move {
+            match world.spawn(&[on_b]).await {
+                Err(e) => Some(e),
+                Ok(_) => {
+                    // a had not heard b's frame yet: take it back and try again.
+                    world.despawn(&["x"]).await.unwrap();
+                    None
+                }
+            }
+        }
+    })
+    .await
+    .unwrap();
+    assert_eq!(refusal.code(), Some(ErrorCode::Occupied), "{refusal}");
+    assert!(refusal.to_string().contains("b-bot"), "{refusal}");
+    drop((a, b));
+}

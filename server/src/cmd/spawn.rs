@@ -86,6 +86,9 @@ impl Server {
             fleetsim_proto::sensor::check_rates(&s.sensors, self.clock.step_hz)
                 .map_err(|e| Refusal::owned(e.at(format!("robot {i} ({:?})", echo(&s.id)))))?;
         }
+        // Other servers' robots where their latest frames show them, not where this
+        // server's last step saw them (in lockstep that step may be long past).
+        self.update_foreign();
         let stamp = self.stamp();
         let handles = self
             .world
