@@ -58,6 +58,47 @@ pub const OBSTACLES: usize = 1_000_000;
 /// Shortest segment or polygon edge (m): shorter ones are errors, not walls.
 pub const MIN_EDGE: f64 = 1e-6;
 
+/// The name the occupancy grid goes by in contacts and events.
+pub const MAP_NAME: &str = "map";
+
+/// Each obstacle's name, by its place: its id, or `obstacle-<n>` (`n` its place, from
+/// 0); then [`MAP_NAME`] for the occupancy grid if the world has one (`map`). Names are
+/// unique (contacts and events name what a robot touches by them): an obstacle whose
+/// name an earlier obstacle or the grid has is a `duplicate_id` error, with its place
+/// (from 0).
+pub fn obstacle_names(
+    obstacles: &[Obstacle],
+    map: bool,
+) -> Result<Vec<String>, (usize, ProtoError)> {
+    let mut names: Vec<String> = obstacles
+        .iter()
+        .enumerate()
+        .map(|(n, o)| o.id().map_or_else(|| format!("obstacle-{n}"), String::from))
+        .collect();
+    let mut first = std::collections::HashMap::with_capacity(names.len() + 1);
+    if map {
+        first.insert(MAP_NAME, None);
+    }
+    for (n, name) in names.iter().enumerate() {
+        if let Some(earlier) = first.insert(name.as_str(), Some(n)) {
+            let by = earlier.map_or("the occupancy grid".to_string(), |k| {
+                format!("the obstacle at place {k}")
+            });
+            return Err((
+                n,
+                ProtoError::new(
+                    ErrorCode::DuplicateId,
+                    format!("the name {:?} is taken (by {by})", limits::echo(name)),
+                ),
+            ));
+        }
+    }
+    if map {
+        names.push(MAP_NAME.to_string());
+    }
+    Ok(names)
+}
+
 impl Obstacle {
     pub fn id(&self) -> Option<&str> {
         match self {

@@ -315,6 +315,12 @@ impl Config {
             o.validate()
                 .map_err(|e| invalid(line(spans.obstacle.get(i)), place, e))?;
         }
+        fleetsim_proto::geometry::obstacle_names(&config.obstacles, config.map.is_some()).map_err(
+            |(i, e)| {
+                let place = format!("[[obstacle]] #{}", i + 1);
+                invalid(line(spans.obstacle.get(i)), place, e)
+            },
+        )?;
         if let Some(r) = &config.ros2 {
             r.validate()
                 .map_err(|e| invalid(line(spans.ros2.as_ref()), "[ros2]".into(), e))?;
@@ -722,6 +728,24 @@ mod tests {
                 .expect_err(table)
                 .to_string();
             assert!(e.starts_with("line 4:") && e.contains(says), "{table}: {e}");
+        }
+        // Names are unique: an id repeated, or taken by an unnamed obstacle's default
+        // name, is an error at the later obstacle's line.
+        let circle = |id: &str, x: f64| {
+            format!("[[obstacle]]\n{id}type = \"circle\"\ncenter = [{x}, 0.0]\nradius = 1.0\n\n")
+        };
+        for (first, second, says) in [
+            (
+                "id = \"twin\"\n",
+                "id = \"twin\"\n",
+                "\"twin\" is taken (by the obstacle at place 0)",
+            ),
+            ("id = \"obstacle-1\"\n", "", "\"obstacle-1\" is taken"),
+        ] {
+            let text = format!("{head}{}{}", circle(first, 0.0), circle(second, 5.0));
+            let e = Config::parse(&text).expect_err(says).to_string();
+            assert!(e.contains("duplicate_id") && e.contains(says), "{e}");
+            assert!(e.starts_with("line 10: [[obstacle]] #2"), "{e}");
         }
         // Robots placed on a shelf, or on each other, are config errors.
         let on_shelf = format!(

@@ -63,6 +63,8 @@ pub struct Static {
     /// Solid outlines (polygons, boxes, discs): a robot may not be spawned inside one.
     solids: Vec<(Vec<Point2<f64>>, f64, u32)>,
     names: Vec<String>,
+    /// Indices into `names`, sorted by name.
+    by_name: Vec<u32>,
     cell: f64,
     grid: Cells,
     /// The primitives again in cells of [`COARSE`]: a scan gathers those within its
@@ -560,12 +562,16 @@ impl Static {
         )?;
         let mut prims = Vec::new();
         let mut solids = Vec::new();
-        let mut names = Vec::with_capacity(obstacles.len());
         let pt = |p: &[f64; 2]| Point2::new(p[0], p[1]);
         for (n, o) in obstacles.iter().enumerate() {
             o.validate().map_err(|e| e.at(format!("obstacle {n}")))?;
+        }
+        let names = fleetsim_proto::geometry::obstacle_names(obstacles, map.is_some())
+            .map_err(|(n, e)| e.at(format!("obstacle {n}")))?;
+        let mut by_name: Vec<u32> = (0..names.len() as u32).collect();
+        by_name.sort_unstable_by(|&a, &b| names[a as usize].cmp(&names[b as usize]));
+        for (n, o) in obstacles.iter().enumerate() {
             let owner = n as u32;
-            names.push(o.id().map_or_else(|| format!("obstacle-{n}"), String::from));
             match o {
                 Obstacle::Segment { a, b, .. } => prims.push((Shape::segment(pt(a), pt(b)), owner)),
                 Obstacle::Polyline { points, .. } => {
@@ -627,7 +633,6 @@ impl Static {
         let map = match map {
             Some(g) => {
                 g.validate()?;
-                names.push("map".to_string());
                 Some(MapCells {
                     origin: Isometry2::new(Vector2::new(g.origin[0], g.origin[1]), g.origin[2]),
                     resolution: g.resolution,
@@ -651,10 +656,18 @@ impl Static {
             prims,
             solids,
             names,
+            by_name,
             cell,
             grid,
             coarse,
         })
+    }
+
+    /// Whether an obstacle (or the occupancy grid) goes by `name`.
+    pub fn is_named(&self, name: &str) -> bool {
+        self.by_name
+            .binary_search_by(|&k| self.names[k as usize].as_str().cmp(name))
+            .is_ok()
     }
 
     /// The obstacles as given, each named (`obstacle-<n>` where it had no id).
@@ -1261,13 +1274,11 @@ impl<'a> Placer<'a> {
     }
 }
 
-/// `occupied`: a spec's footprint at its pose overlaps `what`.
-pub fn occupied(robot: &str, what: &str) -> ProtoError {
-    ProtoError::new(
-        ErrorCode::Occupied,
-        format!(
-            "robot {:?} would stand on {what}",
-            fleetsim_proto::limits::echo(robot)
-        ),
-    )
+/// `occupied`: spec `index` of a batch (id `robot`) would stand, at its pose, on `what`;
+/// named as the world's other checks name a spec.
+pub fn occupied(index: usize, robot: &str, what: &str) -> ProtoError {
+    ProtoError::new(ErrorCode::Occupied, format!("would stand on {what}")).at(format!(
+        "robot {index} ({:?})",
+        fleetsim_proto::limits::echo(robot)
+    ))
 }

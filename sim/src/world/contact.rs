@@ -427,13 +427,13 @@ impl World {
                 placer.put(shape, format!("robot {:?}", self.id_of(s, i)));
             }
         }
-        for (spec, model) in specs.iter().zip(models) {
+        for (k, (spec, model)) in specs.iter().zip(models).enumerate() {
             if !c.takes_part(spec.collisions) {
                 continue;
             }
             let shape = Self::shape_of(spec, model).moved(&spec.pose.to_isometry());
             if let Some(what) = placer.blocker(&shape) {
-                return Err(collide::occupied(&spec.id, &what));
+                return Err(collide::occupied(k, &spec.id, &what));
             }
             placer.put(shape, format!("robot {:?}", spec.id));
         }
@@ -880,6 +880,43 @@ mod tests {
             rng.gen_range(-0.3..0.3),
             rng.gen_range(-1.0..1.0),
         ))
+    }
+
+    /// Contacts name robots and obstacles alike, so a robot may not take an obstacle's
+    /// name (nor the grid's, `map`), and a spawn onto one names the spec by its place.
+    #[test]
+    fn robots_and_obstacles_do_not_share_names() {
+        let mut w = World::new();
+        let wall = Obstacle::Segment {
+            id: Some("east".into()),
+            a: [2.0, -1.0],
+            b: [2.0, 1.0],
+        };
+        w.set_obstacles(std::slice::from_ref(&wall)).unwrap();
+        let d = drives()[0];
+        let e = w
+            .spawn(vec![spec("east".into(), d, 0.0, 0.0, 0.0)], 0.0, 0.0)
+            .unwrap_err();
+        assert_eq!(e.code, fleetsim_proto::ErrorCode::DuplicateId, "{e}");
+        assert!(e.message.starts_with("robot 0 (\"east\")"), "{e}");
+        let e = w
+            .spawn(
+                vec![
+                    spec("a".into(), d, 0.0, 0.0, 0.0),
+                    spec("b".into(), d, 2.0, 0.0, 0.0),
+                ],
+                0.0,
+                0.0,
+            )
+            .unwrap_err();
+        assert_eq!(e.code, fleetsim_proto::ErrorCode::Occupied, "{e}");
+        assert_eq!(
+            e.message,
+            "robot 1 (\"b\"): would stand on obstacle \"east\""
+        );
+        let twice = [wall.clone(), wall];
+        let e = World::new().set_obstacles(&twice).unwrap_err();
+        assert_eq!(e.code, fleetsim_proto::ErrorCode::DuplicateId, "{e}");
     }
 
     /// The claims change which robots a step looks at, never where any robot ends: a

@@ -340,6 +340,13 @@ impl World {
                     format!("{}: a robot with id {:?} already exists", place(), s.id),
                 ));
             }
+            // Contacts name robots and obstacles alike.
+            if self.statics().is_some_and(|st| st.is_named(&s.id)) {
+                return Err(ProtoError::new(
+                    ErrorCode::DuplicateId,
+                    format!("{}: an obstacle has the id {:?}", place(), s.id),
+                ));
+            }
             let st = store_of(model.kind(), s.odometry.is_some());
             adding[st] += 1;
             if self.stores[st].len() + adding[st] > DENSE_MASK as usize {
