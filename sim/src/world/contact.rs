@@ -642,7 +642,7 @@ impl World {
             let (s, i, slot) = who[stop.index];
             let stayed = !moved[stop.index];
             stalled[stop.index] = true;
-            self.stores[s].place(i, stop.pose, clock);
+            self.stores[s].place(i, stop.pose, stop.fraction, clock);
             self.stores[s].halt(i, clock);
             let names: Vec<String> = stop
                 .touching
@@ -880,6 +880,83 @@ mod tests {
             rng.gen_range(-0.3..0.3),
             rng.gen_range(-1.0..1.0),
         ))
+    }
+
+    /// Every wheel angle the state reports (any drive's `wheel_angles`).
+    fn wheel_angles(w: &World, id: &str) -> Vec<f64> {
+        let s = w.states().into_iter().find(|s| s.id == id).unwrap();
+        let v = serde_json::to_value(s.drive).unwrap();
+        v["wheel_angles"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| a.as_f64().unwrap())
+            .collect()
+    }
+
+    /// A robot stopped at a wall turns its wheels only up to the contact, and while it
+    /// stands stalled, driven on into the wall again and again, they stand still: for
+    /// steady (kinematic) drives, for moving (torque-driven, steering) ones, and for
+    /// robots with encoders.
+    #[test]
+    fn a_stalled_robots_wheels_stand_still() {
+        let dt = 0.01;
+        for (k, drive) in drives().into_iter().enumerate() {
+            for odometry in [false, true] {
+                let mut w = World::new();
+                let wall = Obstacle::Segment {
+                    id: Some("east".into()),
+                    a: [1.5, -2.0],
+                    b: [1.5, 2.0],
+                };
+                w.set_obstacles(&[wall]).unwrap();
+                let mut s = spec(format!("r{k}"), drive, 0.0, 0.0, 0.0);
+                if odometry {
+                    s.odometry = Some(Default::default());
+                }
+                let id = s.id.clone();
+                w.spawn(vec![s], 0.0, 0.0).unwrap();
+                let go = Command::twist(Twist::new(0.4, 0.0, 0.0));
+                let start = wheel_angles(&w, &id);
+                let mut steps = 0;
+                while !w.states()[0].stalled {
+                    w.command(&id, &go, 0.0).unwrap();
+                    w.step(dt);
+                    steps += 1;
+                    assert!(steps < 2000, "{id} never reached the wall");
+                }
+                let at = wheel_angles(&w, &id);
+                if k == 0 {
+                    // Differential, wheel radius 0.05: the rims rolled as far as the
+                    // robot went (not the whole last step, 4 mm).
+                    let x = w.states()[0].pose.x;
+                    for (a, b) in at.iter().zip(&start) {
+                        assert!(((a - b) * 0.05 - x).abs() < 1e-9, "{id}: {at:?} at x = {x}");
+                    }
+                }
+                // Driven on: a step that ends where it began turns no wheel. (A drive
+                // that accelerates from rest may first creep up to its tolerance.)
+                let (mut at, mut pose) = (at, w.states()[0].pose);
+                let mut held = 0;
+                for _ in 0..8 {
+                    w.command(&id, &go, 0.0).unwrap();
+                    w.step(dt);
+                    let (now, p) = (wheel_angles(&w, &id), w.states()[0].pose);
+                    if p == pose {
+                        assert!(w.states()[0].stalled, "{id}");
+                        assert_eq!(now, at, "{id} (odometry {odometry})");
+                        held += 1;
+                    } else {
+                        assert!(p.x - pose.x < 1e-3, "{id} drove on: {p:?}");
+                    }
+                    (at, pose) = (now, p);
+                }
+                assert!(
+                    held >= 2,
+                    "{id} (odometry {odometry}) held {held} of 8 steps"
+                );
+            }
+        }
     }
 
     /// Contacts name robots and obstacles alike, so a robot may not take an obstacle's

@@ -222,10 +222,12 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
     fn stop(&mut self, i: usize, clock: Clock);
     /// Stop robot `i` dead (a contact): its inputs stopped and its wheels at rest.
     fn halt(&mut self, i: usize, clock: Clock);
-    /// Put robot `i` at `pose` (a contact's, short of where its last step took it),
-    /// keeping its state and inputs; its odometry takes that step back and counts the
-    /// motion to `pose` instead.
-    fn place(&mut self, i: usize, pose: Isometry2<f64>, clock: Clock);
+    /// Put robot `i` at `pose`, a contact's `fraction` of the way along its last step,
+    /// keeping its inputs; its odometry takes that step back and counts the motion to
+    /// `pose` instead, and its wheels turn only that fraction of the step: a steady
+    /// robot's roll to the contact's time, and (with guards) a moving robot that is not
+    /// kinematic goes back to its motion before the step and rolls on at its rates then.
+    fn place(&mut self, i: usize, pose: Isometry2<f64>, fraction: f64, clock: Clock);
     /// Stop the robots whose command is older than their timeout; push their id offsets,
     /// and lower `next` to the earliest time another robot's command could expire.
     fn stop_stale(&mut self, now: f64, clock: Clock, out: &mut Vec<u32>, next: &mut f64);
@@ -290,6 +292,10 @@ struct Store<M: Stored> {
     guard: Vec<Guard>,
     /// Beside `guard`: where each robot stood after step `Guard::from`.
     befores: Vec<Isometry2<f64>>,
+    /// Beside `guard`, where robots take moving steps (a drive that is not kinematic, or
+    /// robots with encoders): each robot's motion before its last moving step (a
+    /// contact puts it back, see [`AnyStore::place`]).
+    wases: Vec<Motion<M>>,
     guarded: bool,
     /// What a batch of commands staged ([`AnyStore::stage`]): robot, its state rolled
     /// up to the batch's clock, inputs, saturated.
@@ -321,6 +327,9 @@ macro_rules! every_column {
         if $store.guarded {
             $store.guard.$method($($arg),*);
             $store.befores.$method($($arg),*);
+            if !M::KINEMATIC || $store.odometric {
+                $store.wases.$method($($arg),*);
+            }
         }
     }};
 }
@@ -344,6 +353,7 @@ impl<M: Stored> Store<M> {
             odometry: Vec::new(),
             guard: Vec::new(),
             befores: Vec::new(),
+            wases: Vec::new(),
             guarded: false,
             staged: Vec::new(),
             classes: Vec::new(),
@@ -486,6 +496,7 @@ impl<M: Stored> Store<M> {
             odometry,
             guard,
             befores,
+            wases,
             classes,
             alarm,
             ..
@@ -500,6 +511,7 @@ impl<M: Stored> Store<M> {
             odometry,
             guard,
             befores,
+            wases,
             alarm,
         };
         (cols, classes)
@@ -547,6 +559,12 @@ impl<M: Stored> AnyStore for Store<M> {
         if self.guarded {
             self.guard.push(Guard::breached());
             self.befores.push(e.pose.to_isometry());
+            if !M::KINEMATIC || self.odometric {
+                self.wases.push(Motion {
+                    state: slot.state,
+                    input: slot.input,
+                });
+            }
         }
         Ok(())
     }
@@ -682,16 +700,34 @@ impl<M: Stored> AnyStore for Store<M> {
         self.staged.clear();
     }
 
-    fn place(&mut self, i: usize, pose: Isometry2<f64>, clock: Clock) {
-        self.unsteady(i, clock);
+    fn place(&mut self, i: usize, pose: Isometry2<f64>, fraction: f64, clock: Clock) {
         self.poses[i] = pose;
-        // The encoders count the step up to the contact only.
+        // The encoders count the step up to the contact only (a robot with encoders
+        // takes moving steps: its state is the step's).
         if self.odometric {
             let model = M::wrap(self.slot(i, self.motion[i]));
             if let Some(o) = self.odometry.get_mut(i) {
                 o.retake(&model, &pose);
             }
         }
+        // The part of the step not taken (s).
+        let short = (1.0 - fraction.clamp(0.0, 1.0)) * clock.delta_dt;
+        let p = self.class_of(i).params;
+        if self.rolled[i] == clock.now() {
+            // Its last step was a moving one, which wrote its state.
+            if let Some(was) = self.wases.get(i).copied() {
+                let mut m = was;
+                p.roll_steady(&mut m.state, &m.input, clock.delta_dt - short);
+                self.motion[i].state = m.state;
+            }
+        } else if self.flags[i] & STEADY != 0 {
+            // Steady through the step: its wheels roll up to the contact, not to now.
+            let t = clock.since(self.rolled[i]) - short;
+            let m = &mut self.motion[i];
+            p.roll_steady(&mut m.state, &m.input, t.max(0.0));
+        }
+        self.rolled[i] = clock.now();
+        self.flags[i] &= !(STEADY | CACHED);
     }
 
     fn stop(&mut self, i: usize, clock: Clock) {
@@ -769,7 +805,7 @@ impl<M: Stored> AnyStore for Store<M> {
             + bytes(&self.spawn)
             + bytes(&self.id_at);
         out.odometry += bytes(&self.odometry);
-        out.pose += bytes(&self.guard) + bytes(&self.befores);
+        out.pose += bytes(&self.guard) + bytes(&self.befores) + bytes(&self.wases);
         out.classes += bytes(&self.classes) + bytes(&self.free_classes);
     }
 
@@ -813,6 +849,11 @@ impl<M: Stored> AnyStore for Store<M> {
             )
         } else {
             (Vec::new(), Vec::new())
+        };
+        self.wases = if on && (!M::KINEMATIC || self.odometric) {
+            self.motion.clone()
+        } else {
+            Vec::new()
         };
         for f in &mut self.flags {
             *f &= !BREACH;
@@ -901,6 +942,8 @@ struct Cols<'a, M: Stored> {
     /// Empty, or one per robot (both).
     guard: &'a mut [Guard],
     befores: &'a mut [Isometry2<f64>],
+    /// Empty, or one per robot ([`Store::wases`]).
+    wases: &'a mut [Motion<M>],
     alarm: &'a std::sync::atomic::AtomicBool,
 }
 
@@ -929,6 +972,11 @@ impl<'a, M: Stored> Cols<'a, M> {
         } else {
             self.befores.split_at_mut(at)
         };
+        let (w0, w1) = if self.wases.is_empty() {
+            (Default::default(), Default::default())
+        } else {
+            self.wases.split_at_mut(at)
+        };
         (
             Cols {
                 poses: p0,
@@ -940,6 +988,7 @@ impl<'a, M: Stored> Cols<'a, M> {
                 odometry: o0,
                 guard: g0,
                 befores: b0,
+                wases: w0,
                 alarm: self.alarm,
             },
             Cols {
@@ -952,6 +1001,7 @@ impl<'a, M: Stored> Cols<'a, M> {
                 odometry: o1,
                 guard: g1,
                 befores: b1,
+                wases: w1,
                 alarm: self.alarm,
             },
         )
@@ -1052,6 +1102,12 @@ impl<'a, M: Stored> Cols<'a, M> {
                 // has its wheels rolled up to the step before first.)
                 leave_steady(p, m, &mut self.flags[k], self.rolled[k], mark, dt);
                 let was = *m;
+                if GUARD {
+                    // A contact may put it back (`AnyStore::place`).
+                    if let Some(w) = self.wases.get_mut(k) {
+                        *w = was;
+                    }
+                }
                 p.step_moving_prepared(prep, pose, &mut m.state, &m.input, dt);
                 if !finite_motion(p, pose, m) {
                     // The last guard: no accepted spec and command should get
@@ -1072,6 +1128,11 @@ impl<'a, M: Stored> Cols<'a, M> {
             // Encoders see every step (and lateral slip moves the truth).
             (Some(o), None) => {
                 let was = *m;
+                if GUARD {
+                    if let Some(w) = self.wases.get_mut(k) {
+                        *w = was;
+                    }
+                }
                 p.step_prepared(prep, pose, &mut m.state, &m.input, dt);
                 if !finite_motion(p, pose, m) {
                     undo(p, pose, m, (before, was), &mut self.flags[k], self.alarm);
