@@ -38,6 +38,11 @@ pub struct Config {
     /// The `[map]`'s grid, read by [`Config::parse`].
     #[serde(skip)]
     pub grid: Option<fleetsim_proto::geometry::Grid>,
+    /// Print the start-up banner on standard error, not standard output: for a process
+    /// whose standard output carries data (`fleetsim-rerun --demo --stdout`). Not a
+    /// config key.
+    #[serde(skip)]
+    pub banner_on_stderr: bool,
     /// `[ros2]`: offer every selected robot as a ROS 2 node over rmw_zenoh (off when
     /// absent; `--ros2` turns it on with the defaults).
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -54,7 +54,13 @@ pub async fn start(config: Config) -> anyhow::Result<Started> {
         .world
         .set_geometry(&config.obstacles, config.grid.as_ref())
         .context("the config's obstacles")?;
-    server.start(config.specs(), &listening).await?;
+    let banner = server.start(config.specs(), &listening).await?;
+    // A closed standard output is not a reason to stop serving.
+    let _ = if config.banner_on_stderr {
+        std::io::Write::write_all(&mut std::io::stderr(), banner.as_bytes())
+    } else {
+        std::io::Write::write_all(&mut std::io::stdout(), banner.as_bytes())
+    };
     Ok(Started {
         server,
         requests,
@@ -190,11 +196,13 @@ impl Server {
         self.clock.stamp()
     }
 
+    /// Spawn the config's robots (none of whose ids may be another server's) and
+    /// publish; returns the banner to print.
     pub(crate) async fn start(
         &mut self,
         specs: Vec<RobotSpec>,
         listen: &[String],
-    ) -> anyhow::Result<()> {
+    ) -> anyhow::Result<String> {
         self.net.fetch_rosters(Duration::from_millis(300)).await;
         if let Some(dup) = specs
             .iter()
@@ -215,9 +223,9 @@ impl Server {
         if !ids.is_empty() {
             self.roster_changed(ids, Vec::new(), None);
         }
-        self.banner(n, listen);
+        let banner = self.banner(n, listen);
         self.publish();
-        Ok(())
+        Ok(banner)
     }
 
     /// The roster changed: tell the other servers ([`Net::roster_changed`], then
@@ -238,7 +246,8 @@ impl Server {
         self.net.roster_changed(added, removed, reply);
     }
 
-    pub(crate) fn banner(&self, robots: usize, listen: &[String]) {
+    /// The start-up banner: what the server serves and the keys to use.
+    pub(crate) fn banner(&self, robots: usize, listen: &[String]) -> String {
         use std::fmt::Write as _;
         let k = self.keys();
         let drives: BTreeSet<DriveKind> = self.world.kinds().collect();
@@ -291,7 +300,6 @@ impl Server {
             let _ = writeln!(out, "  {:<18} get   {}", verb.as_str(), k.query(verb, "*"));
         }
         let _ = writeln!(out, "  (protocol: PROTOCOL.md)");
-        // A closed standard output is not a reason to stop serving.
-        let _ = std::io::Write::write_all(&mut std::io::stdout(), out.as_bytes());
+        out
     }
 }

@@ -14,8 +14,9 @@ use std::ffi::OsString;
 use std::future::Future;
 use std::time::Duration;
 
-/// Log a fleetsim world to rerun: a live viewer (default: spawn one), an .rrd file
-/// (`--save`), the web viewer (`--serve`), or standard output (`--stdout`).
+/// Log a fleetsim world to rerun: a live viewer (default: spawn one; the demo, with no
+/// `rerun` on PATH, serves the web viewer), an .rrd file (`--save`), the web viewer
+/// (`--serve`), or standard output (`--stdout`: status lines then go to standard error).
 ///
 /// With `--demo`, first start a server with the embedded mixed fleet and drive every
 /// robot with a demo motion.
@@ -47,16 +48,18 @@ pub struct Args {
     /// Start the embedded mixed fleet and drive it with demo motions.
     #[arg(long)]
     pub demo: bool,
-    /// Stop after this many wall seconds (default, or 0: until Ctrl-C or SIGTERM).
+    /// Stop after this many wall seconds (0 or absent: run until Ctrl-C or SIGTERM).
     #[arg(long, value_parser = values::seconds, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Stop after logging this many frames (at least 1).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub frames: Option<u64>,
-    /// With `--serve`: the web viewer's HTTP port (on 127.0.0.1).
+    /// With `--serve` (and the demo's web viewer): the web viewer's HTTP port (on
+    /// `--bind`, 127.0.0.1).
     #[arg(long, default_value_t = 9090)]
     pub web_port: u16,
-    /// With `--serve`: the port of the gRPC server the web viewer reads from (127.0.0.1).
+    /// With `--serve` (and the demo's web viewer): the port of the gRPC server the web
+    /// viewer reads from (on `--bind`, 127.0.0.1).
     #[arg(long, default_value_t = 9876)]
     pub grpc_port: u16,
     /// `--serve` (taken from rerun's options): serve the web viewer on loopback.
@@ -66,13 +69,62 @@ pub struct Args {
     /// up to [`SAVE_FLUSH`] of data per entity.
     #[arg(skip)]
     pub save: Option<std::path::PathBuf>,
+    /// rerun's other output options, as parsed ([`parse_with`]).
+    #[arg(skip)]
+    pub out: Output,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
     #[command(flatten)]
     pub rerun: rerun::clap::RerunArgs,
 }
 
+/// rerun's output options that the recording is built from here (its fields are
+/// private to [`rerun::clap::RerunArgs`]): read from the parsed command line.
+#[derive(Debug, Clone, Default)]
+pub struct Output {
+    /// `-o/--stdout`.
+    pub stdout: bool,
+    /// `--connect [URL]`: the viewer to connect to.
+    pub connect: Option<String>,
+    /// `--bind`: the address rerun's gRPC server binds (the served one, and a spawned
+    /// viewer's).
+    pub bind: String,
+    /// `--server-memory-limit`, and whether it was given.
+    pub server_memory_limit: (String, bool),
+    /// `--newest-first`.
+    pub newest_first: bool,
+}
+
+impl Output {
+    fn from_matches(m: &clap::ArgMatches) -> Output {
+        let given = |id: &str| m.value_source(id) == Some(clap::parser::ValueSource::CommandLine);
+        let text = |id: &str| m.get_one::<String>(id).cloned().unwrap_or_default();
+        Output {
+            stdout: m.get_flag("stdout"),
+            connect: given("connect").then(|| {
+                m.get_one::<String>("connect")
+                    .cloned()
+                    .unwrap_or_else(|| rerun::DEFAULT_CONNECT_URL.to_string())
+            }),
+            bind: text("bind"),
+            server_memory_limit: (text("server_memory_limit"), given("server_memory_limit")),
+            newest_first: m.get_flag("newest_first"),
+        }
+    }
+}
+
 impl Args {
+    /// Print a status line: on standard output, or on standard error when the recording
+    /// goes to standard output (`--stdout`). A closed stream (`| head`) is not an error.
+    pub fn say(&self, line: std::fmt::Arguments<'_>) {
+        use std::io::Write;
+        let _ = if self.out.stdout {
+            writeln!(std::io::stderr(), "{line}")
+        } else {
+            writeln!(std::io::stdout(), "{line}")
+        };
+    }
+
     /// The logger's options from `--trail`, `--trail-points` and `--plot-robots`.
     pub fn options(&self) -> Options {
         Options {
@@ -100,47 +152,93 @@ impl Args {
         )
     }
 
-    /// The recording: rerun's own behaviour for `--spawn`, `--connect`, `--save`,
-    /// `--stdout`; `--serve` is handled here so that both servers bind 127.0.0.1 on
-    /// known ports and no browser is opened.
+    /// The recording, as rerun's own options choose it (`--stdout`, `--save`, `--serve`,
+    /// `--connect`, else spawn a viewer), built here: the live ones batch rows for
+    /// [`LIVE_FLUSH`], `--serve` binds both its servers on `--bind` (127.0.0.1 unless
+    /// told otherwise) on known ports with `--server-memory-limit` and opens no browser,
+    /// and a spawned viewer binds `--bind` too.
     fn recording(&self) -> anyhow::Result<rerun::RecordingStream> {
+        let builder = rerun::RecordingStreamBuilder::new("fleetsim");
+        if self.out.stdout {
+            return builder.stdout().context("logging to standard output");
+        }
         if let Some(path) = &self.save {
-            return rerun::RecordingStreamBuilder::new("fleetsim")
+            return builder
                 .batcher_config(save_batching())
                 .save(path)
                 .with_context(|| format!("recording to {}", path.display()));
         }
-        if !self.serve {
-            let (rec, guard) = self
-                .rerun
-                .init("fleetsim")
-                .context("starting the rerun recording")?;
-            // rerun's guard sleeps for ever when dropped; nothing here needs it.
-            std::mem::forget(guard);
+        let builder = builder.batcher_config(live_batching());
+        let out = &self.out;
+        if self.serve {
+            let options = rerun::ServerOptions {
+                playback_behavior: rerun::PlaybackBehavior::from_newest_first(out.newest_first),
+                memory_limit: rerun::MemoryLimit::parse(&out.server_memory_limit.0)
+                    .map_err(|e| anyhow::anyhow!("--server-memory-limit: {e}"))?,
+                ..Default::default()
+            };
+            let rec = builder
+                .serve_grpc_opts(&out.bind, self.grpc_port, options)
+                .context("serving rerun's gRPC proxy")?;
+            rerun::serve_web_viewer(rerun::web_viewer::WebViewerConfig {
+                bind_ip: out.bind.clone(),
+                web_port: re_web_viewer_server::WebViewerServerPort(self.web_port),
+                open_browser: false,
+                ..Default::default()
+            })
+            .context("serving the web viewer")?
+            .detach();
+            self.say(format_args!(
+                "fleetsim-rerun: web viewer at {}",
+                self.web_url()
+            ));
             return Ok(rec);
         }
-        let rec = rerun::RecordingStreamBuilder::new("fleetsim")
-            .serve_grpc_opts("127.0.0.1", self.grpc_port, rerun::ServerOptions::default())
-            .context("serving rerun's gRPC proxy")?;
-        rerun::serve_web_viewer(rerun::web_viewer::WebViewerConfig {
-            bind_ip: "127.0.0.1".into(),
-            web_port: re_web_viewer_server::WebViewerServerPort(self.web_port),
-            open_browser: false,
+        if let Some(url) = &out.connect {
+            return builder
+                .connect_grpc_opts(url.clone())
+                .with_context(|| format!("connecting to the rerun viewer at {url}"));
+        }
+        let mut spawn = rerun::SpawnOptions {
+            extra_args: vec!["--bind".into(), out.bind.clone()],
             ..Default::default()
-        })
-        .context("serving the web viewer")?
-        .detach();
-        say(format_args!(
-            "fleetsim-rerun: web viewer at {}",
-            self.web_url()
-        ));
-        Ok(rec)
+        };
+        if out.server_memory_limit.1 {
+            spawn.server_memory_limit = out.server_memory_limit.0.clone();
+        }
+        builder
+            .spawn_opts(&spawn)
+            .context("spawning the rerun viewer")
+    }
+
+    /// Whether the recording goes to a viewer over the network (spawned, `--connect`,
+    /// `--serve`), whose flush at the end is bounded.
+    fn live(&self) -> bool {
+        !self.out.stdout && self.save.is_none()
     }
 }
 
 /// How long a shutdown waits for served rows to reach a web viewer (one that has closed
 /// never takes them: rerun's flush then waited about 20 s).
 pub const SERVE_FLUSH: Duration = Duration::from_secs(2);
+
+/// How long a shutdown waits for a spawned or connected viewer to take the last rows:
+/// one that has gone away (a viewer that could not open a window) never does, and an
+/// unbounded flush then waited for ever, deaf to Ctrl-C.
+pub const VIEWER_FLUSH: Duration = Duration::from_secs(10);
+
+/// How long a live recording gathers an entity's rows into one chunk. rerun's default
+/// for a network sink (8 ms) made one chunk per row at 20 frames a second: the served
+/// demo took a core and its gRPC buffer grew by 2.8 MB a second.
+pub const LIVE_FLUSH: Duration = Duration::from_millis(200);
+
+/// The batcher of the live outputs: [`LIVE_FLUSH`].
+pub fn live_batching() -> rerun::log::ChunkBatcherConfig {
+    rerun::log::ChunkBatcherConfig {
+        flush_tick: LIVE_FLUSH,
+        ..rerun::log::ChunkBatcherConfig::DEFAULT
+    }
+}
 
 /// How long a file recording gathers an entity's rows into one chunk. rerun's default
 /// (200 ms) made chunks of about 4 rows at 20 frames a second, and their per-chunk
@@ -165,12 +263,6 @@ const OUTPUT_FLAGS: [&str; 6] = [
     "-o",
     "--spawn",
 ];
-
-/// Print a status line; a closed standard output (`| head`) is not an error.
-fn say(line: std::fmt::Arguments<'_>) {
-    use std::io::Write;
-    let _ = writeln!(std::io::stdout(), "{line}");
-}
 
 /// Whether a `rerun` viewer executable is on `PATH` (`pip install rerun-sdk` ships one).
 pub fn viewer_installed() -> bool {
@@ -222,6 +314,7 @@ pub fn parse_with(mut argv: Vec<OsString>, viewer: bool) -> anyhow::Result<Args>
     let mut args = Args::from_arg_matches(&matches)?;
     args.serve = serve;
     args.save = save;
+    args.out = Output::from_matches(&matches);
     Ok(args)
 }
 
@@ -285,6 +378,7 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     let (stop_server, server) = if args.demo {
         let mut config = fleetsim_server::Config::embedded()?;
         config.world.name = args.world.clone();
+        config.banner_on_stderr = args.out.stdout;
         config.zenoh = args.zenoh.apply(config.zenoh);
         config.zenoh.connect.clear();
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
@@ -337,7 +431,7 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
         .demo
         .then(|| tokio::spawn(drive_demo(world.clone(), specs.clone())));
     if !stopped {
-        say(format_args!(
+        args.say(format_args!(
             "fleetsim-rerun: logging world {:?} ({} robots){}; Ctrl-C to stop",
             args.world,
             specs.len(),
@@ -427,14 +521,22 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
     // them, and one that has gone away takes none: the wait is bounded there.
     let flushed = if args.serve {
         logger.recording().flush_with_timeout(SERVE_FLUSH)
+    } else if args.live() {
+        logger.recording().flush_with_timeout(VIEWER_FLUSH)
     } else {
         logger.recording().flush_blocking()
     };
     match flushed {
-        Ok(()) | Err(rerun::sink::SinkFlushError::Timeout) => {}
+        Ok(()) => {}
+        Err(rerun::sink::SinkFlushError::Timeout) if args.serve => {}
+        Err(rerun::sink::SinkFlushError::Timeout) => {
+            tracing::warn!(
+                "the rerun viewer took no rows for {VIEWER_FLUSH:?}: gave up on the rest"
+            );
+        }
         Err(e) => return Err(e).context("flushing the recording"),
     }
-    say(format_args!(
+    args.say(format_args!(
         "fleetsim-rerun: logged {} frames",
         logger.frames()
     ));
@@ -445,10 +547,10 @@ pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Resu
         task.await??;
     }
     let _ = client.close().await;
-    if args.serve {
+    if args.live() {
         // Dropping a served recording waits for its gRPC server to wind down (13–17 s
-        // measured once the browser has gone): a thread of its own does that, and the
-        // process exits without it.
+        // measured once the browser has gone), and a connected one for a viewer that
+        // may be gone: a thread of its own does that, and the process exits without it.
         std::thread::spawn(move || drop(logger));
     } else {
         drop(logger);
@@ -565,6 +667,50 @@ mod tests {
             let err = values::rate_or_zero(bad).expect_err(bad);
             assert!(err.contains("rate per second"), "{bad}: {err}");
         }
+    }
+
+    /// rerun's output flags reach the recording built here: `--stdout` (the status
+    /// lines then go to standard error), `--connect` with and without a URL, and the
+    /// served and spawned servers' `--bind` (loopback unless told otherwise),
+    /// `--server-memory-limit` and `--newest-first`.
+    #[test]
+    fn reruns_output_flags_are_honoured() {
+        let d = args(&[], true);
+        assert!(!d.out.stdout && d.out.connect.is_none() && !d.out.newest_first);
+        assert!(d.live());
+        assert_eq!(d.out.bind, "127.0.0.1");
+        assert_eq!(d.out.server_memory_limit, ("25%".to_string(), false));
+        let o = args(&["-o"], true);
+        assert!(o.out.stdout && !o.live());
+        assert!(args(&["--stdout", "--demo"], false).out.stdout);
+        assert!(
+            !args(&["--stdout", "--demo"], false).serve,
+            "an output flag wins"
+        );
+        assert_eq!(
+            args(&["--connect"], true).out.connect.as_deref(),
+            Some(rerun::DEFAULT_CONNECT_URL)
+        );
+        let url = "rerun+http://127.0.0.1:18999/proxy";
+        assert_eq!(
+            args(&["--connect", url], true).out.connect.as_deref(),
+            Some(url)
+        );
+        let s = args(
+            &[
+                "--serve",
+                "--bind",
+                "127.0.0.2",
+                "--server-memory-limit",
+                "20MB",
+                "--newest-first",
+            ],
+            true,
+        );
+        assert!(s.serve && s.live() && s.out.newest_first);
+        assert_eq!(s.out.bind, "127.0.0.2");
+        assert_eq!(s.out.server_memory_limit, ("20MB".to_string(), true));
+        assert!(!args(&["--save", "x.rrd"], true).live());
     }
 
     #[test]
