@@ -210,10 +210,24 @@ fn table(out: &mut (dyn Write + Send), states: &[RobotState]) -> std::io::Result
             s.twist.vy,
             s.twist.omega,
             s.time,
-            if s.saturated { "  saturated" } else { "" }
+            notes(s)
         )?;
     }
     Ok(())
+}
+
+/// What the table says after a robot's numbers: `saturated`, and `stalled at <what it
+/// touches>`.
+fn notes(s: &RobotState) -> String {
+    let mut out = String::new();
+    if s.saturated {
+        out.push_str("  saturated");
+    }
+    if s.stalled {
+        out.push_str("  stalled at ");
+        out.push_str(&fleetsim_proto::limits::echo_ids(&s.contacts));
+    }
+    out
 }
 
 async fn lockstep(world: &World) -> Result<bool, ClientError> {

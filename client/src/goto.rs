@@ -257,9 +257,33 @@ impl GoTo {
     }
 }
 
+/// A robot stalled at a contact that its last control period did not move: the
+/// controller, which plans around nothing, would push on into it.
+fn stuck(before: &RobotState, now: &RobotState) -> bool {
+    now.stalled && before.stalled && now.pose == before.pose
+}
+
+/// Control periods a robot may stand [`stuck`] (in lockstep) before it is given up.
+const STUCK_PERIODS: u32 = 3;
+
+/// Wall time a robot may stand [`stuck`] (in real time) before it is given up.
+const STUCK_FOR: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// [`ClientError::Unreachable`] for a robot stuck at a contact.
+fn stalled_at(id: &str, s: &RobotState) -> ClientError {
+    ClientError::Unreachable(format!(
+        "robot {id:?} is stalled at {} at ({:.3}, {:.3}, {:.3}); the go-to controller does not plan around obstacles",
+        fleetsim_proto::limits::echo_ids(&s.contacts),
+        s.pose.x,
+        s.pose.y,
+        s.pose.theta
+    ))
+}
+
 /// Drive robot `id` of a lockstep world to `goal`: one `step` round trip per control
 /// period of `steps_per_update` steps, at most `max_steps` steps. Returns the final state,
-/// or [`ClientError::Unreachable`].
+/// or [`ClientError::Unreachable`] (also once the robot has stood stalled at a contact,
+/// unmoved, for [`STUCK_PERIODS`] periods).
 pub async fn goto_lockstep(
     world: &World,
     id: &str,
@@ -272,6 +296,7 @@ pub async fn goto_lockstep(
     let mut ctl = GoTo::new(&info.spec, goal, tol)?;
     let mut state = info.state;
     let mut taken = 0;
+    let mut stuck_for = 0;
     while taken < max_steps {
         let cmd = match ctl.update(&state) {
             Action::Arrived => {
@@ -286,10 +311,19 @@ pub async fn goto_lockstep(
             .step_states(steps_per_update, BTreeMap::from([(id.to_string(), cmd)]))
             .await?;
         taken += steps_per_update;
-        state = states
+        let now = states
             .into_iter()
             .find(|s| s.id == id)
             .ok_or_else(|| ClientError::Unreachable(format!("robot {id:?} disappeared")))?;
+        stuck_for = if stuck(&state, &now) {
+            stuck_for + 1
+        } else {
+            0
+        };
+        state = now;
+        if stuck_for >= STUCK_PERIODS {
+            return Err(stalled_at(id, &state));
+        }
     }
     Err(ClientError::Unreachable(format!(
         "robot {id:?} did not reach ({:.3}, {:.3}, {:.3}) within {max_steps} steps; it is at ({:.3}, {:.3}, {:.3})",
@@ -298,7 +332,8 @@ pub async fn goto_lockstep(
 }
 
 /// Drive robot `id` of a real-time world to `goal`, updating on each published state,
-/// for at most `timeout`. The robot is held under a controller liveliness token.
+/// for at most `timeout` (and given up once it has stood stalled at a contact, unmoved,
+/// for [`STUCK_FOR`]). The robot is held under a controller liveliness token.
 pub async fn goto_realtime(
     world: &World,
     id: &str,
@@ -313,6 +348,7 @@ pub async fn goto_realtime(
     let control = robot.control().await?;
     let run = async {
         let mut last = info.state;
+        let mut stuck_since: Option<tokio::time::Instant> = None;
         loop {
             match ctl.update(&last) {
                 Action::Arrived => {
@@ -322,7 +358,17 @@ pub async fn goto_realtime(
                 Action::Drive(cmd) => control.send(&cmd).await?,
             }
             match states.next().await {
-                Some(Ok(s)) => last = s,
+                Some(Ok(s)) => {
+                    stuck_since = match (stuck(&last, &s), stuck_since) {
+                        (true, Some(t)) => Some(t),
+                        (true, None) => Some(tokio::time::Instant::now()),
+                        (false, _) => None,
+                    };
+                    last = s;
+                    if stuck_since.is_some_and(|t| t.elapsed() >= STUCK_FOR) {
+                        return Err(stalled_at(id, &last));
+                    }
+                }
                 Some(Err(e)) => return Err(e),
                 None => return Err(ClientError::Unreachable("the session closed".into())),
             }

@@ -93,3 +93,32 @@ async fn an_unreachable_goal_is_reported() {
     assert!((l - 0.3).abs() < 1e-12 && (r - 0.7).abs() < 1e-12);
     server.stop().await.unwrap();
 }
+
+/// A goal behind a wall: the robot drives into the wall and stalls there, and the
+/// controller (which plans around nothing) gives up at once, naming the wall, instead of
+/// pushing on until its step limit.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_stalled_at_a_wall_is_given_up() {
+    let mut cfg = config("goto-wall", ClockMode::Lockstep);
+    cfg.obstacles = vec![fleetsim_proto::geometry::Obstacle::Segment {
+        id: Some("wall".into()),
+        a: [1.0, -5.0],
+        b: [1.0, 5.0],
+    }];
+    cfg.robots = vec![differential("d")];
+    let server = TestServer::start(cfg).await.unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    let goal = Pose::new(3.0, 0.0, 0.0);
+    let err = goto_lockstep(&world, "d", goal, Tolerance::default(), 5, 60_000)
+        .await
+        .unwrap_err();
+    let ClientError::Unreachable(why) = &err else {
+        panic!("{err}");
+    };
+    assert!(why.contains("stalled at [\"wall\"]"), "{why}");
+    let s = world.robot("d").unwrap().info().await.unwrap().state;
+    assert!(s.stalled && s.pose.x < 1.0, "{s:?}");
+    // Given up within moments of sim time, not at the step limit (600 s).
+    assert!(s.time < 30.0, "gave up at t = {}", s.time);
+    server.stop().await.unwrap();
+}
