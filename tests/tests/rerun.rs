@@ -441,3 +441,58 @@ async fn with_no_server_the_logger_ends_at_its_duration() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The demo with a `rerun` on `PATH` that cannot start (as on a machine without a
+/// display, where the viewer exits at once): it serves the web viewer instead, prints the
+/// page, logs for its duration from then on, and exits 0.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_viewer_that_does_not_start_is_replaced_by_the_web_viewer() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let dir = std::env::temp_dir().join(format!("fleetsim-noviewer-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fake = dir.join("rerun");
+    std::fs::write(&fake, "#!/bin/sh\nexit 1\n").unwrap();
+    std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let path = format!(
+        "{}:{}",
+        dir.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    for attempt in 1..=BIND_TRIES {
+        let (web, grpc) = (port(), port());
+        let mut child = Process::new(env!("CARGO_BIN_EXE_fleetsim-test-rerun"))
+            .args(["--demo", "--duration", "2", "-l", &endpoint(port())])
+            .args([
+                "--web-port",
+                &web.to_string(),
+                "--grpc-port",
+                &grpc.to_string(),
+            ])
+            .env("PATH", &path)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // 8 s for the viewer to answer, 2 s of logging, the flush.
+        let status = wait_exit(&mut child, Duration::from_secs(60)).expect("the demo hung");
+        let out = std::io::read_to_string(child.stdout.take().unwrap()).unwrap();
+        let err = std::io::read_to_string(child.stderr.take().unwrap()).unwrap();
+        if !status.success() && address_in_use(&err) && attempt < BIND_TRIES {
+            continue;
+        }
+        assert!(status.success(), "{status}: {err}");
+        assert!(err.contains("did not start"), "{err}");
+        assert!(
+            out.contains(&format!("web viewer at http://127.0.0.1:{web}/")),
+            "{out}"
+        );
+        let logged: u64 = out
+            .lines()
+            .find_map(|l| l.strip_prefix("fleetsim-rerun: logged "))
+            .and_then(|l| l.split(' ').next())
+            .and_then(|n| n.parse().ok())
+            .expect("a line with the frames logged");
+        assert!(logged > 0, "{out}");
+        return;
+    }
+}

@@ -14,9 +14,10 @@ use std::ffi::OsString;
 use std::future::Future;
 use std::time::Duration;
 
-/// Log a fleetsim world to rerun: a live viewer (default: spawn one; the demo, with no
-/// `rerun` on PATH, serves the web viewer), an .rrd file (`--save`), the web viewer
-/// (`--serve`), or standard output (`--stdout`: status lines then go to standard error).
+/// Log a fleetsim world to rerun: a live viewer (default: spawn one; the web viewer is
+/// served instead when a spawned one does not answer within 8 s, and by the demo with no
+/// `rerun` on PATH), an .rrd file (`--save`), the web viewer (`--serve`), or standard
+/// output (`--stdout`: status lines then go to standard error).
 ///
 /// With `--demo`, first start a server with the embedded mixed fleet and drive every
 /// robot with a demo motion.
@@ -157,7 +158,10 @@ impl Args {
     /// [`LIVE_FLUSH`], `--serve` binds both its servers on `--bind` (127.0.0.1 unless
     /// told otherwise) on known ports with `--server-memory-limit` and opens no browser,
     /// and a spawned viewer binds `--bind` too.
-    fn recording(&self) -> anyhow::Result<rerun::RecordingStream> {
+    ///
+    /// A spawned viewer that does not answer within [`VIEWER_START`] (no display, say)
+    /// is given up, and the web viewer served instead, as without one on `PATH`.
+    fn recording(&mut self) -> anyhow::Result<rerun::RecordingStream> {
         let builder = rerun::RecordingStreamBuilder::new("fleetsim");
         if self.out.stdout {
             return builder.stdout().context("logging to standard output");
@@ -169,31 +173,10 @@ impl Args {
                 .with_context(|| format!("recording to {}", path.display()));
         }
         let builder = builder.batcher_config(live_batching());
-        let out = &self.out;
         if self.serve {
-            let options = rerun::ServerOptions {
-                playback_behavior: rerun::PlaybackBehavior::from_newest_first(out.newest_first),
-                memory_limit: rerun::MemoryLimit::parse(&out.server_memory_limit.0)
-                    .map_err(|e| anyhow::anyhow!("--server-memory-limit: {e}"))?,
-                ..Default::default()
-            };
-            let rec = builder
-                .serve_grpc_opts(&out.bind, self.grpc_port, options)
-                .context("serving rerun's gRPC proxy")?;
-            rerun::serve_web_viewer(rerun::web_viewer::WebViewerConfig {
-                bind_ip: out.bind.clone(),
-                web_port: re_web_viewer_server::WebViewerServerPort(self.web_port),
-                open_browser: false,
-                ..Default::default()
-            })
-            .context("serving the web viewer")?
-            .detach();
-            self.say(format_args!(
-                "fleetsim-rerun: web viewer at {}",
-                self.web_url()
-            ));
-            return Ok(rec);
+            return self.served(builder);
         }
+        let out = &self.out;
         if let Some(url) = &out.connect {
             return builder
                 .connect_grpc_opts(url.clone())
@@ -206,9 +189,51 @@ impl Args {
         if out.server_memory_limit.1 {
             spawn.server_memory_limit = out.server_memory_limit.0.clone();
         }
-        builder
-            .spawn_opts(&spawn)
-            .context("spawning the rerun viewer")
+        let port = rerun::spawn(&spawn)
+            .context("spawning the rerun viewer")?
+            .port;
+        let addr = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+        if answers(addr, VIEWER_START) {
+            return builder
+                .connect_grpc_opts(format!("rerun+http://{addr}/proxy"))
+                .context("connecting to the spawned rerun viewer");
+        }
+        eprintln!(
+            "the rerun viewer did not start within {} s (no display?): serving the web viewer instead",
+            VIEWER_START.as_secs()
+        );
+        self.serve = true;
+        self.served(builder)
+    }
+
+    /// The recording served to the web viewer (`--serve`), and the page printed.
+    fn served(
+        &self,
+        builder: rerun::RecordingStreamBuilder,
+    ) -> anyhow::Result<rerun::RecordingStream> {
+        let out = &self.out;
+        let options = rerun::ServerOptions {
+            playback_behavior: rerun::PlaybackBehavior::from_newest_first(out.newest_first),
+            memory_limit: rerun::MemoryLimit::parse(&out.server_memory_limit.0)
+                .map_err(|e| anyhow::anyhow!("--server-memory-limit: {e}"))?,
+            ..Default::default()
+        };
+        let rec = builder
+            .serve_grpc_opts(&out.bind, self.grpc_port, options)
+            .context("serving rerun's gRPC proxy")?;
+        rerun::serve_web_viewer(rerun::web_viewer::WebViewerConfig {
+            bind_ip: out.bind.clone(),
+            web_port: re_web_viewer_server::WebViewerServerPort(self.web_port),
+            open_browser: false,
+            ..Default::default()
+        })
+        .context("serving the web viewer")?
+        .detach();
+        self.say(format_args!(
+            "fleetsim-rerun: web viewer at {}",
+            self.web_url()
+        ));
+        Ok(rec)
     }
 
     /// Whether the recording goes to a viewer over the network (spawned, `--connect`,
@@ -226,6 +251,24 @@ pub const SERVE_FLUSH: Duration = Duration::from_secs(2);
 /// one that has gone away (a viewer that could not open a window) never does, and an
 /// unbounded flush then waited for ever, deaf to Ctrl-C.
 pub const VIEWER_FLUSH: Duration = Duration::from_secs(10);
+
+/// How long a spawned viewer has to answer on its port before the web viewer is served
+/// instead (one without a display exits at once).
+pub const VIEWER_START: Duration = Duration::from_secs(8);
+
+/// Whether something accepts connections on `addr` within `within`.
+fn answers(addr: std::net::SocketAddr, within: Duration) -> bool {
+    let end = std::time::Instant::now() + within;
+    loop {
+        if std::net::TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_ok() {
+            return true;
+        }
+        if std::time::Instant::now() >= end {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
 
 /// How long a live recording gathers an entity's rows into one chunk. rerun's default
 /// for a network sink (8 ms) made one chunk per row at 20 frames a second: the served
@@ -364,11 +407,13 @@ async fn log_maps(
 }
 
 /// Log until `shutdown`, the duration or the frame limit; then flush the recording.
-pub async fn run(args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
-    // `--duration` counts wall seconds from here, the wait for a server included.
-    let until = args.run_for()?.map(|d| tokio::time::Instant::now() + d);
+pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+    let run_for = args.run_for()?;
     tokio::pin!(shutdown);
     let rec = args.recording()?;
+    // `--duration` counts wall seconds from here (a viewer to log to), the wait for a
+    // server included.
+    let until = run_for.map(|d| tokio::time::Instant::now() + d);
     let mut logger = Logger::new(rec, args.options());
     logger.log_layout()?;
     logger.add_specs(std::iter::empty());
