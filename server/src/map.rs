@@ -24,15 +24,27 @@ pub struct MapConfig {
     pub yaml: PathBuf,
 }
 
+/// A key the map's YAML must have.
+fn missing(key: &str) -> ProtoError {
+    ProtoError::new(ErrorCode::Schema, format!("no `{key}`"))
+}
+
+/// A value of the map out of its range.
 fn bad(message: impl Into<String>) -> ProtoError {
     ProtoError::new(ErrorCode::OutOfRange, message)
+}
+
+/// A map file that cannot be read or decoded (missing, not `key: value` lines, not an
+/// image).
+fn unreadable(message: impl Into<String>) -> ProtoError {
+    ProtoError::new(ErrorCode::Malformed, message)
 }
 
 impl MapConfig {
     /// Read the YAML and its image into a grid.
     pub fn load(&self) -> Result<Grid, ProtoError> {
         let text = std::fs::read_to_string(&self.yaml)
-            .map_err(|e| bad(format!("map.yaml {:?}: {e}", self.yaml)))?;
+            .map_err(|e| unreadable(format!("map.yaml {:?}: {e}", self.yaml)))?;
         let dir = self.yaml.parent().unwrap_or(Path::new("."));
         let m = RosMap::parse(&text).map_err(|e| e.at(format!("map.yaml {:?}", self.yaml)))?;
         m.grid(&dir.join(&m.image))
@@ -60,9 +72,9 @@ impl RosMap {
                 continue;
             }
             let at = |e: String| bad(format!("line {}: {e}", n + 1));
-            let (key, value) = line
-                .split_once(':')
-                .ok_or_else(|| at(format!("{line:?} is not `key: value`")))?;
+            let (key, value) = line.split_once(':').ok_or_else(|| {
+                unreadable(format!("line {}: {line:?} is not `key: value`", n + 1))
+            })?;
             let value = value.trim().trim_matches(|c| c == '"' || c == '\'');
             let number = |v: &str| -> Result<f64, ProtoError> {
                 v.trim()
@@ -87,7 +99,12 @@ impl RosMap {
                 "free_thresh" => free = number(value)?,
                 "mode" if value == "trinary" || value == "scale" => {}
                 "mode" => return Err(at(format!("`mode` = {value:?}: trinary or scale"))),
-                other => return Err(at(format!("unknown key `{other}`"))),
+                other => {
+                    return Err(ProtoError::new(
+                        ErrorCode::UnknownField,
+                        format!("line {}: unknown key `{other}`", n + 1),
+                    ))
+                }
             }
         }
         if !(0.0..=1.0).contains(&free) || !(0.0..=1.0).contains(&occupied) || free > occupied {
@@ -96,16 +113,16 @@ impl RosMap {
             )));
         }
         Ok(RosMap {
-            image: image.ok_or_else(|| bad("no `image`"))?,
-            resolution: resolution.ok_or_else(|| bad("no `resolution`"))?,
-            origin: origin.ok_or_else(|| bad("no `origin`"))?,
+            image: image.ok_or_else(|| missing("image"))?,
+            resolution: resolution.ok_or_else(|| missing("resolution"))?,
+            origin: origin.ok_or_else(|| missing("origin"))?,
             negate,
             occupied_thresh: occupied,
         })
     }
 
     fn grid(&self, image: &Path) -> Result<Grid, ProtoError> {
-        let what = |e: &dyn std::fmt::Display| bad(format!("map image {image:?}: {e}"));
+        let what = |e: &dyn std::fmt::Display| unreadable(format!("map image {image:?}: {e}"));
         let size = std::fs::metadata(image).map_err(|e| what(&e))?.len();
         if size > MAP_IMAGE_BYTES {
             return Err(ProtoError::new(
@@ -166,29 +183,45 @@ mod tests {
 
     #[test]
     fn bad_yaml_is_an_error_naming_the_line() {
-        for (text, says) in [
-            ("image: a.pgm\nresolution: -\norigin: [0, 0, 0]\n", "line 2"),
+        use ErrorCode::*;
+        for (text, code, says) in [
+            (
+                "image: a.pgm\nresolution: -\norigin: [0, 0, 0]\n",
+                OutOfRange,
+                "line 2",
+            ),
             (
                 "image: a.pgm\nresolution: 0.05\norigin: [0, 0]\n",
+                OutOfRange,
                 "three numbers",
             ),
             (
                 "image: a.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nmode: raw\n",
+                OutOfRange,
                 "trinary",
             ),
             (
                 "image: a.pgm\nresolution: 0.05\norigin: [0, 0, 0]\ncolour: red\n",
-                "unknown key",
+                UnknownField,
+                "line 4: unknown key",
             ),
-            ("resolution: 0.05\norigin: [0, 0, 0]\n", "no `image`"),
+            (
+                "resolution: 0.05\norigin: [0, 0, 0]\n",
+                Schema,
+                "no `image`",
+            ),
+            ("image a.pgm\n", Malformed, "line 1"),
         ] {
-            let e = RosMap::parse(text).expect_err(text).to_string();
-            assert!(e.contains(says), "{text}: {e}");
+            let e = RosMap::parse(text).expect_err(text);
+            assert!(
+                e.code == code && e.to_string().contains(says),
+                "{text}: {e}"
+            );
         }
         let missing = MapConfig {
             yaml: PathBuf::from("/nonexistent/map.yaml"),
         };
-        assert!(missing.load().is_err());
+        assert_eq!(missing.load().expect_err("missing").code, Malformed);
     }
 
     #[test]
@@ -206,9 +239,14 @@ mod tests {
         std::fs::write(dir.join("m.pgm"), b"P5\n10 10\n255\nabc").expect("pgm");
         let e = map.load().expect_err("corrupt").to_string();
         assert!(e.contains("m.pgm"), "{e}");
-        // Not an image at all.
+        // Not an image at all, or not there.
         std::fs::write(dir.join("m.pgm"), b"hello").expect("pgm");
-        assert!(map.load().is_err());
+        assert_eq!(
+            map.load().expect_err("not an image").code,
+            ErrorCode::Malformed
+        );
+        std::fs::remove_file(dir.join("m.pgm")).expect("pgm");
+        assert_eq!(map.load().expect_err("no image").code, ErrorCode::Malformed);
         let _ = std::fs::remove_dir_all(dir);
     }
 }
