@@ -225,8 +225,8 @@ pub(super) trait AnyStore: Send + Sync + std::fmt::Debug {
     /// Put robot `i` at `pose`, a contact's `fraction` of the way along its last step,
     /// keeping its inputs; its odometry takes that step back and counts the motion to
     /// `pose` instead, and its wheels turn only that fraction of the step: a steady
-    /// robot's roll to the contact's time, and (with guards) a moving robot that is not
-    /// kinematic goes back to its motion before the step and rolls on at its rates then.
+    /// robot's roll to the contact's time, and (with guards) a robot whose step was a
+    /// moving one goes back to its motion before the step and rolls on at its rates then.
     fn place(&mut self, i: usize, pose: Isometry2<f64>, fraction: f64, clock: Clock);
     /// Stop the robots whose command is older than their timeout; push their id offsets,
     /// and lower `next` to the earliest time another robot's command could expire.
@@ -327,7 +327,7 @@ macro_rules! every_column {
         if $store.guarded {
             $store.guard.$method($($arg),*);
             $store.befores.$method($($arg),*);
-            if !M::KINEMATIC || $store.odometric {
+            if $store.keeps_wases() {
                 $store.wases.$method($($arg),*);
             }
         }
@@ -338,6 +338,12 @@ macro_rules! every_column {
 const RECENT_CLASSES: usize = 8;
 
 impl<M: Stored> Store<M> {
+    /// Whether these robots take moving steps, so that guards keep their motion before
+    /// each ([`Store::wases`]): a drive that is not kinematic, or robots with encoders.
+    fn keeps_wases(&self) -> bool {
+        !M::KINEMATIC || self.odometric
+    }
+
     fn new(odometric: bool) -> Self {
         Store {
             odometric,
@@ -559,7 +565,7 @@ impl<M: Stored> AnyStore for Store<M> {
         if self.guarded {
             self.guard.push(Guard::breached());
             self.befores.push(e.pose.to_isometry());
-            if !M::KINEMATIC || self.odometric {
+            if self.keeps_wases() {
                 self.wases.push(Motion {
                     state: slot.state,
                     input: slot.input,
@@ -850,7 +856,7 @@ impl<M: Stored> AnyStore for Store<M> {
         } else {
             (Vec::new(), Vec::new())
         };
-        self.wases = if on && (!M::KINEMATIC || self.odometric) {
+        self.wases = if on && self.keeps_wases() {
             self.motion.clone()
         } else {
             Vec::new()
@@ -1103,10 +1109,7 @@ impl<'a, M: Stored> Cols<'a, M> {
                 leave_steady(p, m, &mut self.flags[k], self.rolled[k], mark, dt);
                 let was = *m;
                 if GUARD {
-                    // A contact may put it back (`AnyStore::place`).
-                    if let Some(w) = self.wases.get_mut(k) {
-                        *w = was;
-                    }
+                    keep_was(self.wases, k, was);
                 }
                 p.step_moving_prepared(prep, pose, &mut m.state, &m.input, dt);
                 if !finite_motion(p, pose, m) {
@@ -1129,9 +1132,7 @@ impl<'a, M: Stored> Cols<'a, M> {
             (Some(o), None) => {
                 let was = *m;
                 if GUARD {
-                    if let Some(w) = self.wases.get_mut(k) {
-                        *w = was;
-                    }
+                    keep_was(self.wases, k, was);
                 }
                 p.step_prepared(prep, pose, &mut m.state, &m.input, dt);
                 if !finite_motion(p, pose, m) {
@@ -1239,6 +1240,15 @@ fn leave_steady<M: DriveModel>(
         let steps = mark.wrapping_sub(1).wrapping_sub(rolled);
         p.roll_steady(&mut m.state, &m.input, f64::from(steps) * dt);
         *flags &= !(STEADY | CACHED);
+    }
+}
+
+/// Keep robot `k`'s motion before a moving step, where its store keeps them: a contact
+/// may put it back ([`AnyStore::place`]).
+#[inline]
+fn keep_was<M: Stored>(wases: &mut [Motion<M>], k: usize, was: Motion<M>) {
+    if let Some(w) = wases.get_mut(k) {
+        *w = was;
     }
 }
 
