@@ -29,6 +29,40 @@ async fn ids(world: &World) -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// A differential robot `id` at (x, 0, θ) with a disc footprint of radius 0.3 m.
+fn round_robot(id: &str, x: f64, theta: f64) -> fleetsim_proto::RobotSpec {
+    let mut r = differential(id);
+    r.pose = fleetsim_proto::Pose::new(x, 0.0, theta);
+    r.footprint = Some(fleetsim_proto::geometry::Footprint::Circle {
+        radius: 0.3,
+        offset: [0.0, 0.0],
+    });
+    r
+}
+
+/// Servers `a` and `b` (b connected to a) as processes, a client of world `world` on
+/// a's endpoint, once both servers are up and `robots` lists the robots of both configs.
+async fn two_servers(
+    a: &fleetsim_server::Config,
+    b: &fleetsim_server::Config,
+    world: &str,
+) -> (ServerProcess, ServerProcess, Client, World) {
+    let pa = start(a, &[]);
+    let pb = start(b, &["--connect", &pa.endpoint]);
+    let client = Client::connect(client_settings(&pa.endpoint))
+        .await
+        .unwrap();
+    let w = client.world(world).unwrap();
+    w.wait_for_servers(2, WAIT).await.unwrap();
+    let n = a.robots.len() + b.robots.len();
+    eventually("both servers' robots listed", || async {
+        (ids(&w).await.len() == n).then_some(())
+    })
+    .await
+    .unwrap();
+    (pa, pb, client, w)
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_server_processes_serve_one_world() {
     // Each process binds a port of its own (retried on another if taken); b connects
@@ -137,36 +171,22 @@ async fn two_server_processes_serve_one_world() {
 /// from its frames (one publish period late) and stops its own at contact.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn robots_of_two_servers_stop_at_each_other() {
-    use fleetsim_proto::geometry::{Collisions, Footprint};
     let one = |id: &str, x: f64, theta: f64| {
         let mut c = config("meet", ClockMode::Realtime);
         c.world.server = id.into();
         c.world.command_timeout = 0.0;
         c.world.publish_hz = 20.0;
-        c.world.collisions = Some(Collisions::Stop);
-        let mut r = differential(&format!("{id}-bot"));
-        r.pose = fleetsim_proto::Pose::new(x, 0.0, theta);
-        r.footprint = Some(Footprint::Circle {
-            radius: 0.3,
-            offset: [0.0, 0.0],
-        });
-        c.robots = vec![r];
+        c.world.collisions = Some(fleetsim_proto::geometry::Collisions::Stop);
+        c.robots = vec![round_robot(&format!("{id}-bot"), x, theta)];
         c
     };
-    let a = start(&one("a", 0.0, 0.0), &[]);
-    let b = start(
-        &one("b", 4.0, std::f64::consts::PI),
-        &["--connect", &a.endpoint],
-    );
-    let client = Client::connect(client_settings(&a.endpoint)).await.unwrap();
-    let world = client.world("meet").unwrap();
-    world.wait_for_servers(2, WAIT).await.unwrap();
     // Both servers know the other's robot (spec and pose) before they drive.
-    eventually("both robots listed", || async {
-        (ids(&world).await.len() == 2).then_some(())
-    })
-    .await
-    .unwrap();
+    let (a, b, _client, world) = two_servers(
+        &one("a", 0.0, 0.0),
+        &one("b", 4.0, std::f64::consts::PI),
+        "meet",
+    )
+    .await;
     let go = fleetsim_proto::Command::Wheels {
         left: 0.5,
         right: 0.5,
@@ -204,42 +224,20 @@ async fn robots_of_two_servers_stop_at_each_other() {
 /// other servers' robots from their latest frames, not from its own last step).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_lockstep_spawn_onto_another_servers_robot_is_refused() {
-    use fleetsim_proto::geometry::{Collisions, Footprint};
-    let one = |id: &str, robots: Vec<fleetsim_proto::RobotSpec>| {
+    let one = |id: &str, x: f64| {
         let mut c = config("lock", ClockMode::Lockstep);
         c.world.server = id.into();
-        c.world.collisions = Some(Collisions::Stop);
-        c.robots = robots;
+        c.world.collisions = Some(fleetsim_proto::geometry::Collisions::Stop);
+        c.robots = vec![round_robot(&format!("{id}-bot"), x, 0.0)];
         c
     };
-    let round = |id: &str, x: f64| {
-        let mut r = differential(id);
-        r.pose = fleetsim_proto::Pose::new(x, 0.0, 0.0);
-        r.footprint = Some(Footprint::Circle {
-            radius: 0.3,
-            offset: [0.0, 0.0],
-        });
-        r
-    };
-    let a = start(&one("a", vec![round("a-bot", -5.0)]), &[]);
-    let b = start(
-        &one("b", vec![round("b-bot", 1.0)]),
-        &["--connect", &a.endpoint],
-    );
-    let client = Client::connect(client_settings(&a.endpoint)).await.unwrap();
-    let world = client.world("lock").unwrap();
-    world.wait_for_servers(2, WAIT).await.unwrap();
-    eventually("both robots listed", || async {
-        (ids(&world).await.len() == 2).then_some(())
-    })
-    .await
-    .unwrap();
+    let (a, b, _client, world) = two_servers(&one("a", -5.0), &one("b", 1.0), "lock").await;
     // One step: b publishes the frame that shows its robot; a steps no more after it.
     world
         .step(1, std::collections::BTreeMap::new())
         .await
         .unwrap();
-    let mut on_b = round("x", 1.1);
+    let mut on_b = round_robot("x", 1.1, 0.0);
     on_b.server = Some("a".into());
     let refusal = eventually("the spawn onto b-bot refused", || {
         let (world, on_b) = (&world, on_b.clone());
