@@ -6,7 +6,7 @@ use fleetsim_proto::codec::{self, Validate};
 use fleetsim_proto::keys::{Key, WorldKeys};
 use futures::Stream;
 use serde::de::DeserializeOwned;
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::marker::PhantomData;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
@@ -20,6 +20,10 @@ pub struct Subscription<T> {
     sub: Subscriber<FifoChannelHandler<Sample>>,
     /// The token list that filters this subscription (checked as messages arrive).
     _only_from: Option<LiveServers>,
+    /// Messages taken from the queue by [`Subscription::next_latest`], not yet returned.
+    pending: VecDeque<Sample>,
+    /// Messages [`Subscription::next_latest`] dropped undecoded.
+    skipped: u64,
     _t: PhantomData<fn() -> T>,
 }
 
@@ -95,6 +99,8 @@ impl<T: DeserializeOwned + Validate> Subscription<T> {
         Subscription {
             sub,
             _only_from: None,
+            pending: VecDeque::new(),
+            skipped: 0,
             _t: PhantomData,
         }
     }
@@ -107,8 +113,46 @@ impl<T: DeserializeOwned + Validate> Subscription<T> {
 
     /// The next message; `None` once the session is closed.
     pub async fn next(&mut self) -> Option<Result<T, ClientError>> {
+        if let Some(sample) = self.pending.pop_front() {
+            return Some(decode(&sample));
+        }
         let sample = self.sub.recv_async().await.ok()?;
         Some(decode(&sample))
+    }
+
+    /// The next message, for a reader that wants the newest and may fall behind (a
+    /// viewer): while at most `behind` messages wait in the queue (256 long), as
+    /// [`Subscription::next`]; past that, it takes every waiting message and keeps only
+    /// the newest of each key (`frame/<server>`: each server's latest frame), in the
+    /// order they came, dropping the rest undecoded and counting them in
+    /// [`Subscription::skipped`]. A reader that keeps up skips nothing.
+    pub async fn next_latest(&mut self, behind: usize) -> Option<Result<T, ClientError>> {
+        let queued = self.sub.len();
+        if self.pending.is_empty() && queued > behind {
+            let taken: Vec<Sample> = self.sub.try_iter().take(queued).collect();
+            let mut newest: HashMap<&str, usize> = HashMap::new();
+            for (i, s) in taken.iter().enumerate() {
+                newest.insert(s.key_expr().as_str(), i);
+            }
+            let mut keep: Vec<usize> = newest.into_values().collect();
+            keep.sort_unstable();
+            self.skipped += (taken.len() - keep.len()) as u64;
+            let mut taken: Vec<Option<Sample>> = taken.into_iter().map(Some).collect();
+            self.pending
+                .extend(keep.into_iter().filter_map(|i| taken[i].take()));
+        }
+        self.next().await
+    }
+
+    /// How many messages wait to be read (at most 256 in Zenoh's queue, and those
+    /// [`Subscription::next_latest`] kept).
+    pub fn queued(&self) -> usize {
+        self.sub.len() + self.pending.len()
+    }
+
+    /// How many messages [`Subscription::next_latest`] has dropped to catch up.
+    pub fn skipped(&self) -> u64 {
+        self.skipped
     }
 
     /// The next message that satisfies `pred`, or `None` after `timeout`.

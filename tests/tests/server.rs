@@ -658,6 +658,65 @@ async fn raw_query_error(
     codes[0]
 }
 
+/// A frame reader that fell behind (a viewer) catches up: `next_latest` returns the
+/// newest waiting frame and drops the others undecoded, counting them; a reader that
+/// keeps up drops nothing.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frame_reader_that_fell_behind_catches_up_on_the_newest() {
+    let server = TestServer::start(config("behind", ClockMode::Lockstep))
+        .await
+        .unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    world.spawn(&[differential("d1")]).await.unwrap();
+    let mut frames = world.frames().await.unwrap();
+    // Until the subscription reaches the server: a step's frame arrives.
+    let deadline = tokio::time::Instant::now() + WAIT;
+    loop {
+        world.step(1, BTreeMap::new()).await.unwrap();
+        let next = tokio::time::timeout(Duration::from_millis(200), frames.next()).await;
+        if next.is_ok() {
+            break;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "no frame arrived");
+    }
+    while frames.queued() > 0 {
+        frames.next().await.unwrap().unwrap();
+    }
+    // 30 steps, each publishing a frame, none read.
+    let mut last = 0;
+    for _ in 0..30 {
+        last = world.step(1, BTreeMap::new()).await.unwrap()[0].step;
+    }
+    let deadline = tokio::time::Instant::now() + WAIT;
+    while frames.queued() < 30 {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "{} frames waiting",
+            frames.queued()
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert_eq!(frames.queued(), 30, "one frame a step");
+    let newest = frames.next_latest(16).await.unwrap().unwrap();
+    assert_eq!(newest.step, last, "the newest waiting frame");
+    assert_eq!(frames.skipped(), 29, "the others dropped and counted");
+    assert_eq!(frames.queued(), 0);
+    // Keeping up (fewer waiting than 16): every frame, none dropped.
+    for _ in 0..3 {
+        world.step(1, BTreeMap::new()).await.unwrap();
+    }
+    for k in 1..=3 {
+        let f = tokio::time::timeout(WAIT, frames.next_latest(16))
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        assert_eq!(f.step, last + k);
+    }
+    assert_eq!(frames.skipped(), 29);
+    server.stop().await.unwrap();
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn shutdown_publishes_a_last_frame_and_undeclares_liveliness() {
     let mut cfg = config("bye", ClockMode::Lockstep);

@@ -252,6 +252,18 @@ pub const SERVE_FLUSH: Duration = Duration::from_secs(2);
 /// unbounded flush then waited for ever, deaf to Ctrl-C.
 pub const VIEWER_FLUSH: Duration = Duration::from_secs(10);
 
+/// How many frames may wait for the logger before it catches up: it then logs only each
+/// server's newest waiting frame and drops the others undecoded
+/// ([`fleetsim_client::Subscription::next_latest`]). A logger that keeps up never
+/// waits on more than one frame per server; one that cannot (a debug build on the
+/// 10,000-robot example logs about 3 frames a second of the 10 published) stays this
+/// close to live instead of falling up to 256 frames (the subscription's queue, 25 s
+/// there) behind, and holding up its Zenoh session while that queue is full.
+pub const FRAMES_BEHIND: usize = 16;
+
+/// How often, at most, the logger warns that it dropped frames to catch up.
+const BEHIND_WARNING: Duration = Duration::from_secs(10);
+
 /// How long a spawned viewer has to answer on its port before the web viewer is served
 /// instead (one without a display exits at once).
 pub const VIEWER_START: Duration = Duration::from_secs(8);
@@ -492,6 +504,8 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
     };
     tokio::pin!(deadline);
     let mut last_logged: BTreeMap<String, f64> = BTreeMap::new();
+    // Frames dropped to catch up, as of the last warning, and when that was.
+    let (mut warned_skipped, mut warned_at) = (0, std::time::Instant::now());
     loop {
         if stopped {
             break;
@@ -499,8 +513,18 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
         tokio::select! {
             _ = &mut shutdown => break,
             _ = &mut deadline => break,
-            frame = frames.next() => {
+            frame = frames.next_latest(FRAMES_BEHIND) => {
                 let Some(frame) = frame else { break };
+                if frames.skipped() > warned_skipped && warned_at.elapsed() >= BEHIND_WARNING {
+                    tracing::warn!(
+                        "fell behind the frames: dropped {} of them since {:.0?} ago to catch up \
+                         (a debug build is slow for large fleets: build with --release, or log \
+                         fewer with --hz or --robots)",
+                        frames.skipped() - warned_skipped,
+                        warned_at.elapsed()
+                    );
+                    (warned_skipped, warned_at) = (frames.skipped(), std::time::Instant::now());
+                }
                 let Ok(mut frame) = frame else { continue };
                 frame.robots.retain(|r| glob(&args.robots, &r.id));
                 let last = last_logged.get(&frame.server).copied();
@@ -558,6 +582,7 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
     // Stop subscribing before anything that may take a while: a subscription nobody
     // reads fills its queue, which then holds up this session's link, and with it the
     // embedded server's blocking last frame.
+    let skipped = frames.skipped();
     drop((frames, events, odometry, scans));
     if let Some(t) = demo_task {
         t.abort();
@@ -582,8 +607,13 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
         Err(e) => return Err(e).context("flushing the recording"),
     }
     args.say(format_args!(
-        "fleetsim-rerun: logged {} frames",
-        logger.frames()
+        "fleetsim-rerun: logged {} frames{}",
+        logger.frames(),
+        if skipped > 0 {
+            format!(" (dropped {skipped} waiting frames to keep up)")
+        } else {
+            String::new()
+        }
     ));
     if let Some((tx, _)) = stop_server {
         let _ = tx.send(());
