@@ -136,7 +136,7 @@ fn one_step() -> u32 {
 /// `drive` (comma-separated drive types); its parameters parsed, or why not.
 #[derive(Debug, Default)]
 pub struct RobotFilter {
-    ids: Vec<String>,
+    ids: crate::keys::IdPatterns,
     drives: Vec<crate::DriveKind>,
 }
 
@@ -145,11 +145,10 @@ impl RobotFilter {
         params: impl Iterator<Item = (&'a str, &'a str)>,
     ) -> Result<RobotFilter, crate::ProtoError> {
         let mut f = RobotFilter::default();
+        let mut ids = Vec::new();
         for (k, v) in params {
             match k {
-                "id" => f
-                    .ids
-                    .extend(v.split(',').filter(|s| !s.is_empty()).map(String::from)),
+                "id" => ids.extend(v.split(',').filter(|s| !s.is_empty()).map(String::from)),
                 "drive" => {
                     for d in v.split(',').filter(|s| !s.is_empty()) {
                         f.drives.push(crate::DriveKind::parse(d).ok_or_else(|| {
@@ -173,12 +172,14 @@ impl RobotFilter {
                 }
             }
         }
+        f.ids = crate::keys::IdPatterns::new("id", ids)?;
         Ok(f)
     }
 
-    pub fn matches(&self, s: &crate::RobotSpec) -> bool {
-        (self.ids.is_empty() || self.ids.iter().any(|p| crate::keys::glob(p, &s.id)))
-            && (self.drives.is_empty() || self.drives.contains(&s.drive.kind()))
+    /// Whether a robot of this id and drive type passes.
+    pub fn matches(&self, id: &str, drive: crate::DriveKind) -> bool {
+        (self.ids.is_empty() || self.ids.matches(id))
+            && (self.drives.is_empty() || self.drives.contains(&drive))
     }
 }
 
@@ -209,11 +210,7 @@ impl ControlRequest {
                     crate::spec::validate_id(id).map_err(|e| e.at("commands"))?;
                     c.validate().map_err(|e| e.at(format!("commands.{id}")))?;
                 }
-                crate::limits::count("scans", scans.len(), crate::limits::IDS_PER_REQUEST)?;
-                for pattern in scans {
-                    crate::keys::validate_pattern(pattern).map_err(|e| e.at("scans"))?;
-                }
-                Ok(())
+                crate::keys::check_patterns("scans", scans)
             }
             ControlRequest::ResetOdometry { ids, pose } => {
                 crate::limits::count("ids", ids.len(), crate::limits::IDS_PER_REQUEST)?;

@@ -245,24 +245,79 @@ pub fn validate_pattern(pattern: &str) -> Result<(), ProtoError> {
 }
 
 /// Match an id against a pattern where `*` matches any run of characters (as in the
-/// `robots` selector's `id=` filter and a key chunk wildcard).
+/// `robots` selector's `id=` filter and a key chunk wildcard). No allocation.
 pub fn glob(pattern: &str, text: &str) -> bool {
-    let parts: Vec<&str> = pattern.split('*').collect();
-    if parts.len() == 1 {
-        return pattern == text;
-    }
-    let (first, last) = (parts[0], parts[parts.len() - 1]);
-    if !text.starts_with(first) || !text[first.len()..].ends_with(last) {
+    let mut parts = pattern.split('*');
+    let first = parts.next().unwrap_or("");
+    let Some(rest) = text.strip_prefix(first) else {
         return false;
-    }
-    let mut rest = &text[first.len()..text.len() - last.len()];
-    for mid in &parts[1..parts.len() - 1] {
+    };
+    let Some(last) = parts.next_back() else {
+        // No `*`: the whole pattern.
+        return rest.is_empty();
+    };
+    let Some(mut rest) = rest.strip_suffix(last) else {
+        return false;
+    };
+    for mid in parts {
         match rest.find(mid) {
             Some(i) => rest = &rest[i + mid.len()..],
             None => return false,
         }
     }
     true
+}
+
+/// Check the id patterns of one request, `field` naming them: each valid
+/// ([`validate_pattern`]), at most [`crate::limits::IDS_PER_REQUEST`] of them and at
+/// most [`crate::limits::ID_WILDCARDS`] with a `*`.
+pub fn check_patterns<S: AsRef<str>>(field: &str, patterns: &[S]) -> Result<(), ProtoError> {
+    crate::limits::count(field, patterns.len(), crate::limits::IDS_PER_REQUEST)?;
+    let mut wild = 0;
+    for p in patterns {
+        validate_pattern(p.as_ref()).map_err(|e| e.at(field))?;
+        wild += usize::from(p.as_ref().contains('*'));
+    }
+    if wild > crate::limits::ID_WILDCARDS {
+        return Err(ProtoError::new(
+            crate::ErrorCode::TooLarge,
+            format!(
+                "`{field}` has {wild} patterns with `*`; at most {} (name ids without `*` as many as you like)",
+                crate::limits::ID_WILDCARDS
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Checked id patterns ([`check_patterns`]), matched by a lookup for plain ids and
+/// [`glob`] for the few with `*`.
+#[derive(Debug, Clone, Default)]
+pub struct IdPatterns {
+    exact: std::collections::HashSet<String>,
+    wild: Vec<String>,
+}
+
+impl IdPatterns {
+    pub fn new(field: &str, patterns: Vec<String>) -> Result<IdPatterns, ProtoError> {
+        check_patterns(field, &patterns)?;
+        let (wild, exact): (Vec<String>, Vec<String>) =
+            patterns.into_iter().partition(|p| p.contains('*'));
+        Ok(IdPatterns {
+            exact: exact.into_iter().collect(),
+            wild,
+        })
+    }
+
+    /// Whether no pattern was given.
+    pub fn is_empty(&self) -> bool {
+        self.exact.is_empty() && self.wild.is_empty()
+    }
+
+    /// Whether `id` matches some pattern.
+    pub fn matches(&self, id: &str) -> bool {
+        self.exact.contains(id) || self.wild.iter().any(|p| glob(p, id))
+    }
 }
 
 #[cfg(test)]
@@ -278,6 +333,24 @@ mod tests {
         assert!(!glob("car", "car-01"));
         assert!(glob("ab*ab", "abab"));
         assert!(!glob("ab*ab", "aba"));
+        assert!(glob("a*", "a") && glob("*a", "a") && glob("**", "") && glob("", ""));
+        assert!(!glob("", "a") && !glob("a*b", "ab-") && glob("*-*-*", "a-b-c"));
+    }
+
+    #[test]
+    fn id_patterns_look_ids_up_and_bound_the_wildcards() {
+        let ids = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let p = IdPatterns::new("id", ids(&["car-*", "omni1", "d2"])).expect("valid");
+        assert!(p.matches("car-7") && p.matches("omni1") && p.matches("d2"));
+        assert!(!p.matches("omni") && !p.matches("d") && !p.is_empty());
+        assert!(IdPatterns::new("id", vec![]).expect("none").is_empty());
+        let many: Vec<String> = (0..100_000).map(|i| format!("r{i}")).collect();
+        assert!(IdPatterns::new("id", many).expect("plain ids").matches("r99999"));
+        let wild: Vec<String> = (0..=crate::limits::ID_WILDCARDS).map(|i| format!("*q{i}*")).collect();
+        let e = IdPatterns::new("id", wild).expect_err("too many wildcards");
+        assert_eq!(e.code, crate::ErrorCode::TooLarge);
+        let e = IdPatterns::new("id", ids(&["no space"])).expect_err("invalid");
+        assert_eq!(e.code, crate::ErrorCode::InvalidId);
     }
 
     #[test]

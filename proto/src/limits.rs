@@ -59,6 +59,9 @@ pub const BATCH_ROBOTS: usize = 262_144;
 pub const SPAWN_ROBOTS: usize = 100_000;
 /// Ids one `despawn` or `reset_odometry` request, or commands one `step`, may name.
 pub const IDS_PER_REQUEST: usize = 1_000_000;
+/// Patterns with a `*` that one request may give (the `robots` selector's `id`, a
+/// `step`'s `scans`): each is matched against every robot; plain ids are looked up.
+pub const ID_WILDCARDS: usize = 16;
 /// How deep JSON may nest (serde_json's own recursion limit, 128, applies first).
 pub const JSON_DEPTH: usize = 128;
 /// Echoed input (an id, a key, a message) is cut to this many bytes.

@@ -5,7 +5,7 @@ use crate::net::{Request, Snapshot};
 use crate::server::Server;
 use fleetsim_proto::codec;
 use fleetsim_proto::control::{ClockMode, EventKind};
-use fleetsim_proto::keys::glob;
+use fleetsim_proto::keys::IdPatterns;
 use fleetsim_proto::limits::echo_ids;
 use fleetsim_proto::sensor::{LaserScan, LidarSpec};
 use fleetsim_proto::{Frame, Pose};
@@ -239,11 +239,11 @@ impl Server {
         if patterns.is_empty() || !self.world.has_sensors() {
             return Vec::new();
         }
-        let mut ids: Vec<&str> = self
-            .world
-            .ids()
-            .filter(|id| patterns.iter().any(|p| glob(p, id)))
-            .collect();
+        // Checked with the request (`ControlRequest::validate`): this cannot fail.
+        let Ok(patterns) = IdPatterns::new("scans", patterns.to_vec()) else {
+            return Vec::new();
+        };
+        let mut ids: Vec<&str> = self.world.ids().filter(|id| patterns.matches(id)).collect();
         ids.sort_unstable();
         ids.into_iter()
             .flat_map(|id| {

@@ -594,3 +594,45 @@ async fn cross_server_despawns_are_all_or_nothing() {
     b.stop().await.unwrap();
     a.stop().await.unwrap();
 }
+
+/// A `robots` selector may list any number of plain ids (looked up) but only a few
+/// patterns with `*` (each matched against every robot): one of 20,000 patterns held an
+/// earlier server's task for 15 s.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robots_selector_of_many_patterns_is_bounded() {
+    let server = TestServer::start(config("sel", ClockMode::Lockstep))
+        .await
+        .unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    let specs: Vec<RobotSpec> = (0..20)
+        .map(|i| {
+            let mut s = differential(&format!("r{i}"));
+            s.pose.x = i as f64;
+            s
+        })
+        .collect();
+    world.spawn(&specs).await.unwrap();
+    let key = world.keys().query(Verb::Robots, "*");
+    let wild: Vec<String> = (0..=fleetsim_proto::limits::ID_WILDCARDS)
+        .map(|i| format!("*q{i}*"))
+        .collect();
+    let replies = raw_get(&world, &format!("{key}?id={}", wild.join(",")), b"").await;
+    assert_eq!(replies.len(), 1, "{replies:?}");
+    let e = error_of(replies[0].as_ref().unwrap_err());
+    assert_eq!(e.code, ErrorCode::TooLarge, "{e:?}");
+    assert!(e.message.contains("at most"), "{e:?}");
+    // Many plain ids and two patterns: the robots they name.
+    let mut ids: Vec<String> = (0..5_000).map(|i| format!("x{i}")).collect();
+    ids.extend(["r1".to_string(), "r1*".to_string(), "*9".to_string()]);
+    let replies = raw_get(&world, &format!("{key}?id={}", ids.join(",")), b"").await;
+    assert_eq!(replies.len(), 1);
+    let reply: fleetsim_proto::control::RobotsReply =
+        codec::decode(replies[0].as_ref().unwrap()).unwrap();
+    let mut got: Vec<&str> = reply.robots.iter().map(|r| r.spec.id.as_str()).collect();
+    got.sort_unstable();
+    assert_eq!(got, ["r1", "r10", "r11", "r12", "r13", "r14", "r15", "r16", "r17", "r18", "r19", "r9"]);
+    // An invalid pattern is an error, not an empty list.
+    let replies = raw_get(&world, &format!("{key}?id=a$b"), b"").await;
+    assert_eq!(error_of(replies[0].as_ref().unwrap_err()).code, ErrorCode::InvalidId);
+    server.stop().await.unwrap();
+}

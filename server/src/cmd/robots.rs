@@ -10,19 +10,17 @@ impl Server {
         let filter = RobotFilter::parse(params.iter().map(|(k, v)| (k.as_str(), v.as_str())))?;
         let robots = self
             .world
-            .specs()
+            .specs_where(|id, drive| filter.matches(id, drive))
             .into_iter()
-            .filter(|s| filter.matches(s))
-            .filter_map(|s| {
-                let state = self.world.state(&s.id)?;
-                let twist_max = fleetsim_sim::Model::new(&s.drive)
+            .map(|(spec, state)| {
+                let twist_max = fleetsim_sim::Model::new(&spec.drive)
                     .ok()
                     .map(|m| m.twist_bounds());
-                Some(RobotInfo {
-                    spec: s,
+                RobotInfo {
+                    spec,
                     state,
                     twist_max,
-                })
+                }
             })
             .collect();
         Ok(codec::encode(&RobotsReply {

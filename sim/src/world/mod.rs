@@ -319,6 +319,18 @@ impl World {
         self.each().map(|(s, i)| self.spec_at(s, i)).collect()
     }
 
+    /// The specs and states of the robots whose id and drive type `keep` accepts, in
+    /// storage order (only theirs rebuilt).
+    pub fn specs_where(
+        &self,
+        keep: impl Fn(&str, DriveKind) -> bool,
+    ) -> Vec<(RobotSpec, RobotState)> {
+        self.each()
+            .filter(|&(s, i)| keep(self.id_of(s, i), self.stores[s].kind()))
+            .map(|(s, i)| (self.spec_at(s, i), self.state_at(s, i)))
+            .collect()
+    }
+
     /// Check a batch of specs against the world and each other, without spawning.
     pub fn check_spawn(&self, specs: &[RobotSpec]) -> Result<(), ProtoError> {
         self.check(specs).map(|_| ())
