@@ -238,7 +238,7 @@ impl Shared {
 
     /// A `cmd_batch` put: every command through [`Shared::accept`]'s interlock and
     /// table, under one lock; a batch that does not decode is refused whole.
-    fn batch(&self, key: &str, payload: &[u8], attachment: Option<&[u8]>) {
+    fn batch(&self, keys: &WorldKeys, key: &str, payload: &[u8], attachment: Option<&[u8]>) {
         let decoded = if payload.len() > limits::BATCH_BYTES {
             Err(ProtoError::new(
                 ErrorCode::TooLarge,
@@ -262,6 +262,13 @@ impl Shared {
         add(&self.counts.batches_received, 1);
         let mut p = lock(&self.pending);
         for (id, cmd) in commands {
+            // A command its robot's interlock refuses is that robot's, as a refused put
+            // on `robot/<id>/cmd` is (only a controlled robot's can be).
+            let robot_key = p
+                .controllers
+                .contains_key(&id)
+                .then(|| keys.robot(&id, RobotTopic::Cmd));
+            let key = robot_key.as_deref().unwrap_or(key);
             self.accept_locked(&mut p, &id, key, Ok(cmd), attachment);
         }
         drop(p);
@@ -516,12 +523,13 @@ impl Net {
         );
 
         // Command batches: one put, many robots' commands.
-        let (batch_key, sh) = (keys.cmd_batch(), shared.clone());
+        let (batch_key, sh, k) = (keys.cmd_batch(), shared.clone(), keys.clone());
         subscribers.push(
             session
                 .declare_subscriber(keys.cmd_batch())
                 .callback(move |sample| {
                     sh.batch(
+                        &k,
                         &batch_key,
                         &sample.payload().to_bytes(),
                         sample.attachment().map(|a| a.to_bytes()).as_deref(),

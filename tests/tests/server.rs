@@ -376,11 +376,22 @@ async fn a_controlled_robot_refuses_other_sessions_commands() {
         .next_where(WAIT, |e| e.code == Some(ErrorCode::NotController))
         .await
         .expect("an untagged put is refused");
+    // In a batch, the refused command is the robot's: its event names its own key.
+    let batch = fleetsim_proto::batch::encode(&[("d".to_string(), Command::Stop {})]);
+    b.session().put(b.keys().cmd_batch(), batch).await.unwrap();
+    let refused = events
+        .next_where(WAIT, |e| e.code == Some(ErrorCode::NotController))
+        .await
+        .expect("the other session's batch is refused");
+    assert_eq!(
+        refused.key.as_deref(),
+        Some(b.keys().robot("d", RobotTopic::Cmd).as_str())
+    );
     let stats = world.stats().await.unwrap();
     assert!(stats[0]
         .errors
         .get(&ErrorCode::NotController)
-        .is_some_and(|n| *n >= 3));
+        .is_some_and(|n| *n >= 4));
 
     ctl.release().await.unwrap();
     states
