@@ -15,7 +15,8 @@
 //! one could, and a stray token with the smallest id would otherwise become the world's
 //! default server and swallow every unassigned spawn. A token counts once its server's
 //! roster has arrived; a token whose roster query got no answer is *silent* and left out
-//! of the world until a roster from it arrives.
+//! of the world until a roster from it arrives. A roster or a roster change from a
+//! server without a live token is ignored.
 
 use std::collections::{BTreeSet, HashMap, HashSet};
 use std::time::{Duration, Instant};
@@ -104,7 +105,9 @@ impl Membership {
         removed: Vec<String>,
         now: Instant,
     ) -> Applied {
-        if server == self.me {
+        // A server without a live token is none: its changes would stand for ever (no
+        // token leaves to take them away). Its roster is fetched once a token appears.
+        if server == self.me || !self.servers.contains(server) {
             return Applied::Done;
         }
         let h = self.hosted.entry(server.to_string()).or_default();
@@ -132,7 +135,7 @@ impl Membership {
     /// The whole roster of `server`, as of `version` (ignored if older than what is
     /// known).
     pub fn roster(&mut self, server: &str, version: u64, robots: Vec<String>, now: Instant) {
-        if server == self.me {
+        if server == self.me || !self.servers.contains(server) {
             return;
         }
         let h = self.hosted.entry(server.to_string()).or_default();
@@ -248,6 +251,7 @@ mod tests {
     fn a_robot_removed_a_moment_ago_still_exists_for_requests() {
         let t0 = Instant::now();
         let mut m = Membership::new("b");
+        m.server("a", true);
         assert_eq!(m.change("a", 1, ids(&["x"]), vec![], t0), Applied::Done);
         assert!(m.elsewhere("x") && m.exists_elsewhere("x", t0));
         m.change("a", 2, vec![], ids(&["x"]), t0);
@@ -263,6 +267,7 @@ mod tests {
     fn a_missed_change_asks_for_the_whole_roster() {
         let t0 = Instant::now();
         let mut m = Membership::new("b");
+        m.server("a", true);
         m.change("a", 1, ids(&["x"]), vec![], t0);
         assert_eq!(m.change("a", 3, ids(&["z"]), vec![], t0), Applied::Fetch);
         assert!(!m.elsewhere("z"));
@@ -313,6 +318,24 @@ mod tests {
         m.server("a", false);
         m.server("a", true);
         assert!(m.pending(), "a token that comes back is asked again");
+    }
+
+    #[test]
+    fn rosters_of_a_server_without_a_token_are_ignored() {
+        let t0 = Instant::now();
+        let mut m = Membership::new("b");
+        assert_eq!(m.change("ghost", 1, ids(&["x"]), vec![], t0), Applied::Done);
+        m.roster("ghost", 2, ids(&["y"]), t0);
+        assert!(!m.elsewhere("x") && !m.elsewhere("y") && !m.exists_elsewhere("x", t0));
+        assert_eq!(m.servers(), ["b"], "no roster made it a server");
+        // Its token appears: its roster (fetched then) counts.
+        m.server("ghost", true);
+        m.roster("ghost", 2, ids(&["y"]), t0);
+        assert!(m.elsewhere("y"));
+        // Gone: what it sends afterwards is ignored too.
+        m.server("ghost", false);
+        assert_eq!(m.change("ghost", 3, ids(&["z"]), vec![], t0), Applied::Done);
+        assert!(!m.elsewhere("z") && !m.elsewhere("y"));
     }
 
     #[test]

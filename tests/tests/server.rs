@@ -463,6 +463,25 @@ async fn a_stray_server_token_or_a_fake_reply_deceives_nobody() {
     let infos = world.robots("").await.unwrap();
     assert_eq!(infos.len(), 1, "{infos:?}");
     assert_eq!(infos[0].spec.id, "s1");
+
+    // A roster change from "ghost", which has no token, claiming robot "blocked": it
+    // reaches the server before the spawn (one session, one link) and is ignored.
+    let delta = fleetsim_proto::control::RosterDelta {
+        server: "ghost".into(),
+        version: 1,
+        added: vec!["blocked".into()],
+        removed: Vec::new(),
+    };
+    stray
+        .session()
+        .put(
+            keys.query(fleetsim_proto::keys::Verb::Roster, "ghost"),
+            codec::encode(&delta),
+        )
+        .await
+        .unwrap();
+    let ids = world.spawn(&[differential("blocked")]).await.unwrap();
+    assert_eq!(ids, ["blocked"], "a tokenless roster blocked the id");
     server.stop().await.unwrap();
 }
 
