@@ -5,8 +5,9 @@
 //! - commands land in a bounded *latest per robot* table, decoded in Zenoh's callback;
 //! - queries pass a bounded queue and a decoder task, and reach the server task as typed
 //!   [`Request`]s with a [`Reply`] handle that replies from a task of its own;
-//! - frames, states, events and roster changes go out from a publisher task, the
-//!   newest publish tick superseding one not yet sent;
+//! - frames, states and events go out from a publisher task, the newest publish tick
+//!   superseding one not yet sent; roster changes (never dropped) from a task of their
+//!   own;
 //! - liveliness and rosters update the shared [`Membership`] in their callbacks.
 //!
 //! Every queue is bounded and every drop counted ([`InboundStats`]); PROTOCOL.md §9
@@ -31,7 +32,7 @@ use tokio::sync::{mpsc, Notify, Semaphore};
 use zenoh::bytes::Encoding;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;
-use zenoh::qos::CongestionControl;
+use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::{Query, Queryable};
 use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
@@ -405,8 +406,6 @@ pub type ReplyAfter = (Reply, Vec<u8>);
 struct Outbox {
     latest: Option<Snapshot>,
     events: VecDeque<Vec<u8>>,
-    /// Roster changes (never dropped), each with a reply to send once it is out.
-    roster: VecDeque<(Vec<u8>, Option<ReplyAfter>)>,
     /// Roster changes for the ROS 2 bridge.
     ros: VecDeque<RosChange>,
     closing: bool,
@@ -416,11 +415,30 @@ struct Outbox {
 struct Publisher {
     outbox: Mutex<Outbox>,
     wake: std::sync::Condvar,
+    /// Roster changes (never dropped), each with a reply to send once it is out, for a
+    /// thread of their own: they are put with congestion control *block*, and a peer
+    /// that stops reading must not hold up frames and events behind them.
+    rosters: Mutex<Rosters>,
+    rosters_wake: std::sync::Condvar,
+}
+
+#[derive(Debug, Default)]
+struct Rosters {
+    queue: VecDeque<(Vec<u8>, Option<ReplyAfter>)>,
+    closing: bool,
 }
 
 impl Publisher {
     fn notify(&self) {
         self.wake.notify_one();
+    }
+
+    /// Both threads end (the roster thread once its queue is out).
+    fn close(&self) {
+        lock(&self.outbox).closing = true;
+        lock(&self.rosters).closing = true;
+        self.wake.notify_one();
+        self.rosters_wake.notify_one();
     }
 }
 
@@ -433,6 +451,7 @@ pub struct Net {
     shared: Arc<Shared>,
     publisher: Arc<Publisher>,
     publisher_task: Option<tokio::task::JoinHandle<()>>,
+    roster_task: Option<tokio::task::JoinHandle<()>>,
     roster_version: u64,
     /// Where [`Net::recheck`] hands requests back.
     requests: mpsc::Sender<Request>,
@@ -745,7 +764,14 @@ impl Net {
         let publisher = Arc::new(Publisher {
             outbox: Mutex::new(Outbox::default()),
             wake: std::sync::Condvar::new(),
+            rosters: Mutex::new(Rosters::default()),
+            rosters_wake: std::sync::Condvar::new(),
         });
+        let roster_task = Some(tokio::task::spawn_blocking(publish_rosters(
+            session.clone(),
+            keys.query(Verb::Roster, &server),
+            publisher.clone(),
+        )));
         let publisher_task = Some(tokio::task::spawn_blocking(publish(
             session.clone(),
             keys.clone(),
@@ -778,6 +804,7 @@ impl Net {
                 shared,
                 publisher,
                 publisher_task,
+                roster_task,
                 roster_version: 0,
                 requests: req_tx,
                 _subscribers: subscribers,
@@ -988,10 +1015,10 @@ impl Net {
             added,
             removed,
         };
-        let mut o = lock(&self.publisher.outbox);
-        o.roster.push_back((codec::encode(&delta), reply));
-        drop(o);
-        self.publisher.notify();
+        lock(&self.publisher.rosters)
+            .queue
+            .push_back((codec::encode(&delta), reply));
+        self.publisher.rosters_wake.notify_one();
     }
 
     /// The reply to `roster/<server>`.
@@ -1011,10 +1038,15 @@ impl Net {
             o.latest = Some(last);
             o.closing = true;
         }
-        self.publisher.notify();
-        if let Some(task) = self.publisher_task.take() {
-            let _ = tokio::time::timeout(NETWORK_TIMEOUT * 2, task).await;
-        }
+        self.publisher.close();
+        // The last frame and the last roster changes, side by side.
+        let (frames, rosters) = (self.publisher_task.take(), self.roster_task.take());
+        let within = |task: Option<tokio::task::JoinHandle<()>>| async move {
+            if let Some(task) = task {
+                let _ = tokio::time::timeout(NETWORK_TIMEOUT * 2, task).await;
+            }
+        };
+        tokio::join!(within(frames), within(rosters));
         drop(self.tokens.take());
         if let Some(task) = self.token_task.take() {
             let _ = tokio::time::timeout(NETWORK_TIMEOUT, task).await;
@@ -1034,8 +1066,7 @@ impl Drop for Net {
     /// A server that ends without [`Net::close`] (a failed start) still ends its
     /// publisher thread, which a runtime waits for at shutdown.
     fn drop(&mut self) {
-        lock(&self.publisher.outbox).closing = true;
-        self.publisher.notify();
+        self.publisher.close();
     }
 }
 
@@ -1162,24 +1193,18 @@ fn publish(
                     false
                 }
             };
-        let roster_key = keys.query(Verb::Roster, &server);
         let events_key = keys.events(&server);
         let frame_key = keys.frame(&server);
         loop {
-            let (roster, events, latest, closing, ros_changes) = {
+            let (events, latest, closing, ros_changes) = {
                 let mut o = lock(&publisher.outbox);
-                while o.roster.is_empty()
-                    && o.events.is_empty()
-                    && o.latest.is_none()
-                    && o.ros.is_empty()
-                {
+                while o.events.is_empty() && o.latest.is_none() && o.ros.is_empty() {
                     if o.closing {
                         return;
                     }
                     o = publisher.wake.wait(o).unwrap_or_else(|p| p.into_inner());
                 }
                 (
-                    std::mem::take(&mut o.roster),
                     std::mem::take(&mut o.events),
                     o.latest.take(),
                     o.closing,
@@ -1189,17 +1214,6 @@ fn publish(
             if let Some(r) = ros.as_mut() {
                 for change in ros_changes {
                     r.apply(change);
-                }
-            }
-            for (delta, reply) in roster {
-                put(
-                    roster_key.clone(),
-                    delta,
-                    json.clone(),
-                    CongestionControl::Block,
-                );
-                if let Some((reply, bytes)) = reply {
-                    reply.send(Ok(bytes));
                 }
             }
             for ev in events {
@@ -1286,6 +1300,49 @@ fn publish(
                 }
             }
             add(&shared.counts.states_skipped, (total - done) as u64);
+        }
+    }
+}
+
+/// The roster thread: each roster change put with congestion control *block* (never
+/// dropped), in order, then the reply that waited for it. Returns a closure for
+/// `spawn_blocking`.
+fn publish_rosters(
+    session: Session,
+    key: String,
+    publisher: Arc<Publisher>,
+) -> impl FnOnce() + Send + 'static {
+    move || loop {
+        let batch = {
+            let mut r = lock(&publisher.rosters);
+            while r.queue.is_empty() {
+                if r.closing {
+                    return;
+                }
+                r = publisher
+                    .rosters_wake
+                    .wait(r)
+                    .unwrap_or_else(|p| p.into_inner());
+            }
+            std::mem::take(&mut r.queue)
+        };
+        for (delta, reply) in batch {
+            if let Err(e) = session
+                .put(&key, delta)
+                .encoding(Encoding::from(JSON_ENCODING))
+                .congestion_control(CongestionControl::Block)
+                // Zenoh holds a link's queue of one priority while a blocking put waits
+                // for room on it: a peer that subscribes and stops reading would hold
+                // every frame put behind it (their route passes its link). Frames and
+                // events go on `Data`.
+                .priority(Priority::DataHigh)
+                .wait()
+            {
+                tracing::debug!(error = %e, "roster put failed");
+            }
+            if let Some((reply, bytes)) = reply {
+                reply.send(Ok(bytes));
+            }
         }
     }
 }

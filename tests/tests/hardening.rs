@@ -328,6 +328,14 @@ os.kill(os.getpid(), signal.SIGSTOP)
     // clock is read from the frames the server publishes meanwhile: a stats *reply* can
     // wait in Zenoh behind the stopped peer's replies (seen: 4.8 s, and once over 20 s),
     // which says nothing about stepping. Frames go out with congestion control drop.
+    frames_keep_flowing(&watcher).await;
+    exits_promptly(&mut server);
+    drop(peer);
+}
+
+/// Over 4 s of wall time, frames reach `watcher` over more than 2 s of it, and the sim
+/// time they carry keeps up with the wall clock (within [`LAG_ALLOWED`]).
+async fn frames_keep_flowing(watcher: &World) {
     let mut frames = watcher.frames().await.unwrap();
     let opened = Instant::now();
     let (mut first, mut last) = (None::<(Instant, f64)>, None::<(Instant, f64)>);
@@ -352,7 +360,10 @@ os.kill(os.getpid(), signal.SIGSTOP)
         "sim time lost {:.0} % of wall time with a stopped peer",
         100.0 * behind
     );
-    // SIGINT with the stopped peer still connected: a prompt, clean exit.
+}
+
+/// SIGINT with a stopped peer still connected: a prompt, clean exit.
+fn exits_promptly(server: &mut ServerProcess) {
     let asked = Instant::now();
     server.signal("INT");
     let status = server
@@ -361,6 +372,64 @@ os.kill(os.getpid(), signal.SIGSTOP)
     assert!(status.success(), "{status:?}");
     let took = asked.elapsed();
     assert!(took < Duration::from_secs(6), "SIGINT took {took:?}");
+}
+
+/// A peer that subscribes to every key of the world and stops reading: a spawn's roster
+/// change (congestion control block, never dropped) waits for it, and frames do not
+/// wait behind that change.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stopped_subscriber_holds_no_frames_behind_a_roster_change() {
+    let _jam = JAM.lock().await;
+    let robots = (0..500).map(|i| differential(&format!("r{i}"))).collect();
+    let (mut server, _c, watcher) = server_process("stopsub", robots).await;
+    let script = r#"
+import os, signal, sys, time, zenoh
+conf = zenoh.Config()
+conf.insert_json5("mode", '"peer"')
+conf.insert_json5("connect/endpoints", '["%s"]' % sys.argv[1])
+conf.insert_json5("listen/endpoints", "[]")
+conf.insert_json5("scouting/multicast/enabled", "false")
+s = zenoh.open(conf)
+got = []
+sub = s.declare_subscriber(sys.argv[2], lambda sample: got.append(1))
+while not got:
+    time.sleep(0.05)
+print("subscribed", flush=True)
+os.kill(os.getpid(), signal.SIGSTOP)
+"#;
+    let mut peer = KillOnDrop(
+        std::process::Command::new(python())
+            .args([
+                "-c",
+                script,
+                &server.endpoint,
+                &format!("{}/**", watcher.keys().prefix()),
+            ])
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let out = peer.0.stdout.take().unwrap();
+    tokio::task::spawn_blocking(move || {
+        use std::io::BufRead;
+        let mut line = String::new();
+        std::io::BufReader::new(out).read_line(&mut line).unwrap();
+    })
+    .await
+    .unwrap();
+    // Until the stopped peer's link is full: the states and frames of 500 robots at
+    // 20 Hz fill its socket buffers within a second or two.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let spawner = watcher.clone().with_timeout(WAIT);
+    let spawn = tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        spawner.spawn(&[differential("late")]).await
+    });
+    frames_keep_flowing(&watcher).await;
+    // The change went out once Zenoh gave up on the stopped peer's link.
+    let spawned = tokio::time::timeout(WAIT, spawn).await.unwrap().unwrap();
+    assert_eq!(spawned.unwrap(), ["late"]);
+    exits_promptly(&mut server);
     drop(peer);
 }
 
