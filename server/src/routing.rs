@@ -60,9 +60,10 @@ impl Server {
     }
 
     /// Whether robot `id` is unknown for a request's checks at `now`, and how: a robot
-    /// this server removed a moment ago, or one no server has (or had a moment ago).
+    /// this server removed a moment ago (and no other server hosts since), or one no
+    /// server has (or had a moment ago).
     pub(crate) fn unknown(&self, m: &Membership, id: &str, now: Instant) -> Option<Refused> {
-        if self.world.contains(id) {
+        if self.world.contains(id) || m.elsewhere(id) {
             None
         } else if m.was_mine(id, now) {
             Some(Refused::RemovedHere)

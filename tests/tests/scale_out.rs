@@ -258,3 +258,42 @@ async fn a_lockstep_spawn_onto_another_servers_robot_is_refused() {
     assert!(refusal.to_string().contains("b-bot"), "{refusal}");
     drop((a, b));
 }
+
+/// A robot despawned on one server and spawned again on the other (an RL reset that
+/// rebalances) is known to both at once: a step and a despawn naming it are done by
+/// both servers, not refused by the one that removed it a moment ago.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_moved_to_another_server_is_known_to_both_at_once() {
+    let one = |id: &str, x: f64| {
+        let mut c = config("move", ClockMode::Lockstep);
+        c.world.server = id.into();
+        c.robots = vec![round_robot(&format!("{id}-bot"), x, 0.0)];
+        c
+    };
+    let (a, b, _client, world) = two_servers(&one("a", -5.0), &one("b", 5.0), "move").await;
+    for round in 0..3 {
+        world.despawn(&["b-bot"]).await.unwrap();
+        let mut moved = round_robot("b-bot", 0.0, 0.0);
+        moved.server = Some(if round % 2 == 0 { "a" } else { "b" }.into());
+        world.spawn(&[moved]).await.unwrap();
+        let commands = [(
+            "b-bot".to_string(),
+            fleetsim_proto::Command::Twist {
+                vx: 0.1,
+                vy: 0.0,
+                omega: 0.0,
+            },
+        )]
+        .into_iter()
+        .collect();
+        let frames = world.step(2, commands).await.unwrap();
+        assert_eq!(frames.len(), 2, "round {round}: both servers stepped");
+        assert!(
+            frames.iter().all(|f| f.step == frames[0].step),
+            "round {round}: the clocks agree: {:?}",
+            frames.iter().map(|f| f.step).collect::<Vec<_>>()
+        );
+    }
+    world.despawn(&["b-bot"]).await.unwrap();
+    drop((a, b));
+}
