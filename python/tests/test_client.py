@@ -113,6 +113,22 @@ def test_lockstep_twist_follows_the_exact_arc(world):
         world.despawn("py-arc")
 
 
+def test_a_put_then_a_step_applies_the_put(world):
+    # The README's pattern: a command put, then `step`. The server once picked either
+    # first at random, and 1-10 % of such steps ran without the put.
+    world.spawn(spec("py-put", 125.0))
+    try:
+        world.set_mode("lockstep")
+        robot = world.robot("py-put")
+        for k in range(300):
+            v = 0.1 + 0.001 * (k % 100)
+            robot.twist(vx=v)
+            vx = world.step(1).state("py-put")["vx"]
+            assert abs(vx - v) < 1e-12, f"step {k}: vx {vx}, the put said {v}"
+    finally:
+        world.despawn("py-put")
+
+
 def test_a_controller_locks_other_sessions_out(world, client):
     world.spawn(spec("py-ctl", 130.0))
     other = fleetsim.connect(ENDPOINT)

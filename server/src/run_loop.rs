@@ -36,12 +36,17 @@ impl Server {
                     None => std::future::pending().await,
                 }
             };
-            // Unbiased: a flood of puts must not starve requests, nor requests puts.
+            // Unbiased: a flood of puts must not starve requests, nor requests puts. A
+            // request first takes the puts that arrived before it (a client's put then
+            // `step`: the step applies the put, whichever branch is picked first).
             tokio::select! {
                 _ = &mut shutdown => break,
                 _ = self.net.pending() => self.drain(),
                 req = requests.recv() => match req {
-                    Some(r) => self.request(r),
+                    Some(r) => {
+                        self.drain();
+                        self.request(r);
+                    }
                     None => break,
                 },
                 _ = sleep => {}
