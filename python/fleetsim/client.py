@@ -43,11 +43,21 @@ def connect(*endpoints: str, mode: str = "peer", listen: Sequence[str] = (),
     return Client(zenoh.open(conf), timeout)
 
 
+def _plain(value: Any) -> Any:
+    """A numpy scalar or array as the Python number or list JSON takes (a policy's
+    actions are often `np.float32`)."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
+
+
 def _json(payload: Any) -> str:
-    """`payload` as JSON; a NaN or infinite number is refused here, as the server would
-    refuse it (:class:`~fleetsim.errors.NonFiniteError`)."""
+    """`payload` as JSON, numpy numbers as numbers; a NaN or infinite number is refused
+    here, as the server would refuse it (:class:`~fleetsim.errors.NonFiniteError`)."""
     try:
-        return json.dumps(payload, allow_nan=False)
+        return json.dumps(payload, allow_nan=False, default=_plain)
     except ValueError as e:
         raise NonFiniteError(f"{e} (in {payload!r:.200})") from None
 

@@ -129,6 +129,22 @@ def test_a_put_then_a_step_applies_the_put(world):
         world.despawn("py-put")
 
 
+def test_numpy_numbers_are_sent_as_numbers(world):
+    # What a policy gives: np.float32 actions, an np.int64 step count.
+    world.spawn(spec("py-np", 127.0))
+    try:
+        world.set_mode("lockstep")
+        world.robot("py-np").twist(vx=np.float32(0.25), omega=np.float32(0.5))
+        assert world.step(1).state("py-np")["vx"] == 0.25
+        cmd = {"type": "wheels", "left": np.float32(0.5), "right": np.float64(0.5)}
+        frame = world.step(np.int64(3), {"py-np": cmd})
+        assert frame.state("py-np")["vx"] == 0.5
+        with pytest.raises(fleetsim.NonFiniteError):
+            world.robot("py-np").twist(vx=np.float32("nan"))
+    finally:
+        world.despawn("py-np")
+
+
 def test_a_controller_locks_other_sessions_out(world, client):
     world.spawn(spec("py-ctl", 130.0))
     other = fleetsim.connect(ENDPOINT)
