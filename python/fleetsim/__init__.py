@@ -11,11 +11,13 @@ Every key and message is in PROTOCOL.md; server error codes raise the
 """
 
 from .batch import Batch
-from .client import DEFAULT_ENDPOINT, Client, Controller, Robot, World, connect, zenoh_config
-from .errors import BY_CODE, FleetsimError, NoServerError
+from .client import (DEFAULT_ENDPOINT, Client, Controller, Robot, Subscription, World, connect,
+                     zenoh_config)
+from .errors import BY_CODE, FleetsimError, NoServerError, from_event, from_reply
 from .errors import *  # noqa: F401,F403  (one exception class per error code)
 from .frames import COLUMNS, DRIVES, STATE_DTYPE, Frame, decode_binary, decode_columns, decode_frame
 
-__all__ = ["connect", "zenoh_config", "Client", "World", "Robot", "Controller", "Frame",
+__all__ = ["connect", "zenoh_config", "Client", "World", "Robot", "Controller", "Subscription",
+           "Frame", "from_event", "from_reply",
            "STATE_DTYPE", "COLUMNS", "DRIVES", "decode_frame", "decode_binary", "decode_columns", "Batch", "FleetsimError",
            "NoServerError", "BY_CODE", "DEFAULT_ENDPOINT"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import queue
 import time
-from typing import Any, Iterator, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import zenoh
@@ -244,32 +244,67 @@ class World:
     def robot(self, robot_id: str) -> "Robot":
         return Robot(self, robot_id)
 
-    def frames(self, server: str = "*", maxsize: int = 64) -> Iterator[Frame]:
-        """Frames as they are published (JSON or binary), newest kept when the reader
-        falls behind by `maxsize`."""
-        q: queue.Queue[Frame] = queue.Queue(maxsize)
+    def frames(self, server: str = "*", maxsize: int = 64) -> "Subscription":
+        """Frames as they are published (JSON or binary), from the moment this returns;
+        the newest kept when the reader falls behind by `maxsize`. Iterate it, or
+        :meth:`Subscription.get` with a timeout."""
+        return Subscription(self.session, f"{self.prefix}/frame/{server}",
+                            lambda s: decode_frame(s.payload.to_bytes(), str(s.encoding)),
+                            maxsize)
+
+    def events(self, server: str = "*", maxsize: int = 256) -> "Subscription":
+        """Events as they are published (PROTOCOL.md, `events/<server>`), as dicts, from
+        the moment this returns: spawns, despawns, stops, contacts, and the command
+        puts a server refused (`kind == "error"`). A put gets no reply: this is where
+        its error arrives; :func:`fleetsim.errors.from_event` makes it the exception of
+        its code. The newest kept when the reader falls behind by `maxsize`."""
+        return Subscription(self.session, f"{self.prefix}/events/{server}",
+                            lambda s: json.loads(s.payload.to_bytes()), maxsize)
+
+
+class Subscription:
+    """Decoded messages of one Zenoh subscriber, declared when made; the newest
+    `maxsize` kept when the reader falls behind. Iterate it (blocking) or :meth:`get`;
+    :meth:`close` (or leaving a `with` block) undeclares it."""
+
+    def __init__(self, session: zenoh.Session, key: str, decode, maxsize: int):
+        self._q: queue.Queue = queue.Queue(maxsize)
 
         def on(sample: zenoh.Sample) -> None:
             try:
-                f = decode_frame(sample.payload.to_bytes(), str(sample.encoding))
+                item = decode(sample)
             except (ValueError, KeyError):
                 return
             while True:
                 try:
-                    q.put_nowait(f)
+                    self._q.put_nowait(item)
                     return
                 except queue.Full:
                     try:
-                        q.get_nowait()
+                        self._q.get_nowait()
                     except queue.Empty:
                         pass
 
-        sub = self.session.declare_subscriber(f"{self.prefix}/frame/{server}", on)
-        try:
-            while True:
-                yield q.get()
-        finally:
-            sub.undeclare()
+        self._sub = session.declare_subscriber(key, on)
+
+    def get(self, timeout: float | None = None) -> Any:
+        """The next message; `queue.Empty` after `timeout` seconds (None: wait)."""
+        return self._q.get(timeout=timeout)
+
+    def __iter__(self) -> "Subscription":
+        return self
+
+    def __next__(self) -> Any:
+        return self._q.get()
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+    def __enter__(self) -> "Subscription":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 class Robot:

@@ -55,3 +55,12 @@ def from_reply(error: dict) -> FleetsimError:
     code = str(error.get("code", "internal"))
     cls = BY_CODE.get(code, FleetsimError)
     return cls(str(error.get("message", "")), code=code)
+
+
+def from_event(event: dict) -> FleetsimError:
+    """The exception for an `error` event (a refused command put), with the event's
+    `robot` and `key` as attributes of the same names (None when absent)."""
+    e = from_reply(event)
+    e.robot = event.get("robot")
+    e.key = event.get("key")
+    return e

@@ -3,6 +3,7 @@ name it (tests/tests/python.rs starts one with binary frames and runs this suite
 
 import math
 import os
+import queue
 import time
 
 import numpy as np
@@ -143,6 +144,28 @@ def test_numpy_numbers_are_sent_as_numbers(world):
             world.robot("py-np").twist(vx=np.float32("nan"))
     finally:
         world.despawn("py-np")
+
+
+def test_a_refused_put_arrives_as_an_error_event(world):
+    world.spawn(spec("py-ev", 128.0))
+    try:
+        with world.events() as events:
+            # The subscription's way to the server: until some refused put comes back.
+            def refused():
+                world.robot("py-ev").wheels(50.0, 50.0)  # over max_wheel_speed
+                try:
+                    while True:
+                        ev = events.get(timeout=0.2)
+                        if ev["kind"] == "error" and ev.get("robot") == "py-ev":
+                            return ev
+                except queue.Empty:
+                    return None
+            ev = eventually("an error event", refused)
+        e = fleetsim.from_event(ev)
+        assert isinstance(e, fleetsim.OutOfRangeError) and e.code == "out_of_range"
+        assert e.robot == "py-ev" and e.key.endswith("/robot/py-ev/cmd")
+    finally:
+        world.despawn("py-ev")
 
 
 def test_a_controller_locks_other_sessions_out(world, client):
