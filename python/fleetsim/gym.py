@@ -304,8 +304,14 @@ class FleetEnv(ParallelEnv):
             terms[r] = bool(self.termination_fn(info))
             truncs[r] = self._actions >= self.max_episode_steps and not terms[r]
         done = [r for r in self.agents if terms[r] or truncs[r]]
-        self._stopping = done  # finished robots get a stop with the next step
         self.agents = [r for r in self.agents if r not in done]
+        if self.agents:
+            self._stopping = done  # finished robots get a stop with the next step
+        else:
+            # The episode is over and no step may follow: stop them now (puts, applied
+            # before whatever steps the world next).
+            for r in done:
+                self.world.robot(r).stop()
         return obs, rewards, terms, truncs, infos
 
     def close(self):

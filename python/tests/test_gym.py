@@ -68,6 +68,19 @@ def test_fleet_env_passes_pettingzoos_parallel_api_test(world):
         env.close()
 
 
+def test_a_fleet_whose_episode_ends_stands_still(world):
+    env = FleetEnv(world, n=2, prefix="fe-", origin=(230.0, 0.0), start_noise=0.0,
+                   max_episode_steps=5)
+    try:
+        env.reset(seed=0)
+        while env.agents:
+            env.step({a: np.array([0.5, 0.0], dtype=np.float32) for a in env.agents})
+        frame = world.step(1)
+        assert [frame.state(a)["vx"] for a in env.possible_agents] == [0.0, 0.0]
+    finally:
+        env.close()
+
+
 def test_a_lidar_robot_observes_its_first_lidars_ranges(world):
     lidar = {"type": "lidar", "pose": [0.0, 0.0, 0.0], "fov": 1.0, "range_min": 0.05,
              "rate_hz": 100.0}
