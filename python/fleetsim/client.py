@@ -117,9 +117,10 @@ class World:
         kwargs: dict[str, Any] = {}
         if payload is not None:
             kwargs["payload"] = _json(payload)
+        wait = timeout or self.client.timeout
         replies = list(self.session.get(selector, target=zenoh.QueryTarget.ALL,
                                         consolidation=zenoh.ConsolidationMode.NONE,
-                                        timeout=timeout or self.client.timeout, **kwargs))
+                                        timeout=wait, **kwargs))
         live = self.servers()
         out: list[Json] = []
         error: FleetsimError | None = None
@@ -135,7 +136,9 @@ class World:
         if error is not None:
             raise error
         if not out:
-            raise NoServerError(f"no fleetsim server answered {selector}")
+            raise NoServerError(
+                f"no fleetsim server answered {selector} within {wait:g} s (a server that "
+                "took the request still carries it out: a long step keeps stepping)")
         return out
 
     def wait(self, timeout: float = 20.0) -> None:
@@ -225,7 +228,10 @@ class World:
                 except (ValueError, AttributeError):
                     continue
         if not frames:
-            raise NoServerError(f"no fleetsim server answered a step of {self.prefix}")
+            raise NoServerError(
+                f"no fleetsim server answered a step of {self.prefix} within "
+                f"{timeout or self.client.timeout:g} s (a server that took the request "
+                "still carries it out: a long step keeps stepping)")
         if len(frames) == 1:
             return frames[0]
         return Frame(",".join(f.server for f in frames), max(f.step for f in frames),
