@@ -60,6 +60,38 @@ fn a_lidar_scans_at_its_rate_at_the_end_of_a_step() {
     assert!(world.scans("nobody").is_none());
 }
 
+/// Scans not taken wait, at most 4 per sensor: a fast sensor loses its own oldest, not
+/// a slow sensor's scans.
+#[test]
+fn a_fast_sensor_loses_its_own_oldest_scans_not_another_sensors() {
+    let mut world = World::with_seed(1);
+    let mut fast = scanner("fast", 0.0, 0.0);
+    fast.sensors = vec![lidar("front", 8, 100.0)];
+    let mut slow = scanner("slow", 5.0, 0.0);
+    slow.sensors = vec![lidar("front", 8, 10.0)];
+    world.spawn(vec![fast, slow], 0.0, 0.0).expect("spawn");
+    for _ in 0..25 {
+        world.step(0.01);
+    }
+    let taken: Vec<(String, f64)> = world
+        .take_scans()
+        .into_iter()
+        .map(|(id, _, s)| (id, s.time))
+        .collect();
+    let of = |who: &str| -> Vec<f64> {
+        taken
+            .iter()
+            .filter(|(id, _)| id == who)
+            .map(|(_, t)| (t * 100.0).round() / 100.0)
+            .collect()
+    };
+    assert_eq!(of("fast"), [0.22, 0.23, 0.24, 0.25], "{taken:?}");
+    assert_eq!(of("slow"), [0.01, 0.1, 0.2], "{taken:?}");
+    // Oldest first, across sensors.
+    assert!(taken.windows(2).all(|w| w[0].1 <= w[1].1), "{taken:?}");
+    assert_eq!(world.scans_dropped(), 21);
+}
+
 #[test]
 fn other_robots_are_seen_and_the_own_footprint_is_not() {
     let mut world = World::new();

@@ -31,6 +31,9 @@ struct Mount {
     /// Scans taken since spawn or reset: each draws its noise from its own seed.
     taken: u64,
     latest: Option<Arc<Scan>>,
+    /// Scans taken since the last [`Sensors::take_fresh`], with their place in the order
+    /// they were taken in: the newest [`FRESH_PER_SENSOR`].
+    fresh: VecDeque<(u64, Arc<Scan>)>,
 }
 
 /// A robot's sensors, as its spec gave them.
@@ -50,8 +53,10 @@ pub(super) struct Sensors {
     mounts: usize,
     /// No sensor is due before this.
     earliest: f64,
-    /// Scans taken since the last [`Sensors::take_fresh`]: slot, sensor index, scan.
-    fresh: VecDeque<(u32, usize, Arc<Scan>)>,
+    /// Scans taken since spawn: the order of the fresh scans of all sensors.
+    taken: u64,
+    /// Fresh scans waiting, over all sensors.
+    waiting: usize,
     /// Fresh scans dropped because nobody took them in time.
     pub dropped: u64,
 }
@@ -88,6 +93,7 @@ impl Sensors {
                     next: now,
                     taken: 0,
                     latest: None,
+                    fresh: VecDeque::new(),
                 },
             })
             .collect::<Vec<_>>();
@@ -105,7 +111,7 @@ impl Sensors {
     pub fn despawned(&mut self, slot: u32) {
         if let Some(c) = self.by_slot.remove(&slot) {
             self.mounts -= c.mounts.len();
-            self.fresh.retain(|(s, _, _)| *s != slot);
+            self.waiting -= c.mounts.iter().map(|m| m.fresh.len()).sum::<usize>();
         }
     }
 
@@ -124,10 +130,11 @@ impl Sensors {
                 m.next = 0.0;
                 m.taken = 0;
                 m.latest = None;
+                m.fresh.clear();
             }
         }
         self.earliest = 0.0;
-        self.fresh.clear();
+        self.waiting = 0;
     }
 
     /// Whether a sensor is due at sim time `now` (a step of `dt` just ended).
@@ -225,28 +232,41 @@ impl Sensors {
         #[cfg(not(feature = "parallel"))]
         let scans: Vec<Arc<Scan>> = jobs.iter().map(take).collect();
         for (j, scan) in jobs.iter().zip(scans) {
-            if let Some(c) = self.by_slot.get_mut(&j.slot) {
-                c.mounts[j.index].latest = Some(scan.clone());
+            let Some(m) = self
+                .by_slot
+                .get_mut(&j.slot)
+                .and_then(|c| c.mounts.get_mut(j.index))
+            else {
+                continue;
+            };
+            m.latest = Some(scan.clone());
+            // A sensor faster than the publish ticks loses its own oldest scan.
+            if m.fresh.len() == FRESH_PER_SENSOR {
+                m.fresh.pop_front();
+                self.dropped += 1;
+            } else {
+                self.waiting += 1;
             }
-            self.fresh.push_back((j.slot, j.index, scan));
-        }
-        let cap = FRESH_PER_SENSOR * self.mounts;
-        while self.fresh.len() > cap {
-            self.fresh.pop_front();
-            self.dropped += 1;
+            m.fresh.push_back((self.taken, scan));
+            self.taken += 1;
         }
     }
 
-    /// The scans taken since the last call, oldest first: slot, the sensor's spec, scan.
+    /// The scans taken since the last call (the newest [`FRESH_PER_SENSOR`] of each
+    /// sensor), oldest first: slot, the sensor's spec, scan.
     pub fn take_fresh(&mut self) -> Vec<(u32, Arc<LidarSpec>, Arc<Scan>)> {
-        let by_slot = &self.by_slot;
-        self.fresh
-            .drain(..)
-            .filter_map(|(slot, index, scan)| {
-                let spec = by_slot.get(&slot)?.mounts.get(index)?.spec.clone();
-                Some((slot, spec, scan))
-            })
-            .collect()
+        if self.waiting == 0 {
+            return Vec::new();
+        }
+        self.waiting = 0;
+        let mut out: Vec<(u64, u32, Arc<LidarSpec>, Arc<Scan>)> = Vec::new();
+        for (&slot, c) in &mut self.by_slot {
+            for m in &mut c.mounts {
+                out.extend(m.fresh.drain(..).map(|(k, scan)| (k, slot, m.spec.clone(), scan)));
+            }
+        }
+        out.sort_unstable_by_key(|e| e.0);
+        out.into_iter().map(|(_, slot, spec, scan)| (slot, spec, scan)).collect()
     }
 
     /// The latest scan of each sensor of the robot in `slot` (none before its first).
