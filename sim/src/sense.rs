@@ -112,11 +112,13 @@ pub fn scan_with(
     // never negative, so their bits sort as they do.)
     shapes.sort_unstable_by_key(|p| p.0.to_bits());
     let (reach, shapes): (Vec<f64>, Vec<&Shape>) = shapes.into_iter().unzip();
-    // A sensor inside something meets it at 0 along every beam.
-    let inside = shapes
-        .iter()
-        .zip(&reach)
-        .any(|(s, r)| *r <= 0.0 && s.distance(&origin) <= 0.0);
+    // A sensor inside something meets it at 0 along every beam: a footprint, a disc,
+    // a solid polygon or box (whose edges alone are primitives).
+    let inside = statics.is_some_and(|st| st.inside_solid(&origin))
+        || shapes
+            .iter()
+            .zip(&reach)
+            .any(|(s, r)| *r <= 0.0 && s.distance(&origin) <= 0.0);
     let dirs: Vec<Vector2<f64>> = beams.dirs.iter().map(|d| sensor.rotation * d).collect();
     // Each beam's nearest hit so far. Shape by shape, nearest first: each casts only
     // along the beams whose angles it spans, and only where it could come nearer than

@@ -395,3 +395,44 @@ fn a_scan_equals_casting_each_beam_alone() {
     }
     assert!(compared > 10_000, "{compared} returns compared");
 }
+
+/// A sensor inside a solid obstacle reads "too near" on every beam (its range 0, under
+/// `range_min`): a box, a polygon and a disc alike, though boxes and polygons are cast by
+/// their edges. Inside a polyline's loop is not inside anything.
+#[test]
+fn a_sensor_inside_a_solid_obstacle_reads_zero_on_every_beam() {
+    let solid = |o: Obstacle| Static::new(&[o], None).expect("an obstacle");
+    let boxed = solid(Obstacle::Box {
+        id: None,
+        center: [0.5, 0.0],
+        size: [3.0, 2.4],
+        heading: 0.3,
+    });
+    let polygon = solid(Obstacle::Polygon {
+        id: None,
+        points: vec![[-1.0, -1.0], [2.0, -1.5], [2.5, 2.0], [-1.2, 1.1]],
+    });
+    let disc = solid(Obstacle::Circle {
+        id: None,
+        center: [0.2, 0.1],
+        radius: 1.5,
+    });
+    let ring = vec![[-1.0, -1.0], [2.0, -1.5], [2.5, 2.0], [-1.2, 1.1], [-1.0, -1.0]];
+    let hollow = solid(Obstacle::Polyline {
+        id: None,
+        points: ring,
+    });
+    let at = nalgebra::Isometry2::identity();
+    let spec = lidar(36, std::f64::consts::TAU);
+    for (what, st) in [("box", &boxed), ("polygon", &polygon), ("disc", &disc)] {
+        assert_eq!(st.cast(&Point2::origin(), &dir(1.0), 10.0), Some((0.0, 0)), "{what}");
+        let ranges = scan(&spec, &at, Some(st), None, 0);
+        assert!(ranges.iter().all(|r| *r == f32::NEG_INFINITY), "{what}: {ranges:?}");
+        let mut touching = spec.clone();
+        touching.range_min = 0.0;
+        let ranges = scan(&touching, &at, Some(st), None, 0);
+        assert!(ranges.iter().all(|r| *r == 0.0), "{what}: {ranges:?}");
+    }
+    let ranges = scan(&spec, &at, Some(&hollow), None, 0);
+    assert!(ranges.iter().all(|r| r.is_finite() && *r > 0.5), "{ranges:?}");
+}

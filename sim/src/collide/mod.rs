@@ -60,8 +60,11 @@ pub struct Static {
     prims: Vec<(Shape, u32)>,
     /// Each primitive's box.
     boxes: Vec<Aabb>,
-    /// Solid outlines (polygons, boxes, discs): a robot may not be spawned inside one.
+    /// Solid outlines (polygons, boxes, discs): a robot may not be spawned inside one,
+    /// and a lidar inside one reads 0.
     solids: Vec<(Vec<Point2<f64>>, f64, u32)>,
+    /// The solids by their boxes' cells of [`COARSE`].
+    solid_cells: Cells,
     names: Vec<String>,
     /// Indices into `names`, sorted by name.
     by_name: Vec<u32>,
@@ -630,6 +633,22 @@ impl Static {
                 })
                 .collect(),
         );
+        let solid_cells = Cells::build(
+            solids
+                .iter()
+                .enumerate()
+                .flat_map(|(k, (ring, radius, _))| {
+                    let (lo, hi) = ring.iter().fold(
+                        (Point2::new(f64::INFINITY, f64::INFINITY), Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY)),
+                        |(lo, hi), p| (lo.inf(p), hi.sup(p)),
+                    );
+                    let r = Vector2::new(*radius, *radius);
+                    let (x0, y0) = cell_of(lo - r, COARSE);
+                    let (x1, y1) = cell_of(hi + r, COARSE);
+                    (x0..=x1).flat_map(move |x| (y0..=y1).map(move |y| ((x, y), k as u32)))
+                })
+                .collect(),
+        );
         let map = match map {
             Some(g) => {
                 g.validate()?;
@@ -655,6 +674,7 @@ impl Static {
             boxes: prims.iter().map(|(p, _)| p.aabb()).collect(),
             prims,
             solids,
+            solid_cells,
             names,
             by_name,
             cell,
@@ -751,6 +771,12 @@ impl Static {
     /// cell that holds a hit nearer than the cell's far side; the occupancy grid is walked
     /// cell by cell the same way. A ray that starts inside an obstacle meets it at 0.
     pub fn cast(&self, origin: &Point2<f64>, dir: &Vector2<f64>, max: f64) -> Option<(f64, u32)> {
+        // Inside a solid polygon or box, whose edges alone are primitives.
+        let mut within: Option<u32> = None;
+        self.solids_at(origin, |o| within = Some(within.map_or(o, |w| w.min(o))));
+        if let Some(owner) = within {
+            return Some((0.0, owner));
+        }
         let mut best = walk_cast(&self.grid, &self.prims, self.cell, origin, dir, max);
         if let Some(m) = &self.map {
             if let Some(t) = m.cast(origin, dir, max) {
@@ -789,6 +815,29 @@ impl Static {
         }
     }
 
+    /// Call `f` with the owner of each solid (polygon, box, disc) that `p` stands inside.
+    fn solids_at(&self, p: &Point2<f64>, mut f: impl FnMut(u32)) {
+        let (x, y) = cell_of(*p, COARSE);
+        self.solid_cells.visit(x, y, |k| {
+            let (ring, radius, owner) = &self.solids[k as usize];
+            let within = if ring.len() == 1 {
+                (p - ring[0]).norm() < *radius
+            } else {
+                inside(p, ring)
+            };
+            if within {
+                f(*owner);
+            }
+        });
+    }
+
+    /// Whether `p` stands inside a solid obstacle (a polygon, a box or a disc).
+    pub fn inside_solid(&self, p: &Point2<f64>) -> bool {
+        let mut found = false;
+        self.solids_at(p, |_| found = true);
+        found
+    }
+
     /// How many primitives there are.
     pub fn prim_count(&self) -> usize {
         self.prims.len()
@@ -819,16 +868,7 @@ impl Static {
             }
         }
         let c = centroid(&shape.pts);
-        for (ring, radius, owner) in &self.solids {
-            let inside = if ring.len() == 1 {
-                (c - ring[0]).norm() < *radius
-            } else {
-                inside(&c, ring)
-            };
-            if inside {
-                out.push(*owner);
-            }
-        }
+        self.solids_at(&c, |owner| out.push(owner));
         out.sort_unstable();
         out.dedup();
         out
