@@ -345,8 +345,12 @@ mod tests {
         assert!(!p.matches("omni") && !p.matches("d") && !p.is_empty());
         assert!(IdPatterns::new("id", vec![]).expect("none").is_empty());
         let many: Vec<String> = (0..100_000).map(|i| format!("r{i}")).collect();
-        assert!(IdPatterns::new("id", many).expect("plain ids").matches("r99999"));
-        let wild: Vec<String> = (0..=crate::limits::ID_WILDCARDS).map(|i| format!("*q{i}*")).collect();
+        assert!(IdPatterns::new("id", many)
+            .expect("plain ids")
+            .matches("r99999"));
+        let wild: Vec<String> = (0..=crate::limits::ID_WILDCARDS)
+            .map(|i| format!("*q{i}*"))
+            .collect();
         let e = IdPatterns::new("id", wild).expect_err("too many wildcards");
         assert_eq!(e.code, crate::ErrorCode::TooLarge);
         let e = IdPatterns::new("id", ids(&["no space"])).expect_err("invalid");

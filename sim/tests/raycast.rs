@@ -417,7 +417,13 @@ fn a_sensor_inside_a_solid_obstacle_reads_zero_on_every_beam() {
         center: [0.2, 0.1],
         radius: 1.5,
     });
-    let ring = vec![[-1.0, -1.0], [2.0, -1.5], [2.5, 2.0], [-1.2, 1.1], [-1.0, -1.0]];
+    let ring = vec![
+        [-1.0, -1.0],
+        [2.0, -1.5],
+        [2.5, 2.0],
+        [-1.2, 1.1],
+        [-1.0, -1.0],
+    ];
     let hollow = solid(Obstacle::Polyline {
         id: None,
         points: ring,
@@ -425,14 +431,24 @@ fn a_sensor_inside_a_solid_obstacle_reads_zero_on_every_beam() {
     let at = nalgebra::Isometry2::identity();
     let spec = lidar(36, std::f64::consts::TAU);
     for (what, st) in [("box", &boxed), ("polygon", &polygon), ("disc", &disc)] {
-        assert_eq!(st.cast(&Point2::origin(), &dir(1.0), 10.0), Some((0.0, 0)), "{what}");
+        assert_eq!(
+            st.cast(&Point2::origin(), &dir(1.0), 10.0),
+            Some((0.0, 0)),
+            "{what}"
+        );
         let ranges = scan(&spec, &at, Some(st), None, 0);
-        assert!(ranges.iter().all(|r| *r == f32::NEG_INFINITY), "{what}: {ranges:?}");
+        assert!(
+            ranges.iter().all(|r| *r == f32::NEG_INFINITY),
+            "{what}: {ranges:?}"
+        );
         let mut touching = spec.clone();
         touching.range_min = 0.0;
         let ranges = scan(&touching, &at, Some(st), None, 0);
         assert!(ranges.iter().all(|r| *r == 0.0), "{what}: {ranges:?}");
     }
     let ranges = scan(&spec, &at, Some(&hollow), None, 0);
-    assert!(ranges.iter().all(|r| r.is_finite() && *r > 0.5), "{ranges:?}");
+    assert!(
+        ranges.iter().all(|r| r.is_finite() && *r > 0.5),
+        "{ranges:?}"
+    );
 }

@@ -699,9 +699,15 @@ async fn a_robots_selector_of_many_patterns_is_bounded() {
         codec::decode(replies[0].as_ref().unwrap()).unwrap();
     let mut got: Vec<&str> = reply.robots.iter().map(|r| r.spec.id.as_str()).collect();
     got.sort_unstable();
-    assert_eq!(got, ["r1", "r10", "r11", "r12", "r13", "r14", "r15", "r16", "r17", "r18", "r19", "r9"]);
+    assert_eq!(
+        got,
+        ["r1", "r10", "r11", "r12", "r13", "r14", "r15", "r16", "r17", "r18", "r19", "r9"]
+    );
     // An invalid pattern is an error, not an empty list.
     let replies = raw_get(&world, &format!("{key}?id=a$b"), b"").await;
-    assert_eq!(error_of(replies[0].as_ref().unwrap_err()).code, ErrorCode::InvalidId);
+    assert_eq!(
+        error_of(replies[0].as_ref().unwrap_err()).code,
+        ErrorCode::InvalidId
+    );
     server.stop().await.unwrap();
 }

@@ -639,7 +639,10 @@ impl Static {
                 .enumerate()
                 .flat_map(|(k, (ring, radius, _))| {
                     let (lo, hi) = ring.iter().fold(
-                        (Point2::new(f64::INFINITY, f64::INFINITY), Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY)),
+                        (
+                            Point2::new(f64::INFINITY, f64::INFINITY),
+                            Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+                        ),
                         |(lo, hi), p| (lo.inf(p), hi.sup(p)),
                     );
                     let r = Vector2::new(*radius, *radius);

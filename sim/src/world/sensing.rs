@@ -262,11 +262,17 @@ impl Sensors {
         let mut out: Vec<(u64, u32, Arc<LidarSpec>, Arc<Scan>)> = Vec::new();
         for (&slot, c) in &mut self.by_slot {
             for m in &mut c.mounts {
-                out.extend(m.fresh.drain(..).map(|(k, scan)| (k, slot, m.spec.clone(), scan)));
+                out.extend(
+                    m.fresh
+                        .drain(..)
+                        .map(|(k, scan)| (k, slot, m.spec.clone(), scan)),
+                );
             }
         }
         out.sort_unstable_by_key(|e| e.0);
-        out.into_iter().map(|(_, slot, spec, scan)| (slot, spec, scan)).collect()
+        out.into_iter()
+            .map(|(_, slot, spec, scan)| (slot, spec, scan))
+            .collect()
     }
 
     /// The latest scan of each sensor of the robot in `slot` (none before its first).
