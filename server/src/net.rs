@@ -344,7 +344,21 @@ impl Reply {
 
     /// Reply with a payload of Zenoh encoding `encoding` (JSON when `None`), or a JSON
     /// error.
-    pub fn send_as(mut self, result: Result<Vec<u8>, ProtoError>, encoding: Option<&'static str>) {
+    pub fn send_as(self, result: Result<Vec<u8>, ProtoError>, encoding: Option<&'static str>) {
+        self.send_made(move || result, encoding);
+    }
+
+    /// Reply with the JSON payload `make` builds, on the reply's own thread: a large
+    /// reply (`robots` of a large fleet, a big `map`) is encoded off the server task.
+    pub fn send_with(self, make: impl FnOnce() -> Vec<u8> + Send + 'static) {
+        self.send_made(move || Ok(make()), None);
+    }
+
+    fn send_made(
+        mut self,
+        make: impl FnOnce() -> Result<Vec<u8>, ProtoError> + Send + 'static,
+        encoding: Option<&'static str>,
+    ) {
         let Some(query) = self.query.take() else {
             return;
         };
@@ -358,7 +372,7 @@ impl Reply {
                 return;
             };
             let json = ctx.json.clone();
-            let sent = match result {
+            let sent = match make() {
                 Ok(bytes) => query
                     .reply(key, bytes)
                     .encoding(encoding.map_or(json, Encoding::from))

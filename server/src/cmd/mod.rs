@@ -51,7 +51,11 @@ impl Server {
             Err(e) => Err(Refusal::from(e)),
             Ok(Body::Spawn(specs)) => return self.spawn(specs, addressed, reply),
             Ok(Body::Despawn(req)) => return self.despawn(req, addressed, reply),
-            Ok(Body::Robots(params)) => self.robots(&params).map(Some).map_err(Refusal::from),
+            // Made on the reply's thread.
+            Ok(Body::Robots(params)) => match self.robots(&params) {
+                Ok(make) => return reply.send_with(make),
+                Err(e) => Err(Refusal::from(e)),
+            },
             Ok(Body::Step(steps, commands)) => {
                 // A binary step: the reply is the frame in the world's frame encoding.
                 let encoding = self.cfg.frame_encoding;
@@ -65,7 +69,10 @@ impl Server {
             Ok(Body::Control(req)) => self.control(req),
             Ok(Body::Stats) => Ok(Some(codec::encode(&self.stats()))),
             Ok(Body::Roster) => Ok(Some(self.roster())),
-            Ok(Body::Map) => Ok(Some(codec::encode(&self.map()))),
+            Ok(Body::Map) => {
+                let map = self.map();
+                return reply.send_with(move || codec::encode(&map));
+            }
         };
         self.answer(verb, answers, result, reply);
     }
