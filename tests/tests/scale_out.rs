@@ -297,3 +297,40 @@ async fn a_robot_moved_to_another_server_is_known_to_both_at_once() {
     world.despawn(&["b-bot"]).await.unwrap();
     drop((a, b));
 }
+
+/// One spawn request across two servers: an id given twice is refused by both (each
+/// alone would see one spec), and a spec one server refuses is named by its place in
+/// the whole request.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_spawn_across_servers_checks_the_whole_request() {
+    let one = |id: &str| {
+        let mut c = config("split", ClockMode::Lockstep);
+        c.world.server = id.into();
+        c.robots = Vec::new();
+        c
+    };
+    let (a, b, _client, world) = two_servers(&one("a"), &one("b"), "split").await;
+    let on = |id: &str, server: Option<&str>, x: f64| {
+        let mut s = round_robot(id, x, 0.0);
+        s.server = server.map(String::from);
+        s
+    };
+    let e = world
+        .spawn(&[on("z", None, 0.0), on("z", Some("b"), 5.0)])
+        .await
+        .expect_err("one id twice");
+    assert_eq!(e.code(), Some(ErrorCode::DuplicateId), "{e}");
+    assert!(e.to_string().contains("robot 1"), "{e}");
+    assert!(ids(&world).await.is_empty(), "nothing spawned");
+    let mut bad = on("d", Some("b"), 5.0);
+    if let fleetsim_proto::DriveSpec::Differential(p) = &mut bad.drive {
+        p.wheel_separation = -1.0;
+    }
+    let e = world
+        .spawn(&[on("c", None, 0.0), bad])
+        .await
+        .expect_err("b refuses its spec");
+    assert_eq!(e.code(), Some(ErrorCode::OutOfRange), "{e}");
+    assert!(e.to_string().contains("robot 1 (\"d\")"), "{e}");
+    drop((a, b));
+}

@@ -42,10 +42,26 @@ impl Server {
         if specs.is_empty() && takes_unassigned {
             return Ok(Some(Vec::new()));
         }
+        // An id twice in the request is refused by every server alike, wherever the two
+        // specs would go (each server alone would see one of them).
+        let mut seen = std::collections::HashSet::with_capacity(specs.len());
+        if let Some((i, s)) = specs.iter().enumerate().find(|(_, s)| !seen.insert(s.id.as_str())) {
+            return Err(Refusal::from(ProtoError::new(
+                ErrorCode::DuplicateId,
+                format!(
+                    "robot {i} ({:?}): a robot with id {:?} already exists (an earlier spec of this request)",
+                    echo(&s.id),
+                    echo(&s.id)
+                ),
+            )));
+        }
+        // This server's specs, with their places in the request (errors name those).
         let mut mine = Vec::new();
+        let mut places = Vec::new();
         {
             let m = self.net.membership();
-            for s in specs {
+            for (i, s) in specs.into_iter().enumerate() {
+                let place = mine.len();
                 match s.server.as_deref() {
                     Some(srv) if srv == self.cfg.server => mine.push(s),
                     None if takes_unassigned => mine.push(s),
@@ -66,6 +82,9 @@ impl Server {
                     }
                     Some(_) => {}
                 }
+                if mine.len() > place {
+                    places.push(i);
+                }
             }
             if mine.is_empty() {
                 return Ok(None);
@@ -82,7 +101,7 @@ impl Server {
             }
         }
         // Named as the world's own checks name a spec: its place and its id.
-        for (i, s) in mine.iter().enumerate() {
+        for (s, &i) in mine.iter().zip(&places) {
             fleetsim_proto::sensor::check_rates(&s.sensors, self.clock.step_hz)
                 .map_err(|e| Refusal::owned(e.at(format!("robot {i} ({:?})", echo(&s.id)))))?;
         }
@@ -93,7 +112,7 @@ impl Server {
         let handles = self
             .world
             .spawn(mine, self.cfg.command_timeout, stamp)
-            .map_err(Refusal::owned)?;
+            .map_err(|e| Refusal::owned(in_request(e, &places)))?;
         Ok(Some(
             handles
                 .iter()
@@ -101,4 +120,18 @@ impl Server {
                 .collect(),
         ))
     }
+}
+
+/// A world error that names this server's spec `robot <k> (…)` names it by its place in
+/// the whole request instead (`places[k]`).
+fn in_request(mut e: ProtoError, places: &[usize]) -> ProtoError {
+    let renamed = e.message.strip_prefix("robot ").and_then(|rest| {
+        let (k, tail) = rest.split_once(' ')?;
+        let place = places.get(k.parse::<usize>().ok()?)?;
+        tail.starts_with('(').then(|| format!("robot {place} {tail}"))
+    });
+    if let Some(m) = renamed {
+        e.message = m;
+    }
+    e
 }
