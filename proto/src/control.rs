@@ -317,6 +317,10 @@ pub struct InboundStats {
 #[serde(deny_unknown_fields)]
 pub struct RosterReply {
     pub server: String,
+    /// This run of the server (16 hex digits, new at each start): a server restarted
+    /// under the same id counts its versions afresh.
+    #[serde(default)]
+    pub epoch: String,
     pub version: u64,
     pub robots: Vec<String>,
 }
@@ -328,11 +332,34 @@ pub struct RosterReply {
 #[serde(deny_unknown_fields)]
 pub struct RosterDelta {
     pub server: String,
+    /// As in [`RosterReply::epoch`]: a change of another epoch than the one known asks
+    /// for the whole roster.
+    #[serde(default)]
+    pub epoch: String,
     pub version: u64,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub added: Vec<String>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub removed: Vec<String>,
+    /// The request that removed `removed` ([`request_fingerprint`]): for the other
+    /// servers, those robots still exist for that same request, for a moment, and for
+    /// no other.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cause: Option<String>,
+}
+
+/// A request's fingerprint, the same at every server that receives it: FNV-1a (64 bit)
+/// of its key expression, a 0 byte, its selector parameters as sent, a 0 byte and its
+/// payload, as 16 lower-case hex digits.
+pub fn request_fingerprint(key: &str, parameters: &str, payload: &[u8]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for part in [key.as_bytes(), &[0], parameters.as_bytes(), &[0], payload] {
+        for &b in part {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    format!("{h:016x}")
 }
 
 /// What an [`Event`] reports.

@@ -8,8 +8,13 @@
 //! a roster change, *before* the request itself does; without tombstones that server
 //! would then find `a` unknown and refuse its own part, and the request would be half
 //! done. A robot removed less than [`TOMBSTONE`] ago therefore still counts as existing
-//! for the checks of a request. A server also remembers the robots it removed itself for
-//! as long, so that it, the robots' last owner, answers a request that names them again.
+//! for the checks of the request that removed it (the roster change carries that
+//! request's fingerprint), and for no other: a later request naming it finds it gone
+//! everywhere. A server also remembers the robots it removed itself for as long, so
+//! that it, the robots' last owner, answers a request that names them again.
+//!
+//! A roster is of one run of its server (its `epoch`): a server restarted under the
+//! same id counts its versions afresh, and its first change asks for its whole roster.
 //!
 //! A `server/<id>` token alone does not make a server: any session the ACL lets declare
 //! one could, and a stray token with the smallest id would otherwise become the world's
@@ -28,6 +33,8 @@ pub const TOMBSTONE: Duration = Duration::from_secs(10);
 /// One other server's roster.
 #[derive(Debug, Default)]
 struct Hosted {
+    /// The run of that server the roster is of (empty until one is heard of).
+    epoch: String,
     version: u64,
     robots: HashSet<String>,
 }
@@ -53,8 +60,9 @@ pub struct Membership {
     hosted: HashMap<String, Hosted>,
     /// Robot id → the other server that hosts it.
     owner: HashMap<String, String>,
-    /// Robots of other servers removed, and when.
-    gone: HashMap<String, Instant>,
+    /// Robots of other servers removed, when, and by which request (its fingerprint,
+    /// when the change said).
+    gone: HashMap<String, (Instant, Option<String>)>,
     /// Robots this server removed, and when.
     removed_here: HashMap<String, Instant>,
 }
@@ -96,13 +104,15 @@ impl Membership {
         }
     }
 
-    /// Change `version` of server `server`'s roster.
+    /// Change `version` of run `epoch` of server `server`'s roster: `cause` the
+    /// fingerprint of the request that removed `removed`.
     pub fn change(
         &mut self,
         server: &str,
-        version: u64,
+        (epoch, version): (&str, u64),
         added: Vec<String>,
         removed: Vec<String>,
+        cause: Option<String>,
         now: Instant,
     ) -> Applied {
         // A server without a live token is none: its changes would stand for ever (no
@@ -111,10 +121,17 @@ impl Membership {
             return Applied::Done;
         }
         let h = self.hosted.entry(server.to_string()).or_default();
-        if version <= h.version {
+        if h.epoch != epoch {
+            // A server heard of for the first time, at its first change; or a server
+            // restarted under the same id: its versions count afresh.
+            if h.version == 0 && h.epoch.is_empty() && version == 1 {
+                h.epoch = epoch.to_string();
+            } else {
+                return Applied::Fetch;
+            }
+        } else if version <= h.version {
             return Applied::Done;
-        }
-        if version != h.version + 1 {
+        } else if version != h.version + 1 {
             return Applied::Fetch;
         }
         h.version = version;
@@ -128,20 +145,27 @@ impl Membership {
             self.gone.remove(&id);
             self.owner.insert(id, server.to_string());
         }
-        self.remove(server, removed, now);
+        self.remove(server, removed, now, cause);
         Applied::Done
     }
 
-    /// The whole roster of `server`, as of `version` (ignored if older than what is
-    /// known).
-    pub fn roster(&mut self, server: &str, version: u64, robots: Vec<String>, now: Instant) {
+    /// The whole roster of run `epoch` of `server`, as of `version` (ignored if older
+    /// than what is known of that run; a run other than the one known replaces it).
+    pub fn roster(
+        &mut self,
+        server: &str,
+        (epoch, version): (&str, u64),
+        robots: Vec<String>,
+        now: Instant,
+    ) {
         if server == self.me || !self.servers.contains(server) {
             return;
         }
         let h = self.hosted.entry(server.to_string()).or_default();
-        if version < h.version || (version == h.version && version > 0) {
+        if h.epoch == epoch && (version < h.version || (version == h.version && version > 0)) {
             return;
         }
+        h.epoch = epoch.to_string();
         h.version = version;
         let new: HashSet<String> = robots.into_iter().collect();
         let left: Vec<String> = h.robots.difference(&new).cloned().collect();
@@ -150,23 +174,23 @@ impl Membership {
             self.owner.insert(id.clone(), server.to_string());
         }
         h.robots = new;
-        self.remove(server, left, now);
+        self.remove(server, left, now, None);
     }
 
-    fn remove(&mut self, server: &str, ids: Vec<String>, now: Instant) {
+    fn remove(&mut self, server: &str, ids: Vec<String>, now: Instant, cause: Option<String>) {
         for id in ids {
             if self.owner.get(&id).is_some_and(|s| s == server) {
                 self.owner.remove(&id);
-                self.gone.insert(id, now);
+                self.gone.insert(id, (now, cause.clone()));
             }
         }
-        prune(&mut self.gone, now);
+        prune(&mut self.gone, now, |(t, _)| *t);
     }
 
     /// This server removed robot `id` at `now`.
     pub fn removed_here(&mut self, id: &str, now: Instant) {
         self.removed_here.insert(id.to_string(), now);
-        prune(&mut self.removed_here, now);
+        prune(&mut self.removed_here, now, |t| *t);
     }
 
     /// Whether this server removed robot `id` less than [`TOMBSTONE`] before `now`.
@@ -220,10 +244,14 @@ impl Membership {
         self.owner.contains_key(id)
     }
 
-    /// Whether robot `id` of another server counts as existing for a request's checks at
-    /// `now`: it is hosted, or was removed less than [`TOMBSTONE`] ago.
-    pub fn exists_elsewhere(&self, id: &str, now: Instant) -> bool {
-        self.owner.contains_key(id) || recent(&self.gone, id, now)
+    /// Whether robot `id` of another server counts as existing for the checks of the
+    /// request of fingerprint `request` at `now`: it is hosted, or that same request
+    /// removed it less than [`TOMBSTONE`] ago (its part at another server came first).
+    pub fn exists_elsewhere(&self, id: &str, now: Instant, request: &str) -> bool {
+        self.owner.contains_key(id)
+            || self.gone.get(id).is_some_and(|(t, cause)| {
+                now.saturating_duration_since(*t) < TOMBSTONE && cause.as_deref() == Some(request)
+            })
     }
 }
 
@@ -232,10 +260,11 @@ fn recent(map: &HashMap<String, Instant>, id: &str, now: Instant) -> bool {
         .is_some_and(|t| now.saturating_duration_since(*t) < TOMBSTONE)
 }
 
-/// Drop expired tombstones, at sizes that double (amortised O(1) per insertion).
-fn prune(map: &mut HashMap<String, Instant>, now: Instant) {
+/// Drop expired tombstones (`when` of each), at sizes that double (amortised O(1) per
+/// insertion).
+fn prune<V>(map: &mut HashMap<String, V>, now: Instant, when: impl Fn(&V) -> Instant) {
     if map.len() > 1024 && map.len().is_power_of_two() {
-        map.retain(|_, t| now.saturating_duration_since(*t) < TOMBSTONE);
+        map.retain(|_, v| now.saturating_duration_since(when(v)) < TOMBSTONE);
     }
 }
 
@@ -252,15 +281,22 @@ mod tests {
         let t0 = Instant::now();
         let mut m = Membership::new("b");
         m.server("a", true);
-        assert_eq!(m.change("a", 1, ids(&["x"]), vec![], t0), Applied::Done);
-        assert!(m.elsewhere("x") && m.exists_elsewhere("x", t0));
-        m.change("a", 2, vec![], ids(&["x"]), t0);
+        assert_eq!(
+            m.change("a", ("e", 1), ids(&["x"]), vec![], Some("r".into()), t0),
+            Applied::Done
+        );
+        assert!(m.elsewhere("x") && m.exists_elsewhere("x", t0, "r"));
+        m.change("a", ("e", 2), vec![], ids(&["x"]), Some("r".into()), t0);
         assert!(!m.elsewhere("x"));
-        assert!(m.exists_elsewhere("x", t0 + Duration::from_secs(1)));
-        assert!(!m.exists_elsewhere("x", t0 + TOMBSTONE));
-        m.change("a", 3, ids(&["x"]), vec![], t0);
+        assert!(m.exists_elsewhere("x", t0 + Duration::from_secs(1), "r"));
+        assert!(
+            !m.exists_elsewhere("x", t0, "another"),
+            "for the request that removed it only"
+        );
+        assert!(!m.exists_elsewhere("x", t0 + TOMBSTONE, "r"));
+        m.change("a", ("e", 3), ids(&["x"]), vec![], Some("r".into()), t0);
         assert!(m.elsewhere("x"));
-        assert!(!m.exists_elsewhere("never", t0));
+        assert!(!m.exists_elsewhere("never", t0, "r"));
     }
 
     #[test]
@@ -268,17 +304,27 @@ mod tests {
         let t0 = Instant::now();
         let mut m = Membership::new("b");
         m.server("a", true);
-        m.change("a", 1, ids(&["x"]), vec![], t0);
-        assert_eq!(m.change("a", 3, ids(&["z"]), vec![], t0), Applied::Fetch);
+        m.change("a", ("e", 1), ids(&["x"]), vec![], Some("r".into()), t0);
+        assert_eq!(
+            m.change("a", ("e", 3), ids(&["z"]), vec![], Some("r".into()), t0),
+            Applied::Fetch
+        );
         assert!(!m.elsewhere("z"));
-        m.roster("a", 3, ids(&["y", "z"]), t0);
+        m.roster("a", ("e", 3), ids(&["y", "z"]), t0);
         assert!(!m.elsewhere("x") && m.elsewhere("y") && m.elsewhere("z"));
-        assert!(m.exists_elsewhere("x", t0), "x left: a tombstone");
+        // x left, found by the fetch: no request is known to have removed it.
+        assert!(!m.exists_elsewhere("x", t0, "r"));
         // Old changes and old rosters are ignored.
-        assert_eq!(m.change("a", 2, ids(&["q"]), vec![], t0), Applied::Done);
-        m.roster("a", 1, ids(&["x"]), t0);
+        assert_eq!(
+            m.change("a", ("e", 2), ids(&["q"]), vec![], Some("r".into()), t0),
+            Applied::Done
+        );
+        m.roster("a", ("e", 1), ids(&["x"]), t0);
         assert!(!m.elsewhere("q") && !m.elsewhere("x"));
-        assert_eq!(m.change("a", 4, vec![], ids(&["y"]), t0), Applied::Done);
+        assert_eq!(
+            m.change("a", ("e", 4), vec![], ids(&["y"]), Some("r".into()), t0),
+            Applied::Done
+        );
         assert!(!m.elsewhere("y"));
     }
 
@@ -287,12 +333,12 @@ mod tests {
         let t0 = Instant::now();
         let mut m = Membership::new("b");
         m.server("a", true);
-        m.roster("a", 0, vec![], t0);
+        m.roster("a", ("e", 0), vec![], t0);
         assert!(!m.is_default());
-        m.change("a", 1, ids(&["x"]), vec![], t0);
+        m.change("a", ("e", 1), ids(&["x"]), vec![], Some("r".into()), t0);
         m.server("a", false);
         assert!(m.is_default());
-        assert!(!m.elsewhere("x") && !m.exists_elsewhere("x", t0));
+        assert!(!m.elsewhere("x") && !m.exists_elsewhere("x", t0, "r"));
         m.server("b", false);
         assert!(
             m.servers().contains(&"b"),
@@ -312,7 +358,7 @@ mod tests {
         assert!(m.pending());
         m.unanswered("*");
         assert!(!m.pending() && m.is_default() && m.servers() == ["b"]);
-        m.roster("a", 0, vec![], t0);
+        m.roster("a", ("e", 0), vec![], t0);
         assert!(!m.is_default(), "a roster makes it a server, silent or not");
         assert_eq!(m.servers(), ["a", "b"]);
         m.server("a", false);
@@ -324,18 +370,45 @@ mod tests {
     fn rosters_of_a_server_without_a_token_are_ignored() {
         let t0 = Instant::now();
         let mut m = Membership::new("b");
-        assert_eq!(m.change("ghost", 1, ids(&["x"]), vec![], t0), Applied::Done);
-        m.roster("ghost", 2, ids(&["y"]), t0);
-        assert!(!m.elsewhere("x") && !m.elsewhere("y") && !m.exists_elsewhere("x", t0));
+        assert_eq!(
+            m.change("ghost", ("e", 1), ids(&["x"]), vec![], Some("r".into()), t0),
+            Applied::Done
+        );
+        m.roster("ghost", ("e", 2), ids(&["y"]), t0);
+        assert!(!m.elsewhere("x") && !m.elsewhere("y") && !m.exists_elsewhere("x", t0, "r"));
         assert_eq!(m.servers(), ["b"], "no roster made it a server");
         // Its token appears: its roster (fetched then) counts.
         m.server("ghost", true);
-        m.roster("ghost", 2, ids(&["y"]), t0);
+        m.roster("ghost", ("e", 2), ids(&["y"]), t0);
         assert!(m.elsewhere("y"));
         // Gone: what it sends afterwards is ignored too.
         m.server("ghost", false);
-        assert_eq!(m.change("ghost", 3, ids(&["z"]), vec![], t0), Applied::Done);
+        assert_eq!(
+            m.change("ghost", ("e", 3), ids(&["z"]), vec![], Some("r".into()), t0),
+            Applied::Done
+        );
         assert!(!m.elsewhere("z") && !m.elsewhere("y"));
+    }
+
+    #[test]
+    fn a_server_restarted_under_its_id_is_asked_for_its_whole_roster() {
+        let t0 = Instant::now();
+        let mut m = Membership::new("b");
+        m.server("a", true);
+        m.change("a", ("run1", 1), ids(&["old"]), vec![], None, t0);
+        m.change("a", ("run1", 2), ids(&["older"]), vec![], None, t0);
+        // The new run's first change: its versions start again at 1.
+        assert_eq!(
+            m.change("a", ("run2", 1), ids(&["new"]), vec![], None, t0),
+            Applied::Fetch
+        );
+        m.roster("a", ("run2", 1), ids(&["new"]), t0);
+        assert!(m.elsewhere("new") && !m.elsewhere("old") && !m.elsewhere("older"));
+        assert_eq!(
+            m.change("a", ("run2", 2), ids(&["more"]), vec![], None, t0),
+            Applied::Done
+        );
+        assert!(m.elsewhere("more"));
     }
 
     #[test]

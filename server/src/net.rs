@@ -314,6 +314,8 @@ pub struct Request {
     pub reply: Reply,
     /// Handed back by [`Net::recheck`], after fresh rosters.
     pub rechecked: bool,
+    /// [`fleetsim_proto::control::request_fingerprint`]: the same at every server.
+    pub fingerprint: String,
 }
 
 /// The reply to one query. Replies go out from blocking threads (Zenoh waits there
@@ -466,6 +468,8 @@ pub struct Net {
     publisher: Arc<Publisher>,
     publisher_task: Option<tokio::task::JoinHandle<()>>,
     roster_task: Option<tokio::task::JoinHandle<()>>,
+    /// This run of the server ([`RosterReply::epoch`]).
+    epoch: String,
     roster_version: u64,
     /// Where [`Net::recheck`] hands requests back.
     requests: mpsc::Sender<Request>,
@@ -642,9 +646,10 @@ impl Net {
                     let server = d.server.clone();
                     let applied = lock(&sh.membership).change(
                         &d.server,
-                        d.version,
+                        (&d.epoch, d.version),
                         d.added,
                         d.removed,
+                        d.cause,
                         Instant::now(),
                     );
                     if applied == Applied::Fetch {
@@ -819,6 +824,7 @@ impl Net {
                 publisher,
                 publisher_task,
                 roster_task,
+                epoch: run_epoch(),
                 roster_version: 0,
                 requests: req_tx,
                 _subscribers: subscribers,
@@ -1012,6 +1018,7 @@ impl Net {
         &mut self,
         added: Vec<String>,
         removed: Vec<String>,
+        cause: Option<String>,
         reply: Option<ReplyAfter>,
     ) {
         if let Some(t) = &self.tokens {
@@ -1025,9 +1032,11 @@ impl Net {
         self.roster_version += 1;
         let delta = RosterDelta {
             server: self.server.clone(),
+            epoch: self.epoch.clone(),
             version: self.roster_version,
             added,
             removed,
+            cause,
         };
         lock(&self.publisher.rosters)
             .queue
@@ -1039,6 +1048,7 @@ impl Net {
     pub fn roster_reply(&self, robots: Vec<String>) -> RosterReply {
         RosterReply {
             server: self.server.clone(),
+            epoch: self.epoch.clone(),
             version: self.roster_version,
             robots,
         }
@@ -1101,6 +1111,11 @@ async fn decode_requests(
             .payload()
             .map(|p| p.to_bytes().into_owned())
             .unwrap_or_default();
+        let fingerprint = fleetsim_proto::control::request_fingerprint(
+            query.key_expr().as_str(),
+            query.parameters().as_str(),
+            &payload,
+        );
         let params: Vec<(String, String)> = query
             .parameters()
             .iter()
@@ -1152,6 +1167,7 @@ async fn decode_requests(
             body,
             reply,
             rechecked: false,
+            fingerprint,
         };
         if out.send(req).await.is_err() {
             return;
@@ -1361,6 +1377,19 @@ fn publish_rosters(
     }
 }
 
+/// A run's epoch: 16 hex digits from the wall clock and the process id, new at each
+/// start of a server.
+fn run_epoch() -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    fleetsim_proto::control::request_fingerprint(
+        "epoch",
+        &format!("{nanos}:{}", std::process::id()),
+        &[],
+    )
+}
+
 /// Record a live controller token of robot `id`: at most [`PENDING_ROBOTS`] robots and
 /// [`limits::CONTROLLER_TAGS`] tags per robot (a further token locks nothing more).
 fn controlled(controllers: &mut HashMap<String, Vec<String>>, id: &str, tag: &str) {
@@ -1461,7 +1490,12 @@ async fn fetch_roster(
         server,
         timeout,
         |r: RosterReply| {
-            lock(&shared.membership).roster(&r.server, r.version, r.robots, Instant::now());
+            lock(&shared.membership).roster(
+                &r.server,
+                (&r.epoch, r.version),
+                r.robots,
+                Instant::now(),
+            );
         },
     )
     .await;

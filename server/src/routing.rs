@@ -56,18 +56,25 @@ impl Server {
         };
         let now = Instant::now();
         ids.into_iter()
-            .any(|id| self.unknown(&m, id, now) == Some(Refused::Nowhere))
+            .any(|id| self.unknown(&m, id, now, &req.fingerprint) == Some(Refused::Nowhere))
     }
 
-    /// Whether robot `id` is unknown for a request's checks at `now`, and how: a robot
-    /// this server removed a moment ago (and no other server hosts since), or one no
-    /// server has (or had a moment ago).
-    pub(crate) fn unknown(&self, m: &Membership, id: &str, now: Instant) -> Option<Refused> {
+    /// Whether robot `id` is unknown for the checks at `now` of the request of
+    /// fingerprint `request`, and how: a robot this server removed a moment ago (and no
+    /// other server hosts since), or one no server has (nor had a moment ago, removed by
+    /// this same request's part at another server).
+    pub(crate) fn unknown(
+        &self,
+        m: &Membership,
+        id: &str,
+        now: Instant,
+        request: &str,
+    ) -> Option<Refused> {
         if self.world.contains(id) || m.elsewhere(id) {
             None
         } else if m.was_mine(id, now) {
             Some(Refused::RemovedHere)
-        } else if m.exists_elsewhere(id, now) {
+        } else if m.exists_elsewhere(id, now, request) {
             None
         } else {
             Some(Refused::Nowhere)
@@ -75,7 +82,8 @@ impl Server {
     }
 
     /// Every id must exist on some server of the world (or have left it a moment ago,
-    /// see [`crate::membership`]); else the whole request fails on every server alike.
+    /// removed by the request being served, see [`crate::membership`]); else the whole
+    /// request fails on every server alike.
     /// The refusal is this server's own (always answered) if it removed one of the
     /// unknown robots itself a moment ago.
     pub(crate) fn check_known<'a, I>(&self, ids: I) -> Result<(), Refusal>
@@ -87,7 +95,7 @@ impl Server {
         let mut owned = false;
         let unknown: Vec<&String> = ids
             .into_iter()
-            .filter(|id| match self.unknown(&m, id, now) {
+            .filter(|id| match self.unknown(&m, id, now, &self.serving) {
                 Some(how) => {
                     owned |= how == Refused::RemovedHere;
                     true

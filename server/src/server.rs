@@ -160,6 +160,10 @@ pub(crate) struct Server {
         std::sync::Arc<fleetsim_proto::batch::Names>,
         Vec<Option<fleetsim_sim::Handle>>,
     )>,
+    /// The fingerprint of the request being served
+    /// ([`fleetsim_proto::control::request_fingerprint`]): its checks count the robots
+    /// it removed at other servers a moment ago, and the roster changes it makes carry it.
+    pub(crate) serving: String,
 }
 
 impl Server {
@@ -185,6 +189,7 @@ impl Server {
             foreign_shapes: std::collections::HashMap::new(),
             publish_cost: Duration::ZERO,
             batch_handles: None,
+            serving: String::new(),
         })
     }
 
@@ -220,9 +225,9 @@ impl Server {
             .spawn(specs, self.cfg.command_timeout, stamp)
             .context("spawning the config's robots")?;
         let ids: Vec<String> = self.world.ids().map(String::from).collect();
-        if !ids.is_empty() {
-            self.roster_changed(ids, Vec::new(), None);
-        }
+        // Always: the other servers learn this run's epoch (a restart under the same id
+        // replaces what they knew of the last run, robots or none).
+        self.roster_changed(ids, Vec::new(), None);
         let banner = self.banner(n, listen);
         self.publish();
         Ok(banner)
@@ -243,7 +248,8 @@ impl Server {
                 .collect();
             self.net.ros2_roster(specs, removed.clone());
         }
-        self.net.roster_changed(added, removed, reply);
+        let cause = (!removed.is_empty()).then(|| self.serving.clone());
+        self.net.roster_changed(added, removed, cause, reply);
     }
 
     /// The start-up banner: what the server serves and the keys to use.

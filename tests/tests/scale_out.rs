@@ -334,3 +334,78 @@ async fn a_spawn_across_servers_checks_the_whole_request() {
     assert!(e.to_string().contains("robot 1 (\"d\")"), "{e}");
     drop((a, b));
 }
+
+/// A request naming a robot that an earlier request removed a moment ago is refused by
+/// every server: none does its part (the tombstones of that removal count for the
+/// request that made it, not for later ones).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_request_naming_a_robot_removed_a_moment_ago_is_refused_whole() {
+    let one = |id: &str, x: f64| {
+        let mut c = config("gone", ClockMode::Lockstep);
+        c.world.server = id.into();
+        c.robots = vec![round_robot(&format!("{id}-bot"), x, 0.0)];
+        c
+    };
+    let (a, b, _client, world) = two_servers(&one("a", -5.0), &one("b", 5.0), "gone").await;
+    world.despawn(&["b-bot"]).await.unwrap();
+    let e = world
+        .despawn(&["b-bot", "a-bot"])
+        .await
+        .expect_err("b-bot is gone");
+    assert_eq!(e.code(), Some(ErrorCode::UnknownRobot), "{e}");
+    assert_eq!(ids(&world).await, ["a-bot"], "a did not do its part");
+    let stop = || {
+        [
+            ("a-bot".to_string(), fleetsim_proto::Command::Stop {}),
+            ("b-bot".to_string(), fleetsim_proto::Command::Stop {}),
+        ]
+        .into_iter()
+        .collect()
+    };
+    let e = world.step(3, stop()).await.expect_err("b-bot is gone");
+    assert_eq!(e.code(), Some(ErrorCode::UnknownRobot), "{e}");
+    let steps: Vec<u64> = world
+        .stats()
+        .await
+        .unwrap()
+        .iter()
+        .map(|s| s.clock.step)
+        .collect();
+    assert_eq!(steps, [0, 0], "no server stepped");
+    drop((a, b));
+}
+
+/// A server restarted under the same id while its old process still hangs (a host that
+/// dropped off and came back): the other server takes the new run's roster, not the
+/// old one's, and keeps it once the old process's session has expired.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_restarted_under_its_id_replaces_its_old_roster() {
+    let one = |id: &str, bot: &str, x: f64| {
+        let mut c = config("again", ClockMode::Realtime);
+        c.world.server = id.into();
+        c.robots = vec![round_robot(bot, x, 0.0)];
+        c
+    };
+    let (a, old_b, _client, world) =
+        two_servers(&one("a", "a-bot", -5.0), &one("b", "old1", 5.0), "again").await;
+    old_b.signal("STOP");
+    let new_b = start(&one("b", "new1", 8.0), &["--connect", &a.endpoint]);
+    let on_a = |id: &str| {
+        let mut s = round_robot(id, 20.0, 0.0);
+        s.server = Some("a".into());
+        s
+    };
+    // a forgets old1 (its spawn on a goes through) and knows new1 (refused).
+    eventually("a to take the new run's roster", || async {
+        let refused = world.spawn(&[on_a("new1")]).await.err()?;
+        (refused.code() == Some(ErrorCode::DuplicateId)).then_some(())
+    })
+    .await
+    .unwrap();
+    world.spawn(&[on_a("old1")]).await.unwrap();
+    // Past the old session's lease (10 s): a still knows new1.
+    tokio::time::sleep(std::time::Duration::from_secs(12)).await;
+    let refused = world.spawn(&[on_a("new1")]).await.expect_err("new1 is b's");
+    assert_eq!(refused.code(), Some(ErrorCode::DuplicateId), "{refused}");
+    drop((a, old_b, new_b));
+}

@@ -468,9 +468,11 @@ async fn a_stray_server_token_or_a_fake_reply_deceives_nobody() {
     // reaches the server before the spawn (one session, one link) and is ignored.
     let delta = fleetsim_proto::control::RosterDelta {
         server: "ghost".into(),
+        epoch: "0123456789abcdef".into(),
         version: 1,
         added: vec!["blocked".into()],
         removed: Vec::new(),
+        cause: None,
     };
     stray
         .session()

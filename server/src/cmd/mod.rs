@@ -34,8 +34,10 @@ impl Server {
             addressed,
             body,
             reply,
+            fingerprint,
             ..
         } = req;
+        self.serving = fingerprint;
         let began = Instant::now();
         let _took = scopeguard(move || {
             tracing::debug!(

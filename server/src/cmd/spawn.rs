@@ -45,7 +45,11 @@ impl Server {
         // An id twice in the request is refused by every server alike, wherever the two
         // specs would go (each server alone would see one of them).
         let mut seen = std::collections::HashSet::with_capacity(specs.len());
-        if let Some((i, s)) = specs.iter().enumerate().find(|(_, s)| !seen.insert(s.id.as_str())) {
+        if let Some((i, s)) = specs
+            .iter()
+            .enumerate()
+            .find(|(_, s)| !seen.insert(s.id.as_str()))
+        {
             return Err(Refusal::from(ProtoError::new(
                 ErrorCode::DuplicateId,
                 format!(
@@ -128,7 +132,8 @@ fn in_request(mut e: ProtoError, places: &[usize]) -> ProtoError {
     let renamed = e.message.strip_prefix("robot ").and_then(|rest| {
         let (k, tail) = rest.split_once(' ')?;
         let place = places.get(k.parse::<usize>().ok()?)?;
-        tail.starts_with('(').then(|| format!("robot {place} {tail}"))
+        tail.starts_with('(')
+            .then(|| format!("robot {place} {tail}"))
     });
     if let Some(m) = renamed {
         e.message = m;
