@@ -101,7 +101,7 @@ pub enum Cmd {
     },
     /// A live table of robot states, refreshing in place.
     Watch {
-        /// Robot id pattern (a Zenoh key chunk, e.g. `car-*`).
+        /// Robot id pattern, `*` for any run of characters (e.g. `car-*`).
         #[arg(long, default_value = "*")]
         pattern: String,
         /// Stop after this many refreshes (0: until interrupted).

@@ -8,7 +8,7 @@ use fleetsim_proto::control::{
     ClockMode, ClockStatus, ControlRequest, DespawnReply, DespawnRequest, Event, RobotInfo,
     RobotsReply, SpawnReply, Stats,
 };
-use fleetsim_proto::keys::{Key, RobotTopic, Verb, WorldKeys};
+use fleetsim_proto::keys::{key_chunk, Key, RobotTopic, Verb, WorldKeys};
 use fleetsim_proto::odometry::OdometryReset;
 use fleetsim_proto::sensor::LaserScan;
 use fleetsim_proto::{Command, Frame, OdomState, Pose, ProtoError, RobotSpec, RobotState};
@@ -455,28 +455,30 @@ impl World {
             .await
     }
 
-    /// The states of the robots whose ids match a Zenoh key chunk pattern (e.g. `car-*`).
+    /// The states of the robots whose ids match `pattern` (`*` for any run of
+    /// characters: `car-*`, `*`).
     pub async fn states_of(&self, pattern: &str) -> Result<Subscription<RobotState>, ClientError> {
-        self.subscribe(self.keys.robot(pattern, RobotTopic::State))
+        self.subscribe(self.keys.robot(&key_chunk(pattern), RobotTopic::State))
             .await
     }
 
-    /// The odometry of the robots whose ids match a key chunk pattern (`*`: all), from
+    /// The odometry of the robots whose ids match `pattern` (`*`: all), from
     /// `robot/<id>/odom`.
     pub async fn odometry_of(&self, pattern: &str) -> Result<Subscription<OdomState>, ClientError> {
-        self.subscribe(self.keys.robot(pattern, RobotTopic::Odom))
+        self.subscribe(self.keys.robot(&key_chunk(pattern), RobotTopic::Odom))
             .await
     }
 
-    /// The scans of the sensors matching `sensor` on the robots matching `robot` (key
-    /// chunk patterns, `*`: all), from `robot/<id>/scan/<sensor>`; JSON or binary, as the
-    /// world publishes them.
+    /// The scans of the sensors matching `sensor` on the robots matching `robot`
+    /// (patterns, `*` for any run of characters), from `robot/<id>/scan/<sensor>`; JSON
+    /// or binary, as the world publishes them.
     pub async fn scans_of(
         &self,
         robot: &str,
         sensor: &str,
     ) -> Result<Subscription<LaserScan>, ClientError> {
-        self.subscribe(self.keys.scan(robot, sensor)).await
+        self.subscribe(self.keys.scan(&key_chunk(robot), &key_chunk(sensor)))
+            .await
     }
 
     /// Every server's frames (`frame/*`), from servers with a live `server/<id>` token

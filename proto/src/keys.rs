@@ -268,6 +268,34 @@ pub fn glob(pattern: &str, text: &str) -> bool {
     true
 }
 
+/// An id pattern (`*` for any run of characters, as [`glob`] reads it) as the Zenoh key
+/// chunk that matches the same ids: `*` alone stays `*` (one whole chunk); inside a
+/// chunk each run of `*` becomes Zenoh's sub-chunk wildcard `$*` (`car-*` → `car-$*`,
+/// which Zenoh needs: a bare `*` may not share a chunk).
+pub fn key_chunk(pattern: &str) -> String {
+    if !pattern.contains('*') || pattern.chars().all(|c| c == '*') {
+        return if pattern.is_empty() || pattern.contains('*') {
+            "*".to_string()
+        } else {
+            pattern.to_string()
+        };
+    }
+    let mut out = String::with_capacity(pattern.len() + 4);
+    let mut star = false;
+    for c in pattern.chars() {
+        if c == '*' {
+            if !star {
+                out.push_str("$*");
+            }
+            star = true;
+        } else {
+            out.push(c);
+            star = false;
+        }
+    }
+    out
+}
+
 /// Check the id patterns of one request, `field` naming them: each valid
 /// ([`validate_pattern`]), at most [`crate::limits::IDS_PER_REQUEST`] of them and at
 /// most [`crate::limits::ID_WILDCARDS`] with a `*`.
@@ -335,6 +363,15 @@ mod tests {
         assert!(!glob("ab*ab", "aba"));
         assert!(glob("a*", "a") && glob("*a", "a") && glob("**", "") && glob("", ""));
         assert!(!glob("", "a") && !glob("a*b", "ab-") && glob("*-*-*", "a-b-c"));
+    }
+
+    #[test]
+    fn id_patterns_become_zenoh_key_chunks() {
+        assert_eq!(key_chunk("*"), "*");
+        assert_eq!(key_chunk("**"), "*");
+        assert_eq!(key_chunk("car-7"), "car-7");
+        assert_eq!(key_chunk("car-*"), "car-$*");
+        assert_eq!(key_chunk("*-1**x"), "$*-1$*x");
     }
 
     #[test]

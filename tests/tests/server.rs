@@ -690,6 +690,42 @@ async fn raw_query_error(
     codes[0]
 }
 
+/// A states subscription by id pattern: `*` inside an id (`car-*`) matches as the
+/// `robots` selector's globs do (Zenoh needs `$*` there; the client turns one into the
+/// other).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn states_of_an_id_pattern_match_like_the_globs() {
+    let mut cfg = config("pattern", ClockMode::Realtime);
+    cfg.world.command_timeout = 0.0;
+    cfg.robots = ["car-1", "car-2", "d"]
+        .iter()
+        .enumerate()
+        .map(|(i, id)| {
+            let mut s = differential(id);
+            s.pose.x = i as f64;
+            s
+        })
+        .collect();
+    let server = TestServer::start(cfg).await.unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    let mut cars = world.states_of("car-*").await.unwrap();
+    let mut seen = std::collections::BTreeSet::new();
+    // Both cars, then some more states: none of "d".
+    for k in 0..40 {
+        let s = cars
+            .next_where(WAIT, |_| true)
+            .await
+            .expect("car states arrive");
+        assert!(s.id.starts_with("car-"), "{}", s.id);
+        seen.insert(s.id);
+        if k >= 20 && seen.len() == 2 {
+            break;
+        }
+    }
+    assert_eq!(seen.len(), 2, "{seen:?}");
+    server.stop().await.unwrap();
+}
+
 /// A frame reader that fell behind (a viewer) catches up: `next_latest` returns the
 /// newest waiting frame and drops the others undecoded, counting them; a reader that
 /// keeps up drops nothing.
