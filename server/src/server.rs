@@ -219,6 +219,18 @@ impl Server {
                 self.cfg.name
             );
         }
+        // The config checked its lidars against its own `step_hz`; a command line's
+        // `--step-hz` may have changed it since.
+        for s in &specs {
+            fleetsim_proto::sensor::check_rates(&s.sensors, self.clock.step_hz).with_context(
+                || {
+                    format!(
+                        "robot {:?} at the step rate of {} Hz (`--step-hz`)",
+                        s.id, self.clock.step_hz
+                    )
+                },
+            )?;
+        }
         let n = specs.len();
         let stamp = self.stamp();
         self.world

@@ -127,6 +127,32 @@ async fn the_server_binary_refuses_rates_outside_their_ranges() {
     }
 }
 
+/// A lidar faster than the step rate is refused at start-up whether the rate comes from
+/// the config or from `--step-hz`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_lidar_faster_than_a_command_lines_step_rate_is_refused() {
+    let dir = std::env::temp_dir().join(format!("fleetsim-lidar-rate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("lidar.toml");
+    std::fs::write(
+        &path,
+        "[world]\nname = \"lidar-rate\"\nstep_hz = 100\n\n[[robot]]\nid = \"r\"\n\
+         drive = { type = \"omni3\", wheel_radius = 0.03, base_radius = 0.15 }\n\
+         sensors = [{ type = \"lidar\", id = \"front\", beams = 8, range_max = 5.0, rate_hz = 50.0 }]\n",
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-test-server"))
+        .arg(&path)
+        .args(["--step-hz", "10", "-l", "tcp/127.0.0.1:0"])
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{:?}", out.status);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("rate_hz") && err.contains("10 Hz"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn specs_that_would_poison_the_world_are_refused() {
     let mut cfg = config("poison", ClockMode::Lockstep);
