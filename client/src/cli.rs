@@ -82,7 +82,8 @@ pub enum Cmd {
         #[arg(long, default_value_t = 20.0, value_parser = values::rate)]
         hz: f64,
     },
-    /// Drive a robot to a pose with the go-to-pose controller of its drive type.
+    /// Drive a robot to a pose with the go-to-pose controller of its drive type (in a
+    /// realtime or lockstep world; a fast one is refused).
     Goto {
         id: String,
         #[arg(allow_negative_numbers = true, value_parser = values::finite)]
@@ -523,6 +524,14 @@ async fn command(
                 heading: tol_heading,
             };
             let goal = Pose::new(x, y, theta);
+            let modes: Vec<ClockMode> = world.stats().await?.iter().map(|s| s.clock.mode).collect();
+            if modes.contains(&ClockMode::Fast) {
+                anyhow::bail!(
+                    "goto drives a realtime or lockstep world, and this one runs fast: its \
+                     controller sees the states published each wall-clock tick, seconds of sim \
+                     time apart there (`fleetsim mode lockstep`, or `mode realtime`, first)"
+                );
+            }
             let state = if lockstep(world).await? {
                 let dt = 1.0 / world.stats().await?[0].clock.step_hz;
                 goto::goto_lockstep(world, &id, goal, tol, 5, (limit / dt) as u32).await?

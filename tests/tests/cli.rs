@@ -177,6 +177,14 @@ async fn cli_commands_against_a_server() {
     assert!(err.to_string().contains("unknown_robot"), "{err}");
     client.close().await.unwrap();
 
+    // goto in a fast world is refused, saying why, rather than never arriving.
+    cli(&ep, &w, &["mode", "fast"]).await.unwrap();
+    let err = cli(&ep, &w, &["goto", "diff", "1", "0", "0"])
+        .await
+        .unwrap_err();
+    assert!(err.to_string().contains("runs fast"), "{err}");
+    cli(&ep, &w, &["mode", "lockstep"]).await.unwrap();
+
     // Server errors come back with their code; no server gives a clear message.
     let err = cli(&ep, &w, &["despawn", "ghost"]).await.unwrap_err();
     assert!(err.to_string().contains("unknown_robot"), "{err}");
