@@ -330,6 +330,11 @@ impl Config {
             r.validate()
                 .map_err(|e| invalid(line(spans.ros2.as_ref()), "[ros2]".into(), e))?;
         }
+        // A bad endpoint is the table's error, not the session's.
+        config.zenoh.check_endpoints().map_err(|e| {
+            let error = ProtoError::new(fleetsim_proto::ErrorCode::Schema, e.to_string());
+            invalid(line(spans.zenoh.as_ref()), "[zenoh]".into(), error)
+        })?;
         if let Some(m) = &config.map {
             let mut m = m.clone();
             if let Some(dir) = dir.filter(|_| m.yaml.is_relative()) {
@@ -582,11 +587,26 @@ struct Spans {
     map: Option<toml::Spanned<toml::Value>>,
     #[serde(default)]
     ros2: Option<toml::Spanned<toml::Value>>,
+    #[serde(default)]
+    zenoh: Option<toml::Spanned<toml::Value>>,
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bad_zenoh_endpoint_names_the_table_and_its_line() {
+        for (listen, says) in [
+            ("bogus", "is not an endpoint"),
+            ("tcp/127.0.0.1", "host:port"),
+        ] {
+            let text = format!("[world]\nname = \"w\"\n\n[zenoh]\nlisten = [\"{listen}\"]\n");
+            let e = Config::parse(&text).expect_err(listen).to_string();
+            assert!(e.starts_with("line 4: [zenoh]:") && e.contains(says), "{e}");
+            assert!(e.contains("listen"), "{e}");
+        }
+    }
 
     #[test]
     fn embedded_default_has_every_drive() {

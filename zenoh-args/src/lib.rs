@@ -103,8 +103,24 @@ impl ZenohSettings {
         ))
     }
 
+    /// Check every `listen` and `connect` endpoint as a session would take it, without
+    /// opening one: `<protocol>/<address>`, an IP transport's address with a host and a
+    /// port.
+    pub fn check_endpoints(&self) -> Result<(), ZenohArgsError> {
+        for (key, list) in [("listen", &self.listen), ("connect", &self.connect)] {
+            for e in list {
+                check_endpoint(e).map_err(|message| ZenohArgsError::Value {
+                    key: key.to_string(),
+                    message,
+                })?;
+            }
+        }
+        Ok(())
+    }
+
     /// Build the Zenoh config, refusing options this build does not support
-    /// ([`check_supported`]).
+    /// ([`check_supported`]) and endpoints that do not parse
+    /// ([`ZenohSettings::check_endpoints`]).
     pub fn to_config(&self) -> Result<zenoh::Config, ZenohArgsError> {
         let mut c = match &self.config {
             Some(path) => zenoh::Config::from_file(path).map_err(|e| ZenohArgsError::File {
@@ -120,6 +136,7 @@ impl ZenohSettings {
                     message: e.to_string(),
                 })
         };
+        self.check_endpoints()?;
         let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
         match (self.mode, &self.config) {
             (Some(m), _) => set(&mut c, "mode", format!("\"{}\"", m.as_str()))?,
@@ -140,6 +157,39 @@ impl ZenohSettings {
         check_supported(&c)?;
         Ok(c)
     }
+}
+
+/// Check one endpoint as a session would take it, without opening one: it parses as
+/// `<protocol>/<address>`, and an IP transport's address has a host and a port.
+fn check_endpoint(e: &str) -> Result<(), String> {
+    let example = "e.g. `tcp/127.0.0.1:7447`";
+    let ep = <zenoh::config::EndPoint as std::str::FromStr>::from_str(e).map_err(|_| {
+        format!(
+            "{:?} is not an endpoint (`<protocol>/<address>`, {example})",
+            echo(e)
+        )
+    })?;
+    let protocol = ep.protocol();
+    let protocol = protocol.as_str();
+    if matches!(protocol, "tcp" | "udp" | "tls" | "quic" | "ws") {
+        let address = ep.address();
+        let has_port = address
+            .as_str()
+            .rsplit_once(':')
+            .is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok());
+        if !has_port {
+            return Err(format!(
+                "{:?}: a {protocol} address is `host:port` ({example})",
+                echo(e)
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// At most this much of a given value in a message.
+fn echo(s: &str) -> String {
+    s.chars().take(200).collect()
 }
 
 /// The Zenoh command-line options, as in Zenoh's own examples. Flatten into a binary's
