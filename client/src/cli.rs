@@ -134,7 +134,9 @@ pub enum Cmd {
     /// client certificate and key per role. No session is opened.
     Certs {
         dir: PathBuf,
-        /// Roles (certificate common names); default: the example's roles.
+        /// Roles (certificate common names and file names: 1 to 64 characters of
+        /// [A-Za-z0-9_.-], each once; not `fleetsim-router` or `ca`); default: the
+        /// example's roles.
         #[arg(long = "role", value_name = "NAME")]
         roles: Vec<String>,
     },

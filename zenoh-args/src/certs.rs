@@ -20,6 +20,8 @@ pub const ROUTER: &str = "fleetsim-router";
 
 #[derive(Debug, thiserror::Error)]
 pub enum CertsError {
+    #[error("role {name:?}: {why}")]
+    Role { name: String, why: &'static str },
     #[error("cannot make a certificate for {name:?}: {source}")]
     Make {
         name: String,
@@ -58,6 +60,7 @@ impl Written {
 /// and a client certificate for each of `names` into `dir` (created if missing).
 /// Private keys are written readable by their owner only.
 pub fn generate(dir: &Path, names: &[&str]) -> Result<Written, CertsError> {
+    check_roles(names)?;
     let make = |name: &str| {
         let name = name.to_string();
         move |source| CertsError::Make { name, source }
@@ -100,6 +103,41 @@ pub fn generate(dir: &Path, names: &[&str]) -> Result<Written, CertsError> {
     Ok(written)
 }
 
+/// Role names are file names in the directory and common names in the ACL: 1 to 64
+/// characters of `[A-Za-z0-9_.-]`, not starting with a dot, each once, none the
+/// router's.
+fn check_roles(names: &[&str]) -> Result<(), CertsError> {
+    let bad = |name: &str, why| CertsError::Role {
+        name: name.chars().take(64).collect(),
+        why,
+    };
+    let mut seen = std::collections::HashSet::new();
+    for &name in names {
+        if name.is_empty()
+            || name.len() > 64
+            || name.starts_with('.')
+            || !name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '.' | '-'))
+        {
+            return Err(bad(
+                name,
+                "a role is 1 to 64 characters of [A-Za-z0-9_.-], not starting with a dot",
+            ));
+        }
+        if name == ROUTER || name == "ca" {
+            return Err(bad(
+                name,
+                "the router's and the authority's names are taken",
+            ));
+        }
+        if !seen.insert(name) {
+            return Err(bad(name, "given twice"));
+        }
+    }
+    Ok(())
+}
+
 fn write(path: &Path, text: &str, private: bool) -> Result<(), CertsError> {
     let err = |source| CertsError::Write {
         path: path.to_path_buf(),
@@ -114,4 +152,27 @@ fn write(path: &Path, text: &str, private: bool) -> Result<(), CertsError> {
     #[cfg(not(unix))]
     let _ = private;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn role_names_that_are_not_plain_file_names_are_refused_before_anything_is_written() {
+        let dir = std::env::temp_dir().join(format!("fleetsim-certs-{}", std::process::id()));
+        for roles in [
+            &["../outside"][..],
+            &[""],
+            &[".hidden"],
+            &[ROUTER],
+            &["ca"],
+            &["viewer", "viewer"],
+            &["a b"],
+        ] {
+            let e = generate(&dir, roles).expect_err("a bad role");
+            assert!(matches!(e, CertsError::Role { .. }), "{roles:?}: {e}");
+            assert!(!dir.exists(), "{roles:?}: nothing written");
+        }
+    }
 }
