@@ -271,14 +271,14 @@ pub fn glob(pattern: &str, text: &str) -> bool {
 /// An id pattern (`*` for any run of characters, as [`glob`] reads it) as the Zenoh key
 /// chunk that matches the same ids: `*` alone stays `*` (one whole chunk); inside a
 /// chunk each run of `*` becomes Zenoh's sub-chunk wildcard `$*` (`car-*` → `car-$*`,
-/// which Zenoh needs: a bare `*` may not share a chunk).
+/// which Zenoh needs: a bare `*` may not share a chunk). A pattern already in Zenoh's
+/// form (with a `$`), an id and the empty pattern (which Zenoh refuses) pass as they are.
 pub fn key_chunk(pattern: &str) -> String {
-    if !pattern.contains('*') || pattern.chars().all(|c| c == '*') {
-        return if pattern.is_empty() || pattern.contains('*') {
-            "*".to_string()
-        } else {
-            pattern.to_string()
-        };
+    if !pattern.contains('*') || pattern.contains('$') {
+        return pattern.to_string();
+    }
+    if pattern.chars().all(|c| c == '*') {
+        return "*".to_string();
     }
     let mut out = String::with_capacity(pattern.len() + 4);
     let mut star = false;
@@ -372,6 +372,8 @@ mod tests {
         assert_eq!(key_chunk("car-7"), "car-7");
         assert_eq!(key_chunk("car-*"), "car-$*");
         assert_eq!(key_chunk("*-1**x"), "$*-1$*x");
+        assert_eq!(key_chunk("car-$*"), "car-$*");
+        assert_eq!(key_chunk(""), "");
     }
 
     #[test]

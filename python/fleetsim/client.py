@@ -274,7 +274,11 @@ class Subscription:
     :meth:`close` (or leaving a `with` block) undeclares it."""
 
     def __init__(self, session: zenoh.Session, key: str, decode, maxsize: int):
-        self._q: queue.Queue = queue.Queue(maxsize)
+        # The callback holds the queue, not this object: Zenoh keeps a callback
+        # subscriber running until it is undeclared, and this object undeclares it when
+        # it is dropped (a `for f in world.frames(): break` leaves nothing behind).
+        q: queue.Queue = queue.Queue(maxsize)
+        self._q = q
 
         def on(sample: zenoh.Sample) -> None:
             try:
@@ -283,11 +287,11 @@ class Subscription:
                 return
             while True:
                 try:
-                    self._q.put_nowait(item)
+                    q.put_nowait(item)
                     return
                 except queue.Full:
                     try:
-                        self._q.get_nowait()
+                        q.get_nowait()
                     except queue.Empty:
                         pass
 
@@ -304,7 +308,15 @@ class Subscription:
         return self._q.get()
 
     def close(self) -> None:
-        self._sub.undeclare()
+        sub, self._sub = self._sub, None
+        if sub is not None:
+            try:
+                sub.undeclare()
+            except Exception:  # noqa: BLE001 — the session already closed
+                pass
+
+    def __del__(self) -> None:
+        self.close()
 
     def __enter__(self) -> "Subscription":
         return self

@@ -247,11 +247,22 @@ impl Membership {
     /// Whether robot `id` of another server counts as existing for the checks of the
     /// request of fingerprint `request` at `now`: it is hosted, or that same request
     /// removed it less than [`TOMBSTONE`] ago (its part at another server came first).
+    /// A removal whose request is not known (learned from a whole roster) counts for
+    /// any request within that time.
     pub fn exists_elsewhere(&self, id: &str, now: Instant, request: &str) -> bool {
         self.owner.contains_key(id)
-            || self.gone.get(id).is_some_and(|(t, cause)| {
-                now.saturating_duration_since(*t) < TOMBSTONE && cause.as_deref() == Some(request)
-            })
+            || self
+                .removed_elsewhere(id, now)
+                .is_some_and(|cause| cause.is_none_or(|c| c == request))
+    }
+
+    /// Whether another server removed robot `id` less than [`TOMBSTONE`] before `now`,
+    /// and by which request (`None`: not known, learned from a whole roster).
+    pub fn removed_elsewhere(&self, id: &str, now: Instant) -> Option<Option<&str>> {
+        self.gone
+            .get(id)
+            .filter(|(t, _)| now.saturating_duration_since(*t) < TOMBSTONE)
+            .map(|(_, cause)| cause.as_deref())
     }
 }
 
@@ -312,8 +323,9 @@ mod tests {
         assert!(!m.elsewhere("z"));
         m.roster("a", ("e", 3), ids(&["y", "z"]), t0);
         assert!(!m.elsewhere("x") && m.elsewhere("y") && m.elsewhere("z"));
-        // x left, found by the fetch: no request is known to have removed it.
-        assert!(!m.exists_elsewhere("x", t0, "r"));
+        // x left, found by the fetch: no request is known to have removed it, so it
+        // counts for any request for a moment.
+        assert!(m.exists_elsewhere("x", t0, "r") && m.exists_elsewhere("x", t0, "other"));
         // Old changes and old rosters are ignored.
         assert_eq!(
             m.change("a", ("e", 2), ids(&["q"]), vec![], Some("r".into()), t0),

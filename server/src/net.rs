@@ -190,16 +190,17 @@ impl Shared {
         attachment: Option<&[u8]>,
     ) {
         let mut p = lock(&self.pending);
-        self.accept_locked(&mut p, id, key, decoded, attachment);
+        self.accept_locked(&mut p, id, &|| key.to_string(), decoded, attachment);
         drop(p);
         self.wake.notify_one();
     }
 
+    /// `key`: the key to name in a refusal (made only then).
     fn accept_locked(
         &self,
         p: &mut Pending,
         id: &str,
-        key: &str,
+        key: &dyn Fn() -> String,
         decoded: Result<Command, ProtoError>,
         attachment: Option<&[u8]>,
     ) {
@@ -232,7 +233,7 @@ impl Shared {
                 }
             }
             Err(error) => {
-                Self::refuse(p, Some(id.to_string()), key, error);
+                Self::refuse(p, Some(id.to_string()), &key(), error);
             }
         }
     }
@@ -264,13 +265,9 @@ impl Shared {
         let mut p = lock(&self.pending);
         for (id, cmd) in commands {
             // A command its robot's interlock refuses is that robot's, as a refused put
-            // on `robot/<id>/cmd` is (only a controlled robot's can be).
-            let robot_key = p
-                .controllers
-                .contains_key(&id)
-                .then(|| keys.robot(&id, RobotTopic::Cmd));
-            let key = robot_key.as_deref().unwrap_or(key);
-            self.accept_locked(&mut p, &id, key, Ok(cmd), attachment);
+            // on `robot/<id>/cmd` is.
+            let robot_key = || keys.robot(&id, RobotTopic::Cmd);
+            self.accept_locked(&mut p, &id, &robot_key, Ok(cmd), attachment);
         }
         drop(p);
         self.wake.notify_one();
@@ -314,7 +311,8 @@ pub struct Request {
     pub reply: Reply,
     /// Handed back by [`Net::recheck`], after fresh rosters.
     pub rechecked: bool,
-    /// [`fleetsim_proto::control::request_fingerprint`]: the same at every server.
+    /// A despawn's [`fleetsim_proto::control::request_fingerprint`], the same at every
+    /// server (empty for other verbs: only a despawn removes robots).
     pub fingerprint: String,
 }
 
@@ -635,7 +633,7 @@ impl Net {
                 })
                 .await?,
         );
-        let (sh, ftx) = (shared.clone(), fetch_tx.clone());
+        let (sh, ftx, k) = (shared.clone(), fetch_tx.clone(), keys.clone());
         subscribers.push(
             session
                 .declare_subscriber(keys.query(Verb::Roster, "*"))
@@ -643,6 +641,10 @@ impl Net {
                     let Ok(d) = codec::decode::<RosterDelta>(&sample.payload().to_bytes()) else {
                         return;
                     };
+                    // A change put on `roster/x` is server x's only.
+                    if !names_server(&k, sample.key_expr().as_str(), &d.server) {
+                        return;
+                    }
                     let server = d.server.clone();
                     let applied = lock(&sh.membership).change(
                         &d.server,
@@ -1111,11 +1113,17 @@ async fn decode_requests(
             .payload()
             .map(|p| p.to_bytes().into_owned())
             .unwrap_or_default();
-        let fingerprint = fleetsim_proto::control::request_fingerprint(
-            query.key_expr().as_str(),
-            query.parameters().as_str(),
-            &payload,
-        );
+        // Only a despawn's removals carry a cause (a step removes nothing): the hash of
+        // a large binary step is not worked out.
+        let fingerprint = if verb == Verb::Despawn {
+            fleetsim_proto::control::request_fingerprint(
+                query.key_expr().as_str(),
+                query.parameters().as_str(),
+                &payload,
+            )
+        } else {
+            String::new()
+        };
         let params: Vec<(String, String)> = query
             .parameters()
             .iter()
@@ -1198,8 +1206,8 @@ fn decode_body(
 }
 
 /// The publisher (a blocking thread: Zenoh may wait for room on the calling thread):
-/// roster changes first (then their replies), events, the newest frame, then per-robot
-/// states until a newer tick is waiting. Returns a closure for `spawn_blocking`.
+/// events, the newest frame, then per-robot states until a newer tick is waiting
+/// (roster changes have a thread of their own, [`publish_rosters`]). Returns a closure for `spawn_blocking`.
 fn publish(
     session: Session,
     keys: WorldKeys,
@@ -1377,6 +1385,12 @@ fn publish_rosters(
     }
 }
 
+/// Whether `key` is `roster/<server>` of this `server` (a roster message names the
+/// server whose key it came on, or is ignored).
+fn names_server(keys: &WorldKeys, key: &str, server: &str) -> bool {
+    matches!(keys.parse(key), Some(Key::Query { verb: Verb::Roster, server: s }) if s == server)
+}
+
 /// A run's epoch: 16 hex digits from the wall clock and the process id, new at each
 /// start of a server.
 fn run_epoch() -> String {
@@ -1410,7 +1424,7 @@ async fn ask_others<T: serde::de::DeserializeOwned + codec::Validate>(
     verb: Verb,
     server: &str,
     timeout: Duration,
-    mut each: impl FnMut(T),
+    mut each: impl FnMut(&str, T),
 ) {
     let Ok(replies) = session
         .get(keys.query(verb, server))
@@ -1423,7 +1437,7 @@ async fn ask_others<T: serde::de::DeserializeOwned + codec::Validate>(
     while let Ok(reply) = replies.recv_async().await {
         let Ok(sample) = reply.result() else { continue };
         if let Ok(r) = codec::decode::<T>(&sample.payload().to_bytes()) {
-            each(r);
+            each(sample.key_expr().as_str(), r);
         }
     }
 }
@@ -1442,7 +1456,7 @@ async fn fetch_specs(
             Verb::Robots,
             &server,
             NETWORK_TIMEOUT,
-            |r: RobotsReply| {
+            |_, r: RobotsReply| {
                 let mut f = lock(&shared.foreign);
                 for info in r.robots {
                     f.specs.insert(info.spec.id.clone(), info.spec);
@@ -1489,7 +1503,11 @@ async fn fetch_roster(
         Verb::Roster,
         server,
         timeout,
-        |r: RosterReply| {
+        |key, r: RosterReply| {
+            // A reply is the server's whose queryable it came from.
+            if !names_server(keys, key, &r.server) {
+                return;
+            }
             lock(&shared.membership).roster(
                 &r.server,
                 (&r.epoch, r.version),

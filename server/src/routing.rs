@@ -54,9 +54,11 @@ impl Server {
             Ok(Body::Step(_, c)) => c.iter().map(|(id, _)| id).collect(),
             _ => return false,
         };
+        // Removed here a moment ago counts too: another server may host it since (a
+        // robot moved), and its roster change may not have arrived yet.
         let now = Instant::now();
         ids.into_iter()
-            .any(|id| self.unknown(&m, id, now, &req.fingerprint) == Some(Refused::Nowhere))
+            .any(|id| self.unknown(&m, id, now, &req.fingerprint).is_some())
     }
 
     /// Whether robot `id` is unknown for the checks at `now` of the request of
@@ -71,13 +73,15 @@ impl Server {
         request: &str,
     ) -> Option<Refused> {
         if self.world.contains(id) || m.elsewhere(id) {
-            None
-        } else if m.was_mine(id, now) {
-            Some(Refused::RemovedHere)
-        } else if m.exists_elsewhere(id, now, request) {
-            None
-        } else {
-            Some(Refused::Nowhere)
+            return None;
+        }
+        match m.removed_elsewhere(id, now) {
+            // This request's part at another server removed it: it exists for the
+            // request (even if this server removed it too, earlier, before it moved).
+            Some(Some(cause)) if cause == request => None,
+            _ if m.was_mine(id, now) => Some(Refused::RemovedHere),
+            Some(None) => None,
+            _ => Some(Refused::Nowhere),
         }
     }
 

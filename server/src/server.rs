@@ -221,16 +221,12 @@ impl Server {
         }
         // The config checked its lidars against its own `step_hz`; a command line's
         // `--step-hz` may have changed it since.
-        for s in &specs {
-            fleetsim_proto::sensor::check_rates(&s.sensors, self.clock.step_hz).with_context(
-                || {
-                    format!(
-                        "robot {:?} at the step rate of {} Hz (`--step-hz`)",
-                        s.id, self.clock.step_hz
-                    )
-                },
-            )?;
-        }
+        self.check_sensor_rates(&specs).map_err(|(i, e)| {
+            anyhow::anyhow!(e).context(format!(
+                "robot {:?} at the step rate of {} Hz (`--step-hz`)",
+                specs[i].id, self.clock.step_hz
+            ))
+        })?;
         let n = specs.len();
         let stamp = self.stamp();
         self.world
@@ -243,6 +239,19 @@ impl Server {
         let banner = self.banner(n, listen);
         self.publish();
         Ok(banner)
+    }
+
+    /// Each spec's lidars against this server's step rate (PROTOCOL §9: checked at
+    /// spawn): the first spec that fails, by index, and why.
+    pub(crate) fn check_sensor_rates(
+        &self,
+        specs: &[RobotSpec],
+    ) -> Result<(), (usize, fleetsim_proto::ProtoError)> {
+        for (i, s) in specs.iter().enumerate() {
+            fleetsim_proto::sensor::check_rates(&s.sensors, self.clock.step_hz)
+                .map_err(|e| (i, e))?;
+        }
+        Ok(())
     }
 
     /// The roster changed: tell the other servers ([`Net::roster_changed`], then

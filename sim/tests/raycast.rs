@@ -430,7 +430,19 @@ fn a_sensor_inside_a_solid_obstacle_reads_zero_on_every_beam() {
     });
     let at = nalgebra::Isometry2::identity();
     let spec = lidar(36, std::f64::consts::TAU);
-    for (what, st) in [("box", &boxed), ("polygon", &polygon), ("disc", &disc)] {
+    // One larger than a solid is listed by cells: tested by its box.
+    let hall = solid(Obstacle::Box {
+        id: None,
+        center: [300.0, -200.0],
+        size: [2000.0, 1500.0],
+        heading: 0.1,
+    });
+    for (what, st) in [
+        ("box", &boxed),
+        ("polygon", &polygon),
+        ("disc", &disc),
+        ("hall", &hall),
+    ] {
         assert_eq!(
             st.cast(&Point2::origin(), &dir(1.0), 10.0),
             Some((0.0, 0)),

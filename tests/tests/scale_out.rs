@@ -3,7 +3,9 @@
 #![allow(clippy::unwrap_used)]
 
 use fleetsim_client::{Client, World};
-use fleetsim_proto::control::ClockMode;
+use fleetsim_proto::codec;
+use fleetsim_proto::control::{ClockMode, DespawnRequest};
+use fleetsim_proto::keys::Verb;
 use fleetsim_proto::ErrorCode;
 use fleetsim_tests::*;
 
@@ -395,17 +397,33 @@ async fn a_server_restarted_under_its_id_replaces_its_old_roster() {
         s.server = Some("a".into());
         s
     };
-    // a forgets old1 (its spawn on a goes through) and knows new1 (refused).
+    // Refused as another server's robot: a knows new1 is b's.
+    let elsewhere = |e: &fleetsim_client::ClientError| {
+        e.code() == Some(ErrorCode::DuplicateId) && e.to_string().contains("another server")
+    };
+    // a knows new1 is b's (a spawn of it on a is refused); one that a took before it
+    // heard is taken back from a alone.
     eventually("a to take the new run's roster", || async {
-        let refused = world.spawn(&[on_a("new1")]).await.err()?;
-        (refused.code() == Some(ErrorCode::DuplicateId)).then_some(())
+        match world.spawn(&[on_a("new1")]).await {
+            Err(e) => elsewhere(&e).then_some(()),
+            Ok(_) => {
+                let body = codec::encode(&DespawnRequest {
+                    ids: vec!["new1".into()],
+                });
+                let key = world.keys().query(Verb::Despawn, "a");
+                let replies = world.session().get(key).payload(body).await.unwrap();
+                while replies.recv_async().await.is_ok() {}
+                None
+            }
+        }
     })
     .await
     .unwrap();
+    // and forgot old1: its spawn on a goes through.
     world.spawn(&[on_a("old1")]).await.unwrap();
-    // Past the old session's lease (10 s): a still knows new1.
+    // Past the old session's lease (10 s): a still knows new1 is b's.
     tokio::time::sleep(std::time::Duration::from_secs(12)).await;
     let refused = world.spawn(&[on_a("new1")]).await.expect_err("new1 is b's");
-    assert_eq!(refused.code(), Some(ErrorCode::DuplicateId), "{refused}");
+    assert!(elsewhere(&refused), "{refused}");
     drop((a, old_b, new_b));
 }

@@ -105,10 +105,9 @@ impl Server {
             }
         }
         // Named as the world's own checks name a spec: its place and its id.
-        for (s, &i) in mine.iter().zip(&places) {
-            fleetsim_proto::sensor::check_rates(&s.sensors, self.clock.step_hz)
-                .map_err(|e| Refusal::owned(e.at(format!("robot {i} ({:?})", echo(&s.id)))))?;
-        }
+        self.check_sensor_rates(&mine).map_err(|(k, e)| {
+            Refusal::owned(e.at(format!("robot {} ({:?})", places[k], echo(&mine[k].id))))
+        })?;
         // Other servers' robots where their latest frames show them, not where this
         // server's last step saw them (in lockstep that step may be long past).
         self.update_foreign();

@@ -63,8 +63,12 @@ pub struct Static {
     /// Solid outlines (polygons, boxes, discs): a robot may not be spawned inside one,
     /// and a lidar inside one reads 0.
     solids: Vec<(Vec<Point2<f64>>, f64, u32)>,
-    /// The solids by their boxes' cells of [`COARSE`].
+    /// Each solid's box.
+    solid_boxes: Vec<Aabb>,
+    /// The solids by their boxes' cells of [`COARSE`], those of at most
+    /// [`SOLID_CELLS`] cells; the larger ones in `big_solids`.
     solid_cells: Cells,
+    big_solids: Vec<u32>,
     names: Vec<String>,
     /// Indices into `names`, sorted by name.
     by_name: Vec<u32>,
@@ -516,6 +520,10 @@ impl Bodies {
 /// Side of the coarse cells a scan gathers primitives from (m).
 const COARSE: f64 = 8.0;
 
+/// Most [`COARSE`] cells a solid is listed under (256 m × 256 m); a larger one is
+/// tested by its box at every lookup.
+const SOLID_CELLS: i64 = 1024;
+
 /// A fast hash for grid cells (Fx-style multiply-rotate; the keys are not adversarial:
 /// they come from the world's own geometry).
 #[derive(Debug, Clone, Copy, Default)]
@@ -609,7 +617,7 @@ impl Static {
                         .map(|&(x, y)| iso * Point2::new(x, y))
                         .collect();
                     // A box's edges go in the grid (a long box stays cheap); its inside
-                    // only matters for spawning.
+                    // is a solid's (spawning, a lidar inside it).
                     for i in 0..4 {
                         prims.push((Shape::segment(corners[i], corners[(i + 1) % 4]), owner));
                     }
@@ -633,25 +641,31 @@ impl Static {
                 })
                 .collect(),
         );
-        let solid_cells = Cells::build(
-            solids
-                .iter()
-                .enumerate()
-                .flat_map(|(k, (ring, radius, _))| {
-                    let (lo, hi) = ring.iter().fold(
-                        (
-                            Point2::new(f64::INFINITY, f64::INFINITY),
-                            Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
-                        ),
-                        |(lo, hi), p| (lo.inf(p), hi.sup(p)),
-                    );
-                    let r = Vector2::new(*radius, *radius);
-                    let (x0, y0) = cell_of(lo - r, COARSE);
-                    let (x1, y1) = cell_of(hi + r, COARSE);
-                    (x0..=x1).flat_map(move |x| (y0..=y1).map(move |y| ((x, y), k as u32)))
-                })
-                .collect(),
-        );
+        let solid_boxes: Vec<Aabb> = solids
+            .iter()
+            .map(|(ring, radius, _)| {
+                let (lo, hi) = ring.iter().fold(
+                    (
+                        Point2::new(f64::INFINITY, f64::INFINITY),
+                        Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+                    ),
+                    |(lo, hi), p| (lo.inf(p), hi.sup(p)),
+                );
+                Aabb { min: lo, max: hi }.grown(*radius)
+            })
+            .collect();
+        // A solid of many cells (a 1 km box has 15,625) is tested by its box alone.
+        let (mut per, mut big_solids) = (Vec::new(), Vec::new());
+        for (k, b) in solid_boxes.iter().enumerate() {
+            let (x0, y0) = cell_of(b.min, COARSE);
+            let (x1, y1) = cell_of(b.max, COARSE);
+            if (x1 - x0 + 1).saturating_mul(y1 - y0 + 1) > SOLID_CELLS {
+                big_solids.push(k as u32);
+            } else {
+                per.extend((x0..=x1).flat_map(|x| (y0..=y1).map(move |y| ((x, y), k as u32))));
+            }
+        }
+        let solid_cells = Cells::build(per);
         let map = match map {
             Some(g) => {
                 g.validate()?;
@@ -677,7 +691,9 @@ impl Static {
             boxes: prims.iter().map(|(p, _)| p.aabb()).collect(),
             prims,
             solids,
+            solid_boxes,
             solid_cells,
+            big_solids,
             names,
             by_name,
             cell,
@@ -820,8 +836,11 @@ impl Static {
 
     /// Call `f` with the owner of each solid (polygon, box, disc) that `p` stands inside.
     fn solids_at(&self, p: &Point2<f64>, mut f: impl FnMut(u32)) {
-        let (x, y) = cell_of(*p, COARSE);
-        self.solid_cells.visit(x, y, |k| {
+        let mut test = |k: u32| {
+            let b = &self.solid_boxes[k as usize];
+            if p.x < b.min.x || p.x > b.max.x || p.y < b.min.y || p.y > b.max.y {
+                return;
+            }
             let (ring, radius, owner) = &self.solids[k as usize];
             let within = if ring.len() == 1 {
                 (p - ring[0]).norm() < *radius
@@ -831,7 +850,12 @@ impl Static {
             if within {
                 f(*owner);
             }
-        });
+        };
+        let (x, y) = cell_of(*p, COARSE);
+        self.solid_cells.visit(x, y, &mut test);
+        for &k in &self.big_solids {
+            test(k);
+        }
     }
 
     /// Whether `p` stands inside a solid obstacle (a polygon, a box or a disc).
