@@ -427,3 +427,29 @@ async fn a_server_restarted_under_its_id_replaces_its_old_roster() {
     assert!(elsewhere(&refused), "{refused}");
     drop((a, old_b, new_b));
 }
+
+/// A lockstep step that one server refuses for a command to its own robot (out of that
+/// robot's range) comes back as that server's error, though another server stepped:
+/// the client learns the clocks split.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_step_a_server_refuses_for_its_robot_is_answered_by_it() {
+    let one = |id: &str, x: f64| {
+        let mut c = config("part", ClockMode::Lockstep);
+        c.world.server = id.into();
+        c.robots = vec![round_robot(&format!("{id}-bot"), x, 0.0)];
+        c
+    };
+    let (a, b, _client, world) = two_servers(&one("a", -5.0), &one("b", 5.0), "part").await;
+    let too_fast = [(
+        "b-bot".to_string(),
+        fleetsim_proto::Command::Wheels {
+            left: 50.0,
+            right: 50.0,
+        },
+    )]
+    .into_iter()
+    .collect();
+    let e = world.step(1, too_fast).await.expect_err("b refuses");
+    assert_eq!(e.code(), Some(ErrorCode::OutOfRange), "{e}");
+    drop((a, b));
+}

@@ -129,7 +129,9 @@ impl Server {
         let result = self.check_known(elsewhere).and_then(|()| {
             let stamp = self.stamp();
             let id_of = |j: usize| batch.names.ids()[batch.commands[j].0 as usize].as_str();
-            Ok(self.on_pool(|world| world.command_handles(&here, id_of, stamp))?)
+            // Its own robots' commands: this server answers for them (it steps no more).
+            self.on_pool(|world| world.command_handles(&here, id_of, stamp))
+                .map_err(Refusal::owned)
         });
         self.batch_handles = Some((batch.names.clone(), handles));
         self.counters.commands += result? as u64;
@@ -161,7 +163,10 @@ impl Server {
         let named = scans.iter().filter(|p| !p.contains('*'));
         self.check_known(commands.keys().chain(named))?;
         let stamp = self.stamp();
-        let applied = self.on_pool(|world| world.command_batch(commands.iter(), stamp))?;
+        // Its own robots' commands: this server answers for them (it steps no more).
+        let applied = self
+            .on_pool(|world| world.command_batch(commands.iter(), stamp))
+            .map_err(Refusal::owned)?;
         self.counters.commands += applied as u64;
         self.step_lockstep(steps);
         Ok(())
