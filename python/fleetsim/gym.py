@@ -203,6 +203,10 @@ class RobotEnv(gymnasium.Env):
         reward = float(self.reward_fn(info))
         terminated = bool(self.termination_fn(info))
         truncated = self._actions >= self.max_episode_steps and not terminated
+        if terminated or truncated:
+            # The episode is over: the robot stops (a put, applied before whatever
+            # steps the world next), rather than keep its last action.
+            self.world.robot(self.agent.id).stop()
         return obs, reward, terminated, truncated, info
 
     def close(self):

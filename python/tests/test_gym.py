@@ -49,6 +49,8 @@ def test_a_scripted_policy_reaches_the_goal(world):
             obs, reward, terminated, truncated, info = env.step(action)
             total += reward
         assert terminated and info["distance"] <= 0.1, info
+        # Over: the robot stands still at the next world step.
+        assert world.step(1).state("gym-go")["vx"] == 0.0
         assert total > 1.0  # about the 2 m gained, plus the arrival bonus, minus the costs
         # The same seed starts the same episode.
         a, _ = env.reset(seed=3)

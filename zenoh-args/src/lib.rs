@@ -173,15 +173,22 @@ fn check_endpoint(e: &str) -> Result<(), String> {
     let protocol = protocol.as_str();
     if matches!(protocol, "tcp" | "udp" | "tls" | "quic" | "ws") {
         let address = ep.address();
-        let has_port = address
-            .as_str()
-            .rsplit_once(':')
-            .is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok());
-        if !has_port {
-            return Err(format!(
-                "{:?}: a {protocol} address is `host:port` ({example})",
-                echo(e)
-            ));
+        let like = format!("e.g. `{protocol}/127.0.0.1:7447`");
+        match address.as_str().rsplit_once(':') {
+            Some((host, port)) if !host.is_empty() => {
+                if port.parse::<u16>().is_err() {
+                    return Err(format!(
+                        "{:?}: the port must be a number 0 to 65535 ({like})",
+                        echo(e)
+                    ));
+                }
+            }
+            _ => {
+                return Err(format!(
+                    "{:?}: a {protocol} address is `host:port` ({like})",
+                    echo(e)
+                ))
+            }
         }
     }
     Ok(())
