@@ -600,7 +600,11 @@ mod tests {
         for (listen, says) in [
             ("bogus", "is not an endpoint"),
             ("tcp/127.0.0.1", "host:port"),
-            ("udp/127.0.0.1:99999", "the port must be a number 0 to 65535 (e.g. `udp/"),
+            (
+                "udp/127.0.0.1:99999",
+                "the port must be a number 0 to 65535 (e.g. `udp/",
+            ),
+            ("quic/127.0.0.1:7447", "supports the links"),
         ] {
             let text = format!("[world]\nname = \"w\"\n\n[zenoh]\nlisten = [\"{listen}\"]\n");
             let e = Config::parse(&text).expect_err(listen).to_string();

@@ -109,10 +109,7 @@ impl ZenohSettings {
     pub fn check_endpoints(&self) -> Result<(), ZenohArgsError> {
         for (key, list) in [("listen", &self.listen), ("connect", &self.connect)] {
             for e in list {
-                check_endpoint(e).map_err(|message| ZenohArgsError::Value {
-                    key: key.to_string(),
-                    message,
-                })?;
+                check_endpoint(key, e)?;
             }
         }
         Ok(())
@@ -161,33 +158,46 @@ impl ZenohSettings {
 
 /// Check one endpoint as a session would take it, without opening one: it parses as
 /// `<protocol>/<address>`, and an IP transport's address has a host and a port.
-fn check_endpoint(e: &str) -> Result<(), String> {
-    let example = "e.g. `tcp/127.0.0.1:7447`";
+fn check_endpoint(key: &str, e: &str) -> Result<(), ZenohArgsError> {
+    let invalid = |message: String| ZenohArgsError::Value {
+        key: key.to_string(),
+        message,
+    };
     let ep = <zenoh::config::EndPoint as std::str::FromStr>::from_str(e).map_err(|_| {
-        format!(
-            "{:?} is not an endpoint (`<protocol>/<address>`, {example})",
+        invalid(format!(
+            "{:?} is not an endpoint (`<protocol>/<address>`, e.g. `tcp/127.0.0.1:7447`)",
             echo(e)
-        )
+        ))
     })?;
     let protocol = ep.protocol();
     let protocol = protocol.as_str();
-    if matches!(protocol, "tcp" | "udp" | "tls" | "quic" | "ws") {
+    if !support::LINK_PROTOCOLS.contains(&protocol) {
+        return Err(ZenohArgsError::Unsupported {
+            key: key.to_string(),
+            message: format!(
+                "{:?}: this build supports the links {} only",
+                echo(e),
+                support::LINK_PROTOCOLS.join(", ")
+            ),
+        });
+    }
+    if matches!(protocol, "tcp" | "udp" | "tls") {
         let address = ep.address();
         let like = format!("e.g. `{protocol}/127.0.0.1:7447`");
         match address.as_str().rsplit_once(':') {
             Some((host, port)) if !host.is_empty() => {
                 if port.parse::<u16>().is_err() {
-                    return Err(format!(
+                    return Err(invalid(format!(
                         "{:?}: the port must be a number 0 to 65535 ({like})",
                         echo(e)
-                    ));
+                    )));
                 }
             }
             _ => {
-                return Err(format!(
+                return Err(invalid(format!(
                     "{:?}: a {protocol} address is `host:port` ({like})",
                     echo(e)
-                ))
+                )))
             }
         }
     }
