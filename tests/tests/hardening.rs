@@ -305,6 +305,40 @@ async fn a_flood_of_bad_puts_neither_stops_stepping_nor_floods_events() {
     server.terminate();
 }
 
+/// A Python peer of `endpoint` (its session `s`, `arg` as `sys.argv[2]`) running `body`,
+/// returned once it has printed a line (then it stops itself); killed when dropped,
+/// however the test ends: a stopped peer left behind would outlive it.
+async fn stopping_peer(endpoint: &str, arg: &str, body: &str) -> KillOnDrop {
+    let script = format!("{PEER_SESSION}{body}");
+    let mut peer = KillOnDrop(
+        std::process::Command::new(python())
+            .args(["-c", &script, endpoint, arg])
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let out = peer.0.stdout.take().unwrap();
+    tokio::task::spawn_blocking(move || {
+        use std::io::BufRead;
+        let mut line = String::new();
+        std::io::BufReader::new(out).read_line(&mut line).unwrap();
+    })
+    .await
+    .unwrap();
+    peer
+}
+
+/// The start of a [`stopping_peer`]'s script: a peer session `s` of `sys.argv[1]`,
+/// listening nowhere, multicast scouting off.
+const PEER_SESSION: &str = r#"import os, signal, sys, zenoh
+conf = zenoh.Config()
+conf.insert_json5("mode", '"peer"')
+conf.insert_json5("connect/endpoints", '["%s"]' % sys.argv[1])
+conf.insert_json5("listen/endpoints", "[]")
+conf.insert_json5("scouting/multicast/enabled", "false")
+s = zenoh.open(conf)
+"#;
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_peer_that_stops_reading_neither_stalls_stepping_nor_shutdown() {
     let _jam = JAM.lock().await;
@@ -313,42 +347,19 @@ async fn a_peer_that_stops_reading_neither_stalls_stepping_nor_shutdown() {
     let (mut server, _c, watcher) = server_process("stall", robots).await;
     // A Python peer asks for the list 200 times with congestion control BLOCK, then
     // stops itself (SIGSTOP) without reading the replies.
-    let script = r#"
-import os, signal, sys, zenoh
-conf = zenoh.Config()
-conf.insert_json5("mode", '"peer"')
-conf.insert_json5("connect/endpoints", '["%s"]' % sys.argv[1])
-conf.insert_json5("listen/endpoints", "[]")
-conf.insert_json5("scouting/multicast/enabled", "false")
-s = zenoh.open(conf)
+    let body = r#"
 for _ in range(200):
     s.get(sys.argv[2], handler=lambda r: None,
           congestion_control=zenoh.CongestionControl.BLOCK, timeout=60.0)
 print("asked", flush=True)
 os.kill(os.getpid(), signal.SIGSTOP)
 "#;
-    // Killed however the test ends: a stopped peer left behind would outlive it.
-    let mut peer = KillOnDrop(
-        std::process::Command::new(python())
-            .args([
-                "-c",
-                script,
-                &server.endpoint,
-                &watcher.keys().query(Verb::Robots, "*"),
-            ])
-            .stdout(std::process::Stdio::piped())
-            .spawn()
-            .unwrap(),
-    );
-    let mut line = String::new();
-    let out = peer.0.stdout.take().unwrap();
-    tokio::task::spawn_blocking(move || {
-        use std::io::BufRead;
-        std::io::BufReader::new(out).read_line(&mut line).unwrap();
-        line
-    })
-    .await
-    .unwrap();
+    let peer = stopping_peer(
+        &server.endpoint,
+        &watcher.keys().query(Verb::Robots, "*"),
+        body,
+    )
+    .await;
     // The measurement window: 4 s of wall time with the replies piling up against the
     // stopped peer, opened once the peer has asked (Python's start-up is not in it). The
     // clock is read from the frames the server publishes meanwhile: a stats *reply* can
@@ -408,14 +419,8 @@ async fn a_stopped_subscriber_holds_no_frames_behind_a_roster_change() {
     let _jam = JAM.lock().await;
     let robots = (0..500).map(|i| differential(&format!("r{i}"))).collect();
     let (mut server, _c, watcher) = server_process("stopsub", robots).await;
-    let script = r#"
-import os, signal, sys, time, zenoh
-conf = zenoh.Config()
-conf.insert_json5("mode", '"peer"')
-conf.insert_json5("connect/endpoints", '["%s"]' % sys.argv[1])
-conf.insert_json5("listen/endpoints", "[]")
-conf.insert_json5("scouting/multicast/enabled", "false")
-s = zenoh.open(conf)
+    let body = r#"
+import time
 got = []
 sub = s.declare_subscriber(sys.argv[2], lambda sample: got.append(1))
 while not got:
@@ -423,26 +428,8 @@ while not got:
 print("subscribed", flush=True)
 os.kill(os.getpid(), signal.SIGSTOP)
 "#;
-    let mut peer = KillOnDrop(
-        std::process::Command::new(python())
-            .args([
-                "-c",
-                script,
-                &server.endpoint,
-                &format!("{}/**", watcher.keys().prefix()),
-            ])
-            .stdout(std::process::Stdio::piped())
-            .spawn()
-            .unwrap(),
-    );
-    let out = peer.0.stdout.take().unwrap();
-    tokio::task::spawn_blocking(move || {
-        use std::io::BufRead;
-        let mut line = String::new();
-        std::io::BufReader::new(out).read_line(&mut line).unwrap();
-    })
-    .await
-    .unwrap();
+    let everything = format!("{}/**", watcher.keys().prefix());
+    let peer = stopping_peer(&server.endpoint, &everything, body).await;
     // Until the stopped peer's link is full: the states and frames of 500 robots at
     // 20 Hz fill its socket buffers within a second or two.
     tokio::time::sleep(Duration::from_secs(2)).await;

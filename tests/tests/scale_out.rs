@@ -42,6 +42,14 @@ fn round_robot(id: &str, x: f64, theta: f64) -> fleetsim_proto::RobotSpec {
     r
 }
 
+/// Server `id` of world `world` hosting one [`round_robot`], `<id>-bot` at (x, 0, 0).
+fn one_bot(world: &str, clock: ClockMode, id: &str, x: f64) -> fleetsim_server::Config {
+    let mut c = config(world, clock);
+    c.world.server = id.into();
+    c.robots = vec![round_robot(&format!("{id}-bot"), x, 0.0)];
+    c
+}
+
 /// Servers `a` and `b` (b connected to a) as processes, a client of world `world` on
 /// a's endpoint, once both servers are up and `robots` lists the robots of both configs.
 async fn two_servers(
@@ -227,10 +235,8 @@ async fn robots_of_two_servers_stop_at_each_other() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_lockstep_spawn_onto_another_servers_robot_is_refused() {
     let one = |id: &str, x: f64| {
-        let mut c = config("lock", ClockMode::Lockstep);
-        c.world.server = id.into();
+        let mut c = one_bot("lock", ClockMode::Lockstep, id, x);
         c.world.collisions = Some(fleetsim_proto::geometry::Collisions::Stop);
-        c.robots = vec![round_robot(&format!("{id}-bot"), x, 0.0)];
         c
     };
     let (a, b, _client, world) = two_servers(&one("a", -5.0), &one("b", 1.0), "lock").await;
@@ -266,12 +272,7 @@ async fn a_lockstep_spawn_onto_another_servers_robot_is_refused() {
 /// both servers, not refused by the one that removed it a moment ago.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_robot_moved_to_another_server_is_known_to_both_at_once() {
-    let one = |id: &str, x: f64| {
-        let mut c = config("move", ClockMode::Lockstep);
-        c.world.server = id.into();
-        c.robots = vec![round_robot(&format!("{id}-bot"), x, 0.0)];
-        c
-    };
+    let one = |id: &str, x: f64| one_bot("move", ClockMode::Lockstep, id, x);
     let (a, b, _client, world) = two_servers(&one("a", -5.0), &one("b", 5.0), "move").await;
     for round in 0..3 {
         world.despawn(&["b-bot"]).await.unwrap();
@@ -342,12 +343,7 @@ async fn a_spawn_across_servers_checks_the_whole_request() {
 /// request that made it, not for later ones).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_request_naming_a_robot_removed_a_moment_ago_is_refused_whole() {
-    let one = |id: &str, x: f64| {
-        let mut c = config("gone", ClockMode::Lockstep);
-        c.world.server = id.into();
-        c.robots = vec![round_robot(&format!("{id}-bot"), x, 0.0)];
-        c
-    };
+    let one = |id: &str, x: f64| one_bot("gone", ClockMode::Lockstep, id, x);
     let (a, b, _client, world) = two_servers(&one("a", -5.0), &one("b", 5.0), "gone").await;
     world.despawn(&["b-bot"]).await.unwrap();
     let e = world
@@ -433,12 +429,7 @@ async fn a_server_restarted_under_its_id_replaces_its_old_roster() {
 /// the client learns the clocks split.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_step_a_server_refuses_for_its_robot_is_answered_by_it() {
-    let one = |id: &str, x: f64| {
-        let mut c = config("part", ClockMode::Lockstep);
-        c.world.server = id.into();
-        c.robots = vec![round_robot(&format!("{id}-bot"), x, 0.0)];
-        c
-    };
+    let one = |id: &str, x: f64| one_bot("part", ClockMode::Lockstep, id, x);
     let (a, b, _client, world) = two_servers(&one("a", -5.0), &one("b", 5.0), "part").await;
     let too_fast = [(
         "b-bot".to_string(),
