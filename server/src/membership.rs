@@ -244,38 +244,30 @@ impl Membership {
         self.owner.contains_key(id)
     }
 
-    /// Whether robot `id` of another server counts as existing for the checks of the
-    /// request of fingerprint `request` at `now`: it is hosted, or that same request
-    /// removed it less than [`TOMBSTONE`] ago (its part at another server came first).
-    /// A removal whose request is not known (learned from a whole roster) counts for
-    /// any request within that time.
-    pub fn exists_elsewhere(&self, id: &str, now: Instant, request: &str) -> bool {
-        self.owner.contains_key(id)
-            || self
-                .removed_elsewhere(id, now)
-                .is_some_and(|cause| cause.is_none_or(|c| c == request))
-    }
-
     /// Whether another server removed robot `id` less than [`TOMBSTONE`] before `now`,
     /// and by which request (`None`: not known, learned from a whole roster).
     pub fn removed_elsewhere(&self, id: &str, now: Instant) -> Option<Option<&str>> {
         self.gone
             .get(id)
-            .filter(|(t, _)| now.saturating_duration_since(*t) < TOMBSTONE)
+            .filter(|(t, _)| young(*t, now))
             .map(|(_, cause)| cause.as_deref())
     }
 }
 
+/// Whether a removal at `t` is less than [`TOMBSTONE`] before `now`.
+fn young(t: Instant, now: Instant) -> bool {
+    now.saturating_duration_since(t) < TOMBSTONE
+}
+
 fn recent(map: &HashMap<String, Instant>, id: &str, now: Instant) -> bool {
-    map.get(id)
-        .is_some_and(|t| now.saturating_duration_since(*t) < TOMBSTONE)
+    map.get(id).is_some_and(|t| young(*t, now))
 }
 
 /// Drop expired tombstones (`when` of each), at sizes that double (amortised O(1) per
 /// insertion).
 fn prune<V>(map: &mut HashMap<String, V>, now: Instant, when: impl Fn(&V) -> Instant) {
     if map.len() > 1024 && map.len().is_power_of_two() {
-        map.retain(|_, v| now.saturating_duration_since(when(v)) < TOMBSTONE);
+        map.retain(|_, v| young(when(v), now));
     }
 }
 
@@ -296,18 +288,18 @@ mod tests {
             m.change("a", ("e", 1), ids(&["x"]), vec![], Some("r".into()), t0),
             Applied::Done
         );
-        assert!(m.elsewhere("x") && m.exists_elsewhere("x", t0, "r"));
+        assert!(m.elsewhere("x") && m.removed_elsewhere("x", t0).is_none());
         m.change("a", ("e", 2), vec![], ids(&["x"]), Some("r".into()), t0);
         assert!(!m.elsewhere("x"));
-        assert!(m.exists_elsewhere("x", t0 + Duration::from_secs(1), "r"));
-        assert!(
-            !m.exists_elsewhere("x", t0, "another"),
-            "for the request that removed it only"
+        assert_eq!(
+            m.removed_elsewhere("x", t0 + Duration::from_secs(1)),
+            Some(Some("r")),
+            "removed by request r"
         );
-        assert!(!m.exists_elsewhere("x", t0 + TOMBSTONE, "r"));
+        assert_eq!(m.removed_elsewhere("x", t0 + TOMBSTONE), None);
         m.change("a", ("e", 3), ids(&["x"]), vec![], Some("r".into()), t0);
         assert!(m.elsewhere("x"));
-        assert!(!m.exists_elsewhere("never", t0, "r"));
+        assert_eq!(m.removed_elsewhere("never", t0), None);
     }
 
     #[test]
@@ -325,7 +317,7 @@ mod tests {
         assert!(!m.elsewhere("x") && m.elsewhere("y") && m.elsewhere("z"));
         // x left, found by the fetch: no request is known to have removed it, so it
         // counts for any request for a moment.
-        assert!(m.exists_elsewhere("x", t0, "r") && m.exists_elsewhere("x", t0, "other"));
+        assert_eq!(m.removed_elsewhere("x", t0), Some(None));
         // Old changes and old rosters are ignored.
         assert_eq!(
             m.change("a", ("e", 2), ids(&["q"]), vec![], Some("r".into()), t0),
@@ -350,7 +342,7 @@ mod tests {
         m.change("a", ("e", 1), ids(&["x"]), vec![], Some("r".into()), t0);
         m.server("a", false);
         assert!(m.is_default());
-        assert!(!m.elsewhere("x") && !m.exists_elsewhere("x", t0, "r"));
+        assert!(!m.elsewhere("x") && m.removed_elsewhere("x", t0).is_none());
         m.server("b", false);
         assert!(
             m.servers().contains(&"b"),
@@ -387,7 +379,7 @@ mod tests {
             Applied::Done
         );
         m.roster("ghost", ("e", 2), ids(&["y"]), t0);
-        assert!(!m.elsewhere("x") && !m.elsewhere("y") && !m.exists_elsewhere("x", t0, "r"));
+        assert!(!m.elsewhere("x") && !m.elsewhere("y") && m.removed_elsewhere("x", t0).is_none());
         assert_eq!(m.servers(), ["b"], "no roster made it a server");
         // Its token appears: its roster (fetched then) counts.
         m.server("ghost", true);
