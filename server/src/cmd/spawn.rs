@@ -114,8 +114,8 @@ impl Server {
         let stamp = self.stamp();
         let handles = self
             .world
-            .spawn(mine, self.cfg.command_timeout, stamp)
-            .map_err(|e| Refusal::owned(in_request(e, &places)))?;
+            .spawn_from(mine, &places, self.cfg.command_timeout, stamp)
+            .map_err(Refusal::owned)?;
         Ok(Some(
             handles
                 .iter()
@@ -123,19 +123,4 @@ impl Server {
                 .collect(),
         ))
     }
-}
-
-/// A world error that names this server's spec `robot <k> (…)` names it by its place in
-/// the whole request instead (`places[k]`).
-fn in_request(mut e: ProtoError, places: &[usize]) -> ProtoError {
-    let renamed = e.message.strip_prefix("robot ").and_then(|rest| {
-        let (k, tail) = rest.split_once(' ')?;
-        let place = places.get(k.parse::<usize>().ok()?)?;
-        tail.starts_with('(')
-            .then(|| format!("robot {place} {tail}"))
-    });
-    if let Some(m) = renamed {
-        e.message = m;
-    }
-    e
 }

@@ -1341,11 +1341,7 @@ impl<'a> Placer<'a> {
     }
 }
 
-/// `occupied`: spec `index` of a batch (id `robot`) would stand, at its pose, on `what`;
-/// named as the world's other checks name a spec.
-pub fn occupied(index: usize, robot: &str, what: &str) -> ProtoError {
-    ProtoError::new(ErrorCode::Occupied, format!("would stand on {what}")).at(format!(
-        "robot {index} ({:?})",
-        fleetsim_proto::limits::echo(robot)
-    ))
+/// `occupied`: a robot would stand, at its pose, on `what` (the caller names the robot).
+pub fn occupied(what: &str) -> ProtoError {
+    ProtoError::new(ErrorCode::Occupied, format!("would stand on {what}"))
 }

@@ -403,11 +403,13 @@ impl World {
     }
 
     /// `occupied` if a batch's robot, at its pose, would overlap an obstacle, a robot of
-    /// the world or an earlier robot of the batch (robots that take part in contact).
+    /// the world or an earlier robot of the batch (robots that take part in contact),
+    /// named as [`World::check`] names a spec.
     pub(super) fn check_free(
         &self,
         specs: &[RobotSpec],
         models: &[crate::Model],
+        places: &[usize],
     ) -> Result<(), ProtoError> {
         let c = &self.contact;
         // Contact off, and no new robot turns it on for itself.
@@ -433,7 +435,7 @@ impl World {
             }
             let shape = Self::shape_of(spec, model).moved(&spec.pose.to_isometry());
             if let Some(what) = placer.blocker(&shape) {
-                return Err(collide::occupied(k, &spec.id, &what));
+                return Err(collide::occupied(&what).at(super::spec_name(places, k, &spec.id)));
             }
             placer.put(shape, format!("robot {:?}", spec.id));
         }

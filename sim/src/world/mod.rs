@@ -109,6 +109,13 @@ impl Memory {
     }
 }
 
+/// How an error names spec `i` of a batch: `robot <k> (<id>)`, `k` its place in the
+/// request (`places[i]`, or `i` where `places` has none).
+fn spec_name(places: &[usize], i: usize, id: &str) -> String {
+    let k = places.get(i).copied().unwrap_or(i);
+    format!("robot {k} ({:?})", fleetsim_proto::limits::echo(id))
+}
+
 fn bytes<T>(v: &Vec<T>) -> usize {
     v.capacity() * std::mem::size_of::<T>()
 }
@@ -333,17 +340,22 @@ impl World {
 
     /// Check a batch of specs against the world and each other, without spawning.
     pub fn check_spawn(&self, specs: &[RobotSpec]) -> Result<(), ProtoError> {
-        self.check(specs).map(|_| ())
+        self.check(specs, &[]).map(|_| ())
     }
 
     /// [`World::check_spawn`], returning each spec's model and how many robots each store
-    /// gets.
-    fn check(&self, specs: &[RobotSpec]) -> Result<(Vec<Model>, Vec<usize>), ProtoError> {
+    /// gets; an error names spec `i` as `robot <places[i]>` (its own index where `places`
+    /// has none).
+    fn check(
+        &self,
+        specs: &[RobotSpec],
+        places: &[usize],
+    ) -> Result<(Vec<Model>, Vec<usize>), ProtoError> {
         let mut seen = std::collections::HashSet::with_capacity(specs.len());
         let mut adding = vec![0usize; self.stores.len()];
         let mut models = Vec::with_capacity(specs.len());
         for (i, s) in specs.iter().enumerate() {
-            let place = || format!("robot {i} ({:?})", fleetsim_proto::limits::echo(&s.id));
+            let place = || spec_name(places, i, &s.id);
             s.validate().map_err(|e| e.clone().at(place()))?;
             let model = Model::new(&s.drive).map_err(|e| e.at(place()))?;
             if self.contains(&s.id) || !seen.insert(s.id.as_str()) {
@@ -373,7 +385,7 @@ impl World {
             }
             models.push(model);
         }
-        self.check_free(specs, &models)?;
+        self.check_free(specs, &models, places)?;
         if !self.ids.can_hold(specs) || self.slots.len() + specs.len() > FREE as usize {
             return Err(ProtoError::new(
                 ErrorCode::OutOfRange,
@@ -391,7 +403,19 @@ impl World {
         default_timeout: f64,
         stamp: f64,
     ) -> Result<Vec<Handle>, ProtoError> {
-        let (models, adding) = self.check(&specs)?;
+        self.spawn_from(specs, &[], default_timeout, stamp)
+    }
+
+    /// [`World::spawn`] of specs taken from a larger request: an error names spec `i` by
+    /// its place there, `robot <places[i]> (<id>)`.
+    pub fn spawn_from(
+        &mut self,
+        specs: Vec<RobotSpec>,
+        places: &[usize],
+        default_timeout: f64,
+        stamp: f64,
+    ) -> Result<Vec<Handle>, ProtoError> {
+        let (models, adding) = self.check(&specs, places)?;
         for (st, n) in self.stores.iter_mut().zip(adding) {
             st.reserve(n);
         }
