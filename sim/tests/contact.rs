@@ -157,6 +157,95 @@ fn two_robots_head_on_stop_touching() {
     assert_eq!(sb.contacts, ["a"]);
 }
 
+/// Two robots whose step would take each through the other, their end poses apart
+/// (each ends where the other began): they meet half-way, touching, both stalled.
+#[test]
+fn robots_that_would_pass_through_each_other_within_a_step_meet() {
+    let mut world = World::new();
+    world.set_collisions(Some(Collisions::Stop));
+    world
+        .spawn(
+            vec![
+                disc("a", 0.0, 0.0, 0.0),
+                disc("b", 1.0, 0.0, std::f64::consts::PI),
+            ],
+            0.0,
+            0.0,
+        )
+        .expect("spawn");
+    forward(&mut world, "a", 1.0);
+    forward(&mut world, "b", 1.0);
+    // One step of 1 s: 1 m each, a to x = 1 and b to x = 0 had nothing stopped them.
+    world.step(1.0);
+    let (xa, xb) = (x_of(&world, "a"), x_of(&world, "b"));
+    let gap = xb - xa - 2.0 * R;
+    assert!(
+        (0.0..1e-3).contains(&gap),
+        "a at {xa}, b at {xb}: gap {gap}"
+    );
+    assert!((xa - (0.5 - R)).abs() < 1e-3, "a at {xa}");
+    let (sa, sb) = (world.state("a").expect("a"), world.state("b").expect("b"));
+    assert!(sa.stalled && sb.stalled, "{sa:?} {sb:?}");
+    assert_eq!(sa.contacts, ["b"]);
+    assert_eq!(sb.contacts, ["a"]);
+}
+
+/// A robot stopped by its turn (turning in place into a wall, its default box
+/// footprint) stays stalled while it stands there and its contact is reported once,
+/// though the steps after round its pose again (by an ulp).
+#[test]
+fn a_robot_stopped_turning_stays_stalled_while_it_stands() {
+    let mut world = World::new();
+    world
+        .set_obstacles(&[wall("east", [2.0, -3.0], [2.0, 3.0])])
+        .expect("obstacles");
+    let spec = robot(
+        "d",
+        DriveSpec::Differential(diff_p()),
+        Pose {
+            x: 1.8,
+            y: 0.0,
+            theta: 0.0,
+        },
+    );
+    world.spawn(vec![spec], 0.0, 0.0).expect("spawn");
+    world
+        .command(
+            "d",
+            &Command::Wheels {
+                left: -0.2,
+                right: 0.2,
+            },
+            0.0,
+        )
+        .expect("command");
+    until_stalled(&mut world, "d", 1000);
+    let at = world.state("d").expect("d").pose;
+    for n in 0..50 {
+        world.step(DT);
+        let s = world.state("d").expect("d");
+        assert!(s.stalled && s.contacts == ["east"], "step {n} after: {s:?}");
+        assert!((s.pose.theta - at.theta).abs() < 1e-12, "it turned: {s:?}");
+    }
+    // Pushing on at the wall is the same contact, not a new one.
+    world
+        .command(
+            "d",
+            &Command::Wheels {
+                left: -0.2,
+                right: 0.2,
+            },
+            0.0,
+        )
+        .expect("command");
+    for _ in 0..10 {
+        world.step(DT);
+    }
+    let (contacts, _) = world.take_contacts();
+    assert_eq!(contacts.len(), 1, "{contacts:?}");
+    assert!(world.state("d").expect("d").stalled);
+}
+
 /// A robot that has claimed much room, and a newcomer beside it that moves within what
 /// is left and stops: the first, driving at it, still stops at the contact (the
 /// newcomer's checked steps make it claim afresh, or it would drive on unchecked).

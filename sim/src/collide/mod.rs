@@ -17,12 +17,13 @@
 //!    half the footprint's thickness (nothing thinner is passed through), and the first
 //!    overlapping sample is bisected down to [`TOLERANCE`] of travel, giving `s_static`;
 //! 2. against every other robot whose swept box meets its own: the pair's common motion
-//!    (both at the same fraction) is checked the same way.
+//!    in time (at t in [0, 1] each robot at min(t, its fraction)) is checked the same way,
+//!    so that two robots whose paths cross meet even where their ends are apart.
 //!
 //! Each robot advances to the smallest fraction any of its contacts allows. Stopping one
-//! robot early can put it in another's way (a cascade), so pairs are checked again at the
-//! robots' new poses, round after round, each round computed from the last (never from a
-//! half-updated one), until no two overlap. Fractions only ever shrink, and at fraction 0
+//! robot early can put it in another's way (a cascade), so pairs are checked again with the
+//! robots' new fractions, round after round, each round computed from the last (never from a
+//! half-updated one), until no pair meets. Fractions only ever shrink, and at fraction 0
 //! every robot stands where it started, which overlapped nothing: the rounds end. The
 //! result depends on no order and no thread count.
 
@@ -37,6 +38,10 @@ use std::collections::HashMap;
 
 /// A contact stops a robot within this much travel (m) of where it would touch.
 pub const TOLERANCE: f64 = 5e-4;
+
+/// Travel (m) below which a step did not move a robot ([`Mover::moves`]): far below
+/// [`TOLERANCE`], far above the rounding of a pose.
+pub const STILL: f64 = 1e-9;
 
 /// Rounds of cascade resolution before every robot still overlapping is put back where
 /// it started (never reached in the tests; a bound, not a setting).
@@ -1023,6 +1028,13 @@ impl Mover<'_> {
         }
     }
 
+    /// Whether the step moved the robot at all: a point of its footprint travelled more
+    /// than [`STILL`]. (A pose rounded again by a step that did not move it, an ulp or
+    /// so, did not move it.)
+    pub fn moves(&self) -> bool {
+        self.travel(self.twist()) > STILL
+    }
+
     /// How far any point of the footprint travels over the whole step (a bound).
     fn travel(&self, twist: fleetsim_proto::Twist) -> f64 {
         twist.vx.hypot(twist.vy) + twist.omega.abs() * self.shape.reach()
@@ -1168,24 +1180,30 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
             twists[i] = movers[i].twist();
         }
     }
-    // 3. Rounds: each from the fractions of the last, until no pair overlaps.
+    // 3. Rounds: each from the fractions of the last, until no pair meets. A pair is
+    // checked along its common motion in time: at t in [0, 1] each robot stands at
+    // min(t, its fraction), so two robots that would pass through each other meet even
+    // where their ends are apart. A pair found free at some fractions is not checked
+    // again until one of them changes.
+    let mut clear: Vec<Option<(f64, f64)>> = vec![None; pairs.len()];
     for round in 0.. {
         if pairs.is_empty() {
             break;
         }
         let mut next = frac.clone();
         let mut changed = false;
-        for &(k, l) in &pairs {
+        for (p, &(k, l)) in pairs.iter().enumerate() {
             let (k, l) = (k as usize, l as usize);
-            let (mk, ml) = (&movers[k], &movers[l]);
-            let (pk, pl) = (mk.at(twists[k], frac[k]), ml.at(twists[l], frac[l]));
-            if !overlap(&mk.shape.moved(&pk), &ml.shape.moved(&pl)) {
+            let (fk, fl) = (frac[k], frac[l]);
+            if clear[p] == Some((fk, fl)) {
                 continue;
             }
+            let (mk, ml) = (&movers[k], &movers[l]);
             // Overlapping where both started (another server's robot, seen a step late,
             // came too near): a motion that takes them apart goes on, one that brings
             // them closer is held where it started.
             if overlap(&mk.shape.moved(&mk.start), &ml.shape.moved(&ml.start)) {
+                let (pk, pl) = (mk.at(twists[k], fk), ml.at(twists[l], fl));
                 let apart = |a: &Isometry2<f64>, b: &Isometry2<f64>| {
                     (a.translation.vector - b.translation.vector).norm()
                 };
@@ -1195,9 +1213,28 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
                     next[l] = 0.0;
                     touch[k].push(Touch::Robot(l));
                     touch[l].push(Touch::Robot(k));
+                } else {
+                    clear[p] = Some((fk, fl));
                 }
                 continue;
             }
+            // Their relative motion over the step (a bound), sampled at half the thinner
+            // footprint, as against an obstacle.
+            let travel = mk.travel(twists[k]) * fk + ml.travel(twists[l]) * fl;
+            let thin = mk.shape.thickness().min(ml.shape.thickness());
+            let hit = |t: f64| -> Vec<u32> {
+                let a = mk.shape.moved(&mk.at(twists[k], t.min(fk)));
+                let b = ml.shape.moved(&ml.at(twists[l], t.min(fl)));
+                if overlap(&a, &b) {
+                    vec![0]
+                } else {
+                    Vec::new()
+                }
+            };
+            let Some((c, _)) = first_contact(travel, thin, hit) else {
+                clear[p] = Some((fk, fl));
+                continue;
+            };
             changed = true;
             touch[k].push(Touch::Robot(l));
             touch[l].push(Touch::Robot(k));
@@ -1206,23 +1243,9 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
                 next[l] = 0.0;
                 continue;
             }
-            // Scale both fractions down together until the pair is free (c = 0: both
-            // where they started, which is free).
-            let (sk, sl) = (frac[k], frac[l]);
-            let travel = mk.travel(twists[k]) * sk + ml.travel(twists[l]) * sl;
-            let thin = mk.shape.thickness().min(ml.shape.thickness());
-            let hit = |c: f64| -> Vec<u32> {
-                let a = mk.shape.moved(&mk.at(twists[k], c * sk));
-                let b = ml.shape.moved(&ml.at(twists[l], c * sl));
-                if overlap(&a, &b) {
-                    vec![0]
-                } else {
-                    Vec::new()
-                }
-            };
-            let c = first_contact(travel, thin, hit).map_or(0.0, |(c, _)| c);
-            next[k] = next[k].min(c * sk);
-            next[l] = next[l].min(c * sl);
+            // Both stop where they meet (one that stopped before then stays put).
+            next[k] = next[k].min(c.min(fk));
+            next[l] = next[l].min(c.min(fl));
         }
         frac = next;
         if !changed {

@@ -636,7 +636,7 @@ impl World {
             .collect();
         let local = who.len();
         let stops = collide::resolve(&movers, self.contact.statics.as_deref());
-        let moved: Vec<bool> = movers.iter().map(|m| m.start != m.end).collect();
+        let moved: Vec<bool> = movers.iter().map(collide::Mover::moves).collect();
         let stops: Vec<collide::Stop> = stops.into_iter().filter(|s| s.index < local).collect();
         drop(movers);
         let mut stalled = vec![false; who.len()];
