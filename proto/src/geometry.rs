@@ -171,6 +171,57 @@ fn edge(field: &str, a: &Point, b: &Point) -> Result<(), ProtoError> {
     Ok(())
 }
 
+/// The convex hull of `points`, counter-clockwise from the lowest-leftmost point
+/// (Andrew's monotone chain; duplicates and points on an edge dropped). Fewer than three
+/// distinct points come back sorted, without a hull.
+pub fn convex_hull(points: &[Point]) -> Vec<Point> {
+    let mut p: Vec<Point> = points.to_vec();
+    p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    p.dedup();
+    if p.len() < 3 {
+        return p;
+    }
+    let cross = |o: &Point, a: &Point, b: &Point| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
+    let mut hull: Vec<Point> = Vec::with_capacity(2 * p.len());
+    for q in &p {
+        while hull.len() >= 2 && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], q) <= 0.0 {
+            hull.pop();
+        }
+        hull.push(*q);
+    }
+    let lower = hull.len() + 1;
+    for q in p.iter().rev().skip(1) {
+        while hull.len() >= lower && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], q) <= 0.0 {
+            hull.pop();
+        }
+        hull.push(*q);
+    }
+    hull.pop();
+    hull
+}
+
+/// The smallest width of a convex polygon (`hull`, its corners in order): the least,
+/// over its edges, of the farthest corner from the edge's line (a convex set is
+/// narrowest across one of its edges). 0 for fewer than three corners.
+pub fn width(hull: &[Point]) -> f64 {
+    let n = hull.len();
+    if n < 3 {
+        return 0.0;
+    }
+    (0..n)
+        .map(|i| {
+            let (a, b) = (hull[i], hull[(i + 1) % n]);
+            let e = [b[0] - a[0], b[1] - a[1]];
+            let len = e[0].hypot(e[1]);
+            hull.iter()
+                .map(|p| (e[0] * (p[1] - a[1]) - e[1] * (p[0] - a[0])).abs() / len)
+                .fold(0.0, f64::max)
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
 /// A polygon's points must not all lie on one line (within [`MIN_EDGE`]): a polygon
 /// encloses an area. The line runs from the first point to the point farthest from it.
 fn spread(field: &str, points: &[Point]) -> Result<(), ProtoError> {
@@ -361,7 +412,20 @@ impl Footprint {
                 points
                     .iter()
                     .try_for_each(|p| near("footprint.points", p))?;
-                spread("footprint.points", points)
+                spread("footprint.points", points)?;
+                // Contact samples a motion at half the footprint's width: one thinner
+                // than the length floor could pass through a wall between samples.
+                let w = width(&convex_hull(points));
+                if w < limits::LENGTH.0 {
+                    return Err(ProtoError::new(
+                        ErrorCode::OutOfRange,
+                        format!(
+                            "footprint.points: the polygon is {w:.3e} m across where it is narrowest; at least {} m",
+                            limits::LENGTH.0
+                        ),
+                    ));
+                }
+                Ok(())
             }
         }
     }
@@ -395,5 +459,39 @@ impl Collisions {
     /// in contact.
     pub fn takes_part(own: Option<Collisions>, world: Collisions) -> bool {
         own.unwrap_or(world) == Collisions::Stop
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_polygons_width_is_across_its_narrowest() {
+        // A unit square turned by 45°: 1 across (its bounding box is √2 wide).
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let square = convex_hull(&[[h, 0.0], [0.0, h], [-h, 0.0], [0.0, -h], [0.0, 0.0]]);
+        assert_eq!(square.len(), 4, "the centre is inside");
+        assert!((width(&square) - 1.0).abs() < 1e-12);
+        // A triangle: its shortest altitude.
+        let tri = convex_hull(&[[0.0, 0.0], [4.0, 0.0], [0.0, 3.0]]);
+        assert!((width(&tri) - 2.4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_polygon_footprint_thinner_than_a_millimetre_is_refused() {
+        let fp = |points: Vec<Point>| Footprint::Polygon { points }.validate();
+        for thin in [
+            vec![[0.0, 0.0], [2e-6, 0.0], [0.0, 2e-6]],
+            vec![[0.0, -0.25], [2e-4, 0.0], [0.0, 0.25]],
+            // A needle across the diagonal, 0.7 mm wide.
+            vec![[-0.5, -0.5], [0.5, 0.5], [0.5005, 0.4995]],
+        ] {
+            let e = fp(thin.clone()).expect_err("too thin");
+            assert_eq!(e.code, ErrorCode::OutOfRange, "{thin:?}");
+            assert!(e.message.contains("narrowest"), "{e}");
+        }
+        fp(vec![[-0.5, -0.5], [0.5, 0.5], [0.501, 0.499]]).expect("1.4 mm across");
+        fp(vec![[0.0, 0.0], [0.01, 0.0], [0.0, 0.01]]).expect("7 mm across");
     }
 }

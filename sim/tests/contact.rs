@@ -577,3 +577,31 @@ fn a_map_cell_blocks_exactly_its_square() {
     let e = world.spawn(vec![on], 0.0, 0.0).expect_err("on the cell");
     assert_eq!(e.code, ErrorCode::Occupied);
 }
+
+/// A footprint that is narrow across a diagonal (a needle, 1.4 mm wide, its bounding box
+/// 1 m square) driving at a wall along that diagonal, 0.5 m a step: its motion is sampled
+/// at half its true width, so it stops at the wall instead of passing between samples.
+#[test]
+fn a_needle_footprint_does_not_pass_a_wall_between_samples() {
+    let mut world = World::new();
+    world
+        .set_obstacles(&[wall("diag", [1.75, -0.5], [2.75, 0.5])])
+        .expect("obstacles");
+    let mut spec = disc("n", 0.0, 0.0, 0.0);
+    spec.footprint = Some(Footprint::Polygon {
+        points: vec![[-0.5, -0.5], [0.5, 0.5], [0.501, 0.499]],
+    });
+    world.spawn(vec![spec], 0.0, 0.0).expect("spawn");
+    forward(&mut world, "n", 1.0);
+    for _ in 0..10 {
+        world.step(0.5);
+    }
+    let s = world.state("n").expect("n");
+    // The needle lies on the wall's line when the robot is at x = 2.25.
+    assert!(s.stalled && s.contacts == ["diag"], "{s:?}");
+    assert!(
+        s.pose.x < 2.25 && s.pose.x > 2.24,
+        "stopped at {}",
+        s.pose.x
+    );
+}

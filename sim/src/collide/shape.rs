@@ -91,11 +91,11 @@ impl Shape {
         self.pts.iter().map(|p| p.coords.norm()).fold(0.0, f64::max) + self.radius
     }
 
-    /// The smallest width of the shape's bounding box: how far it may move before it
-    /// could pass through something thin.
+    /// The shape's smallest width (across, in the direction it is narrowest, the radius
+    /// on both sides): how far it may move before it could pass through something thin.
     pub fn thickness(&self) -> f64 {
-        let b = self.aabb();
-        (b.max.x - b.min.x).min(b.max.y - b.min.y)
+        let corners: Vec<[f64; 2]> = self.pts.iter().map(|p| [p.x, p.y]).collect();
+        fleetsim_proto::geometry::width(&corners) + 2.0 * self.radius
     }
 
     /// The distance from `p` to the shape: negative inside it (its size is then no
@@ -372,31 +372,11 @@ fn cores_intersect(a: &Shape, b: &Shape) -> bool {
 /// Andrew's monotone chain: the hull counter-clockwise, without repeated or collinear
 /// points (1 or 2 points for degenerate input).
 fn convex_hull(pts: &[Point2<f64>]) -> Vec<Point2<f64>> {
-    let mut p: Vec<Point2<f64>> = pts.to_vec();
-    p.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
-    p.dedup();
-    if p.len() < 3 {
-        return p;
-    }
-    let cross = |o: &Point2<f64>, a: &Point2<f64>, b: &Point2<f64>| {
-        (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x)
-    };
-    let mut hull: Vec<Point2<f64>> = Vec::with_capacity(2 * p.len());
-    for q in &p {
-        while hull.len() >= 2 && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], q) <= 0.0 {
-            hull.pop();
-        }
-        hull.push(*q);
-    }
-    let lower = hull.len() + 1;
-    for q in p.iter().rev().skip(1) {
-        while hull.len() >= lower && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], q) <= 0.0 {
-            hull.pop();
-        }
-        hull.push(*q);
-    }
-    hull.pop();
-    hull
+    let flat: Vec<[f64; 2]> = pts.iter().map(|p| [p.x, p.y]).collect();
+    fleetsim_proto::geometry::convex_hull(&flat)
+        .into_iter()
+        .map(|[x, y]| Point2::new(x, y))
+        .collect()
 }
 
 #[cfg(test)]
