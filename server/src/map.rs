@@ -62,32 +62,81 @@ struct RosMap {
 }
 
 impl RosMap {
+    /// The YAML map_server writes and reads: one `key: value` per line, `#` comments (at
+    /// a line's start or after a space), a `---` document start, quoted strings, and
+    /// `origin` as a flow list (`[x, y, θ]`) or a block list (`- x` lines under it). A key
+    /// given twice is an error, as in YAML.
     fn parse(text: &str) -> Result<RosMap, ProtoError> {
         let (mut image, mut resolution, mut origin, mut negate, mut occupied) =
             (None, None, None, false, 0.65);
         let mut free = 0.196;
-        for (n, raw) in text.lines().enumerate() {
-            let line = raw.split('#').next().unwrap_or("").trim();
-            if line.is_empty() {
-                continue;
+        let mut seen: Vec<String> = Vec::new();
+        // A key whose value is a block list below it: its line and the items so far.
+        let mut block: Option<(usize, Vec<String>)> = None;
+        let lines: Vec<(usize, &str)> = text
+            .lines()
+            .enumerate()
+            .map(|(n, raw)| (n + 1, uncommented(raw).trim_end()))
+            .filter(|(_, l)| !l.trim().is_empty() && l.trim() != "---")
+            .collect();
+        let mut entries: Vec<(usize, String, String)> = Vec::new();
+        for &(n, line) in &lines {
+            if let Some(item) = line.trim_start().strip_prefix('-') {
+                match &mut block {
+                    Some((_, items)) if line.starts_with([' ', '-']) => {
+                        items.push(item.trim().to_string());
+                        continue;
+                    }
+                    _ => {
+                        return Err(unreadable(format!(
+                            "line {n}: {:?} is a list item without its key",
+                            line.trim()
+                        )))
+                    }
+                }
             }
-            let at = |e: String| bad(format!("line {}: {e}", n + 1));
+            if let Some((at, items)) = block.take() {
+                if let Some(last) = entries.last_mut().filter(|e| e.0 == at) {
+                    last.2 = format!("[{}]", items.join(", "));
+                }
+            }
             let (key, value) = line.split_once(':').ok_or_else(|| {
-                unreadable(format!("line {}: {line:?} is not `key: value`", n + 1))
+                unreadable(format!("line {n}: {:?} is not `key: value`", line.trim()))
             })?;
-            let value = value.trim().trim_matches(|c| c == '"' || c == '\'');
+            let (key, value) = (key.trim(), value.trim());
+            if seen.iter().any(|k| k == key) {
+                return Err(unreadable(format!("line {n}: `{key}` is given twice")));
+            }
+            seen.push(key.to_string());
+            if value.is_empty() {
+                block = Some((n, Vec::new()));
+            }
+            entries.push((n, key.to_string(), value.to_string()));
+        }
+        if let Some((at, items)) = block.take() {
+            if let Some(last) = entries.last_mut().filter(|e| e.0 == at) {
+                last.2 = format!("[{}]", items.join(", "));
+            }
+        }
+        for (n, key, value) in &entries {
+            let key = key.as_str();
+            let at = |e: String| bad(format!("line {n}: {e}"));
+            let value = unquoted(value);
             let number = |v: &str| -> Result<f64, ProtoError> {
                 v.trim()
                     .parse::<f64>()
                     .ok()
                     .filter(|x| x.is_finite())
-                    .ok_or_else(|| at(format!("`{}` = {v:?} is not a finite number", key.trim())))
+                    .ok_or_else(|| at(format!("`{key}` = {v:?} is not a finite number")))
             };
-            match key.trim() {
+            match key {
                 "image" => image = Some(PathBuf::from(value)),
                 "resolution" => resolution = Some(number(value)?),
                 "origin" => {
-                    let inner = value.trim_start_matches('[').trim_end_matches(']');
+                    let inner = value
+                        .strip_prefix('[')
+                        .and_then(|v| v.strip_suffix(']'))
+                        .ok_or_else(|| at(format!("`origin` = {value:?}: a list [x, y, θ]")))?;
                     let v: Vec<f64> = inner.split(',').map(number).collect::<Result<_, _>>()?;
                     let [x, y, th] = v[..] else {
                         return Err(at(format!("`origin` = {value:?}: three numbers [x, y, θ]")));
@@ -102,7 +151,7 @@ impl RosMap {
                 other => {
                     return Err(ProtoError::new(
                         ErrorCode::UnknownField,
-                        format!("line {}: unknown key `{other}`", n + 1),
+                        format!("line {n}: unknown key `{other}`"),
                     ))
                 }
             }
@@ -145,12 +194,15 @@ impl RosMap {
             .map_err(|e| what(&e))?
             .decode()
             .map_err(|e| what(&e))?
-            .to_luma8();
+            .to_rgb8();
         let mut cells = Vec::with_capacity(w as usize * h as usize);
         // Image rows run top down; grid rows bottom up.
         for row in (0..h).rev() {
             for col in 0..w {
-                let v = f64::from(img.get_pixel(col, row).0[0]) / 255.0;
+                // map_server's value of a pixel: the mean of its colour channels
+                // (grey images have one value in all three; alpha is not read).
+                let [r, g, b] = img.get_pixel(col, row).0;
+                let v = (f64::from(r) + f64::from(g) + f64::from(b)) / 3.0 / 255.0;
                 let p = if self.negate { v } else { 1.0 - v };
                 cells.push(p > self.occupied_thresh);
             }
@@ -159,6 +211,33 @@ impl RosMap {
         grid.validate()?;
         Ok(grid)
     }
+}
+
+/// A YAML line without its comment: `#` starts one at the line's start or after
+/// whitespace, outside quotes (`map#1.pgm` is a name).
+fn uncommented(line: &str) -> &str {
+    let mut quote = None;
+    let mut prev = ' ';
+    for (i, c) in line.char_indices() {
+        match (quote, c) {
+            (None, '"' | '\'') => quote = Some(c),
+            (Some(q), c) if c == q => quote = None,
+            (None, '#') if prev.is_whitespace() => return &line[..i],
+            _ => {}
+        }
+        prev = c;
+    }
+    line
+}
+
+/// A scalar without the quotes around it, if it has them.
+fn unquoted(v: &str) -> &str {
+    for q in ['"', '\''] {
+        if let Some(inner) = v.strip_prefix(q).and_then(|v| v.strip_suffix(q)) {
+            return inner;
+        }
+    }
+    v
 }
 
 #[cfg(test)]
@@ -222,6 +301,63 @@ mod tests {
             yaml: PathBuf::from("/nonexistent/map.yaml"),
         };
         assert_eq!(missing.load().expect_err("missing").code, Malformed);
+    }
+
+    #[test]
+    fn the_yaml_forms_map_files_use_are_read() {
+        let want = RosMap {
+            image: PathBuf::from("map#1.pgm"),
+            resolution: 0.05,
+            origin: [-10.0, -2.5, 0.0],
+            negate: false,
+            occupied_thresh: 0.65,
+        };
+        for text in [
+            // As a map saver writes it.
+            "image: map#1.pgm\nmode: trinary\nresolution: 0.05\norigin: [-10, -2.5, 0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n",
+            // A document start, comments, quotes and origin as a block list.
+            "---\n# a map\nimage: \"map#1.pgm\"  # the picture\nresolution: 0.05\norigin:\n  - -10.0\n  - -2.5\n  - 0.0\n",
+            "image: 'map#1.pgm'\norigin:\n- -10\n- -2.5\n- 0\nresolution: 0.05 # m\n",
+        ] {
+            assert_eq!(RosMap::parse(text).expect(text), want, "{text}");
+        }
+        for (text, says) in [
+            (
+                "image: a.pgm\nresolution: 0.05\nresolution: 0.1\norigin: [0, 0, 0]\n",
+                "line 3: `resolution` is given twice",
+            ),
+            ("image: a.pgm\n- 1\n", "line 2"),
+        ] {
+            let e = RosMap::parse(text).expect_err(text);
+            assert!(e.to_string().contains(says), "{text}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_colour_pixel_reads_as_the_mean_of_its_channels() {
+        let dir = std::env::temp_dir().join(format!("fleetsim-rgb-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let yaml = dir.join("m.yaml");
+        std::fs::write(&yaml, "image: m.png\nresolution: 1\norigin: [0, 0, 0]\n").expect("yaml");
+        // Black, white, green, red, blue: means 0, 255, 85, 85, 85; occupancy above 0.65
+        // for all but white.
+        let mut img = image::RgbImage::new(5, 1);
+        for (x, px) in [
+            [0, 0, 0],
+            [255, 255, 255],
+            [0, 255, 0],
+            [255, 0, 0],
+            [0, 0, 255],
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            img.put_pixel(x as u32, 0, image::Rgb(px));
+        }
+        img.save(dir.join("m.png")).expect("png");
+        let g = MapConfig { yaml }.load().expect("map");
+        assert_eq!(g.cells(), [true, false, true, true, true]);
+        let _ = std::fs::remove_dir_all(dir);
     }
 
     #[test]
