@@ -82,7 +82,7 @@ pub fn obstacle_names(
     for (n, name) in names.iter().enumerate() {
         if let Some(earlier) = first.insert(name.as_str(), Some(n)) {
             let by = earlier.map_or("the occupancy grid".to_string(), |k| {
-                format!("the obstacle at place {k}")
+                format!("obstacle #{}", k + 1)
             });
             return Err((
                 n,

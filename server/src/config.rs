@@ -356,21 +356,31 @@ impl Config {
         if let Err(e) = world.check_spawn(&specs) {
             // The table to blame: the first whose robots, with those of the tables
             // before it (in `specs` order: `[[robot]]`s, then `[[fleet]]`s), fail.
-            let mut ends: Vec<(usize, Option<usize>, String)> = Vec::new();
+            // (end, line, place, whether its layout is `random`)
+            let mut ends: Vec<(usize, Option<usize>, String, bool)> = Vec::new();
             for (i, r) in config.robots.iter().enumerate() {
                 let place = format!("[[robot]] #{} ({:?})", i + 1, r.id);
-                ends.push((i + 1, line(spans.robot.get(i)), place));
+                ends.push((i + 1, line(spans.robot.get(i)), place, false));
             }
             let mut end = config.robots.len();
             for (i, f) in config.fleets.iter().enumerate() {
                 end += f.count;
                 let place = format!("[[fleet]] #{} ({:?})", i + 1, f.prefix);
-                ends.push((end, line(spans.fleet.get(i)), place));
+                let random = matches!(f.layout, Layout::Random { .. });
+                ends.push((end, line(spans.fleet.get(i)), place, random));
             }
             let fails = |end: usize| world.check_spawn(&specs[..end.min(specs.len())]).err();
-            let first = ends.partition_point(|(end, _, _)| fails(*end).is_none());
+            let first = ends.partition_point(|(end, ..)| fails(*end).is_none());
             return Err(match ends.get(first) {
-                Some((end, line, place)) => invalid(*line, place.clone(), fails(*end).unwrap_or(e)),
+                Some((end, line, place, random)) => {
+                    let mut e = fails(*end).unwrap_or(e);
+                    if *random && e.code == ErrorCode::Occupied {
+                        e.message.push_str(&format!(
+                            " (no free pose in {RANDOM_TRIES} draws: the layout's area has no room left for it)"
+                        ));
+                    }
+                    invalid(*line, place.clone(), e)
+                }
                 None => invalid(None, "the config's robots".into(), e),
             });
         }
@@ -452,9 +462,10 @@ impl FleetConfig {
                 positive("layout.radius", *radius)?;
             }
             Layout::Random { min, max } => {
+                let c = fleetsim_proto::limits::COORDINATE;
                 for k in 0..2 {
-                    fleetsim_proto::error::finite("layout.min", min[k])?;
-                    fleetsim_proto::error::finite("layout.max", max[k])?;
+                    fleetsim_proto::limits::between("layout.min", min[k], (-c, c))?;
+                    fleetsim_proto::limits::between("layout.max", max[k], (-c, c))?;
                     if min[k] > max[k] {
                         return Err(ProtoError::new(
                             ErrorCode::OutOfRange,
@@ -768,7 +779,7 @@ mod tests {
             (
                 "id = \"twin\"\n",
                 "id = \"twin\"\n",
-                "\"twin\" is taken (by the obstacle at place 0)",
+                "\"twin\" is taken (by obstacle #1)",
             ),
             ("id = \"obstacle-1\"\n", "", "\"obstacle-1\" is taken"),
         ] {
@@ -850,6 +861,28 @@ mod tests {
                 assert!(d >= 0.4, "{} and {} overlap", a.id, b.id);
             }
         }
+    }
+
+    #[test]
+    fn a_random_layout_too_full_or_too_wide_is_a_config_error() {
+        // 30 discs of 0.5 m in a 2 m × 2 m square with contact on: no room for all.
+        let full = "[world]\ncollisions = \"stop\"\n[[fleet]]\nprefix = \"f\"\ncount = 30\nlayout = { type = \"random\", min = [0.0, 0.0], max = [2.0, 2.0] }\nfootprint = { type = \"circle\", radius = 0.5 }\ndrive = { type = \"omni3\", wheel_radius = 0.03, base_radius = 0.15 }\n";
+        let e = Config::parse(full).expect_err("too full").to_string();
+        assert!(
+            e.starts_with("line 3: [[fleet]] #1")
+                && e.contains("occupied")
+                && e.contains("no free pose in 1000 draws"),
+            "{e}"
+        );
+        // A box wider than coordinates go (its draws would overflow).
+        let wide = full
+            .replace("min = [0.0, 0.0]", "min = [-1e308, 0.0]")
+            .replace("max = [2.0, 2.0]", "max = [1e308, 1.0]");
+        let e = Config::parse(&wide).expect_err("too wide").to_string();
+        assert!(
+            e.contains("layout.min") && e.contains("out_of_range"),
+            "{e}"
+        );
     }
 
     #[test]
