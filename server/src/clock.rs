@@ -165,6 +165,15 @@ impl Clock {
             .is_none_or(|t| t.saturating_duration_since(Instant::now()) <= slack)
     }
 
+    /// Whether the due publish tick is late by a whole publish period or more: a frame
+    /// that must go out even while late steps catch up (a loop at a step rate near the
+    /// timer's resolution is always a little behind, and would otherwise never publish).
+    pub fn publish_overdue(&self) -> bool {
+        let period = secs(1.0 / self.publish_hz);
+        self.next_publish
+            .is_none_or(|t| Instant::now().saturating_duration_since(t) >= period)
+    }
+
     /// How early [`Clock::publish_due`] takes a tick: half a realtime step period; none
     /// in fast mode, whose steps follow each other without a schedule.
     fn publish_slack(&self) -> Duration {

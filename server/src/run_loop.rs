@@ -71,8 +71,12 @@ impl Server {
             }
         }
         // While catching up on late steps, skip the publish tick if a snapshot costs
-        // more than a step period: the steps come first, the next tick publishes.
-        let catching_up = self.clock.behind() && self.publish_cost > self.clock.step_period();
+        // more than a step period: the steps come first, the next tick publishes. But
+        // never for a whole publish period: a step rate near the timer's resolution
+        // keeps the loop a little behind for good.
+        let catching_up = self.clock.behind()
+            && self.publish_cost > self.clock.step_period()
+            && !self.clock.publish_overdue();
         if self.clock.publish_due() && !catching_up {
             let t0 = Instant::now();
             self.publish();

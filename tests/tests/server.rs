@@ -726,6 +726,30 @@ async fn states_of_an_id_pattern_match_like_the_globs() {
     server.stop().await.unwrap();
 }
 
+/// In realtime at a step rate near the timer's resolution the loop is always a little
+/// behind its schedule; it still publishes (it skipped every tick while catching up).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn realtime_at_a_high_step_rate_still_publishes() {
+    let mut cfg = config("faststeps", ClockMode::Realtime);
+    cfg.world.step_hz = 20_000.0;
+    cfg.world.publish_hz = 20.0;
+    let server = TestServer::start(cfg).await.unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    world.spawn(&[differential("d1")]).await.unwrap();
+    let mut frames = world.frames().await.unwrap();
+    let mut got = Vec::new();
+    while got.len() < 5 {
+        let f = tokio::time::timeout(WAIT, frames.next())
+            .await
+            .expect("frames keep coming")
+            .unwrap()
+            .unwrap();
+        got.push(f.step);
+    }
+    assert!(got.windows(2).all(|w| w[0] < w[1]), "{got:?}");
+    server.stop().await.unwrap();
+}
+
 /// A frame reader that fell behind (a viewer) catches up: `next_latest` returns the
 /// newest waiting frame and drops the others undecoded, counting them; a reader that
 /// keeps up drops nothing.
