@@ -1275,3 +1275,24 @@ fn robots_commanded_every_step_then_held_follow_their_models() {
         }
     }
 }
+
+/// Sim time is the step count times dt (restarted where dt changes), not a running sum:
+/// a million steps of 0.01 s come to 10⁴ s, not 10⁴ s + 1.7e-7; grouped or single steps
+/// alike.
+#[test]
+fn sim_time_is_steps_times_dt_without_drift() {
+    let mut w = World::new();
+    let d = robot("d", DriveSpec::Differential(diff_p()), Pose::default());
+    w.spawn(vec![d], 0.0, 0.0).unwrap();
+    w.step_many(0.01, 1_000_000);
+    assert_eq!(w.time(), 1_000_000.0 * 0.01);
+    assert_eq!(w.time(), 10_000.0);
+    let mut single = World::new();
+    for _ in 0..1334 {
+        single.step(0.01);
+    }
+    assert_eq!(single.time(), 1334.0 * 0.01);
+    // Another dt from here on: counted from where it changed.
+    single.step_many(0.02, 100);
+    assert_eq!(single.time(), 1334.0 * 0.01 + 100.0 * 0.02);
+}

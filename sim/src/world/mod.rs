@@ -133,6 +133,12 @@ pub struct World {
     len: usize,
     time: f64,
     steps: u64,
+    /// Sim time is `time_base + (steps − steps_base)·time_dt`, restarted where dt
+    /// changes: a product, not a sum of dt step by step, which drifts (10⁶ steps of
+    /// 0.01 s summed come to 10⁴ s + 1.7e-7).
+    time_base: f64,
+    steps_base: u64,
+    time_dt: f64,
     /// Seeds every robot's odometry stream (with the robot's id).
     seed: u64,
     /// The dt of the cached displacements.
@@ -158,6 +164,9 @@ impl Default for World {
             len: 0,
             time: 0.0,
             steps: 0,
+            time_base: 0.0,
+            steps_base: 0,
+            time_dt: 0.0,
             seed: 0,
             delta_dt: 0.0,
             expiry: f64::INFINITY,
@@ -807,11 +816,12 @@ impl World {
                 count: n as u32,
             };
             step_all(&mut self.stores, steps);
-            self.steps += n;
-            // Sim time adds up step by step, as it would one step at a time.
-            for _ in 0..n {
-                self.time += dt;
+            if dt != self.time_dt {
+                (self.time_base, self.steps_base, self.time_dt) = (self.time, self.steps, dt);
             }
+            self.steps += n;
+            // The same however the steps are grouped: it depends on the count alone.
+            self.time = self.time_base + (self.steps - self.steps_base) as f64 * dt;
             left -= n;
         }
     }
@@ -842,6 +852,7 @@ impl World {
         self.expiry = f64::INFINITY;
         self.time = 0.0;
         self.steps = 0;
+        (self.time_base, self.steps_base, self.time_dt) = (0.0, 0, 0.0);
         self.sensors.reset();
         self.contact.invalidate();
         self.contact.robots.retain(|_, r| {
