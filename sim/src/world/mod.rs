@@ -1167,4 +1167,38 @@ mod tests {
             assert_eq!(got, want, "at {now}");
         }
     }
+
+    /// A robot told to stop (or given inputs at rest) has nothing left to expire: its
+    /// watchdog reports no timeout for it. One driving is reported once.
+    #[test]
+    fn a_stopped_robots_command_does_not_expire() {
+        let mut w = World::new();
+        w.spawn(
+            vec![
+                diff("a".into(), 0.05, Some(0.5)),
+                diff("b".into(), 0.05, Some(0.5)),
+            ],
+            0.0,
+            0.0,
+        )
+        .unwrap();
+        let drive = Command::Wheels {
+            left: 0.1,
+            right: 0.2,
+        };
+        w.command("a", &drive, 0.0).unwrap();
+        w.command("b", &drive, 0.0).unwrap();
+        w.command("b", &Command::Stop {}, 0.1).unwrap();
+        assert_eq!(w.stop_stale(1.0), ["a"]);
+        w.command(
+            "a",
+            &Command::Wheels {
+                left: 0.0,
+                right: 0.0,
+            },
+            1.1,
+        )
+        .unwrap();
+        assert!(w.stop_stale(2.0).is_empty());
+    }
 }

@@ -452,11 +452,17 @@ impl<M: Stored> Store<M> {
     }
 
     /// Robot `i` (settled) takes new inputs from a command stamped `stamp`: no longer
-    /// expired, saturated as the command's inverse kinematics said.
+    /// expired, unless they are the ones its watchdog would give it (a `stop`: nothing
+    /// is left to expire, and no timeout is reported for it); saturated as the command's
+    /// inverse kinematics said.
     fn take_input(&mut self, i: usize, input: M::Input, saturated: bool, stamp: f64) {
+        let at_rest = self.class_of(i).params.stop(&self.motion[i].state, &input) == input;
         self.motion[i].input = input;
         let f = &mut self.flags[i];
         *f &= !(EXPIRED | SATURATED);
+        if at_rest {
+            *f |= EXPIRED;
+        }
         if saturated {
             *f |= SATURATED;
         }
