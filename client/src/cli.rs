@@ -75,7 +75,9 @@ pub enum Cmd {
         /// A command as JSON, e.g. '{"type":"wheels","left":0.2,"right":0.3}'.
         #[arg(long)]
         cmd: Option<String>,
-        /// Seconds (wall clock; in lockstep, sim seconds stepped by this tool).
+        /// Seconds (wall clock; in lockstep, sim seconds stepped by this tool, rounded to
+        /// whole steps, then one more step with the robot stopped, so that it is left at
+        /// rest).
         #[arg(long, default_value_t = 2.0, value_parser = values::seconds)]
         duration: f64,
         /// Re-send rate (Hz), keeping the command timeout from firing.
@@ -462,8 +464,15 @@ async fn command(
                 .with_context(|| format!("robot {id:?} refuses the command"))?;
             if lockstep(world).await? {
                 let dt = 1.0 / world.stats().await?[0].clock.step_hz;
-                let steps = (duration / dt).round().max(1.0) as u32;
-                world.step(steps, BTreeMap::from([(id.clone(), c)])).await?;
+                // In requests of at most the server's limit of steps each.
+                let mut steps = (duration.min(1e9) / dt).round().min(f64::from(u32::MAX)) as u32;
+                while steps > 0 {
+                    let n = steps.min(fleetsim_proto::control::MAX_STEPS_PER_REQUEST);
+                    world
+                        .step(n, BTreeMap::from([(id.clone(), c.clone())]))
+                        .await?;
+                    steps -= n;
+                }
                 world
                     .step(1, BTreeMap::from([(id.clone(), Command::Stop {})]))
                     .await?;
