@@ -5,7 +5,8 @@ obstacles, {"entity", "labels"}, each tick with stalled robots, {"entity", "tick
 "stalled"}, each tick's lidar returns, {"entity", "tick", "hits": [[x, y], ...]},
 each tick's trail points of a drive type or of an odometry estimate, {"entity", "tick",
 "trail": [[x, y], ...]}, and what the recording's layout (its blueprint) logs,
-{"blueprint", "components": {name: values}}."""
+{"blueprint", "components": {name: values}}. A position row also carries "row", the
+place of the logged batch it came from, counted over the recording."""
 
 import json
 import sys
@@ -21,6 +22,7 @@ for store in reader.blueprints():
         print(json.dumps({"blueprint": str(chunk.entity_path), "components": components},
                          default=str))
 
+row = 0
 for chunk in reader.stream():
     path = str(chunk.entity_path)
     batch = chunk.to_record_batch()
@@ -50,5 +52,7 @@ for chunk in reader.stream():
         continue
     for tick, labels, positions in zip(column("tick"), column("Points2D:labels"),
                                        column("Points2D:positions")):
-        for rid, (x, y) in zip(labels, positions):
-            print(json.dumps({"entity": path, "tick": tick, "id": rid, "x": x, "y": y}))
+        row += 1
+        for rid, (x, y) in zip(labels or [], positions or []):
+            print(json.dumps({"entity": path, "tick": tick, "id": rid, "x": x, "y": y,
+                              "row": row}))

@@ -246,6 +246,55 @@ async fn a_recorded_run_holds_the_servers_poses() {
     server.stop().await.unwrap();
 }
 
+/// Two servers of one world: each frame draws the robots of both (one server's frame
+/// does not wipe the other's robots of the same drive type). (The logger's own tests
+/// check that a drive type whose last robot is gone is cleared.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_logger_draws_every_servers_robots() {
+    let mut a = config("two-rrd", ClockMode::Lockstep);
+    a.world.server = "a".into();
+    a.robots = vec![differential("d-a")];
+    let sa = TestServer::start(a).await.unwrap();
+    let mut b = config("two-rrd", ClockMode::Lockstep);
+    b.world.server = "b".into();
+    let mut db = differential("d-b");
+    db.pose.y = -3.0;
+    b.robots = vec![db];
+    b.zenoh.connect = vec![sa.endpoint.clone()];
+    let sb = TestServer::start(b).await.unwrap();
+    let (_c, world) = sa.connect().await.unwrap();
+    world.wait_for_servers(2, WAIT).await.unwrap();
+    let dir = std::env::temp_dir().join(format!("fleetsim-rrd-two-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("two.rrd");
+    let logger = record("two-rrd", &sa.endpoint, 40, &rrd);
+    let mut k = 0;
+    while !logger.is_finished() {
+        assert!(k < 5000, "the logger never logged 40 frames");
+        world.step(1, BTreeMap::new()).await.unwrap();
+        k += 1;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    logger.await.unwrap().unwrap();
+    let rows = read_rrd(&rrd);
+    let mut by_row: BTreeMap<u64, BTreeSet<String>> = BTreeMap::new();
+    for r in rows
+        .iter()
+        .filter(|r| r["entity"] == "/world/robots/differential/position")
+    {
+        by_row
+            .entry(r["row"].as_u64().unwrap())
+            .or_default()
+            .insert(r["id"].as_str().unwrap().to_string());
+    }
+    let both = by_row.values().filter(|ids| ids.len() == 2).count();
+    assert!(
+        both * 2 > by_row.len(),
+        "most rows draw both servers' robots: {by_row:?}"
+    );
+    drop((sa, sb));
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_flushes_and_closes_the_recording() {
     let mut cfg = config("sig", ClockMode::Realtime);

@@ -218,6 +218,14 @@ impl Args {
                 .map_err(|e| anyhow::anyhow!("--server-memory-limit: {e}"))?,
             ..Default::default()
         };
+        // rerun's gRPC server binds on a thread of its own and only logs a failure to:
+        // a port already taken is found here, as an error, before it is handed over.
+        std::net::TcpListener::bind((out.bind.as_str(), self.grpc_port)).with_context(|| {
+            format!(
+                "serving rerun's gRPC proxy on {}:{} (--grpc-port)",
+                out.bind, self.grpc_port
+            )
+        })?;
         let rec = builder
             .serve_grpc_opts(&out.bind, self.grpc_port, options)
             .context("serving rerun's gRPC proxy")?;
@@ -358,9 +366,23 @@ pub fn parse_with(mut argv: Vec<OsString>, viewer: bool) -> anyhow::Result<Args>
         let flag = argv.remove(i);
         save = match flag.to_str().and_then(|f| f.strip_prefix("--save=")) {
             Some(path) => Some(std::path::PathBuf::from(path)),
-            None if i < argv.len() => Some(std::path::PathBuf::from(argv.remove(i))),
-            None => anyhow::bail!("--save needs a path"),
+            None if i < argv.len() && !argv[i].to_string_lossy().starts_with('-') => {
+                Some(std::path::PathBuf::from(argv.remove(i)))
+            }
+            None => anyhow::bail!("--save needs a file name (`--save demo.rrd`)"),
         };
+    }
+    // One output at a time: a second would be dropped without a word.
+    if save.is_some() && (serve || has(&argv, "--stdout") || has(&argv, "--connect")) {
+        anyhow::bail!(
+            "--save records to a file: give no other output (--serve, --stdout, --connect)"
+        );
+    }
+    if has(&argv, "--demo") && ["-e", "--zenoh-connect"].iter().any(|f| has(&argv, f)) {
+        anyhow::bail!(
+            "--demo runs its own server and logs it: -e/--zenoh-connect names another \
+             (log a running server without --demo)"
+        );
     }
     // `--help`, `--version` and usage errors print and exit as clap's own do.
     let matches = command()
@@ -464,6 +486,8 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
         specs = wait_for_robots(&world, until) => (specs?, false),
         () = &mut shutdown => (Vec::new(), true),
     };
+    // The demo drives every robot; `--robots` selects what is logged.
+    let all_specs = specs.clone();
     let specs: Vec<RobotSpec> = specs
         .into_iter()
         .filter(|s| glob(&args.robots, &s.id))
@@ -486,7 +510,7 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
     let mut odom_in_frames: BTreeSet<String> = BTreeSet::new();
     let demo_task = args
         .demo
-        .then(|| tokio::spawn(drive_demo(world.clone(), specs.clone())));
+        .then(|| tokio::spawn(drive_demo(world.clone(), all_specs)));
     if !stopped {
         args.say(format_args!(
             "fleetsim-rerun: logging world {:?} ({} robots){}; Ctrl-C to stop",
@@ -543,6 +567,8 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
                 frame.odometry.retain(|o| glob(&args.robots, &o.id));
                 odom_in_frames.extend(frame.odometry.iter().map(|o| o.id.clone()));
                 logger.log_frame(&frame)?;
+                // Scans of robots no longer drawn (their server gone) are not drawn.
+                latest_scans.retain(|(robot, _), _| logger.draws(robot));
                 logger.log_scans(&latest_scans)?;
                 if args.frames.is_some_and(|n| logger.frames() >= n) {
                     break;
@@ -748,6 +774,20 @@ mod tests {
     /// lines then go to standard error), `--connect` with and without a URL, and the
     /// served and spawned servers' `--bind` (loopback unless told otherwise),
     /// `--server-memory-limit` and `--newest-first`.
+    #[test]
+    fn an_output_flag_that_would_be_dropped_is_an_error() {
+        let refused = |argv: &[&str]| {
+            let argv = argv.iter().map(Into::into).collect();
+            parse_with(argv, false).expect_err("refused").to_string()
+        };
+        let e = refused(&["fleetsim-rerun", "--save", "--demo"]);
+        assert!(e.contains("--save needs a file name"), "{e}");
+        let e = refused(&["fleetsim-rerun", "--save", "x.rrd", "--serve"]);
+        assert!(e.contains("no other output"), "{e}");
+        let e = refused(&["fleetsim-rerun", "--demo", "-e", "tcp/127.0.0.1:7447"]);
+        assert!(e.contains("runs its own server"), "{e}");
+    }
+
     #[test]
     fn reruns_output_flags_are_honoured() {
         let d = args(&[], true);

@@ -81,7 +81,20 @@ pub struct Logger {
     trailed: Option<f64>,
     /// The sim time of each odometry estimate's last trail point.
     odom_trailed: HashMap<String, f64>,
+    /// Each server's robots as of its latest frame, and when that came (wall clock): a
+    /// frame draws the robots of every server's latest, so that the servers of one world
+    /// do not draw over each other's robots; a server silent for [`SERVER_GONE`] is
+    /// dropped.
+    latest: BTreeMap<String, (Vec<fleetsim_proto::RobotState>, std::time::Instant)>,
+    /// The drive types drawn by the last frame (one no robot has any more is cleared).
+    drawn: std::collections::BTreeSet<DriveKind>,
+    /// Whether scans were drawn last (cleared when none are left).
+    scanned: bool,
 }
+
+/// A server whose frames stop for this long (wall clock) is taken to be gone: its robots
+/// are no longer drawn.
+pub const SERVER_GONE: std::time::Duration = std::time::Duration::from_secs(3);
 
 impl std::fmt::Debug for Logger {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -101,7 +114,17 @@ impl Logger {
             frames: 0,
             trailed: None,
             odom_trailed: HashMap::new(),
+            latest: BTreeMap::new(),
+            drawn: std::collections::BTreeSet::new(),
+            scanned: false,
         }
+    }
+
+    /// Whether the robots drawn include `id` (from some server's latest frame).
+    pub fn draws(&self, id: &str) -> bool {
+        self.latest
+            .values()
+            .any(|(rs, _)| rs.iter().any(|r| r.id == id))
     }
 
     pub fn recording(&self) -> &RecordingStream {
@@ -196,11 +219,19 @@ impl Logger {
         Ok(())
     }
 
-    /// Log one frame: every robot's drawing, trail point, time series and odometry.
+    /// Log one frame: the world's robots (this frame's, and every other server's as of
+    /// its latest frame) drawn, this frame's robots' trail points and time series, and
+    /// its odometry.
     pub fn log_frame(&mut self, frame: &Frame) -> anyhow::Result<()> {
         self.time(frame);
-        let stalled: Vec<[f32; 2]> = frame
-            .robots
+        let now = std::time::Instant::now();
+        self.latest
+            .retain(|s, (_, at)| *s == frame.server || now.duration_since(*at) < SERVER_GONE);
+        self.latest
+            .insert(frame.server.clone(), (frame.robots.clone(), now));
+        let world: Vec<&fleetsim_proto::RobotState> =
+            self.latest.values().flat_map(|(rs, _)| rs).collect();
+        let stalled: Vec<[f32; 2]> = world
             .iter()
             .filter(|r| r.stalled)
             .map(|r| [r.pose.x as f32, r.pose.y as f32])
@@ -217,9 +248,19 @@ impl Logger {
             self.trailed = Some(frame.time);
         }
         let mut by_kind: BTreeMap<DriveKind, Vec<&fleetsim_proto::RobotState>> = BTreeMap::new();
-        for r in &frame.robots {
+        for r in &world {
             by_kind.entry(r.drive.kind()).or_default().push(r);
         }
+        // A drive type no robot has any more (its last one despawned, its server gone).
+        for kind in std::mem::take(&mut self.drawn) {
+            if !by_kind.contains_key(&kind) {
+                self.rec.log(
+                    format!("world/robots/{}", kind.as_str()),
+                    &rerun::Clear::recursive(),
+                )?;
+            }
+        }
+        self.drawn = by_kind.keys().copied().collect();
         for (kind, robots) in &by_kind {
             let c = draw::color(*kind);
             let color = rerun::Color::from_rgb(c[0], c[1], c[2]);
@@ -231,7 +272,7 @@ impl Logger {
             let labels: Vec<&str> = robots.iter().map(|r| r.id.as_str()).collect();
             self.rec.log(
                 format!("{base}/position"),
-                &rerun::Points2D::new(positions.clone())
+                &rerun::Points2D::new(positions)
                     .with_labels(labels)
                     .with_colors([color])
                     .with_radii([0.03]),
@@ -266,11 +307,21 @@ impl Logger {
                     .with_origins(origins)
                     .with_colors([color]),
             )?;
-            if trail {
+        }
+        // Trail points of this frame's robots only: the other servers' log their own.
+        if trail {
+            let mut own: BTreeMap<DriveKind, Vec<[f32; 2]>> = BTreeMap::new();
+            for r in &frame.robots {
+                own.entry(r.drive.kind())
+                    .or_default()
+                    .push([r.pose.x as f32, r.pose.y as f32]);
+            }
+            for (kind, positions) in own {
+                let c = draw::color(kind);
                 self.rec.log(
                     format!("world/trails/{}", kind.as_str()),
                     &rerun::Points2D::new(positions)
-                        .with_colors([color])
+                        .with_colors([rerun::Color::from_rgb(c[0], c[1], c[2])])
                         .with_radii([0.008]),
                 )?;
             }
@@ -309,12 +360,18 @@ impl Logger {
     /// Log the latest scan of every sensor (by robot and sensor id) at the last frame's
     /// time: their returns as one batch of points, and the sensors' poses.
     pub fn log_scans(
-        &self,
+        &mut self,
         scans: &BTreeMap<(String, String), fleetsim_proto::sensor::LaserScan>,
     ) -> anyhow::Result<()> {
         if scans.is_empty() {
+            // The last sensors gone (despawned, their server gone): nothing drawn.
+            if std::mem::take(&mut self.scanned) {
+                self.rec
+                    .log("world/scans/lidar", &rerun::Clear::recursive())?;
+            }
             return Ok(());
         }
+        self.scanned = true;
         let hits: Vec<[f32; 2]> = scans.values().flat_map(draw::scan_hits).collect();
         self.rec.log(
             "world/scans/lidar/hits",
@@ -398,6 +455,9 @@ impl Logger {
     /// Log a server event as text.
     pub fn log_event(&self, ev: &Event) -> anyhow::Result<()> {
         self.rec.set_duration_secs("sim_time", ev.time);
+        // An event carries no step count: leave it off the `tick` timeline (the last
+        // frame's tick would date it wrong).
+        self.rec.disable_timeline("tick");
         let level = match ev.kind {
             EventKind::Error | EventKind::Contact => rerun::TextLogLevel::WARN,
             _ => rerun::TextLogLevel::INFO,
@@ -410,7 +470,8 @@ impl Logger {
             text.push_str(&format!(" {robot}"));
         }
         text.push_str(&format!(": {}", ev.message));
-        if !ev.touching.is_empty() {
+        // (A contact's message names what it touches already.)
+        if !ev.touching.is_empty() && ev.touching.iter().any(|t| !ev.message.contains(t.as_str())) {
             text.push_str(&format!(" ({})", ev.touching.join(", ")));
         }
         self.rec
@@ -445,5 +506,76 @@ mod tests {
         // A clock that went back starts afresh.
         assert!(due(Some(5.0), 1.0, big));
         assert!(!due(Some(1.0), 1.1, big));
+    }
+
+    /// What a recording logged: each row's entity and its components' names.
+    fn logged(
+        rec: &RecordingStream,
+        storage: &rerun::sink::MemorySinkStorage,
+    ) -> Vec<(String, Vec<String>)> {
+        rec.flush_blocking().expect("flushed");
+        storage
+            .take()
+            .into_iter()
+            .filter_map(|m| match m {
+                rerun::log::LogMsg::ArrowMsg(_, a) => rerun::log::Chunk::from_arrow_msg(&a).ok(),
+                _ => None,
+            })
+            .flat_map(|c| {
+                let names: Vec<String> =
+                    c.components_identifiers().map(|i| i.to_string()).collect();
+                vec![(c.entity_path().to_string(), names); c.num_rows()]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_servers_robots_are_drawn_and_a_drive_type_with_none_left_is_cleared() {
+        let specs = fleetsim_server::Config::embedded()
+            .expect("embedded")
+            .robots;
+        let mut w = fleetsim_sim::World::new();
+        w.spawn(specs.clone(), 0.0, 0.0).expect("spawn");
+        let states = w.states();
+        let (rec, storage) = rerun::RecordingStreamBuilder::new("test")
+            .memory()
+            .expect("memory");
+        let mut logger = Logger::new(rec.clone(), Options::default());
+        logger.add_specs(specs);
+        let kind = |k: DriveKind| move |r: &&fleetsim_proto::RobotState| r.drive.kind() == k;
+        let frame = |server: &str, step, robots: Vec<fleetsim_proto::RobotState>| Frame {
+            server: server.into(),
+            step,
+            time: step as f64 * 0.01,
+            robots,
+            odometry: Vec::new(),
+            scans: Vec::new(),
+        };
+        // Server a has the omni3 robot, server b the others.
+        let (a, b): (Vec<_>, Vec<_>) = states.into_iter().partition(|r| kind(DriveKind::Omni3)(&r));
+        logger.log_frame(&frame("a", 1, a.clone())).expect("logged");
+        logger.log_frame(&frame("b", 1, b.clone())).expect("logged");
+        assert!(a.iter().chain(&b).all(|r| logger.draws(&r.id)));
+        let first = logged(&rec, &storage);
+        // b's frame drew a's robot too.
+        assert_eq!(
+            first
+                .iter()
+                .filter(|(e, _)| e == "/world/robots/omni3/position")
+                .count(),
+            2,
+            "{first:?}"
+        );
+        // a's robot despawned: its drive type is cleared, the others are still drawn.
+        logger
+            .log_frame(&frame("a", 2, Vec::new()))
+            .expect("logged");
+        let next = logged(&rec, &storage);
+        assert!(
+            next.iter()
+                .any(|(e, c)| e == "/world/robots/omni3" && c.iter().any(|c| c.contains("Clear"))),
+            "{next:?}"
+        );
+        assert!(b.iter().all(|r| logger.draws(&r.id)) && !logger.draws(&a[0].id));
     }
 }
