@@ -468,9 +468,7 @@ async fn command(
                 let mut steps = (duration.min(1e9) / dt).round().min(f64::from(u32::MAX)) as u32;
                 while steps > 0 {
                     let n = steps.min(fleetsim_proto::control::MAX_STEPS_PER_REQUEST);
-                    world
-                        .step(n, BTreeMap::from([(id.clone(), c.clone())]))
-                        .await?;
+                    world.step(n, BTreeMap::from([(id.clone(), c)])).await?;
                     steps -= n;
                 }
                 world
