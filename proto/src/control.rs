@@ -146,11 +146,29 @@ impl RobotFilter {
     ) -> Result<RobotFilter, crate::ProtoError> {
         let mut f = RobotFilter::default();
         let mut ids = Vec::new();
+        // An empty value (`id=`, or `a,,b`) filters nothing the sender can have meant:
+        // an error, not every robot.
+        let empty = |k: &str, code| {
+            crate::ProtoError::new(
+                code,
+                format!("`{k}=` has an empty item: give one, or leave `{k}` out for every robot"),
+            )
+        };
         for (k, v) in params {
             match k {
-                "id" => ids.extend(v.split(',').filter(|s| !s.is_empty()).map(String::from)),
+                "id" => {
+                    for id in v.split(',') {
+                        if id.is_empty() {
+                            return Err(empty("id", crate::ErrorCode::InvalidId));
+                        }
+                        ids.push(id.to_string());
+                    }
+                }
                 "drive" => {
-                    for d in v.split(',').filter(|s| !s.is_empty()) {
+                    for d in v.split(',') {
+                        if d.is_empty() {
+                            return Err(empty("drive", crate::ErrorCode::Schema));
+                        }
                         f.drives.push(crate::DriveKind::parse(d).ok_or_else(|| {
                             crate::ProtoError::new(
                                 crate::ErrorCode::Schema,
@@ -416,4 +434,36 @@ pub struct MapReply {
     /// The occupancy grid (a `[map]`), if the world has one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grid: Option<crate::geometry::Grid>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{DriveKind, ErrorCode};
+
+    fn parse(params: &[(&str, &str)]) -> Result<RobotFilter, crate::ProtoError> {
+        RobotFilter::parse(params.iter().copied())
+    }
+
+    #[test]
+    fn a_robots_selector_filters_by_id_and_drive_and_refuses_empty_items() {
+        let f = parse(&[("id", "car-*,d1"), ("drive", "ackermann,differential")]).expect("valid");
+        assert!(f.matches("car-3", DriveKind::Ackermann));
+        assert!(f.matches("d1", DriveKind::Differential));
+        assert!(!f.matches("d2", DriveKind::Differential));
+        assert!(!f.matches("car-3", DriveKind::Omni3));
+        assert!(parse(&[])
+            .expect("no filter")
+            .matches("any", DriveKind::Omni3));
+        for (params, code) in [
+            (&[("id", "")][..], ErrorCode::InvalidId),
+            (&[("id", "a,,b")][..], ErrorCode::InvalidId),
+            (&[("drive", "")][..], ErrorCode::Schema),
+            (&[("drive", "hovercraft")][..], ErrorCode::Schema),
+            (&[("colour", "red")][..], ErrorCode::UnknownField),
+        ] {
+            let e = parse(params).expect_err("refused");
+            assert_eq!(e.code, code, "{params:?}: {e}");
+        }
+    }
 }

@@ -36,6 +36,10 @@ const CATCH_UP: u32 = 10;
 /// spawn takes about 0.1 s) costs no steps, only their punctuality.
 const CATCH_UP_WALL: Duration = Duration::from_millis(500);
 
+/// Lateness below which no step counts as an overrun: about the resolution of the
+/// timers the schedule sleeps on.
+const OVERRUN_FLOOR: Duration = Duration::from_millis(1);
+
 /// A wait longer than any run (a year): what a period too long for `Duration` becomes.
 const FAR: Duration = Duration::from_secs(365 * 24 * 3600);
 
@@ -131,16 +135,17 @@ impl Clock {
         if self.mode == ClockMode::Realtime && !self.paused {
             let due = self.next_due().unwrap_or(began);
             self.anchor_steps += 1;
-            // Behind by more than a period: count it. Catch up (steps back to back, each
-            // with its publish tick) while behind by at most CATCH_UP periods or
-            // CATCH_UP_WALL, so that jitter does not slow sim time; beyond that, drop the
-            // backlog.
+            // Behind by more than a period, and by more than the timer's resolution (at
+            // high step rates every step is a little late): count it. Catch up (steps
+            // back to back, each with its publish tick) while behind by at most CATCH_UP
+            // periods or CATCH_UP_WALL, so that jitter does not slow sim time; beyond
+            // that, drop the backlog.
             let late = began.saturating_duration_since(due);
-            if late > self.period() {
+            if late > self.period().max(OVERRUN_FLOOR) {
                 self.overruns += 1;
-                if late > self.period().saturating_mul(CATCH_UP).max(CATCH_UP_WALL) {
-                    self.reanchor();
-                }
+            }
+            if late > self.period().saturating_mul(CATCH_UP).max(CATCH_UP_WALL) {
+                self.reanchor();
             }
         }
         let (mark, mark_sim) = self.rtf_mark;
