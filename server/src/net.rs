@@ -136,9 +136,10 @@ pub struct Drained {
 /// them (their footprints): moving obstacles for contact, one publish period late.
 #[derive(Debug, Default)]
 struct Foreign {
-    /// Whether this server's world checks contact: other servers' frames are decoded
-    /// only then ([`Net::set_contact`]).
-    contact: bool,
+    /// Whether this server's world needs the other servers' robots (it checks contact,
+    /// or has sensors that see them): their frames are decoded only then
+    /// ([`Net::set_foreign_wanted`]).
+    wanted: bool,
     /// Bumped by every frame and spec that arrives (and every server that leaves).
     version: u64,
     /// Server → its latest frame's robots (id and pose).
@@ -646,6 +647,16 @@ impl Net {
                         return;
                     }
                     let server = d.server.clone();
+                    // Robots that left another server are not in its next frame, which a
+                    // lockstep world may not publish for a while: they stop being seen
+                    // (obstacles, lidar returns) now.
+                    if !d.removed.is_empty() {
+                        let mut f = lock(&sh.foreign);
+                        if let Some(robots) = f.frames.get_mut(&d.server) {
+                            robots.retain(|(id, _)| !d.removed.contains(id));
+                            f.version += 1;
+                        }
+                    }
                     let applied = lock(&sh.membership).change(
                         &d.server,
                         (&d.epoch, d.version),
@@ -667,7 +678,8 @@ impl Net {
             fetch_rx,
         ));
 
-        // Other servers' frames: their robots are obstacles here (contact on). A frame
+        // Other servers' frames: their robots are obstacles here (contact on) and what
+        // sensors see. A frame
         // with robots whose specs are unknown asks their server for them (at most once a
         // second per server, on a task of its own).
         let (spec_tx, spec_rx) = mpsc::unbounded_channel::<String>();
@@ -679,7 +691,7 @@ impl Net {
                     let Some(Key::Frame { server }) = k.parse(sample.key_expr().as_str()) else {
                         return;
                     };
-                    if server == me || !lock(&sh.foreign).contact {
+                    if server == me || !lock(&sh.foreign).wanted {
                         return;
                     }
                     let encoding = sample.encoding().to_string();
@@ -863,15 +875,15 @@ impl Net {
         }
     }
 
-    /// Whether this server's world checks contact: only then are other servers' frames
-    /// decoded for their robots ([`Net::foreign`]).
-    pub fn set_contact(&self, on: bool) {
+    /// Whether this server's world needs the other servers' robots (contact on, or a
+    /// sensor that sees them): only then are their frames decoded ([`Net::foreign`]).
+    pub fn set_foreign_wanted(&self, on: bool) {
         let mut f = lock(&self.shared.foreign);
-        if f.contact && !on {
+        if f.wanted && !on {
             f.frames.clear();
             f.version += 1;
         }
-        f.contact = on;
+        f.wanted = on;
     }
 
     /// The other servers' robots, as their latest frames show them: id, pose and spec

@@ -85,11 +85,13 @@ impl Server {
     }
 
     /// The other servers' robots, from their latest frames, as obstacles for this
-    /// server's next steps (contact on): one publish period late, documented.
+    /// server's next steps (contact on) and for its sensors: one publish period late,
+    /// documented.
     pub(crate) fn update_foreign(&mut self) {
-        // Contact can come on with a spawned robot's own setting: the flag follows.
-        let on = self.world.contact_on();
-        self.net.set_contact(on);
+        // Contact can come on with a spawned robot's own setting, sensors with a spawned
+        // robot: the flag follows.
+        let on = self.world.contact_on() || self.world.has_sensors();
+        self.net.set_foreign_wanted(on);
         if !on {
             return;
         }

@@ -155,7 +155,12 @@ pub fn scan_with(
                     range = range.min(t);
                 }
             }
-            measure(spec, range, &mut noise)
+            // Inside something every beam meets it at 0, exactly: no noise, no dropout.
+            if inside {
+                exact(spec, 0.0)
+            } else {
+                measure(spec, range, &mut noise)
+            }
         })
         .collect()
 }
@@ -365,12 +370,18 @@ fn measure(spec: &LidarSpec, truth: f64, noise: &mut Noise) -> f32 {
         let e = noise.rng.normal_zig();
         let u = noise.rng.uniform();
         if r.is_finite() {
-            r += n.std * e;
+            // A distance: never below 0.
+            r = (r + n.std * e).max(0.0);
         }
         if u <= n.dropout {
             return f32::INFINITY;
         }
     }
+    exact(spec, r)
+}
+
+/// A range as the lidar reports it, without noise: the limits.
+fn exact(spec: &LidarSpec, r: f64) -> f32 {
     if r > spec.range_max {
         f32::INFINITY
     } else if r < spec.range_min {

@@ -134,6 +134,31 @@ fn a_map_cell_is_met_at_its_edge() {
     assert!(st.cast(&Point2::new(-2.0, 0.55), &dir(0.0), 10.0).is_none());
 }
 
+/// A ray along a grid line meets the occupied cells on both sides of it, as a box's edge
+/// is met (touching counts): the cell below a horizontal line and left of a vertical one
+/// too, not only the cells the walk starts in.
+#[test]
+fn a_ray_along_a_grid_line_meets_the_cells_on_both_sides() {
+    // 10 × 10 cells of 0.5 m (lines exact in binary), cell (6, 3) occupied: x 3–3.5,
+    // y 1.5–2.
+    let mut cells = vec![false; 100];
+    cells[3 * 10 + 6] = true;
+    let grid = Grid::from_cells([0.0, 0.0, 0.0], 0.5, 10, &cells);
+    let st = Static::new(&[], Some(&grid)).expect("a map");
+    let up = Vector2::new(0.0, 1.0);
+    for (origin, dir, want) in [
+        // Along its top edge (the row above it is the walk's) and its bottom edge.
+        (Point2::new(0.25, 2.0), dir(0.0), 2.75),
+        (Point2::new(0.25, 1.5), dir(0.0), 2.75),
+        // Along its left edge and its right edge (the column right of it is the walk's).
+        (Point2::new(3.0, -1.0), up, 2.5),
+        (Point2::new(3.5, -1.0), up, 2.5),
+    ] {
+        let (t, _) = st.cast(&origin, &dir, 10.0).expect("a hit");
+        assert!((t - want).abs() < 1e-12, "from {origin:?}: {t}");
+    }
+}
+
 fn lidar(beams: u32, fov: f64) -> LidarSpec {
     LidarSpec {
         id: "front".into(),
@@ -457,6 +482,15 @@ fn a_sensor_inside_a_solid_obstacle_reads_zero_on_every_beam() {
         touching.range_min = 0.0;
         let ranges = scan(&touching, &at, Some(st), None, 0);
         assert!(ranges.iter().all(|r| *r == 0.0), "{what}: {ranges:?}");
+        // Exactly 0 with noise too: no error, no dropout.
+        touching.noise = Some(LidarNoise {
+            std: 0.05,
+            dropout: 0.3,
+        });
+        for seed in 0..5 {
+            let ranges = scan(&touching, &at, Some(st), None, seed);
+            assert!(ranges.iter().all(|r| *r == 0.0), "{what}: {ranges:?}");
+        }
     }
     let ranges = scan(&spec, &at, Some(&hollow), None, 0);
     assert!(

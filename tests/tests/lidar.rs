@@ -157,5 +157,19 @@ async fn bad_sensor_specs_are_refused_by_field() -> anyhow::Result<()> {
     }
     // The server lost nothing.
     assert_eq!(world.robots("").await?.len(), 2);
+    // Nor may a new step rate fall below a's 10 Hz lidar (it scans at most once a step).
+    let slower = fleetsim_proto::control::ControlRequest::SetRate {
+        step_hz: Some(5.0),
+        publish_hz: None,
+        realtime_factor: None,
+    };
+    match world.control(&slower).await {
+        Err(ClientError::Server(e)) => {
+            assert_eq!(e.code, ErrorCode::OutOfRange, "{}", e.message);
+            assert!(e.message.contains("robot \"a\""), "{}", e.message);
+        }
+        other => panic!("a step rate below a lidar's: {other:?}"),
+    }
+    assert_eq!(world.stats().await?[0].clock.step_hz, 100.0);
     server.stop().await
 }

@@ -37,6 +37,10 @@ impl Server {
                 // Decoding checked the ranges (fleetsim_proto::limits); check again here
                 // so that no other path can set a rate outside them.
                 fleetsim_proto::limits::check_rates(step_hz, publish_hz, realtime_factor)?;
+                // A sensor scans at most once a step: none may outrun the new rate.
+                if let Some(v) = step_hz {
+                    self.world.check_sensor_rates(v)?;
+                }
                 if let Some(v) = step_hz {
                     self.clock.step_hz = v;
                 }

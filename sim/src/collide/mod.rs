@@ -304,10 +304,34 @@ impl MapCells {
         false
     }
 
-    /// Where a ray (world frame) first enters an occupied cell within `max`.
+    /// Where a ray (world frame) first enters an occupied cell within `max`. A ray that
+    /// runs along a grid line meets the cells on both sides of it, as it meets a box's
+    /// edge: touching counts.
     fn cast(&self, origin: &Point2<f64>, dir: &Vector2<f64>, max: f64) -> Option<f64> {
         let o = self.origin.inverse_transform_point(origin);
         let d = self.origin.inverse_transform_vector(dir);
+        let r = self.resolution;
+        let on_line = |p: f64| (p / r).floor() == p / r;
+        let mut best = self.cast_local(o, d, max);
+        // The walk takes the cells above (right of) the line: those below (left of) it
+        // from a start an ulp across.
+        let across = if d.y == 0.0 && on_line(o.y) {
+            Some(Point2::new(o.x, o.y.next_down()))
+        } else if d.x == 0.0 && on_line(o.x) {
+            Some(Point2::new(o.x.next_down(), o.y))
+        } else {
+            None
+        };
+        if let Some(o2) = across {
+            if let Some(t) = self.cast_local(o2, d, max) {
+                best = Some(best.map_or(t, |b| b.min(t)));
+            }
+        }
+        best
+    }
+
+    /// [`MapCells::cast`] in the grid's frame, walking from the cell the ray's start lies in.
+    fn cast_local(&self, o: Point2<f64>, d: Vector2<f64>, max: f64) -> Option<f64> {
         let r = self.resolution;
         let (w, h) = (self.width as f64 * r, self.height as f64 * r);
         // Where the ray is within the grid's box (slabs).

@@ -747,6 +747,17 @@ impl World {
         !self.sensors.is_empty()
     }
 
+    /// Whether every robot's sensors can scan at a step rate of `step_hz` (each scans at
+    /// most once a step, so none may be faster): else `out_of_range` naming the robot.
+    pub fn check_sensor_rates(&self, step_hz: f64) -> Result<(), ProtoError> {
+        self.sensors.check_rates(step_hz).map_err(|(slot, e)| {
+            let id = self
+                .locate_slot(slot)
+                .map_or("?", |(s, i)| self.id_of(s, i));
+            e.at(format!("robot {:?}", fleetsim_proto::limits::echo(id)))
+        })
+    }
+
     /// The scans taken since the last call, oldest first, with the robot's id and the
     /// sensor's spec (at most 4 per sensor wait; older ones are dropped and counted in
     /// [`World::scans_dropped`]).

@@ -76,6 +76,15 @@ impl Sensors {
         self.mounts == 0
     }
 
+    /// Every robot's sensors against a step rate (each scans at most once a step): the
+    /// first robot, by slot, whose sensor is faster, and why.
+    pub fn check_rates(&self, step_hz: f64) -> Result<(), (u32, fleetsim_proto::ProtoError)> {
+        for (&slot, c) in &self.by_slot {
+            fleetsim_proto::sensor::check_rates(&c.specs, step_hz).map_err(|e| (slot, e))?;
+        }
+        Ok(())
+    }
+
     /// Record a spawned robot's sensors; each scans first at the end of the next step.
     /// `seed` is the robot's stream (from the world seed and its id).
     pub fn spawned(&mut self, slot: u32, sensors: &[SensorSpec], seed: u64, now: f64) {
