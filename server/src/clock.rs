@@ -36,9 +36,9 @@ const CATCH_UP: u32 = 10;
 /// spawn takes about 0.1 s) costs no steps, only their punctuality.
 const CATCH_UP_WALL: Duration = Duration::from_millis(500);
 
-/// Lateness below which no step counts as an overrun: about the resolution of the
-/// timers the schedule sleeps on.
-const OVERRUN_FLOOR: Duration = Duration::from_millis(1);
+/// Lateness below which no step counts as an overrun: twice the resolution of the
+/// timers the schedule sleeps on (1 ms), so that a sleep rounded up does not count.
+const OVERRUN_FLOOR: Duration = Duration::from_millis(2);
 
 /// A wait longer than any run (a year): what a period too long for `Duration` becomes.
 const FAR: Duration = Duration::from_secs(365 * 24 * 3600);

@@ -373,9 +373,20 @@ pub fn parse_with(mut argv: Vec<OsString>, viewer: bool) -> anyhow::Result<Args>
         };
     }
     // One output at a time: a second would be dropped without a word.
-    if save.is_some() && (serve || has(&argv, "--stdout") || has(&argv, "--connect")) {
+    let outputs: Vec<&str> = [
+        ("--save", save.is_some()),
+        ("--serve", serve),
+        ("--stdout", has(&argv, "--stdout") || has(&argv, "-o")),
+        ("--connect", has(&argv, "--connect")),
+        ("--spawn", has(&argv, "--spawn")),
+    ]
+    .into_iter()
+    .filter_map(|(flag, given)| given.then_some(flag))
+    .collect();
+    if outputs.len() > 1 {
         anyhow::bail!(
-            "--save records to a file: give no other output (--serve, --stdout, --connect)"
+            "{}: the recording goes to one output; give one of them",
+            outputs.join(" and ")
         );
     }
     if has(&argv, "--demo") && ["-e", "--zenoh-connect"].iter().any(|f| has(&argv, f)) {
@@ -596,7 +607,7 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
                 if let Some(Ok(ev)) = ev {
                     if ev.kind == EventKind::Despawned {
                         for id in &ev.robots {
-                            logger.forget(id);
+                            logger.forget(id)?;
                             latest_scans.retain(|(robot, _), _| robot != id);
                         }
                     }
@@ -783,7 +794,14 @@ mod tests {
         let e = refused(&["fleetsim-rerun", "--save", "--demo"]);
         assert!(e.contains("--save needs a file name"), "{e}");
         let e = refused(&["fleetsim-rerun", "--save", "x.rrd", "--serve"]);
-        assert!(e.contains("no other output"), "{e}");
+        assert!(
+            e.contains("--save and --serve: the recording goes to one output"),
+            "{e}"
+        );
+        let e = refused(&["fleetsim-rerun", "--serve", "--stdout"]);
+        assert!(e.contains("one output"), "{e}");
+        let e = refused(&["fleetsim-rerun", "--save", "x.rrd", "--spawn"]);
+        assert!(e.contains("one output"), "{e}");
         let e = refused(&["fleetsim-rerun", "--demo", "-e", "tcp/127.0.0.1:7447"]);
         assert!(e.contains("runs its own server"), "{e}");
     }

@@ -160,9 +160,14 @@ impl Logger {
             .collect()
     }
 
-    pub fn forget(&mut self, id: &str) {
+    /// A robot despawned: its spec forgotten and its odometry estimate cleared from the
+    /// world view (its drawing leaves with its server's next frame).
+    pub fn forget(&mut self, id: &str) -> anyhow::Result<()> {
         self.specs.remove(id);
         self.odom_trailed.remove(id);
+        self.rec
+            .log(format!("world/odometry/{id}"), &rerun::Clear::recursive())?;
+        Ok(())
     }
 
     /// The sim time between two trail points of a robot, for trails of this many robots
