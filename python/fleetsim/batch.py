@@ -58,7 +58,9 @@ class Batch:
     def add(self, kind: str, ids: Sequence[str], **values) -> "Batch":
         index, fields = KINDS[kind]
         ids = tuple(ids)
-        cols = [np.broadcast_to(np.asarray(values.get(f, 0.0), dtype="<f8"), (len(ids),))
+        # Copies: a caller's array (an action buffer reused between batches) may change
+        # before the batch is sent.
+        cols = [np.broadcast_to(np.array(values.get(f, 0.0), dtype="<f8"), (len(ids),))
                 for f in fields]
         self._blocks.append((index, ids, cols))
         return self
@@ -129,7 +131,7 @@ class Batch:
 
 def _rows(values, n: int, k: int) -> np.ndarray:
     """`values` as `n` rows of `k` (one row, for `n` = 1, may be given flat)."""
-    w = np.asarray(values, dtype="<f8")
+    w = np.array(values, dtype="<f8")  # a copy, as in Batch.add
     if w.shape == (k,) and n == 1:
         w = w.reshape(1, k)
     if w.shape != (n, k):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import queue
 import time
 from typing import Any, Mapping, Sequence
@@ -20,27 +21,52 @@ Json = dict[str, Any]
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
-def zenoh_config(connect: Sequence[str] = (DEFAULT_ENDPOINT,), mode: str = "peer",
-                 listen: Sequence[str] = (), config: str | None = None,
+def zenoh_config(connect: Sequence[str] | None = None, mode: str | None = None,
+                 listen: Sequence[str] | None = None, config: str | None = None,
                  multicast_scouting: bool = False) -> zenoh.Config:
     """The `zenoh.Config` of the options every fleetsim tool shares (`--mode`,
-    `--connect`, `--listen`, `--zenoh-config`, `--multicast-scouting`): a config file, or
-    a peer that connects to `connect` and listens nowhere, multicast scouting off."""
+    `--connect`, `--listen`, `--zenoh-config`, `--multicast-scouting`), as the Rust tools
+    build it: without a `config` file, a peer that connects to `connect` (default
+    `tcp/127.0.0.1:7447`) and listens on `listen` (default nowhere); with one, its own
+    mode and endpoints, which only a `mode`, `connect` or `listen` given here override.
+    Multicast scouting is off unless asked for, file or not."""
     conf = zenoh.Config.from_file(config) if config else zenoh.Config()
-    conf.insert_json5("mode", json.dumps(mode))
-    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if mode is not None or not config:
+        conf.insert_json5("mode", json.dumps(mode or "peer"))
+    if connect or not config:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect or (DEFAULT_ENDPOINT,))))
+    if listen or not config:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen or ())))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(multicast_scouting))
     return conf
 
 
-def connect(*endpoints: str, mode: str = "peer", listen: Sequence[str] = (),
+def connect(*endpoints: str, mode: str | None = None, listen: Sequence[str] | None = None,
             config: str | None = None, multicast_scouting: bool = False,
             timeout: float = 5.0) -> "Client":
-    """Open a Zenoh session to fleetsim: `connect("tcp/127.0.0.1:7447")`."""
-    conf = zenoh_config(endpoints or (DEFAULT_ENDPOINT,), mode, listen, config,
-                        multicast_scouting)
-    return Client(zenoh.open(conf), timeout)
+    """Open a Zenoh session to fleetsim: `connect("tcp/127.0.0.1:7447")`, or
+    `connect(config="client.json5")` (:func:`zenoh_config` says which wins)."""
+    _refuse_after_fork()
+    conf = zenoh_config(endpoints or None, mode, listen, config, multicast_scouting)
+    session = zenoh.open(conf)
+    global _session_pid
+    _session_pid = os.getpid()
+    return Client(session, timeout)
+
+
+# The process that opened a Zenoh session, if any: a session does not survive a fork,
+# and a child of that process that opens another hangs for good (Zenoh's runtime
+# threads are not forked), so it is refused with a clear error instead.
+_session_pid: int | None = None
+
+
+def _refuse_after_fork() -> None:
+    if _session_pid is not None and _session_pid != os.getpid():
+        raise RuntimeError(
+            "fleetsim.connect in a process forked after a Zenoh session was opened: Zenoh "
+            "cannot run in it (it would hang). Start worker processes with 'spawn' or "
+            "'forkserver' (multiprocessing.set_start_method, or gymnasium's "
+            "AsyncVectorEnv(..., context='spawn')), or open no session before forking.")
 
 
 def _plain(value: Any) -> Any:
@@ -118,9 +144,11 @@ class World:
         if payload is not None:
             kwargs["payload"] = _json(payload)
         wait = timeout or self.client.timeout
+        began = time.monotonic()
         replies = list(self.session.get(selector, target=zenoh.QueryTarget.ALL,
                                         consolidation=zenoh.ConsolidationMode.NONE,
                                         timeout=wait, **kwargs))
+        waited = time.monotonic() - began
         live = self.servers()
         out: list[Json] = []
         error: FleetsimError | None = None
@@ -136,9 +164,11 @@ class World:
         if error is not None:
             raise error
         if not out:
+            # Said as it happened: the query ends at once when no server is there.
             raise NoServerError(
-                f"no fleetsim server answered {selector} within {wait:g} s (a server that "
-                "took the request still carries it out: a long step keeps stepping)")
+                f"no fleetsim server answered {selector} (waited {waited:.1f} s of at most "
+                f"{wait:g} s; a server that took the request still carries it out: a long "
+                "step keeps stepping)")
         return out
 
     def wait(self, timeout: float = 20.0) -> None:
@@ -148,9 +178,10 @@ class World:
             try:
                 self.stats()
                 return
-            except NoServerError:
+            except NoServerError as e:
                 if time.monotonic() > deadline:
-                    raise
+                    raise NoServerError(f"no fleetsim server of world {self.name!r} answered "
+                                        f"within {timeout:g} s ({e})") from None
                 time.sleep(0.1)
 
     def spawn(self, *specs: Json) -> list[str]:

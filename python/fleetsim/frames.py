@@ -50,6 +50,7 @@ class Frame:
         self.scans: list[dict[str, Any]] = scans if scans is not None else []
         self._states = states
         self._columns: tuple[bytes, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._index: dict[str, int] | None = None
 
     @classmethod
     def from_columns(cls, server: str, step: int, time: float, ids_bytes: bytes,
@@ -109,11 +110,11 @@ class Frame:
         return [str(i) for i in self.states["id"]]
 
     def state(self, robot_id: str) -> np.void:
-        """The row of robot `robot_id` (KeyError if absent)."""
-        rows = self.states[self.states["id"] == robot_id]
-        if len(rows) == 0:
-            raise KeyError(robot_id)
-        return rows[0]
+        """The row of robot `robot_id` (KeyError if absent), by an index of the ids
+        built at the first call."""
+        if self._index is None:
+            self._index = {str(r): k for k, r in enumerate(self.states["id"])}
+        return self.states[self._index[robot_id]]
 
     def __repr__(self) -> str:
         return f"Frame(server={self.server!r}, step={self.step}, time={self.time}, robots={len(self)})"

@@ -75,11 +75,7 @@ class _Agent:
         self._action_space: spaces.Box | None = None
 
     def spawn(self, pose: dict) -> None:
-        if self.world.robots(id=self.id):
-            self.world.despawn(self.id)
-        self.world.spawn(dict(self.spec, pose=pose))
-        if self.twist_max is None:
-            self.twist_max = self.world.robots(id=self.id)[0]["twist_max"]
+        _respawn(self.world, [(self, pose)])
 
     @property
     def holonomic(self) -> bool:
@@ -91,7 +87,12 @@ class _Agent:
             return self._action_space
         m = self.twist_max or {"vx": 1.0, "vy": 0.0, "omega": 1.0}
         high = [m["vx"], m["vy"], m["omega"]] if self.holonomic else [m["vx"], m["omega"]]
-        high = np.array(high, dtype=np.float32)
+        exact = np.array(high, dtype=np.float64)
+        high = exact.astype(np.float32)
+        # Rounded to float32 no higher than the limit: the edge of the space is a twist
+        # the robot can drive without saturating.
+        over = high.astype(np.float64) > exact
+        high[over] = np.nextafter(high[over], np.float32(0))
         space = spaces.Box(-high, high, dtype=np.float32)
         if self.twist_max is not None:
             self._action_space = space
@@ -134,6 +135,22 @@ class _Agent:
                 "stalled": bool(s["stalled"]), "state": s}
         self.distance = distance
         return np.asarray(obs, dtype=np.float32), info
+
+
+def _respawn(world: World, placed: list[tuple["_Agent", dict]]) -> None:
+    """Each agent's robot at its pose, afresh: every one that exists despawned in one
+    request, then all spawned in one (so that a robot's new start may be where another
+    stood, and one refused spawn leaves none half done); each agent's `twist_max` read
+    once."""
+    ids = [a.id for a, _ in placed]
+    existing = [r["spec"]["id"] for r in world.robots(id=",".join(ids))]
+    if existing:
+        world.despawn(*existing)
+    world.spawn(*[dict(a.spec, pose=pose) for a, pose in placed])
+    if any(a.twist_max is None for a, _ in placed):
+        limits = {r["spec"]["id"]: r["twist_max"] for r in world.robots(id=",".join(ids))}
+        for a, _ in placed:
+            a.twist_max = a.twist_max or limits.get(a.id)
 
 
 def _scans(frame) -> dict:
@@ -255,8 +272,9 @@ class FleetEnv(ParallelEnv):
         self.reward_fn, self.termination_fn = reward_fn, termination_fn
         self.world.set_mode("lockstep")
         rng = np.random.default_rng(0)
-        for rid, a in self._agents.items():
-            a.spawn(self._pose(rid, rng))
+        _respawn(self.world, [(a, self._pose(rid, rng)) for rid, a in self._agents.items()])
+        # The episodes' generator: seeded by `reset(seed=…)`, continued by `reset()`.
+        self._rng: np.random.Generator | None = None
         self._action_spaces = {r: a.action_space() for r, a in self._agents.items()}
         self._observation_spaces = {r: a.observation_space() for r, a in self._agents.items()}
         self._actions = 0
@@ -277,10 +295,13 @@ class FleetEnv(ParallelEnv):
         return [r for r in self.agents if self._agents[r].lidar]
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        rng = np.random.default_rng(seed)
+        # As gymnasium's `np_random`: a seed starts the generator afresh, no seed goes on
+        # with it (fresh entropy only before the first seed).
+        if seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(seed)
         self.world.set_mode("lockstep")
-        for rid, a in self._agents.items():
-            a.spawn(self._pose(rid, rng))
+        _respawn(self.world,
+                 [(a, self._pose(rid, self._rng)) for rid, a in self._agents.items()])
         self.agents = list(self.possible_agents)
         self._actions = 0
         self._stopping: list[str] = []
@@ -320,7 +341,10 @@ class FleetEnv(ParallelEnv):
 
     def close(self):
         try:
-            self.world.despawn(*self.possible_agents)
+            # Those that exist (a despawn is all or nothing).
+            there = [r["spec"]["id"] for r in self.world.robots(id=",".join(self.possible_agents))]
+            if there:
+                self.world.despawn(*there)
         except Exception:  # noqa: BLE001 — closing must not fail on a gone server
             pass
         _close(self)

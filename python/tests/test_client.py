@@ -300,3 +300,41 @@ def test_a_loop_of_batch_steps_follows_despawns_and_spawns(world):
         assert frame.ids == [str(i) for i in frame.states["id"]]
     finally:
         world.despawn(*[i for i in ids if len(world.states(id=i))])
+
+
+def test_a_config_file_keeps_its_mode_and_endpoints_unless_told(tmp_path):
+    f = tmp_path / "client.json5"
+    f.write_text('{mode: "client", connect: {endpoints: ["tcp/127.0.0.1:17999"]},'
+                 ' scouting: {multicast: {enabled: true}}}')
+    conf = fleetsim.client.zenoh_config(config=str(f))
+    assert conf.get_json("mode") == '"client"'
+    assert "tcp/127.0.0.1:17999" in conf.get_json("connect/endpoints")
+    assert conf.get_json("scouting/multicast/enabled") == "false", "never on unless asked"
+    conf = fleetsim.client.zenoh_config(["tcp/127.0.0.1:17998"], mode="peer", config=str(f))
+    assert conf.get_json("mode") == '"peer"'
+    assert "17998" in conf.get_json("connect/endpoints")
+    plain = fleetsim.client.zenoh_config()
+    assert plain.get_json("mode") == '"peer"'
+    assert fleetsim.DEFAULT_ENDPOINT in plain.get_json("connect/endpoints")
+
+
+def test_a_batch_copies_the_arrays_it_is_given():
+    ids = ["a", "b", "c"]
+    buf = np.zeros(3)
+    batches = []
+    for v in (0.1, 0.2, 0.3):
+        buf[:] = v
+        batches.append(fleetsim.Batch().twist(ids, vx=buf).encode())
+    assert len(set(batches)) == 3, "each batch kept the values it was given"
+
+
+def test_a_forked_child_of_a_session_is_refused_not_hung(client):
+    pid = os.fork()
+    if pid == 0:
+        try:
+            fleetsim.connect(ENDPOINT)
+        except RuntimeError as e:
+            os._exit(7 if "spawn" in str(e) else 1)
+        os._exit(0)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 7

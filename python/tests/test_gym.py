@@ -83,6 +83,37 @@ def test_a_fleet_whose_episode_ends_stands_still(world):
         env.close()
 
 
+def test_a_fleet_resets_where_one_robot_stands_on_anothers_start(world):
+    # Contact on for these robots: a reset that respawned them one by one would put
+    # fleet-0 on fleet-1, still standing on fleet-0's new start, and fail for good.
+    specs = [{"drive": fleetsim.gym.DIFFERENTIAL, "collisions": "stop"} for _ in range(2)]
+    env = FleetEnv(world, specs=specs, prefix="swap-", origin=(240.0, 0.0), start_noise=0.0)
+    try:
+        env.reset(seed=0)
+        env._starts["swap-0"], env._starts["swap-1"] = env._starts["swap-1"], env._starts["swap-0"]
+        obs, _ = env.reset(seed=0)
+        assert sorted(obs) == ["swap-0", "swap-1"]
+        frame = world.step(1)
+        assert frame.state("swap-0")["y"] == 2.0 and frame.state("swap-1")["y"] == 0.0
+    finally:
+        env.close()
+    assert not world.robots(id="swap-*"), "close despawned both"
+
+
+def test_a_fleet_seeded_once_repeats_its_run_of_episodes(world):
+    env = FleetEnv(world, n=2, prefix="seed-", origin=(250.0, 0.0), start_noise=0.5)
+    try:
+        def run():
+            first, _ = env.reset(seed=3)
+            return [first] + [env.reset()[0] for _ in range(2)]
+        a, b = run(), run()
+        for x, y in zip(a, b):
+            assert all(np.array_equal(x[r], y[r]) for r in x)
+        assert not np.array_equal(a[0]["seed-0"], a[1]["seed-0"]), "each reset draws afresh"
+    finally:
+        env.close()
+
+
 def test_a_lidar_robot_observes_its_first_lidars_ranges(world):
     lidar = {"type": "lidar", "pose": [0.0, 0.0, 0.0], "fov": 1.0, "range_min": 0.05,
              "rate_hz": 100.0}
