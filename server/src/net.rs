@@ -118,7 +118,7 @@ struct Pending {
     controllers_gone: Vec<String>,
     /// The tags of each robot's live `robot/<id>/controller/<tag>` tokens: while a robot
     /// has one, only puts whose attachment is one of them pass (the safety interlock).
-    controllers: HashMap<String, Vec<String>>,
+    controllers: HashMap<String, Controllers>,
 }
 
 /// Everything the server task takes from the callbacks at once.
@@ -206,13 +206,21 @@ impl Shared {
         attachment: Option<&[u8]>,
     ) {
         let decoded = decoded.and_then(|cmd| match p.controllers.get(id) {
-            Some(tags) if !attachment.is_some_and(|a| tags.iter().any(|t| t.as_bytes() == a)) => {
+            Some(c)
+                if !attachment.is_some_and(|a| c.tags.iter().any(|(t, _)| t.as_bytes() == a)) =>
+            {
+                let tags: Vec<&str> = c.tags.iter().map(|(t, _)| t.as_str()).collect();
                 Err(ProtoError::new(
                     ErrorCode::NotController,
                     format!(
-                        "robot {id:?} is controlled by another session (token {:?}); \
+                        "robot {id:?} is controlled by another session (token {:?}{}); \
                          a put must carry its controller's tag as attachment",
-                        limits::echo(&tags.join(","))
+                        limits::echo(&tags.join(",")),
+                        if c.more > 0 {
+                            format!(" and {} more", c.more)
+                        } else {
+                            String::new()
+                        }
                     ),
                 ))
             }
@@ -593,12 +601,7 @@ impl Net {
                         return;
                     }
                     if let Some(tag) = tag {
-                        if let Some(tags) = p.controllers.get_mut(id) {
-                            tags.retain(|t| t != tag);
-                            if tags.is_empty() {
-                                p.controllers.remove(id);
-                            }
-                        }
+                        released(&mut p.controllers, id, tag);
                     }
                     if p.controllers_gone.len() < PENDING_ROBOTS {
                         p.controllers_gone.push(id.to_string());
@@ -1418,14 +1421,47 @@ fn run_epoch() -> String {
 
 /// Record a live controller token of robot `id`: at most [`PENDING_ROBOTS`] robots and
 /// [`limits::CONTROLLER_TAGS`] tags per robot (a further token locks nothing more).
-fn controlled(controllers: &mut HashMap<String, Vec<String>>, id: &str, tag: &str) {
+fn controlled(controllers: &mut HashMap<String, Controllers>, id: &str, tag: &str) {
     if !controllers.contains_key(id) && controllers.len() >= PENDING_ROBOTS {
         return;
     }
-    let tags = controllers.entry(id.to_string()).or_default();
-    if tags.len() < limits::CONTROLLER_TAGS && !tags.iter().any(|t| t == tag) {
-        tags.push(tag.to_string());
+    let c = controllers.entry(id.to_string()).or_default();
+    if let Some(t) = c.tags.iter_mut().find(|(t, _)| t == tag) {
+        t.1 += 1;
+    } else if c.tags.len() < limits::CONTROLLER_TAGS {
+        c.tags.push((tag.to_string(), 1));
+    } else {
+        c.more += 1;
     }
+}
+
+/// A controller token of robot `id` went: its count falls, and the robot is free once
+/// no token of it is left.
+fn released(controllers: &mut HashMap<String, Controllers>, id: &str, tag: &str) {
+    let Some(c) = controllers.get_mut(id) else {
+        return;
+    };
+    if let Some(k) = c.tags.iter().position(|(t, _)| t == tag) {
+        c.tags[k].1 -= 1;
+        if c.tags[k].1 == 0 {
+            c.tags.remove(k);
+        }
+    } else {
+        c.more = c.more.saturating_sub(1);
+    }
+    if c.tags.is_empty() && c.more == 0 {
+        controllers.remove(id);
+    }
+}
+
+/// A robot's live controller tokens: up to [`limits::CONTROLLER_TAGS`] tags, each with
+/// how many live tokens carry it, and how many more tokens live whose tags are not kept.
+/// While any token lives the robot is controlled: a put is applied only with a kept tag
+/// (a robot with more tokens than that refuses the others' puts until tokens go).
+#[derive(Debug, Default)]
+struct Controllers {
+    tags: Vec<(String, u32)>,
+    more: u32,
 }
 
 /// Ask the other servers `verb` on `server` (`*`: all; replies from this process are
@@ -1562,4 +1598,38 @@ async fn robot_tokens(session: Session, keys: WorldKeys, mut rx: mpsc::Unbounded
         }
     }
     // Dropping the tokens undeclares them.
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Controller tokens are counted, each tag by its tokens and those past the kept
+    /// tags apart: a robot is free only when the last token goes, never while one lives.
+    #[test]
+    fn a_robot_stays_controlled_while_any_of_its_tokens_lives() {
+        let mut c = HashMap::new();
+        let n = limits::CONTROLLER_TAGS;
+        for k in 0..=n {
+            controlled(&mut c, "r", &format!("T{k}"));
+        }
+        let kept: Vec<&str> = c["r"].tags.iter().map(|(t, _)| t.as_str()).collect();
+        assert_eq!(kept.len(), n);
+        assert!(!kept.contains(&format!("T{n}").as_str()));
+        assert_eq!(c["r"].more, 1);
+        // The kept ones go: the last token still controls the robot.
+        for k in 0..n {
+            released(&mut c, "r", &format!("T{k}"));
+        }
+        assert!(c.get("r").is_some_and(|r| r.tags.is_empty() && r.more == 1));
+        released(&mut c, "r", &format!("T{n}"));
+        assert!(!c.contains_key("r"), "free once no token lives");
+        // Two tokens with one tag: the robot is controlled until both have gone.
+        controlled(&mut c, "r", "same");
+        controlled(&mut c, "r", "same");
+        released(&mut c, "r", "same");
+        assert_eq!(c["r"].tags, [("same".to_string(), 1)]);
+        released(&mut c, "r", "same");
+        assert!(!c.contains_key("r"));
+    }
 }

@@ -67,8 +67,10 @@ impl Server {
             }
         }
         let mut stopped = Vec::new();
+        // A robot whose tokens went several at once is stopped, and named, once.
+        let mut seen = std::collections::HashSet::new();
         for id in controllers_gone {
-            if self.world.stop(&id) {
+            if seen.insert(id.clone()) && self.world.stop(&id) {
                 stopped.push(id);
             }
         }
