@@ -341,6 +341,10 @@ pub struct Reply {
 struct ReplyCtx {
     json: Encoding,
     slots: Arc<Semaphore>,
+    /// Held while a reply is built: replies are built (encoded) one at a time, so that a
+    /// burst of large ones (`robots` of a big fleet) takes one core at most, never the
+    /// stepping's.
+    building: Mutex<()>,
     shared: Arc<Shared>,
     runtime: tokio::runtime::Handle,
 }
@@ -381,7 +385,11 @@ impl Reply {
                 return;
             };
             let json = ctx.json.clone();
-            let sent = match make() {
+            let made = {
+                let _one = lock(&ctx.building);
+                make()
+            };
+            let sent = match made {
                 Ok(bytes) => query
                     .reply(key, bytes)
                     .encoding(encoding.map_or(json, Encoding::from))
@@ -746,6 +754,7 @@ impl Net {
         let ctx = Arc::new(ReplyCtx {
             json: Encoding::from(JSON_ENCODING),
             slots: Arc::new(Semaphore::new(REPLIES_IN_FLIGHT)),
+            building: Mutex::new(()),
             shared: shared.clone(),
             runtime: tokio::runtime::Handle::current(),
         });
