@@ -1336,8 +1336,9 @@ pub struct Placer<'a> {
     hash: HashMap<(i64, i64), Vec<usize>, CellHash>,
 }
 
-/// The cell of [`Placer`]'s hash (m).
-const PLACER_CELL: f64 = 4.0;
+/// The cell of [`Placer`]'s hash (m): about a robot's size, so that a dense fleet puts few
+/// robots in a cell (each new robot is checked against those of the cells it covers).
+const PLACER_CELL: f64 = 1.0;
 
 impl<'a> Placer<'a> {
     pub fn new(statics: Option<&'a Static>) -> Placer<'a> {
