@@ -17,12 +17,27 @@ use tokio::sync::mpsc;
 /// How long a fast-mode tick steps before it looks at the network again.
 const FAST_SLICE: Duration = Duration::from_millis(2);
 
+/// The wall time of one chunk of a long lockstep `step`, between which it looks whether
+/// shutdown was asked for.
+const LOCKSTEP_CHUNK: Duration = Duration::from_millis(100);
+
 impl Server {
     pub(crate) async fn serve(
         &mut self,
         mut requests: mpsc::Receiver<Request>,
-        shutdown: impl Future<Output = ()>,
+        shutdown: impl Future<Output = ()> + Send + 'static,
     ) {
+        // Awaited by a task of its own, which raises the flag a long request watches
+        // (this task is busy while it runs) and then wakes this loop.
+        let stopping = self.stopping.clone();
+        let stopped = std::sync::Arc::new(tokio::sync::Notify::new());
+        let wake = stopped.clone();
+        tokio::spawn(async move {
+            shutdown.await;
+            stopping.store(true, std::sync::atomic::Ordering::SeqCst);
+            wake.notify_one();
+        });
+        let shutdown = stopped.notified();
         tokio::pin!(shutdown);
         loop {
             let due = self.clock.next_due();
@@ -177,20 +192,44 @@ impl Server {
 
     /// Take `steps` lockstep steps in one pass over the world ([`World::step_many`]: the
     /// same result as one at a time); the clock's step-time stats get their mean.
-    pub(crate) fn step_lockstep(&mut self, steps: u32) {
+    /// Take `steps` lockstep steps: how many were taken (fewer only when shutdown was
+    /// asked for meanwhile).
+    pub(crate) fn step_lockstep(&mut self, steps: u32) -> u32 {
         if steps == 0 {
-            return;
+            return 0;
         }
         self.update_foreign();
         let t0 = Instant::now();
         let dt = self.clock.dt();
-        self.on_pool(|world| world.step_many(dt, u64::from(steps)));
-        let each = t0.elapsed().div_f64(f64::from(steps));
-        for _ in 0..steps {
-            self.clock.stepped(t0, each, self.world.time());
+        // In chunks of about LOCKSTEP_CHUNK of wall time (a chunk's steps are one
+        // `step_many`: the same bits as any other grouping), so that a shutdown asked
+        // for meanwhile ends the request between two of them.
+        let mut taken: u32 = 0;
+        let mut chunk: u32 = 1;
+        while taken < steps {
+            if self.stopping.load(std::sync::atomic::Ordering::SeqCst) {
+                break;
+            }
+            let n = chunk.min(steps - taken);
+            let c0 = Instant::now();
+            self.on_pool(|world| world.step_many(dt, u64::from(n)));
+            taken += n;
+            let per_step = c0
+                .elapsed()
+                .div_f64(f64::from(n))
+                .max(Duration::from_nanos(1));
+            chunk = (LOCKSTEP_CHUNK.as_secs_f64() / per_step.as_secs_f64())
+                .clamp(1.0, f64::from(u32::MAX)) as u32;
+        }
+        if taken > 0 {
+            let each = t0.elapsed().div_f64(f64::from(taken));
+            for _ in 0..taken {
+                self.clock.stepped(t0, each, self.world.time());
+            }
         }
         self.report_non_finite();
         self.report_contacts();
+        taken
     }
 
     /// This tick's frame (and what the publisher puts per robot).

@@ -21,7 +21,10 @@ use tokio::sync::mpsc;
 pub use crate::events::ERROR_EVENTS_PER_SECOND;
 
 /// Run a server until `shutdown` completes: [`start`], then [`Started::serve`].
-pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+pub async fn run(
+    config: Config,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
     start(config).await?.serve(shutdown).await
 }
 
@@ -76,7 +79,10 @@ impl Started {
 
     /// Serve until `shutdown` completes, then publish a last frame, undeclare every
     /// token and close the session.
-    pub async fn serve(self, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+    pub async fn serve(
+        self,
+        shutdown: impl Future<Output = ()> + Send + 'static,
+    ) -> anyhow::Result<()> {
         let Started {
             mut server,
             requests,
@@ -164,6 +170,9 @@ pub(crate) struct Server {
     /// ([`fleetsim_proto::control::request_fingerprint`]): its checks count the robots
     /// it removed at other servers a moment ago, and the roster changes it makes carry it.
     pub(crate) serving: String,
+    /// Set once shutdown has been asked for (by a task of its own, while this one may be
+    /// busy): a long lockstep `step` stops between its chunks.
+    pub(crate) stopping: std::sync::Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl Server {
@@ -190,6 +199,7 @@ impl Server {
             publish_cost: Duration::ZERO,
             batch_handles: None,
             serving: String::new(),
+            stopping: std::sync::Arc::default(),
         })
     }
 

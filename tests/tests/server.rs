@@ -726,6 +726,43 @@ async fn states_of_an_id_pattern_match_like_the_globs() {
     server.stop().await.unwrap();
 }
 
+/// A shutdown asked for during a long lockstep step ends it between two of its chunks:
+/// the server stops at once (it waited for the whole step), and the step is answered
+/// with `internal`, saying how many steps it took.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_shutdown_cuts_a_long_lockstep_step_short() {
+    let mut cfg = config("cut", ClockMode::Lockstep);
+    cfg.robots = (0..1000)
+        .map(|i| {
+            let mut d = differential(&format!("d{i}"));
+            d.pose.x = f64::from(i);
+            d
+        })
+        .collect();
+    let server = TestServer::start(cfg).await.unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    let long = world.clone();
+    // A million steps of 1,000 robots: minutes of work.
+    let step = tokio::spawn(async move { long.step(1_000_000, BTreeMap::new()).await });
+    // Under way once the server task answers nothing else.
+    let quick = world.clone().with_timeout(Duration::from_millis(300));
+    let deadline = tokio::time::Instant::now() + WAIT;
+    while quick.stats().await.is_ok() {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "the step never began"
+        );
+    }
+    server.stop().await.expect("stopped within WAIT, mid-step");
+    match step.await.unwrap() {
+        Err(fleetsim_client::ClientError::Server(e)) => {
+            assert_eq!(e.code, ErrorCode::Internal, "{e}");
+            assert!(e.message.contains("shutting down"), "{e}");
+        }
+        other => panic!("the cut step: {:?}", other.map(|f| f.len())),
+    }
+}
+
 /// In realtime at a step rate near the timer's resolution the loop is always a little
 /// behind its schedule; it still publishes (it skipped every tick while catching up).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

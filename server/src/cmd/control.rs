@@ -139,7 +139,10 @@ impl Server {
         });
         self.batch_handles = Some((batch.names.clone(), handles));
         self.counters.commands += result? as u64;
-        self.step_lockstep(steps);
+        let taken = self.step_lockstep(steps);
+        if taken < steps {
+            return Err(shutting_down(taken, steps));
+        }
         Ok(self.publish_encoded(encoding))
     }
 
@@ -172,7 +175,18 @@ impl Server {
             .on_pool(|world| world.command_batch(commands.iter(), stamp))
             .map_err(Refusal::owned)?;
         self.counters.commands += applied as u64;
-        self.step_lockstep(steps);
+        let taken = self.step_lockstep(steps);
+        if taken < steps {
+            return Err(shutting_down(taken, steps));
+        }
         Ok(())
     }
+}
+
+/// A lockstep step cut short by shutdown (its server answers: it stepped fewer).
+fn shutting_down(taken: u32, steps: u32) -> Refusal {
+    Refusal::owned(ProtoError::new(
+        ErrorCode::Internal,
+        format!("the server is shutting down: it took {taken} of the {steps} steps"),
+    ))
 }
