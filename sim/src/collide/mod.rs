@@ -316,9 +316,9 @@ impl MapCells {
         // The walk takes the cells above (right of) the line: those below (left of) it
         // from a start an ulp across.
         let across = if d.y == 0.0 && on_line(o.y) {
-            Some(Point2::new(o.x, o.y.next_down()))
+            Some(Point2::new(o.x, next_down(o.y)))
         } else if d.x == 0.0 && on_line(o.x) {
-            Some(Point2::new(o.x.next_down(), o.y))
+            Some(Point2::new(next_down(o.x), o.y))
         } else {
             None
         };
@@ -385,6 +385,17 @@ impl MapCells {
             self.origin * Point2::new(0.0, h),
         ])
         .aabb()
+    }
+}
+
+/// The next f64 below a finite `x` (`f64::next_down`, which the workspace's MSRV lacks).
+fn next_down(x: f64) -> f64 {
+    if x > 0.0 {
+        f64::from_bits(x.to_bits() - 1)
+    } else if x < 0.0 {
+        f64::from_bits(x.to_bits() + 1)
+    } else {
+        -f64::from_bits(1)
     }
 }
 
