@@ -605,3 +605,36 @@ fn a_needle_footprint_does_not_pass_a_wall_between_samples() {
         s.pose.x
     );
 }
+
+/// A robot a wall stops early in its step (10 m a step, stopped after 1 m) still meets a
+/// small robot standing in its path before the wall: its motion against that robot is
+/// sampled at half the smaller footprint over the part of the step it moved, not spread
+/// over the whole step.
+#[test]
+fn a_robot_stopped_early_by_a_wall_still_meets_a_robot_in_between() {
+    let small = |id: &str, x: f64| {
+        let mut s = disc(id, x, 0.0, 0.0);
+        s.footprint = Some(Footprint::Circle {
+            radius: 0.05,
+            offset: [0.0, 0.0],
+        });
+        s
+    };
+    let mut world = World::new();
+    world
+        .set_obstacles(&[wall("east", [1.0, -5.0], [1.0, 5.0])])
+        .expect("obstacles");
+    world
+        .spawn(vec![small("k", 0.0), small("l", 0.3)], 0.0, 0.0)
+        .expect("spawn");
+    forward(&mut world, "k", 1.0);
+    world.step(10.0);
+    let (sk, sl) = (world.state("k").expect("k"), world.state("l").expect("l"));
+    assert!(
+        sk.pose.x < 0.2 && sk.pose.x > 0.199,
+        "k stopped at {} (touching l at 0.2)",
+        sk.pose.x
+    );
+    assert_eq!(sk.contacts, ["l"]);
+    assert!(sl.stalled && sl.contacts == ["k"], "{sl:?}");
+}

@@ -157,6 +157,21 @@ fn a_ray_along_a_grid_line_meets_the_cells_on_both_sides() {
         let (t, _) = st.cast(&origin, &dir, 10.0).expect("a hit");
         assert!((t - want).abs() < 1e-12, "from {origin:?}: {t}");
     }
+    // The same at a map's usual 0.05 m, whose lines are not exact in binary: cell
+    // (60, 30) occupied, x 3–3.05, y 1.5–1.55, met along each of its four edges.
+    let mut cells = vec![false; 100 * 100];
+    cells[30 * 100 + 60] = true;
+    let grid = Grid::from_cells([0.0, 0.0, 0.0], 0.05, 100, &cells);
+    let st = Static::new(&[], Some(&grid)).expect("a map");
+    for (origin, dir, want) in [
+        (Point2::new(0.025, 1.55), dir(0.0), 2.975),
+        (Point2::new(0.025, 1.5), dir(0.0), 2.975),
+        (Point2::new(3.0, 0.0), up, 1.5),
+        (Point2::new(3.05, 0.0), up, 1.5),
+    ] {
+        let (t, _) = st.cast(&origin, &dir, 10.0).expect("a hit");
+        assert!((t - want).abs() < 1e-9, "from {origin:?}: {t}");
+    }
 }
 
 fn lidar(beams: u32, fov: f64) -> LidarSpec {

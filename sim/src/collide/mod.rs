@@ -311,23 +311,28 @@ impl MapCells {
         let o = self.origin.inverse_transform_point(origin);
         let d = self.origin.inverse_transform_vector(dir);
         let r = self.resolution;
-        let on_line = |p: f64| (p / r).floor() == p / r;
-        let mut best = self.cast_local(o, d, max);
-        // The walk takes the cells above (right of) the line: those below (left of) it
-        // from a start an ulp across.
-        let across = if d.y == 0.0 && on_line(o.y) {
-            Some(Point2::new(o.x, next_down(o.y)))
+        // On a line to within rounding (a resolution such as 0.05 m is not exact).
+        let on_line = |p: f64| ((p / r) - (p / r).round()).abs() < 1e-9;
+        // Along a line, the walk would take the cells of one side only: both sides, each
+        // from a start moved just across the line (by far less than a cell; the ray's
+        // distances do not change, it is parallel to the line).
+        let nudge = r * 1e-6;
+        let sides = if d.y == 0.0 && on_line(o.y) {
+            let y = (o.y / r).round() * r;
+            Some([Point2::new(o.x, y - nudge), Point2::new(o.x, y + nudge)])
         } else if d.x == 0.0 && on_line(o.x) {
-            Some(Point2::new(next_down(o.x), o.y))
+            let x = (o.x / r).round() * r;
+            Some([Point2::new(x - nudge, o.y), Point2::new(x + nudge, o.y)])
         } else {
             None
         };
-        if let Some(o2) = across {
-            if let Some(t) = self.cast_local(o2, d, max) {
-                best = Some(best.map_or(t, |b| b.min(t)));
-            }
+        match sides {
+            None => self.cast_local(o, d, max),
+            Some(starts) => starts
+                .into_iter()
+                .filter_map(|p| self.cast_local(p, d, max))
+                .reduce(f64::min),
         }
-        best
     }
 
     /// [`MapCells::cast`] in the grid's frame, walking from the cell the ray's start lies in.
@@ -385,17 +390,6 @@ impl MapCells {
             self.origin * Point2::new(0.0, h),
         ])
         .aabb()
-    }
-}
-
-/// The next f64 below a finite `x` (`f64::next_down`, which the workspace's MSRV lacks).
-fn next_down(x: f64) -> f64 {
-    if x > 0.0 {
-        f64::from_bits(x.to_bits() - 1)
-    } else if x < 0.0 {
-        f64::from_bits(x.to_bits() + 1)
-    } else {
-        -f64::from_bits(1)
     }
 }
 
@@ -1108,7 +1102,12 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
         .map(|m| swept(&m.start, &m.end, m.shape.reach()))
         .collect();
     let mut frac = vec![1.0f64; n];
-    let mut touch: Vec<Vec<Touch>> = vec![Vec::new(); n];
+    // What each robot touches, each with the fraction at which the robot stands when it
+    // does: only those at its final fraction are kept (one it would have touched later
+    // in its step, had something else not stopped it first, is not touched).
+    let mut touch: Vec<Vec<(Touch, f64)>> = vec![Vec::new(); n];
+    // Each footprint's smallest width, once (the samples' spacing).
+    let thick: Vec<f64> = movers.iter().map(|m| m.shape.thickness()).collect();
     // 1. Static obstacles, robot by robot (in parallel with feature `parallel`: each
     // robot's answer is its own, so the result is the same on any thread count).
     if let Some(st) = statics.filter(|s| !s.is_empty()) {
@@ -1141,7 +1140,7 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
             if !blocked(0.0).is_empty() {
                 return None;
             }
-            first_contact(m.travel(twist), m.shape.thickness(), blocked)
+            first_contact(m.travel(twist), thick[k], blocked)
         };
         let serial = || {
             let mut near = Vec::new();
@@ -1162,7 +1161,7 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
         for (k, f) in found.into_iter().enumerate() {
             if let Some((s, owners)) = f {
                 frac[k] = s;
-                touch[k].extend(owners.into_iter().map(Touch::Obstacle));
+                touch[k].extend(owners.into_iter().map(|o| (Touch::Obstacle(o), s)));
             }
         }
     }
@@ -1246,18 +1245,21 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
                     changed |= next[k] > 0.0 || next[l] > 0.0;
                     next[k] = 0.0;
                     next[l] = 0.0;
-                    touch[k].push(Touch::Robot(l));
-                    touch[l].push(Touch::Robot(k));
+                    touch[k].push((Touch::Robot(l), 0.0));
+                    touch[l].push((Touch::Robot(k), 0.0));
                 } else {
                     clear[p] = Some((fk, fl));
                 }
                 continue;
             }
-            // Their relative motion over the step (a bound), sampled at half the thinner
-            // footprint, as against an obstacle.
-            let travel = mk.travel(twists[k]) * fk + ml.travel(twists[l]) * fl;
-            let thin = mk.shape.thickness().min(ml.shape.thickness());
-            let hit = |t: f64| -> Vec<u32> {
+            // Their motion up to the later one's fraction, t = u·f_max for u in [0, 1],
+            // sampled at half the thinner footprint as against an obstacle: over u, each
+            // robot moves at most its whole step's travel times f_max.
+            let fmax = fk.max(fl);
+            let travel = (mk.travel(twists[k]) + ml.travel(twists[l])) * fmax;
+            let thin = thick[k].min(thick[l]);
+            let hit = |u: f64| -> Vec<u32> {
+                let t = u * fmax;
                 let a = mk.shape.moved(&mk.at(twists[k], t.min(fk)));
                 let b = ml.shape.moved(&ml.at(twists[l], t.min(fl)));
                 if overlap(&a, &b) {
@@ -1266,18 +1268,21 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
                     Vec::new()
                 }
             };
-            let Some((c, _)) = first_contact(travel, thin, hit) else {
+            let Some((u, _)) = first_contact(travel, thin, hit) else {
                 clear[p] = Some((fk, fl));
                 continue;
             };
+            let c = u * fmax;
             changed = true;
-            touch[k].push(Touch::Robot(l));
-            touch[l].push(Touch::Robot(k));
             if round >= MAX_ROUNDS {
+                touch[k].push((Touch::Robot(l), 0.0));
+                touch[l].push((Touch::Robot(k), 0.0));
                 next[k] = 0.0;
                 next[l] = 0.0;
                 continue;
             }
+            touch[k].push((Touch::Robot(l), c.min(fk)));
+            touch[l].push((Touch::Robot(k), c.min(fl)));
             // Both stop where they meet (one that stopped before then stays put).
             next[k] = next[k].min(c.min(fk));
             next[l] = next[l].min(c.min(fl));
@@ -1290,7 +1295,11 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
     (0..n)
         .filter(|&k| frac[k] < 1.0)
         .map(|k| {
-            let mut t = std::mem::take(&mut touch[k]);
+            let mut t: Vec<Touch> = std::mem::take(&mut touch[k])
+                .into_iter()
+                .filter(|&(_, at)| at <= frac[k])
+                .map(|(t, _)| t)
+                .collect();
             t.sort();
             t.dedup();
             Stop {
