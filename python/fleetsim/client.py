@@ -33,9 +33,10 @@ def zenoh_config(connect: Sequence[str] | None = None, mode: str | None = None,
     conf = zenoh.Config.from_file(config) if config else zenoh.Config()
     if mode is not None or not config:
         conf.insert_json5("mode", json.dumps(mode or "peer"))
-    if connect or not config:
-        conf.insert_json5("connect/endpoints", json.dumps(list(connect or (DEFAULT_ENDPOINT,))))
-    if listen or not config:
+    if connect is not None or not config:
+        endpoints = (DEFAULT_ENDPOINT,) if connect is None else connect
+        conf.insert_json5("connect/endpoints", json.dumps(list(endpoints)))
+    if listen is not None or not config:
         conf.insert_json5("listen/endpoints", json.dumps(list(listen or ())))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(multicast_scouting))
     return conf

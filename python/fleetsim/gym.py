@@ -143,6 +143,8 @@ def _respawn(world: World, placed: list[tuple["_Agent", dict]]) -> None:
     stood, and one refused spawn leaves none half done); each agent's `twist_max` read
     once."""
     ids = [a.id for a, _ in placed]
+    if not ids:
+        return  # (an empty `id` filter would match every robot)
     existing = [r["spec"]["id"] for r in world.robots(id=",".join(ids))]
     if existing:
         world.despawn(*existing)
@@ -342,7 +344,8 @@ class FleetEnv(ParallelEnv):
     def close(self):
         try:
             # Those that exist (a despawn is all or nothing).
-            there = [r["spec"]["id"] for r in self.world.robots(id=",".join(self.possible_agents))]
+            ids = ",".join(self.possible_agents)
+            there = [r["spec"]["id"] for r in self.world.robots(id=ids)] if ids else []
             if there:
                 self.world.despawn(*there)
         except Exception:  # noqa: BLE001 — closing must not fail on a gone server

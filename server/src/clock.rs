@@ -179,6 +179,15 @@ impl Clock {
             .is_none_or(|t| Instant::now().saturating_duration_since(t) >= period)
     }
 
+    /// The next publish tick one publish period from now.
+    pub fn restart_publish_schedule(&mut self) {
+        let now = Instant::now();
+        self.next_publish = Some(
+            now.checked_add(secs(1.0 / self.publish_hz))
+                .unwrap_or_else(far_future),
+        );
+    }
+
     /// How early [`Clock::publish_due`] takes a tick: half a realtime step period; none
     /// in fast mode, whose steps follow each other without a schedule.
     fn publish_slack(&self) -> Duration {

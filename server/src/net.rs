@@ -341,9 +341,9 @@ pub struct Reply {
 struct ReplyCtx {
     json: Encoding,
     slots: Arc<Semaphore>,
-    /// Held while a reply is built: replies are built (encoded) one at a time, so that a
-    /// burst of large ones (`robots` of a big fleet) takes one core at most, never the
-    /// stepping's.
+    /// Held while a reply of [`Reply::send_with`] is built: those replies (`robots` of a
+    /// big fleet, a big `map`) are encoded one at a time, so that a burst of them takes
+    /// one core at most, never the stepping's; replies already made do not wait.
     building: Mutex<()>,
     shared: Arc<Shared>,
     runtime: tokio::runtime::Handle,
@@ -364,7 +364,14 @@ impl Reply {
     /// Reply with the JSON payload `make` builds, on the reply's own thread: a large
     /// reply (`robots` of a large fleet, a big `map`) is encoded off the server task.
     pub fn send_with(self, make: impl FnOnce() -> Vec<u8> + Send + 'static) {
-        self.send_made(move || Ok(make()), None);
+        let ctx = self.ctx.clone();
+        self.send_made(
+            move || {
+                let _one = lock(&ctx.building);
+                Ok(make())
+            },
+            None,
+        );
     }
 
     fn send_made(
@@ -385,11 +392,7 @@ impl Reply {
                 return;
             };
             let json = ctx.json.clone();
-            let made = {
-                let _one = lock(&ctx.building);
-                make()
-            };
-            let sent = match made {
+            let sent = match make() {
                 Ok(bytes) => query
                     .reply(key, bytes)
                     .encoding(encoding.map_or(json, Encoding::from))
@@ -662,9 +665,11 @@ impl Net {
                     // lockstep world may not publish for a while: they stop being seen
                     // (obstacles, lidar returns) now.
                     if !d.removed.is_empty() {
+                        let gone: std::collections::HashSet<&str> =
+                            d.removed.iter().map(String::as_str).collect();
                         let mut f = lock(&sh.foreign);
                         if let Some(robots) = f.frames.get_mut(&d.server) {
-                            robots.retain(|(id, _)| !d.removed.contains(id));
+                            robots.retain(|(id, _)| !gone.contains(id.as_str()));
                             f.version += 1;
                         }
                     }

@@ -32,11 +32,19 @@ impl Server {
         let stopping = self.stopping.clone();
         let stopped = std::sync::Arc::new(tokio::sync::Notify::new());
         let wake = stopped.clone();
-        tokio::spawn(async move {
+        let watch = tokio::spawn(async move {
             shutdown.await;
             stopping.store(true, std::sync::atomic::Ordering::SeqCst);
             wake.notify_one();
         });
+        // Not left behind when the loop ends otherwise (its request channel closed).
+        struct Abort(tokio::task::JoinHandle<()>);
+        impl Drop for Abort {
+            fn drop(&mut self) {
+                self.0.abort();
+            }
+        }
+        let _watch = Abort(watch);
         let shutdown = stopped.notified();
         tokio::pin!(shutdown);
         loop {
@@ -89,13 +97,17 @@ impl Server {
         // more than a step period: the steps come first, the next tick publishes. But
         // never for a whole publish period: a step rate near the timer's resolution
         // keeps the loop a little behind for good.
-        let catching_up = self.clock.behind()
-            && self.publish_cost > self.clock.step_period()
-            && !self.clock.publish_overdue();
-        if self.clock.publish_due() && !catching_up {
+        let slow = self.clock.behind() && self.publish_cost > self.clock.step_period();
+        let overdue = self.clock.publish_overdue();
+        if self.clock.publish_due() && !(slow && !overdue) {
             let t0 = Instant::now();
             self.publish();
             self.publish_cost = t0.elapsed();
+            // A tick taken only because it was overdue restarts the schedule from now:
+            // else every catch-up step would be overdue in turn and publish.
+            if slow {
+                self.clock.restart_publish_schedule();
+            }
         }
     }
 

@@ -607,7 +607,7 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
                 if let Some(Ok(ev)) = ev {
                     if ev.kind == EventKind::Despawned {
                         for id in &ev.robots {
-                            logger.forget(id)?;
+                            logger.forget(id, ev.time)?;
                             latest_scans.retain(|(robot, _), _| robot != id);
                         }
                     }

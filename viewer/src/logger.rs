@@ -90,6 +90,8 @@ pub struct Logger {
     drawn: std::collections::BTreeSet<DriveKind>,
     /// Whether scans were drawn last (cleared when none are left).
     scanned: bool,
+    /// The ids of the robots the last frame drew.
+    drawn_ids: std::collections::HashSet<String>,
 }
 
 /// A server whose frames stop for this long (wall clock) is taken to be gone: its robots
@@ -117,14 +119,13 @@ impl Logger {
             latest: BTreeMap::new(),
             drawn: std::collections::BTreeSet::new(),
             scanned: false,
+            drawn_ids: std::collections::HashSet::new(),
         }
     }
 
     /// Whether the robots drawn include `id` (from some server's latest frame).
     pub fn draws(&self, id: &str) -> bool {
-        self.latest
-            .values()
-            .any(|(rs, _)| rs.iter().any(|r| r.id == id))
+        self.drawn_ids.contains(id)
     }
 
     pub fn recording(&self) -> &RecordingStream {
@@ -160,9 +161,12 @@ impl Logger {
             .collect()
     }
 
-    /// A robot despawned: its spec forgotten and its odometry estimate cleared from the
-    /// world view (its drawing leaves with its server's next frame).
-    pub fn forget(&mut self, id: &str) -> anyhow::Result<()> {
+    /// A robot despawned at sim time `time`: its spec forgotten and its odometry
+    /// estimate cleared from the world view then (its drawing leaves with its server's
+    /// next frame).
+    pub fn forget(&mut self, id: &str, time: f64) -> anyhow::Result<()> {
+        self.rec.set_duration_secs("sim_time", time);
+        self.rec.disable_timeline("tick");
         self.specs.remove(id);
         self.odom_trailed.remove(id);
         self.rec
@@ -236,6 +240,7 @@ impl Logger {
             .insert(frame.server.clone(), (frame.robots.clone(), now));
         let world: Vec<&fleetsim_proto::RobotState> =
             self.latest.values().flat_map(|(rs, _)| rs).collect();
+        self.drawn_ids = world.iter().map(|r| r.id.clone()).collect();
         let stalled: Vec<[f32; 2]> = world
             .iter()
             .filter(|r| r.stalled)
