@@ -99,7 +99,7 @@ impl Server {
         // keeps the loop a little behind for good.
         let slow = self.clock.behind() && self.publish_cost > self.clock.step_period();
         let overdue = self.clock.publish_overdue();
-        if self.clock.publish_due() && !(slow && !overdue) {
+        if self.clock.publish_due() && (!slow || overdue) {
             let t0 = Instant::now();
             self.publish();
             self.publish_cost = t0.elapsed();
