@@ -638,3 +638,31 @@ fn a_robot_stopped_early_by_a_wall_still_meets_a_robot_in_between() {
     assert_eq!(sk.contacts, ["l"]);
     assert!(sl.stalled && sl.contacts == ["k"], "{sl:?}");
 }
+
+/// A footprint far larger than the placement hash's cells (a 400 m disc: some 500,000
+/// cells) is kept apart from the hash, and still blocks: a robot spawned inside it, and
+/// another such disc over it, are refused as `occupied`, naming it.
+#[test]
+fn a_huge_footprint_is_placed_and_blocks() {
+    let mut world = World::new();
+    world.set_collisions(Some(Collisions::Stop));
+    let huge = |id: &str, x: f64| {
+        let mut s = disc(id, x, 0.0, 0.0);
+        s.footprint = Some(Footprint::Circle {
+            radius: 400.0,
+            offset: [0.0, 0.0],
+        });
+        s
+    };
+    world
+        .spawn(vec![huge("big", 0.0)], 0.0, 0.0)
+        .expect("a huge robot");
+    for spec in [disc("inside", 100.0, 50.0, 0.0), huge("other", 700.0)] {
+        let e = world.spawn(vec![spec], 0.0, 0.0).expect_err("occupied");
+        assert_eq!(e.code, ErrorCode::Occupied, "{e}");
+        assert!(e.message.contains("\"big\""), "{e}");
+    }
+    world
+        .spawn(vec![disc("outside", 500.0, 0.0, 0.0)], 0.0, 0.0)
+        .expect("free beyond it");
+}

@@ -1354,6 +1354,21 @@ pub struct Placer<'a> {
     statics: Option<&'a Static>,
     placed: Vec<(Shape, String)>,
     hash: HashMap<(i64, i64), Vec<usize>, CellHash>,
+    /// Placed shapes too large for the hash (more than [`PLACER_SPAN`] cells), checked
+    /// against every new shape.
+    big: Vec<usize>,
+}
+
+/// Most cells of [`Placer`]'s hash one shape is listed under; a larger one is kept apart
+/// (a footprint may be up to 1 km across: a million cells).
+const PLACER_SPAN: i64 = 256;
+
+/// The cells of the hash a box covers, or `None` past [`PLACER_SPAN`].
+fn placer_cells(b: &Aabb) -> Option<((i64, i64), (i64, i64))> {
+    let (x0, y0) = cell_of(b.min, PLACER_CELL);
+    let (x1, y1) = cell_of(b.max, PLACER_CELL);
+    let n = (x1 - x0 + 1).saturating_mul(y1 - y0 + 1);
+    (n <= PLACER_SPAN).then_some(((x0, y0), (x1, y1)))
 }
 
 /// The cell of [`Placer`]'s hash (m): about a robot's size, so that a dense fleet puts few
@@ -1366,6 +1381,7 @@ impl<'a> Placer<'a> {
             statics,
             placed: Vec::new(),
             hash: HashMap::default(),
+            big: Vec::new(),
         }
     }
 
@@ -1378,15 +1394,19 @@ impl<'a> Placer<'a> {
             }
         }
         let b = shape.aabb();
-        let (x0, y0) = cell_of(b.min, PLACER_CELL);
-        let (x1, y1) = cell_of(b.max, PLACER_CELL);
-        let mut near: Vec<usize> = Vec::new();
-        for x in x0..=x1 {
-            for y in y0..=y1 {
-                if let Some(v) = self.hash.get(&(x, y)) {
-                    near.extend_from_slice(v);
+        let mut near: Vec<usize> = self.big.clone();
+        match placer_cells(&b) {
+            Some(((x0, y0), (x1, y1))) => {
+                for x in x0..=x1 {
+                    for y in y0..=y1 {
+                        if let Some(v) = self.hash.get(&(x, y)) {
+                            near.extend_from_slice(v);
+                        }
+                    }
                 }
             }
+            // A shape larger than the hash is worth: every placed one (rare).
+            None => near.extend(0..self.placed.len()),
         }
         near.sort_unstable();
         near.dedup();
@@ -1397,13 +1417,15 @@ impl<'a> Placer<'a> {
 
     /// Place `shape` (world frame) under `name`.
     pub fn put(&mut self, shape: Shape, name: String) {
-        let b = shape.aabb();
-        let (x0, y0) = cell_of(b.min, PLACER_CELL);
-        let (x1, y1) = cell_of(b.max, PLACER_CELL);
-        for x in x0..=x1 {
-            for y in y0..=y1 {
-                self.hash.entry((x, y)).or_default().push(self.placed.len());
+        match placer_cells(&shape.aabb()) {
+            Some(((x0, y0), (x1, y1))) => {
+                for x in x0..=x1 {
+                    for y in y0..=y1 {
+                        self.hash.entry((x, y)).or_default().push(self.placed.len());
+                    }
+                }
             }
+            None => self.big.push(self.placed.len()),
         }
         self.placed.push((shape, name));
     }
