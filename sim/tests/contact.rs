@@ -128,66 +128,61 @@ fn the_encoders_count_the_contact_step_up_to_the_contact_only() {
     assert!(world.state("r").expect("robot").stalled);
 }
 
-#[test]
-fn two_robots_head_on_stop_touching() {
+/// Discs `a` at the origin facing +x and `b` at x = `apart` facing it, contact on,
+/// driven at each other at `va` and `vb`.
+fn head_on(apart: f64, va: f64, vb: f64) -> World {
     let mut world = World::new();
     world.set_collisions(Some(Collisions::Stop));
     world
         .spawn(
             vec![
                 disc("a", 0.0, 0.0, 0.0),
-                disc("b", 4.0, 0.0, std::f64::consts::PI),
+                disc("b", apart, 0.0, std::f64::consts::PI),
             ],
             0.0,
             0.0,
         )
         .expect("spawn");
-    forward(&mut world, "a", 0.5);
-    forward(&mut world, "b", 0.3);
-    until_stalled(&mut world, "a", 10_000);
-    let (xa, xb) = (x_of(&world, "a"), x_of(&world, "b"));
+    forward(&mut world, "a", va);
+    forward(&mut world, "b", vb);
+    world
+}
+
+/// `a` and `b` stand touching (within 1 mm), both stalled, each naming the other;
+/// where `a` stands.
+fn assert_met(world: &World) -> f64 {
+    let (xa, xb) = (x_of(world, "a"), x_of(world, "b"));
     let gap = xb - xa - 2.0 * R;
-    assert!((0.0..1e-3).contains(&gap), "gap {gap}");
+    assert!(
+        (0.0..1e-3).contains(&gap),
+        "a at {xa}, b at {xb}: gap {gap}"
+    );
+    let (sa, sb) = (world.state("a").expect("a"), world.state("b").expect("b"));
+    assert!(sa.stalled && sb.stalled, "{sa:?} {sb:?}");
+    assert_eq!(sa.contacts, ["b"]);
+    assert_eq!(sb.contacts, ["a"]);
+    xa
+}
+
+#[test]
+fn two_robots_head_on_stop_touching() {
+    let mut world = head_on(4.0, 0.5, 0.3);
+    until_stalled(&mut world, "a", 10_000);
+    let xa = assert_met(&world);
     // They met where the closed form says: a covers 0.5/0.8 of the free distance.
     let free = 4.0 - 2.0 * R;
     assert!((xa - free * 0.5 / 0.8).abs() < 1e-3, "a at {xa}");
-    let (sa, sb) = (world.state("a").expect("a"), world.state("b").expect("b"));
-    assert!(sa.stalled && sb.stalled);
-    assert_eq!(sa.contacts, ["b"]);
-    assert_eq!(sb.contacts, ["a"]);
 }
 
 /// Two robots whose step would take each through the other, their end poses apart
 /// (each ends where the other began): they meet half-way, touching, both stalled.
 #[test]
 fn robots_that_would_pass_through_each_other_within_a_step_meet() {
-    let mut world = World::new();
-    world.set_collisions(Some(Collisions::Stop));
-    world
-        .spawn(
-            vec![
-                disc("a", 0.0, 0.0, 0.0),
-                disc("b", 1.0, 0.0, std::f64::consts::PI),
-            ],
-            0.0,
-            0.0,
-        )
-        .expect("spawn");
-    forward(&mut world, "a", 1.0);
-    forward(&mut world, "b", 1.0);
+    let mut world = head_on(1.0, 1.0, 1.0);
     // One step of 1 s: 1 m each, a to x = 1 and b to x = 0 had nothing stopped them.
     world.step(1.0);
-    let (xa, xb) = (x_of(&world, "a"), x_of(&world, "b"));
-    let gap = xb - xa - 2.0 * R;
-    assert!(
-        (0.0..1e-3).contains(&gap),
-        "a at {xa}, b at {xb}: gap {gap}"
-    );
+    let xa = assert_met(&world);
     assert!((xa - (0.5 - R)).abs() < 1e-3, "a at {xa}");
-    let (sa, sb) = (world.state("a").expect("a"), world.state("b").expect("b"));
-    assert!(sa.stalled && sb.stalled, "{sa:?} {sb:?}");
-    assert_eq!(sa.contacts, ["b"]);
-    assert_eq!(sb.contacts, ["a"]);
 }
 
 /// A robot stopped by its turn (turning in place into a wall, its default box
