@@ -1061,7 +1061,7 @@ impl Mover<'_> {
     /// than [`STILL`]. (A pose rounded again by a step that did not move it, an ulp or
     /// so, did not move it.)
     pub fn moves(&self) -> bool {
-        self.travel(self.twist()) > STILL
+        self.start != self.end && self.travel(self.twist()) > STILL
     }
 
     /// How far any point of the footprint travels over the whole step (a bound).
