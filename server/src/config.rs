@@ -247,6 +247,14 @@ pub enum ConfigError {
     Io { path: String, error: std::io::Error },
     #[error("{0}")]
     Toml(toml::de::Error),
+    /// A value of the wrong type or shape in a table whose error names only the table
+    /// (an `[[obstacle]]`, or a `drive`, `footprint`, `layout` or `sensors` table): the
+    /// field found by [`field_at_fault`].
+    #[error("{error}in `{field}`")]
+    Field {
+        error: toml::de::Error,
+        field: String,
+    },
     #[error("{}{place}: {error}", line.map(|l| format!("line {l}: ")).unwrap_or_default())]
     Invalid {
         line: Option<usize>,
@@ -284,7 +292,7 @@ impl Config {
     /// [`Config::parse`] for a config in directory `dir`: a relative `[map] yaml` is
     /// read from there (without one, from the current directory).
     pub fn parse_at(text: &str, dir: Option<&Path>) -> Result<Config, ConfigError> {
-        let mut config: Config = toml::from_str(text)?;
+        let mut config: Config = toml::from_str(text).map_err(|e| name_the_field(text, e))?;
         // The same text again, keeping where each table is: it parsed once, so it does
         // again; no spans only means no line numbers.
         let spans: Spans = toml::from_str(text).unwrap_or_default();
@@ -583,6 +591,78 @@ impl FleetConfig {
     }
 }
 
+/// `error` with the field at fault named, where its span covers a whole table that
+/// serde's tagged enums read as one value (their errors lose the field).
+fn name_the_field(text: &str, error: toml::de::Error) -> ConfigError {
+    let (Some(at), Ok(spans)) = (error.span(), toml::from_str::<Spans>(text)) else {
+        return ConfigError::Toml(error);
+    };
+    let within = |s: &toml::Spanned<toml::Value>| s.span().contains(&at.start);
+    let field = if let Some(o) = spans.obstacle.iter().find(|s| within(s)) {
+        field_at_fault::<fleetsim_proto::geometry::Obstacle>(o.get_ref())
+    } else if let Some(t) = spans.robot.iter().chain(&spans.fleet).find(|s| within(s)) {
+        let t = t.get_ref();
+        let part = |key: &'static str| t.get(key).map(|v| (key, v));
+        [
+            part("drive")
+                .and_then(|(k, v)| Some(format!("{k}.{}", field_at_fault::<DriveSpec>(v)?))),
+            part("footprint").and_then(|(k, v)| {
+                Some(format!(
+                    "{k}.{}",
+                    field_at_fault::<fleetsim_proto::geometry::Footprint>(v)?
+                ))
+            }),
+            part("layout").and_then(|(k, v)| Some(format!("{k}.{}", field_at_fault::<Layout>(v)?))),
+            part("sensors").and_then(|(k, v)| {
+                v.as_array()?.iter().enumerate().find_map(|(i, s)| {
+                    Some(format!(
+                        "{k}[{i}].{}",
+                        field_at_fault::<fleetsim_proto::sensor::SensorSpec>(s)?
+                    ))
+                })
+            }),
+        ]
+        .into_iter()
+        .flatten()
+        .next()
+    } else {
+        None
+    };
+    match field {
+        Some(field) => ConfigError::Field { error, field },
+        None => ConfigError::Toml(error),
+    }
+}
+
+/// The field of table `v` that keeps it from reading as a `T`: the first key whose
+/// removal changes the error (to a missing field, another error, or none), with the
+/// first point of a list of points that is not two numbers (`points[3]`); `None` if `v`
+/// reads, or no one key is at fault.
+fn field_at_fault<T: serde::de::DeserializeOwned>(v: &toml::Value) -> Option<String> {
+    let table = v.as_table()?;
+    let first = v.clone().try_into::<T>().err()?.to_string();
+    let key = table.keys().filter(|k| *k != "type").find(|k| {
+        let mut rest = table.clone();
+        rest.remove(*k);
+        toml::Value::Table(rest)
+            .try_into::<T>()
+            .err()
+            .is_none_or(|e| e.to_string() != first)
+    })?;
+    let point = |p: &toml::Value| {
+        p.as_array()
+            .is_some_and(|xy| xy.len() == 2 && xy.iter().all(|x| x.is_float() || x.is_integer()))
+    };
+    let at = table[key]
+        .as_array()
+        .filter(|items| items.iter().any(|p| p.is_array()))
+        .and_then(|items| items.iter().position(|p| !point(p)));
+    Some(match at {
+        Some(i) => format!("{key}[{i}]"),
+        None => key.clone(),
+    })
+}
+
 /// Where the tables of a config are in its text.
 #[derive(Debug, Default, Deserialize)]
 struct Spans {
@@ -660,6 +740,41 @@ mod tests {
             .to_string();
         assert!(unknown.contains("line 2"), "{unknown}");
         assert!(unknown.contains("nmae"), "{unknown}");
+    }
+
+    /// A value of the wrong type or shape inside a table that serde reads whole (an
+    /// obstacle, an inline drive or layout): the error names the field, and the point.
+    #[test]
+    fn a_wrong_type_in_a_tagged_table_names_its_field() {
+        let head = "[world]\nname = \"w\"\n\n";
+        let robot = |drive: &str| format!("[[robot]]\nid = \"r\"\ndrive = {{ {drive} }}\n");
+        for (table, field, line) in [
+            (
+                "[[obstacle]]\ntype = \"polyline\"\npoints = [[0.0, 0.0], [1.0, 0.0], [1.0, \"2.0\"], [0.0, 3.0]]\n".to_string(),
+                "in `points[2]`",
+                4,
+            ),
+            (
+                "[[obstacle]]\ntype = \"box\"\ncenter = [0.0, 0.0]\nsize = [1.0, 1.0, 1.0]\n".to_string(),
+                "in `size`",
+                4,
+            ),
+            (
+                "[[obstacle]]\ntype = \"circle\"\ncenter = [0.0, 0.0]\nradius = \"0.5\"\n".to_string(),
+                "in `radius`",
+                4,
+            ),
+            (
+                robot("type = \"differential\", wheel_separation = \"0.4\", wheel_radius = 0.05"),
+                "in `drive.wheel_separation`",
+                6,
+            ),
+        ] {
+            let e = Config::parse(&format!("{head}{table}"))
+                .expect_err(field)
+                .to_string();
+            assert!(e.contains(&format!("line {line}")) && e.ends_with(field), "{e}");
+        }
     }
 
     #[test]
