@@ -1,6 +1,6 @@
 //! The `fleetsim-rerun` binary: arguments, the optional demo, the logging loop.
 
-use crate::logger::{due, Logger, Options};
+use crate::logger::{due, Logger, Options, SERVER_GONE};
 use anyhow::Context;
 use clap::{CommandFactory, FromArgMatches, Parser};
 use fleetsim_client::{Client, World, ZenohArgs, ZenohSettings};
@@ -57,11 +57,11 @@ pub struct Args {
     pub frames: Option<u64>,
     /// With `--serve` (and the demo's web viewer): the web viewer's HTTP port (on
     /// `--bind`, 127.0.0.1).
-    #[arg(long, default_value_t = 9090)]
+    #[arg(long, default_value_t = 9090, value_parser = clap::value_parser!(u16).range(1..))]
     pub web_port: u16,
     /// With `--serve` (and the demo's web viewer): the port of the gRPC server the web
     /// viewer reads from (on `--bind`, 127.0.0.1).
-    #[arg(long, default_value_t = 9876)]
+    #[arg(long, default_value_t = 9876, value_parser = clap::value_parser!(u16).range(1..))]
     pub grpc_port: u16,
     /// `--serve` (taken from rerun's options): serve the web viewer on loopback.
     #[arg(skip)]
@@ -73,6 +73,9 @@ pub struct Args {
     /// rerun's other output options, as parsed ([`parse_with`]).
     #[arg(skip)]
     pub out: Output,
+    /// Nothing answered at the `--connect` URL when the recording began.
+    #[arg(skip)]
+    pub unanswered: bool,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
     #[command(flatten)]
@@ -178,6 +181,14 @@ impl Args {
         }
         let out = &self.out;
         if let Some(url) = &out.connect {
+            if let Some(addr) = grpc_addr(url).filter(|a| !answers(*a, CONNECT_CHECK)) {
+                self.unanswered = true;
+                tracing::warn!(
+                    "no rerun viewer answers at {url} ({addr}) yet: the rows wait for one \
+                     (and at the end, {} s at most)",
+                    VIEWER_FLUSH.as_secs()
+                );
+            }
             return builder
                 .connect_grpc_opts(url.clone())
                 .with_context(|| format!("connecting to the rerun viewer at {url}"));
@@ -218,14 +229,23 @@ impl Args {
                 .map_err(|e| anyhow::anyhow!("--server-memory-limit: {e}"))?,
             ..Default::default()
         };
-        // rerun's gRPC server binds on a thread of its own and only logs a failure to:
-        // a port already taken is found here, as an error, before it is handed over.
-        std::net::TcpListener::bind((out.bind.as_str(), self.grpc_port)).with_context(|| {
-            format!(
-                "serving rerun's gRPC proxy on {}:{} (--grpc-port)",
-                out.bind, self.grpc_port
-            )
-        })?;
+        // rerun's servers bind on threads of their own and only log a failure to: a port
+        // already taken is found here, as an error, before it is handed over (the two
+        // ports must differ: each server would take the other's for free here).
+        if self.web_port == self.grpc_port {
+            anyhow::bail!(
+                "--web-port and --grpc-port are both {}: the web viewer and the gRPC proxy \
+                 need a port each",
+                self.web_port
+            );
+        }
+        for (port, what) in [
+            (self.grpc_port, "rerun's gRPC proxy (--grpc-port)"),
+            (self.web_port, "the web viewer (--web-port)"),
+        ] {
+            std::net::TcpListener::bind((out.bind.as_str(), port))
+                .with_context(|| format!("serving {what} on {}:{port}", out.bind))?;
+        }
         let rec = builder
             .serve_grpc_opts(&out.bind, self.grpc_port, options)
             .context("serving rerun's gRPC proxy")?;
@@ -275,6 +295,18 @@ const BEHIND_WARNING: Duration = Duration::from_secs(10);
 /// How long a spawned viewer has to answer on its port before the web viewer is served
 /// instead (one without a display exits at once).
 pub const VIEWER_START: Duration = Duration::from_secs(8);
+
+/// How long `--connect` looks for a viewer at its URL before it warns that none answers.
+const CONNECT_CHECK: Duration = Duration::from_secs(1);
+
+/// The socket address of a viewer URL (`rerun+http://127.0.0.1:9876/proxy`), if it
+/// names one.
+fn grpc_addr(url: &str) -> Option<std::net::SocketAddr> {
+    use std::net::ToSocketAddrs;
+    let rest = url.split_once("://").map_or(url, |(_, r)| r);
+    let host = rest.split('/').next()?;
+    host.to_socket_addrs().ok()?.next()
+}
 
 /// Whether something accepts connections on `addr` within `within`.
 fn answers(addr: std::net::SocketAddr, within: Duration) -> bool {
@@ -348,6 +380,20 @@ pub fn parse_with(mut argv: Vec<OsString>, viewer: bool) -> anyhow::Result<Args>
             .filter_map(|a| a.to_str())
             .any(|a| a == flag || a.starts_with(&format!("{flag}=")))
     };
+    if has(&argv, "--demo") && ["-e", "--zenoh-connect"].iter().any(|f| has(&argv, f)) {
+        anyhow::bail!(
+            "--demo runs its own server and logs it: -e/--zenoh-connect names another \
+             (log a running server without --demo)"
+        );
+    }
+    let saves = argv
+        .iter()
+        .filter_map(|a| a.to_str())
+        .filter(|a| *a == "--save" || a.starts_with("--save="))
+        .count();
+    if saves > 1 {
+        anyhow::bail!("--save is given {saves} times: the recording goes to one file");
+    }
     if has(&argv, "--demo") && !OUTPUT_FLAGS.iter().any(|f| has(&argv, f)) && !viewer {
         eprintln!(
             "no `rerun` viewer on PATH: serving the web viewer instead \
@@ -387,12 +433,6 @@ pub fn parse_with(mut argv: Vec<OsString>, viewer: bool) -> anyhow::Result<Args>
         anyhow::bail!(
             "{}: the recording goes to one output; give one of them",
             outputs.join(" and ")
-        );
-    }
-    if has(&argv, "--demo") && ["-e", "--zenoh-connect"].iter().any(|f| has(&argv, f)) {
-        anyhow::bail!(
-            "--demo runs its own server and logs it: -e/--zenoh-connect names another \
-             (log a running server without --demo)"
         );
     }
     // `--help`, `--version` and usage errors print and exit as clap's own do.
@@ -455,16 +495,10 @@ async fn log_maps(
 pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
     let run_for = args.run_for()?;
     tokio::pin!(shutdown);
-    let rec = args.recording()?;
-    // `--duration` counts wall seconds from here (a viewer to log to), the wait for a
-    // server included.
-    let until = run_for.map(|d| tokio::time::Instant::now() + d);
-    let mut logger = Logger::new(rec, args.options());
-    logger.log_layout()?;
-    logger.add_specs(std::iter::empty());
-
     // The demo server, in this process: started (its listeners bound, an error here if
-    // they cannot be) before anything connects to it.
+    // they cannot be) before anything connects to it, and before the viewer's ports are
+    // taken (one of its own ports among them is then an error of the viewer's, before
+    // any page is printed).
     let (stop_server, server) = if args.demo {
         let mut config = fleetsim_server::Config::embedded()?;
         config.world.name = args.world.clone();
@@ -483,6 +517,14 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
     } else {
         (None, None)
     };
+    let rec = args.recording()?;
+    // `--duration` counts wall seconds from here (a viewer to log to), the wait for a
+    // server included.
+    let until = run_for.map(|d| tokio::time::Instant::now() + d);
+    let mut logger = Logger::new(rec, args.options());
+    logger.log_layout()?;
+    logger.add_specs(std::iter::empty());
+
     let settings = match &stop_server {
         Some((_, endpoints)) => ZenohSettings {
             connect: endpoints.clone(),
@@ -541,6 +583,9 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
     let mut last_logged: BTreeMap<String, f64> = BTreeMap::new();
     // Frames dropped to catch up, as of the last warning, and when that was.
     let (mut warned_skipped, mut warned_at) = (0, std::time::Instant::now());
+    // Between frames, servers whose frames stopped are let go (the last one's too).
+    let mut expiry = tokio::time::interval(Duration::from_millis(500));
+    expiry.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
         if stopped {
             break;
@@ -585,6 +630,21 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
                     break;
                 }
             }
+            _ = expiry.tick() => {
+                for server in logger.expire()? {
+                    // Its map is asked again if it comes back.
+                    mapped.remove(&server);
+                    args.say(format_args!(
+                        "fleetsim-rerun: server {server:?} sent no frame for {} s: its robots \
+                         are no longer drawn",
+                        SERVER_GONE.as_secs()
+                    ));
+                }
+                if latest_scans.keys().any(|(robot, _)| !logger.draws(robot)) {
+                    latest_scans.retain(|(robot, _), _| logger.draws(robot));
+                    logger.log_scans(&latest_scans)?;
+                }
+            }
             odom = odometry.next() => {
                 let Some(Ok(o)) = odom else { continue };
                 if !glob(&args.robots, &o.id) || odom_in_frames.contains(&o.id) {
@@ -626,6 +686,7 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
     }
     // A file or a connected viewer gets every row; served rows wait for a viewer to take
     // them, and one that has gone away takes none: the wait is bounded there.
+    let mut undelivered = false;
     let flushed = if args.serve {
         logger.recording().flush_with_timeout(SERVE_FLUSH)
     } else if args.live() {
@@ -636,6 +697,8 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
     match flushed {
         Ok(()) => {}
         Err(rerun::sink::SinkFlushError::Timeout) if args.serve => {}
+        // No viewer ever answered at the URL: nothing was shown, an error.
+        Err(rerun::sink::SinkFlushError::Timeout) if args.unanswered => undelivered = true,
         Err(rerun::sink::SinkFlushError::Timeout) => {
             tracing::warn!(
                 "the rerun viewer took no rows for {VIEWER_FLUSH:?}: gave up on the rest"
@@ -667,6 +730,13 @@ pub async fn run(mut args: Args, shutdown: impl Future<Output = ()>) -> anyhow::
     } else {
         drop(logger);
     }
+    if undelivered {
+        anyhow::bail!(
+            "no rerun viewer took the recording: none answered at the --connect URL, and \
+             none took rows for {} s at the end",
+            VIEWER_FLUSH.as_secs()
+        );
+    }
     Ok(())
 }
 
@@ -684,7 +754,7 @@ async fn wait_for_robots(
             Ok(infos) => return Ok(infos.into_iter().map(|i| i.spec).collect()),
             Err(e) if tokio::time::Instant::now() >= deadline => {
                 return Err(e).context(format!(
-                    "no fleetsim server answered under {}/ within {:.1} s",
+                    "gave up waiting for a fleetsim server under {}/ after {:.1} s",
                     world.keys().prefix(),
                     start.elapsed().as_secs_f64()
                 ))
@@ -804,6 +874,33 @@ mod tests {
         assert!(e.contains("one output"), "{e}");
         let e = refused(&["fleetsim-rerun", "--demo", "-e", "tcp/127.0.0.1:7447"]);
         assert!(e.contains("runs its own server"), "{e}");
+        let e = refused(&["fleetsim-rerun", "--save", "a.rrd", "--save=b.rrd"]);
+        assert!(e.contains("--save is given 2 times"), "{e}");
+    }
+
+    /// The served viewer's ports: each given (0 would be any port, and the page printed
+    /// would name none), and two of them; the page names them; a viewer URL's address.
+    #[test]
+    fn the_served_viewer_needs_two_ports_of_its_own() {
+        for flag in ["--web-port", "--grpc-port"] {
+            let e = command()
+                .try_get_matches_from(["fleetsim-rerun", flag, "0"])
+                .expect_err(flag);
+            assert!(e.to_string().contains("0"), "{flag}: {e}");
+        }
+        let mut same = args(&["--serve", "--web-port", "18991", "--grpc-port", "18991"], true);
+        let e = same.recording().map(|_| ()).expect_err("one port for both");
+        assert!(e.to_string().contains("need a port each"), "{e}");
+        let two = args(&["--serve", "--web-port", "18991", "--grpc-port", "18992"], true);
+        assert_eq!(
+            two.web_url(),
+            "http://127.0.0.1:18991/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A18992%2Fproxy"
+        );
+        assert_eq!(
+            grpc_addr("rerun+http://127.0.0.1:9876/proxy"),
+            Some(std::net::SocketAddr::from(([127, 0, 0, 1], 9876)))
+        );
+        assert_eq!(grpc_addr("rerun+http://no port here/proxy"), None);
     }
 
     #[test]

@@ -233,11 +233,47 @@ impl Logger {
     /// its odometry.
     pub fn log_frame(&mut self, frame: &Frame) -> anyhow::Result<()> {
         self.time(frame);
-        let now = std::time::Instant::now();
-        self.latest
-            .retain(|s, (_, at)| *s == frame.server || now.duration_since(*at) < SERVER_GONE);
-        self.latest
-            .insert(frame.server.clone(), (frame.robots.clone(), now));
+        self.latest.insert(
+            frame.server.clone(),
+            (frame.robots.clone(), std::time::Instant::now()),
+        );
+        self.draw_world()?;
+        let trail = self.opts.trail > 0.0
+            && due(self.trailed, frame.time, self.interval(frame.robots.len()));
+        if trail {
+            self.trailed = Some(frame.time);
+        }
+        self.log_trails(frame, trail)?;
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// Drop the servers whose frames stopped [`SERVER_GONE`] ago, and draw the world
+    /// without their robots (at the last frame's time): the servers dropped, by name.
+    /// Called between frames, so that the last server's going is drawn too.
+    pub fn expire(&mut self) -> anyhow::Result<Vec<String>> {
+        self.expire_at(std::time::Instant::now())
+    }
+
+    /// [`Logger::expire`] as of `now`.
+    pub fn expire_at(&mut self, now: std::time::Instant) -> anyhow::Result<Vec<String>> {
+        let gone: Vec<String> = self
+            .latest
+            .iter()
+            .filter(|(_, (_, at))| now.duration_since(*at) >= SERVER_GONE)
+            .map(|(s, _)| s.clone())
+            .collect();
+        if !gone.is_empty() {
+            self.latest.retain(|s, _| !gone.contains(s));
+            self.draw_world()?;
+        }
+        Ok(gone)
+    }
+
+    /// Draw the robots of every server's latest frame: the stalled ones marked, each
+    /// drive type's bodies, wheels and headings, and a clear for a drive type none of
+    /// them has any more.
+    fn draw_world(&mut self) -> anyhow::Result<()> {
         let world: Vec<&fleetsim_proto::RobotState> =
             self.latest.values().flat_map(|(rs, _)| rs).collect();
         self.drawn_ids = world.iter().map(|r| r.id.clone()).collect();
@@ -252,11 +288,6 @@ impl Logger {
                 .with_colors([rerun::Color::from_rgb(229, 57, 53)])
                 .with_radii([0.12]),
         )?;
-        let trail = self.opts.trail > 0.0
-            && due(self.trailed, frame.time, self.interval(frame.robots.len()));
-        if trail {
-            self.trailed = Some(frame.time);
-        }
         let mut by_kind: BTreeMap<DriveKind, Vec<&fleetsim_proto::RobotState>> = BTreeMap::new();
         for r in &world {
             by_kind.entry(r.drive.kind()).or_default().push(r);
@@ -318,6 +349,12 @@ impl Logger {
                     .with_colors([color]),
             )?;
         }
+        Ok(())
+    }
+
+    /// This frame's robots' trail points (when `trail`), its odometry, and its plotted
+    /// robots' time series.
+    fn log_trails(&mut self, frame: &Frame, trail: bool) -> anyhow::Result<()> {
         // Trail points of this frame's robots only: the other servers' log their own.
         if trail {
             let mut own: BTreeMap<DriveKind, Vec<[f32; 2]>> = BTreeMap::new();
@@ -363,7 +400,6 @@ impl Logger {
                     .log(format!("{base}/steer"), &rerun::Scalars::single(steer))?;
             }
         }
-        self.frames += 1;
         Ok(())
     }
 
@@ -587,5 +623,22 @@ mod tests {
             "{next:?}"
         );
         assert!(b.iter().all(|r| logger.draws(&r.id)) && !logger.draws(&a[0].id));
+        // b, the last server, goes quiet: nothing is dropped before SERVER_GONE, then
+        // it is, and its drive types are cleared without another frame.
+        let now = std::time::Instant::now();
+        assert!(logger.expire_at(now).expect("expired").is_empty());
+        assert!(b.iter().all(|r| logger.draws(&r.id)));
+        let gone = logger
+            .expire_at(now + SERVER_GONE + std::time::Duration::from_millis(1))
+            .expect("expired");
+        assert_eq!(gone, ["a", "b"], "a's frame (no robots) is as old as b's");
+        assert!(b.iter().all(|r| !logger.draws(&r.id)));
+        let last = logged(&rec, &storage);
+        let cleared = |kind: &str| {
+            last.iter().any(|(e, c)| {
+                e == &format!("/world/robots/{kind}") && c.iter().any(|c| c.contains("Clear"))
+            })
+        };
+        assert!(cleared("differential") && cleared("ackermann"), "{last:?}");
     }
 }
