@@ -47,7 +47,7 @@ impl Server {
         if now.duration_since(self.contact_window.0) >= std::time::Duration::from_secs(1) {
             self.contact_window = (now, 0);
         }
-        for (robot, touching) in news {
+        for c in news {
             if self.contact_window.1 >= CONTACT_EVENTS_PER_SECOND {
                 self.net.events_dropped(1);
                 continue;
@@ -55,10 +55,13 @@ impl Server {
             self.contact_window.1 += 1;
             let mut ev = self.new_event(
                 EventKind::Contact,
-                format!("stopped at {}", echo_ids(&touching)),
+                format!("stopped at {}", echo_ids(&c.touching)),
             );
-            ev.robot = Some(robot);
-            ev.touching = touching;
+            // When it happened (a lockstep request of many steps publishes its contacts
+            // at its end).
+            ev.time = c.time;
+            ev.robot = Some(c.robot);
+            ev.touching = c.touching;
             self.event(ev);
         }
     }

@@ -107,8 +107,8 @@ impl Backoff {
     /// Take the world's new contacts and back the excess off (between steps: untimed).
     fn tend(&mut self, w: &mut World) {
         let (news, _) = w.take_contacts();
-        for (id, _) in news {
-            self.stalled(&id);
+        for c in news {
+            self.stalled(&c.robot);
         }
         while self.queue.len() > self.keep {
             let Some(i) = self.queue.pop_front() else {

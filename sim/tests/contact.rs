@@ -661,3 +661,40 @@ fn a_huge_footprint_is_placed_and_blocks() {
         .spawn(vec![disc("outside", 500.0, 0.0, 0.0)], 0.0, 0.0)
         .expect("free beyond it");
 }
+
+#[test]
+fn a_contact_carries_the_time_of_the_step_that_made_it() {
+    // Two worlds alike, one stepped step by step and one by a single call of many steps
+    // (as a lockstep request steps): in both, the contact's time is the end of the step
+    // that stopped the robot, not the time it was taken at.
+    let make = || {
+        let mut w = World::new();
+        w.set_obstacles(&[wall("east", [2.0, -3.0], [2.0, 3.0])])
+            .expect("obstacles");
+        w.spawn(vec![disc("d", 0.0, 0.0, 0.0)], 0.0, 0.0)
+            .expect("spawn");
+        w.command(
+            "d",
+            &Command::Wheels {
+                left: 0.5,
+                right: 0.5,
+            },
+            0.0,
+        )
+        .expect("command");
+        w
+    };
+    let mut single = make();
+    until_stalled(&mut single, "d", 1000);
+    let at = single.time();
+    let (c, _) = single.take_contacts();
+    assert_eq!(c.len(), 1, "{c:?}");
+    assert_eq!((c[0].robot.as_str(), c[0].time.to_bits()), ("d", at.to_bits()));
+    let mut many = make();
+    many.step_many(DT, 1000);
+    assert!(many.time() > at + 5.0);
+    let (c, _) = many.take_contacts();
+    assert_eq!(c.len(), 1, "{c:?}");
+    assert_eq!(c[0].time.to_bits(), at.to_bits(), "{c:?}");
+    assert_eq!(c[0].touching, ["east"]);
+}

@@ -75,9 +75,10 @@ pub(super) struct Contact {
     /// Robots of other servers: id, pose and footprint; they block, and do not move
     /// within a step ([`World::set_foreign`]).
     pub foreign: Vec<(String, Isometry2<f64>, Arc<Shape>)>,
-    /// New contacts since the last [`World::take_contacts`]: robot slot and what it
-    /// newly touches (at most [`NEWS_KEPT`]; the rest are counted in `news_dropped`).
-    pub news: Vec<(u32, Vec<String>)>,
+    /// New contacts since the last [`World::take_contacts`]: robot slot, what it newly
+    /// touches and the sim time of the step that made the contact (at most
+    /// [`NEWS_KEPT`]; the rest are counted in `news_dropped`).
+    pub news: Vec<(u32, Vec<String>, f64)>,
     pub news_dropped: u64,
     /// The robots' claims, while the stores keep guards.
     claims: Claims,
@@ -122,6 +123,17 @@ impl Default for Scratch {
 /// Default footprints kept for reuse (a world of many differing drive specs makes each
 /// robot its own).
 const DEFAULTS_KEPT: usize = 16;
+
+/// A robot's new contact ([`World::take_contacts`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewContact {
+    /// The robot's id.
+    pub robot: String,
+    /// What it newly touches: robot and obstacle ids.
+    pub touching: Vec<String>,
+    /// The sim time of the step that stopped it there (its end).
+    pub time: f64,
+}
 
 /// New contacts kept between two [`World::take_contacts`].
 pub const NEWS_KEPT: usize = 4096;
@@ -678,7 +690,7 @@ impl World {
             self.contact.set_stalled(slot, all);
             if !fresh.is_empty() {
                 if self.contact.news.len() < NEWS_KEPT {
-                    self.contact.news.push((slot, fresh));
+                    self.contact.news.push((slot, fresh, self.time));
                 } else {
                     self.contact.news_dropped += 1;
                 }
@@ -767,20 +779,24 @@ impl World {
         }
     }
 
-    /// The contacts made since the last call: each robot (by id) with what it newly
-    /// touches, in the order they happened; and how many more were not kept.
-    pub fn take_contacts(&mut self) -> (Vec<(String, Vec<String>)>, u64) {
+    /// The contacts made since the last call, in the order they happened (each robot's
+    /// by id, with what it newly touches and when); and how many more were not kept.
+    pub fn take_contacts(&mut self) -> (Vec<NewContact>, u64) {
         let news = std::mem::take(&mut self.contact.news);
         let dropped = std::mem::take(&mut self.contact.news_dropped);
         let out = news
             .into_iter()
-            .filter_map(|(slot, what)| {
+            .filter_map(|(slot, touching, time)| {
                 let e = self.slots.get(slot as usize)?;
                 if e.at == super::FREE {
                     return None;
                 }
                 let (s, i) = super::split(e.at);
-                Some((self.id_of(s, i).to_string(), what))
+                Some(NewContact {
+                    robot: self.id_of(s, i).to_string(),
+                    touching,
+                    time,
+                })
             })
             .collect();
         (out, dropped)

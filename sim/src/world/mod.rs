@@ -26,6 +26,7 @@ mod sensing;
 mod store;
 
 pub use sensing::Scan;
+pub use contact::NewContact;
 
 use super::drive::Model;
 use super::odometry::{robot_seed, Odometry};
