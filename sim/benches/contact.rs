@@ -65,6 +65,26 @@ fn world(specs: &[fleetsim_proto::RobotSpec], mode: Option<Collisions>) -> World
     w
 }
 
+/// An FNV-1a hash of every robot's pose bits and stall, in id order.
+fn digest(w: &World) -> u64 {
+    let mut states = w.states();
+    states.sort_by(|a, b| a.id.cmp(&b.id));
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for s in &states {
+        for v in [
+            s.pose.x,
+            s.pose.y,
+            s.pose.theta,
+            f64::from(u8::from(s.stalled)),
+        ] {
+            for byte in v.to_bits().to_le_bytes() {
+                h = (h ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3);
+            }
+        }
+    }
+    h
+}
+
 fn stalled(w: &World) -> usize {
     w.states().iter().filter(|s| s.stalled).count()
 }
@@ -197,6 +217,12 @@ fn main() {
         ratio.push(a / b);
         kept.push(b / c);
     }
+    // The fleet's end state, as a digest: runs of two builds that should step alike
+    // (a change that makes contact faster, say) print the same one.
+    println!(
+        "contact: digest of the stepped fleet's poses {:016x}",
+        digest(&on)
+    );
     let on2s = stats(on2);
     let (_, least, most) = stats(shares);
     rec.figure(
