@@ -979,3 +979,42 @@ fn ports_are_distinct_and_in_range() {
         "{ports:?}"
     );
 }
+
+/// A server whose standard error's reader has gone (`server 2>&1 | head -1`) still stops
+/// on SIGTERM and on SIGINT: a log line it cannot write is dropped, not a panic in the
+/// task that logged it (the shutdown watcher logs the signal).
+#[test]
+fn a_server_with_its_stderr_closed_still_stops_on_a_signal() {
+    for signal in ["TERM", "INT"] {
+        let cfg = config(
+            &format!("closed-{}", signal.to_lowercase()),
+            ClockMode::Realtime,
+        );
+        let dir = std::env::temp_dir().join(format!("fleetsim-closed-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(format!("{signal}.toml"));
+        std::fs::write(&path, toml::to_string(&cfg).unwrap()).unwrap();
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-test-server"))
+            .arg(&path)
+            .env("RUST_LOG", "info")
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let out = Lines::spawn(child.stdout.take().unwrap());
+        drop(child.stderr.take());
+        let mut child = KillOnDrop(child);
+        assert!(
+            out.wait_for(Duration::from_secs(30), |l| l
+                .starts_with("fleetsim server"))
+                .is_some(),
+            "no banner"
+        );
+        send_signal(&child.0, signal);
+        let status = wait_exit(&mut child.0, Duration::from_secs(20));
+        let status =
+            status.unwrap_or_else(|| panic!("SIG{signal} with stderr closed: still running"));
+        assert!(status.success(), "SIG{signal}: {status}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

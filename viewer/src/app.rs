@@ -209,10 +209,10 @@ impl Args {
                 .connect_grpc_opts(format!("rerun+http://{addr}/proxy"))
                 .context("connecting to the spawned rerun viewer");
         }
-        eprintln!(
+        note(format_args!(
             "the rerun viewer did not start within {} s (no display?): serving the web viewer instead",
             VIEWER_START.as_secs()
-        );
+        ));
         self.serve = true;
         self.served(builder)
     }
@@ -359,6 +359,12 @@ const OUTPUT_FLAGS: [&str; 6] = [
     "--spawn",
 ];
 
+/// A line on standard error; a closed one (its reader gone) is not an error.
+fn note(line: std::fmt::Arguments<'_>) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "{line}");
+}
+
 /// Whether a `rerun` viewer executable is on `PATH` (`pip install rerun-sdk` ships one).
 pub fn viewer_installed() -> bool {
     std::env::var_os("PATH")
@@ -395,10 +401,10 @@ pub fn parse_with(mut argv: Vec<OsString>, viewer: bool) -> anyhow::Result<Args>
         anyhow::bail!("--save is given {saves} times: the recording goes to one file");
     }
     if has(&argv, "--demo") && !OUTPUT_FLAGS.iter().any(|f| has(&argv, f)) && !viewer {
-        eprintln!(
+        note(format_args!(
             "no `rerun` viewer on PATH: serving the web viewer instead \
              (`--save demo.rrd` records to a file)"
-        );
+        ));
         argv.push("--serve".into());
     }
     let serve = has(&argv, "--serve");
@@ -888,10 +894,16 @@ mod tests {
                 .expect_err(flag);
             assert!(e.to_string().contains("0"), "{flag}: {e}");
         }
-        let mut same = args(&["--serve", "--web-port", "18991", "--grpc-port", "18991"], true);
+        let mut same = args(
+            &["--serve", "--web-port", "18991", "--grpc-port", "18991"],
+            true,
+        );
         let e = same.recording().map(|_| ()).expect_err("one port for both");
         assert!(e.to_string().contains("need a port each"), "{e}");
-        let two = args(&["--serve", "--web-port", "18991", "--grpc-port", "18992"], true);
+        let two = args(
+            &["--serve", "--web-port", "18991", "--grpc-port", "18992"],
+            true,
+        );
         assert_eq!(
             two.web_url(),
             "http://127.0.0.1:18991/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A18992%2Fproxy"

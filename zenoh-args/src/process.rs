@@ -7,9 +7,13 @@
 pub fn init_tracing(default: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    // A closed standard error (its reader gone) drops the lines: tracing-subscriber's
+    // own report of a failed write is an `eprintln!`, which panics there, and took down
+    // whatever task logged (the shutdown watcher among them: SIGTERM was then ignored).
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .log_internal_errors(false)
         .try_init();
 }
 
