@@ -689,7 +689,10 @@ fn a_contact_carries_the_time_of_the_step_that_made_it() {
     let at = single.time();
     let (c, _) = single.take_contacts();
     assert_eq!(c.len(), 1, "{c:?}");
-    assert_eq!((c[0].robot.as_str(), c[0].time.to_bits()), ("d", at.to_bits()));
+    assert_eq!(
+        (c[0].robot.as_str(), c[0].time.to_bits()),
+        ("d", at.to_bits())
+    );
     let mut many = make();
     many.step_many(DT, 1000);
     assert!(many.time() > at + 5.0);

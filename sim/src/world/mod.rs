@@ -25,8 +25,8 @@ mod ids;
 mod sensing;
 mod store;
 
-pub use sensing::Scan;
 pub use contact::NewContact;
+pub use sensing::Scan;
 
 use super::drive::Model;
 use super::odometry::{robot_seed, Odometry};
