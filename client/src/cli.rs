@@ -395,6 +395,9 @@ fn step_commands(commands: &[String]) -> anyhow::Result<BTreeMap<String, Command
     Ok(map)
 }
 
+/// Most steps one request of a lockstep `drive` asks for (10 s of sim time at 100 Hz).
+const DRIVE_CHUNK: u32 = 1000;
+
 /// Run one command, writing its output to `out`.
 ///
 /// Ctrl-C or SIGTERM while it runs ends the command (`fleetsim: interrupted`). The
@@ -410,12 +413,24 @@ pub async fn run(args: Args, out: &mut (dyn Write + Send)) -> anyhow::Result<()>
         .await?
         .with_timeout(secs("--timeout", args.timeout)?);
     let world = client.world(&args.world)?;
+    // The robot a command drives: stopped if the command is interrupted.
+    let driven = match &args.command {
+        Cmd::Drive { id, .. } | Cmd::Goto { id, .. } => Some(id.clone()),
+        _ => None,
+    };
     // Ctrl-C or SIGTERM ends a long command (`watch`, `drive`, `goto`) cleanly: its
-    // controller token goes with it, which stops the robot, and the session closes.
+    // controller token goes with it, which stops the robot in real time; in lockstep,
+    // where no time passes between requests, a `stop` command does. Then the session
+    // closes.
     let finished = tokio::select! {
         r = command(&world, args.command, checked, &mut *out) => Some(r),
         () = fleetsim_zenoh_args::shutdown_signal() => None,
     };
+    if finished.is_none() {
+        if let Some(id) = driven {
+            let _ = world.robot(&id)?.stop().await;
+        }
+    }
     let _ = client.close().await;
     match finished {
         Some(result) => result,
@@ -464,10 +479,11 @@ async fn command(
                 .with_context(|| format!("robot {id:?} refuses the command"))?;
             if lockstep(world).await? {
                 let dt = 1.0 / world.stats().await?[0].clock.step_hz;
-                // In requests of at most the server's limit of steps each.
+                // In requests of at most DRIVE_CHUNK steps each: an interrupt waits for
+                // the one under way (the server carries out a request it took).
                 let mut steps = (duration.min(1e9) / dt).round().min(f64::from(u32::MAX)) as u32;
                 while steps > 0 {
-                    let n = steps.min(fleetsim_proto::control::MAX_STEPS_PER_REQUEST);
+                    let n = steps.min(DRIVE_CHUNK);
                     world.step(n, BTreeMap::from([(id.clone(), c)])).await?;
                     steps -= n;
                 }

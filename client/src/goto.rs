@@ -283,8 +283,25 @@ fn stalled_at(id: &str, s: &RobotState) -> ClientError {
 /// Drive robot `id` of a lockstep world to `goal`: one `step` round trip per control
 /// period of `steps_per_update` steps, at most `max_steps` steps. Returns the final state,
 /// or [`ClientError::Unreachable`] (also once the robot has stood stalled at a contact,
-/// unmoved, for [`STUCK_PERIODS`] periods).
+/// unmoved, for [`STUCK_PERIODS`] periods). A robot given up is stopped (a `stop`
+/// command, no step taken), as one that arrived is.
 pub async fn goto_lockstep(
+    world: &World,
+    id: &str,
+    goal: Pose,
+    tol: Tolerance,
+    steps_per_update: u32,
+    max_steps: u32,
+) -> Result<RobotState, ClientError> {
+    let result = drive_lockstep(world, id, goal, tol, steps_per_update, max_steps).await;
+    if matches!(result, Err(ClientError::Unreachable(_))) {
+        world.robot(id)?.stop().await?;
+    }
+    result
+}
+
+/// [`goto_lockstep`] up to its end, the robot left as it was driven.
+async fn drive_lockstep(
     world: &World,
     id: &str,
     goal: Pose,

@@ -338,3 +338,82 @@ async fn ctrl_c_ends_a_drive_cleanly_and_the_robot_stops() {
     .unwrap();
     server.stop().await.unwrap();
 }
+
+/// In lockstep no time passes between requests, so no controller token's going can stop
+/// a robot: an interrupted `drive`, and a `goto` that gives up, leave it stopped by a
+/// `stop` command, and the steps that follow do not move it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn in_lockstep_an_interrupted_drive_and_a_goto_given_up_leave_the_robot_stopped() {
+    let mut cfg = config("cli-lock", ClockMode::Lockstep);
+    cfg.robots = mixed_specs("");
+    for r in &mut cfg.robots {
+        r.command_timeout = Some(0.0);
+    }
+    let server = TestServer::start(cfg).await.unwrap();
+    let (_c, world) = server.connect().await.unwrap();
+    let robot = world.robot("differential").unwrap();
+    let start = robot.state().await.unwrap().pose;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-test-cli"))
+        .args(["--world", "cli-lock", "-e", &server.endpoint])
+        .args([
+            "drive",
+            "differential",
+            "--twist",
+            "0.2",
+            "0",
+            "0",
+            "--duration",
+            "100000",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    eventually("the CLI's steps to move the robot", || async {
+        let p = robot.state().await.ok()?.pose;
+        ((p.x - start.x).hypot(p.y - start.y) > 0.01).then_some(())
+    })
+    .await
+    .unwrap();
+    send_signal(&child, "INT");
+    let status = wait_exit(&mut child, WAIT).expect("the CLI did not exit on SIGINT");
+    assert_eq!(status.code(), Some(0), "{status:?}");
+    // Once the request under way has been stepped, the robot stands.
+    let stopped = eventually("the robot to stop", || async {
+        let s = robot.state().await.ok()?;
+        (s.twist.vx == 0.0).then_some(s.pose)
+    })
+    .await
+    .unwrap();
+    world
+        .step(50, std::collections::BTreeMap::new())
+        .await
+        .unwrap();
+    let after = robot.state().await.unwrap();
+    assert!(
+        (after.pose.x - stopped.x).abs() < 1e-12 && after.twist.vx == 0.0,
+        "{after:?}"
+    );
+
+    // A goto that runs out of steps gives up and leaves the robot stopped too.
+    let err = cli(
+        &server.endpoint,
+        "cli-lock",
+        &["goto", "differential", "5", "5", "0", "--limit", "0.2"],
+    )
+    .await
+    .unwrap_err();
+    assert!(err.to_string().contains("did not reach"), "{err}");
+    let given_up = robot.state().await.unwrap();
+    assert_eq!(
+        (given_up.twist.vx, given_up.twist.omega),
+        (0.0, 0.0),
+        "{given_up:?}"
+    );
+    world
+        .step(50, std::collections::BTreeMap::new())
+        .await
+        .unwrap();
+    assert_eq!(robot.state().await.unwrap().pose, given_up.pose);
+    server.stop().await.unwrap();
+}
