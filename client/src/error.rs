@@ -9,7 +9,7 @@ pub enum ClientError {
     #[error("server error {}", .0)]
     Server(#[source] ProtoError),
     /// No server answered in time.
-    #[error("no fleetsim server answered {key} (waited up to {timeout_s} s; is one running, and are the Zenoh endpoints right?)")]
+    #[error("no fleetsim server answered {key} (is one running, are the Zenoh endpoints right, and does the router's access control let this key through? a query waits up to {timeout_s} s)")]
     NoReply { key: String, timeout_s: f64 },
     /// A message could not be decoded.
     #[error("undecodable message on {key}: {error}")]

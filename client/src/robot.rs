@@ -130,7 +130,31 @@ impl Robot {
     /// lives, a liveliness token `robot/<id>/controller/<tag>` says so, and the server
     /// refuses other sessions' commands (`not_controller`); when it is dropped, or this
     /// process dies or loses its link, the server stops the robot at once.
+    ///
+    /// A robot another session controls is refused (`not_controller`, naming its tag):
+    /// the server says who holds it (the `robots` reply's `controllers`), since peers
+    /// need not see each other's tokens. Two sessions that ask at the same moment may
+    /// both get it (PROTOCOL.md §3: all live tokens are controllers).
     pub async fn control(&self) -> Result<Controller, ClientError> {
+        let tag = self.world.tag();
+        let held: Vec<String> = self
+            .info()
+            .await?
+            .controllers
+            .into_iter()
+            .filter(|t| *t != tag)
+            .collect();
+        if !held.is_empty() {
+            return Err(ClientError::Server(ProtoError::new(
+                ErrorCode::NotController,
+                format!(
+                    "robot {:?} is controlled by another session (token {}): it has the \
+                     robot to itself until it lets go",
+                    self.id,
+                    fleetsim_proto::limits::echo(&held.join(","))
+                ),
+            )));
+        }
         let token = self
             .world
             .session

@@ -75,6 +75,10 @@ pub struct RobotInfo {
     /// drive's inverse kinematics and limits: `fleetsim_sim::Model::twist_bounds`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub twist_max: Option<crate::Twist>,
+    /// The tags of the robot's live controller tokens (§3, at most
+    /// [`crate::limits::CONTROLLER_TAGS`]); absent while nobody controls it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub controllers: Vec<String>,
 }
 
 /// Reply to `robots`: the robots of one server matching the selector's filter.

@@ -12,7 +12,8 @@ import numpy as np
 import zenoh
 
 from .batch import BATCH_ENCODING, Batch
-from .errors import FleetsimError, NonFiniteError, NoServerError, UnknownRobotError, from_reply
+from .errors import (FleetsimError, NonFiniteError, NoServerError, NotControllerError,
+                     UnknownRobotError, from_reply)
 from .frames import Frame, decode_frame, frame_from_json, states_from_json
 
 Json = dict[str, Any]
@@ -165,11 +166,15 @@ class World:
         if error is not None:
             raise error
         if not out:
-            # Said as it happened: the query ends at once when no server is there.
+            # Said as it happened: the query ends at once when no server is there, and
+            # runs out its time when one took it and did not answer in time.
+            if waited < 0.9 * wait:
+                raise NoServerError(
+                    f"no fleetsim server answered {selector} (is one running, and are the "
+                    "Zenoh endpoints right?)")
             raise NoServerError(
-                f"no fleetsim server answered {selector} (waited {waited:.1f} s of at most "
-                f"{wait:g} s; a server that took the request still carries it out: a long "
-                "step keeps stepping)")
+                f"no fleetsim server answered {selector} within {wait:g} s (a server that "
+                "took the request still carries it out: a long step keeps stepping)")
         return out
 
     def wait(self, timeout: float = 20.0) -> None:
@@ -410,7 +415,18 @@ class Robot:
     def control(self) -> "Controller":
         """Exclusive control while the returned context lives: a liveliness token
         `robot/<id>/controller/<tag>` makes the server refuse other sessions' commands
-        (`not_controller`), and stop the robot when the token goes."""
+        (`not_controller`), and stop the robot when the token goes. A robot another
+        session controls (the `robots` reply's `controllers`) raises
+        :class:`NotControllerError`."""
+        infos = self.world.robots(id=self.id)
+        if not infos:
+            raise UnknownRobotError(f"no robot {self.id!r} in world {self.world.name!r}")
+        held = [t for t in infos[0].get("controllers", []) if t != self.world.client.tag]
+        if held:
+            raise NotControllerError(
+                f"robot {self.id!r} is controlled by another session (token "
+                f"{','.join(held)}): it has the robot to itself until it lets go",
+                "not_controller")
         return Controller(self)
 
 

@@ -182,6 +182,10 @@ def test_a_controller_locks_other_sessions_out(world, client):
                 world.stats()[0]["errors"].get("not_controller", 0) > before)[1])
             world.step(1)
             assert world.robot("py-ctl").state()["vx"] == 0.0
+            # The server says who holds it; the other session's own control is refused.
+            assert world.robots(id="py-ctl")[0]["controllers"] == [client.tag]
+            with pytest.raises(fleetsim.NotControllerError, match=client.tag):
+                o.control()
             ctl.twist(vx=0.2)
             eventually("the controller's command", lambda: world.step(1).state("py-ctl")["vx"] == 0.2)
     finally:

@@ -1038,6 +1038,15 @@ impl Net {
         self.publisher.notify();
     }
 
+    /// The tags of the live controller tokens, by robot (only robots that have one).
+    pub fn controller_tags(&self) -> HashMap<String, Vec<String>> {
+        lock(&self.shared.pending)
+            .controllers
+            .iter()
+            .map(|(id, c)| (id.clone(), c.tags.iter().map(|(t, _)| t.clone()).collect()))
+            .collect()
+    }
+
     /// Count events the server task did not queue (over its rate limit).
     pub fn events_dropped(&self, n: u64) {
         add(&self.shared.counts.events_dropped, n);

@@ -355,6 +355,40 @@ async fn a_controlled_robot_refuses_other_sessions_commands() {
         refused.message
     );
 
+    // The server says who holds it, and the other session's own `control` is refused
+    // (peers need not see each other's tokens: the server does).
+    let info = other.info().await.unwrap();
+    assert_eq!(info.controllers, [a.tag()], "{info:?}");
+    let e = other.control().await.expect_err("the robot is held");
+    assert_eq!(e.code(), Some(ErrorCode::NotController), "{e}");
+    assert!(e.to_string().contains(&a.tag()), "{e}");
+    // So is the CLI's drive, before it sends anything.
+    let err = fleetsim_client::cli::run(
+        <fleetsim_client::cli::Args as clap::Parser>::try_parse_from([
+            "fleetsim",
+            "--world",
+            "lock",
+            "-e",
+            &server.endpoint,
+            "drive",
+            "d",
+            "--twist",
+            "-0.3",
+            "0",
+            "0",
+            "--duration",
+            "1",
+        ])
+        .unwrap(),
+        &mut Vec::new(),
+    )
+    .await
+    .expect_err("the CLI may not drive a held robot");
+    assert!(
+        format!("{err:#}").contains("controlled by another session"),
+        "{err:#}"
+    );
+
     ctl.wheels(0.5, 0.5).await.unwrap();
     states
         .next_where(WAIT, |s| s.twist.vx == 0.5)

@@ -20,6 +20,7 @@ impl Server {
             .world
             .specs_where(|id, drive| filter.matches(id, drive));
         let server = self.cfg.server.clone();
+        let mut held = self.net.controller_tags();
         Ok(move || {
             let robots = robots
                 .into_iter()
@@ -27,10 +28,12 @@ impl Server {
                     let twist_max = fleetsim_sim::Model::new(&spec.drive)
                         .ok()
                         .map(|m| m.twist_bounds());
+                    let controllers = held.remove(&spec.id).unwrap_or_default();
                     RobotInfo {
                         spec,
                         state,
                         twist_max,
+                        controllers,
                     }
                 })
                 .collect();
