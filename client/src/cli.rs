@@ -94,12 +94,12 @@ pub enum Cmd {
         y: f64,
         #[arg(allow_negative_numbers = true, value_parser = values::finite)]
         theta: f64,
-        #[arg(long, default_value_t = 0.05, value_parser = values::tolerance)]
+        #[arg(long, default_value_t = 0.05, value_parser = values::positive_tolerance)]
         tol_position: f64,
-        #[arg(long, default_value_t = 0.05, value_parser = values::tolerance)]
+        #[arg(long, default_value_t = 0.05, value_parser = values::positive_tolerance)]
         tol_heading: f64,
         /// Give up after this many seconds (wall clock in realtime, sim time in lockstep).
-        #[arg(long, default_value_t = 120.0, value_parser = values::seconds)]
+        #[arg(long, default_value_t = 120.0, value_parser = values::timeout)]
         limit: f64,
     },
     /// A live table of robot states, refreshing in place.
@@ -568,7 +568,14 @@ async fn command(
         }
         Cmd::Watch { pattern, count, hz } => {
             let mut sub = world.states_of(&pattern).await?;
-            let mut latest: BTreeMap<String, RobotState> = BTreeMap::new();
+            // The robots as they stand now: a paused or lockstep world publishes no
+            // state until it steps.
+            let mut latest: BTreeMap<String, RobotState> = world
+                .robots(&format!("id={pattern}"))
+                .await?
+                .into_iter()
+                .map(|i| (i.state.id.clone(), i.state))
+                .collect();
             // The first refresh one period in, when states have come (not at once, on
             // an empty table).
             let period = secs("1 / --hz", 1.0 / hz)?;

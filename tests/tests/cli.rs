@@ -116,6 +116,18 @@ async fn cli_commands_against_a_server() {
         "refreshes in place"
     );
     assert!(out.contains("mecanum"), "{out}");
+    // A paused world publishes no states: watch shows the robots as they stand.
+    cli(&ep, &w, &["pause"]).await.unwrap();
+    let out = cli(&ep, &w, &["watch", "--count", "1", "--hz", "10"])
+        .await
+        .unwrap();
+    assert!(out.contains("mecanum"), "{out}");
+    cli(&ep, &w, &["resume"]).await.unwrap();
+    // The Zenoh options may come after the subcommand too.
+    let out = cli(&ep, "nobody", &["list", "--world", &w, "-e", &ep])
+        .await
+        .unwrap();
+    assert!(out.contains("mecanum"), "{out}");
 
     // A command out of the robot's range is refused by the robot's own drive model
     // before anything is sent (it exited 0 with the robot unmoved).

@@ -210,11 +210,13 @@ fn echo(s: &str) -> String {
 }
 
 /// The Zenoh command-line options, as in Zenoh's own examples. Flatten into a binary's
-/// clap arguments with `#[command(flatten)]`.
+/// clap arguments with `#[command(flatten)]`; they are global, so that a binary with
+/// subcommands (the CLI) takes them after its subcommand too.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ZenohArgs {
     /// Zenoh session mode.
-    #[arg(short, long, value_enum)]
+    // (Its own id: the CLI has a `mode` subcommand whose argument is `mode`.)
+    #[arg(id = "zenoh_mode", short, long = "mode", value_enum, global = true)]
     pub mode: Option<Mode>,
     /// Endpoints to connect to, e.g. `tcp/127.0.0.1:7447` (repeatable).
     // The id differs from the long name so that a binary that also flattens rerun's
@@ -223,21 +225,22 @@ pub struct ZenohArgs {
         id = "zenoh_connect",
         short = 'e',
         long = "connect",
-        value_name = "ENDPOINT"
+        value_name = "ENDPOINT",
+        global = true
     )]
     pub connect: Vec<String>,
     /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7448` (repeatable).
-    #[arg(short = 'l', long = "listen", value_name = "ENDPOINT")]
+    #[arg(short = 'l', long = "listen", value_name = "ENDPOINT", global = true)]
     pub listen: Vec<String>,
     /// A Zenoh json5 config file: its mode and endpoints replace those of a fleet
     /// config's `[zenoh]` table (or the built-in default); `-m`, `-l` and `-e` override it.
-    #[arg(long = "zenoh-config", value_name = "FILE")]
+    #[arg(long = "zenoh-config", value_name = "FILE", global = true)]
     pub config: Option<PathBuf>,
     /// Enable UDP multicast scouting (off by default).
-    #[arg(long, conflicts_with = "no_multicast_scouting")]
+    #[arg(long, conflicts_with = "no_multicast_scouting", global = true)]
     pub multicast_scouting: bool,
     /// Disable UDP multicast scouting (the default; kept for Zenoh-example parity).
-    #[arg(long)]
+    #[arg(long, global = true)]
     pub no_multicast_scouting: bool,
 }
 

@@ -17,9 +17,9 @@ pub fn rate_or_zero(s: &str) -> Result<f64, String> {
     number(s, "a rate per second (finite, ≥ 0)", |v| v >= 0.0)
 }
 
-/// A length or an angle of tolerance: finite and ≥ 0.
-pub fn tolerance(s: &str) -> Result<f64, String> {
-    number(s, "a tolerance (finite, ≥ 0)", |v| v >= 0.0)
+/// A tolerance that can be met: finite and > 0.
+pub fn positive_tolerance(s: &str) -> Result<f64, String> {
+    number(s, "a tolerance (finite, > 0)", |v| v > 0.0)
 }
 
 /// A number of seconds to wait: finite and > 0.
@@ -51,13 +51,17 @@ mod tests {
         assert_eq!(seconds("2.5"), Ok(2.5));
         assert_eq!(rate("20"), Ok(20.0));
         assert_eq!(rate_or_zero("0"), Ok(0.0));
-        assert_eq!(tolerance("0.05"), Ok(0.05));
+        assert_eq!(positive_tolerance("0.05"), Ok(0.05));
+        assert!(
+            positive_tolerance("0").is_err(),
+            "a tolerance of 0 is never met"
+        );
         for bad in ["-1", "nan", "NaN", "inf", "-inf", "1e400", "ten", ""] {
             let err = seconds(bad).expect_err(bad);
             assert!(err.contains("seconds") && err.contains(bad), "{bad}: {err}");
             assert!(rate(bad).expect_err(bad).contains("rate"), "{bad}");
             assert!(rate_or_zero(bad).is_err(), "{bad}");
-            assert!(tolerance(bad).is_err(), "{bad}");
+            assert!(positive_tolerance(bad).is_err(), "{bad}");
         }
         assert!(rate("0").is_err(), "a rate of 0 never comes round");
         assert_eq!(timeout("0.5"), Ok(0.5));
