@@ -395,6 +395,17 @@ fn step_commands(commands: &[String]) -> anyhow::Result<BTreeMap<String, Command
     Ok(map)
 }
 
+/// Stop robot `id` before the session closes, and see it stand (at most
+/// [`STOP_CONFIRM`]).
+async fn stop_before_leaving(world: &World, id: &str) {
+    if let Ok(robot) = world.robot(id) {
+        let _ = robot.stop_and_see(STOP_CONFIRM).await;
+    }
+}
+
+/// How long an interrupted command waits to see its robot stopped.
+const STOP_CONFIRM: Duration = Duration::from_secs(3);
+
 /// Most steps one request of a lockstep `drive` asks for (10 s of sim time at 100 Hz).
 const DRIVE_CHUNK: u32 = 1000;
 
@@ -428,7 +439,7 @@ pub async fn run(args: Args, out: &mut (dyn Write + Send)) -> anyhow::Result<()>
     };
     if finished.is_none() {
         if let Some(id) = driven {
-            let _ = world.robot(&id)?.stop().await;
+            stop_before_leaving(&world, &id).await;
         }
     }
     let _ = client.close().await;

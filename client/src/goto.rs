@@ -293,22 +293,6 @@ pub async fn goto_lockstep(
     steps_per_update: u32,
     max_steps: u32,
 ) -> Result<RobotState, ClientError> {
-    let result = drive_lockstep(world, id, goal, tol, steps_per_update, max_steps).await;
-    if matches!(result, Err(ClientError::Unreachable(_))) {
-        world.robot(id)?.stop().await?;
-    }
-    result
-}
-
-/// [`goto_lockstep`] up to its end, the robot left as it was driven.
-async fn drive_lockstep(
-    world: &World,
-    id: &str,
-    goal: Pose,
-    tol: Tolerance,
-    steps_per_update: u32,
-    max_steps: u32,
-) -> Result<RobotState, ClientError> {
     let info = world.robot(id)?.info().await?;
     let mut ctl = GoTo::new(&info.spec, goal, tol)?;
     let mut state = info.state;
@@ -339,13 +323,24 @@ async fn drive_lockstep(
         };
         state = now;
         if stuck_for >= STUCK_PERIODS {
-            return Err(stalled_at(id, &state));
+            return given_up(world, id, stalled_at(id, &state)).await;
         }
     }
-    Err(ClientError::Unreachable(format!(
+    let e = ClientError::Unreachable(format!(
         "robot {id:?} did not reach ({:.3}, {:.3}, {:.3}) within {max_steps} steps; it is at ({:.3}, {:.3}, {:.3})",
         goal.x, goal.y, goal.theta, state.pose.x, state.pose.y, state.pose.theta
-    )))
+    ));
+    given_up(world, id, e).await
+}
+
+/// `e`, once robot `id` of a lockstep world is stopped: no time passes there between
+/// requests, so nothing else would stop the robot a goto gives up on.
+async fn given_up(world: &World, id: &str, e: ClientError) -> Result<RobotState, ClientError> {
+    world
+        .robot(id)?
+        .stop_and_see(std::time::Duration::from_secs(3))
+        .await?;
+    Err(e)
 }
 
 /// Drive robot `id` of a real-time world to `goal`, updating on each published state,

@@ -50,6 +50,25 @@ impl Robot {
         Ok(())
     }
 
+    /// Stop the robot and see it stand: `stop` is sent again until the robot's state
+    /// shows it at rest, for at most `within` (a put sent just before its session closes
+    /// may never leave it; in lockstep nothing else stops a robot). Whether it was seen
+    /// at rest.
+    pub async fn stop_and_see(&self, within: std::time::Duration) -> Result<bool, ClientError> {
+        let end = tokio::time::Instant::now() + within;
+        loop {
+            self.stop().await?;
+            let t = self.state().await?.twist;
+            if t.vx == 0.0 && t.vy == 0.0 && t.omega == 0.0 {
+                return Ok(true);
+            }
+            if tokio::time::Instant::now() >= end {
+                return Ok(false);
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
+    }
+
     /// Every drive: a body twist (robot frame), through the drive's inverse kinematics.
     pub async fn twist(&self, vx: f64, vy: f64, omega: f64) -> Result<(), ClientError> {
         self.send(&Command::twist(Twist::new(vx, vy, omega))).await

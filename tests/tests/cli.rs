@@ -302,32 +302,45 @@ async fn the_cli_refuses_bad_arguments_before_it_asks_a_server() {
     assert!(Args::try_parse_from(["fleetsim", "despawn"]).is_err());
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn ctrl_c_ends_a_drive_cleanly_and_the_robot_stops() {
-    let mut cfg = config("cli-int", ClockMode::Realtime);
+/// A server of the mixed fleet with no command timeout: only a controller token's going,
+/// or a `stop`, can stop a robot.
+async fn untimed(world: &str, clock: ClockMode) -> TestServer {
+    let mut cfg = config(world, clock);
     cfg.robots = mixed_specs("");
-    // No command timeout: only the controller token's going can stop the robot.
     for r in &mut cfg.robots {
         r.command_timeout = Some(0.0);
     }
-    let server = TestServer::start(cfg).await.unwrap();
-    let (_c, world) = server.connect().await.unwrap();
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-test-cli"))
-        .args(["--world", "cli-int", "-e", &server.endpoint])
-        .args([
-            "drive",
-            "differential",
-            "--twist",
-            "0.2",
-            "0",
-            "0",
-            "--duration",
-            "60",
-        ])
+    TestServer::start(cfg).await.unwrap()
+}
+
+/// The CLI in a process of its own, driving robot `differential` at 0.2 m/s for
+/// `duration` seconds.
+fn drive_process(server: &TestServer, duration: &str) -> std::process::Child {
+    std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-test-cli"))
+        .args(["--world", &server.world, "-e", &server.endpoint])
+        .args(["drive", "differential", "--twist", "0.2", "0", "0"])
+        .args(["--duration", duration])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::null())
         .spawn()
-        .unwrap();
+        .unwrap()
+}
+
+/// SIGINT to a CLI process: it exits 0 saying `fleetsim: interrupted`.
+fn interrupt(mut child: std::process::Child) {
+    send_signal(&child, "INT");
+    let status = wait_exit(&mut child, WAIT).expect("the CLI did not exit on SIGINT");
+    assert_eq!(status.code(), Some(0), "{status:?}");
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
+    assert!(out.contains("fleetsim: interrupted"), "{out}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ctrl_c_ends_a_drive_cleanly_and_the_robot_stops() {
+    let server = untimed("cli-int", ClockMode::Realtime).await;
+    let (_c, world) = server.connect().await.unwrap();
+    let child = drive_process(&server, "60");
     let robot = world.robot("differential").unwrap();
     eventually("the CLI to drive the robot", || async {
         let s = robot.state().await.ok()?;
@@ -335,12 +348,7 @@ async fn ctrl_c_ends_a_drive_cleanly_and_the_robot_stops() {
     })
     .await
     .unwrap();
-    send_signal(&child, "INT");
-    let status = wait_exit(&mut child, WAIT).expect("the CLI did not exit on SIGINT");
-    assert_eq!(status.code(), Some(0), "{status:?}");
-    let mut out = String::new();
-    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
-    assert!(out.contains("fleetsim: interrupted"), "{out}");
+    interrupt(child);
     // Its controller token went with it: the robot stops (no timeout could stop it).
     eventually("the robot to stop", || async {
         let s = robot.state().await.ok()?;
@@ -356,40 +364,18 @@ async fn ctrl_c_ends_a_drive_cleanly_and_the_robot_stops() {
 /// `stop` command, and the steps that follow do not move it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn in_lockstep_an_interrupted_drive_and_a_goto_given_up_leave_the_robot_stopped() {
-    let mut cfg = config("cli-lock", ClockMode::Lockstep);
-    cfg.robots = mixed_specs("");
-    for r in &mut cfg.robots {
-        r.command_timeout = Some(0.0);
-    }
-    let server = TestServer::start(cfg).await.unwrap();
+    let server = untimed("cli-lock", ClockMode::Lockstep).await;
     let (_c, world) = server.connect().await.unwrap();
     let robot = world.robot("differential").unwrap();
     let start = robot.state().await.unwrap().pose;
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_fleetsim-test-cli"))
-        .args(["--world", "cli-lock", "-e", &server.endpoint])
-        .args([
-            "drive",
-            "differential",
-            "--twist",
-            "0.2",
-            "0",
-            "0",
-            "--duration",
-            "100000",
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let child = drive_process(&server, "100000");
     eventually("the CLI's steps to move the robot", || async {
         let p = robot.state().await.ok()?.pose;
         ((p.x - start.x).hypot(p.y - start.y) > 0.01).then_some(())
     })
     .await
     .unwrap();
-    send_signal(&child, "INT");
-    let status = wait_exit(&mut child, WAIT).expect("the CLI did not exit on SIGINT");
-    assert_eq!(status.code(), Some(0), "{status:?}");
+    interrupt(child);
     // Once the request under way has been stepped, the robot stands.
     let stopped = eventually("the robot to stop", || async {
         let s = robot.state().await.ok()?;
