@@ -216,7 +216,13 @@ fn echo(s: &str) -> String {
 pub struct ZenohArgs {
     /// Zenoh session mode.
     // (Its own id: the CLI has a `mode` subcommand whose argument is `mode`.)
-    #[arg(id = "zenoh_mode", short, long = "mode", value_enum, global = true)]
+    #[arg(
+        id = "zenoh_mode",
+        short = 'm',
+        long = "mode",
+        value_enum,
+        global = true
+    )]
     pub mode: Option<Mode>,
     /// Endpoints to connect to, e.g. `tcp/127.0.0.1:7447` (repeatable).
     // The id differs from the long name so that a binary that also flattens rerun's
