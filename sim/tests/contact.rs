@@ -701,3 +701,54 @@ fn a_contact_carries_the_time_of_the_step_that_made_it() {
     assert_eq!(c[0].time.to_bits(), at.to_bits(), "{c:?}");
     assert_eq!(c[0].touching, ["east"]);
 }
+
+/// Another server's robot as its frames show it: robot `b` with a disc footprint of
+/// radius [`R`] at (x, 0).
+fn foreign_at(
+    x: f64,
+) -> Vec<(
+    String,
+    nalgebra::Isometry2<f64>,
+    std::sync::Arc<fleetsim_sim::collide::shape::Shape>,
+)> {
+    let shape = fleetsim_sim::collide::shape::Shape::circle(nalgebra::Point2::origin(), R);
+    vec![(
+        "b".to_string(),
+        nalgebra::Isometry2::translation(x, 0.0),
+        std::sync::Arc::new(shape),
+    )]
+}
+
+#[test]
+fn another_servers_robot_is_met_on_its_way_from_one_frame_to_the_next() {
+    // A frame that carries it past a standing robot (1.5 m in one publish period), and
+    // frames that bring it into one in small moves: either way the standing robot meets
+    // it, stalls and names it, as it would a robot of its own world.
+    for moves in [
+        vec![2.0, -1.0],
+        (0..40).map(|k| 2.0 - 0.05 * f64::from(k)).collect(),
+    ] {
+        let mut w = World::new();
+        w.set_collisions(Some(Collisions::Stop));
+        w.spawn(vec![disc("a", 0.0, 0.0, 0.0)], 0.0, 0.0)
+            .expect("spawn");
+        for x in &moves {
+            w.set_foreign(foreign_at(*x));
+            w.step(DT);
+        }
+        let s = w.state("a").expect("a");
+        assert!(s.stalled && s.contacts == ["b"], "{moves:?}: {s:?}");
+        let (c, _) = w.take_contacts();
+        assert_eq!(c.len(), 1, "{c:?}");
+    }
+    // A move longer than FOREIGN_JUMP is a jump, not a motion: nothing on the way.
+    let mut w = World::new();
+    w.set_collisions(Some(Collisions::Stop));
+    w.spawn(vec![disc("a", 0.0, 0.0, 0.0)], 0.0, 0.0)
+        .expect("spawn");
+    for x in [6.0, -6.0] {
+        w.set_foreign(foreign_at(x));
+        w.step(DT);
+    }
+    assert!(!w.state("a").expect("a").stalled);
+}

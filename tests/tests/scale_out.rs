@@ -181,11 +181,31 @@ async fn two_server_processes_serve_one_world() {
 /// from its frames (one publish period late) and stops its own at contact.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn robots_of_two_servers_stop_at_each_other() {
+    // Each saw the other up to one publish period (50 ms at 0.5 m/s: 25 mm) late.
+    let gap = meet("meet", 20.0, 0.5).await;
+    assert!(gap > -0.06 && gap < 0.06, "gap {gap}");
+}
+
+/// At a low publish rate a frame can carry each robot's image past the other (1 m a
+/// period at 1 Hz and 1 m/s, against 0.6 m for the two footprints): each server takes
+/// the other's robot's move from frame to frame as its motion, so they meet on the way
+/// instead of passing through each other (`meet` checks that neither passed the other).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn robots_of_two_servers_meet_when_a_frame_carries_them_past_each_other() {
+    let gap = meet("meet-slow", 1.0, 1.0).await;
+    // Into each other by up to what both cover in one period, or apart by up to one's.
+    assert!(gap > -2.05 && gap < 1.05, "gap {gap}");
+}
+
+/// Robots of servers `a` (at x = 0, heading +x) and `b` (at x = 4, heading −x) of world
+/// `world`, publishing at `hz`, both driven at `v` until both stall: the gap between
+/// their footprints then (negative: into each other).
+async fn meet(world: &str, hz: f64, v: f64) -> f64 {
     let one = |id: &str, x: f64, theta: f64| {
-        let mut c = config("meet", ClockMode::Realtime);
+        let mut c = config(world, ClockMode::Realtime);
         c.world.server = id.into();
         c.world.command_timeout = 0.0;
-        c.world.publish_hz = 20.0;
+        c.world.publish_hz = hz;
         c.world.collisions = Some(fleetsim_proto::geometry::Collisions::Stop);
         c.robots = vec![round_robot(&format!("{id}-bot"), x, theta)];
         c
@@ -194,13 +214,10 @@ async fn robots_of_two_servers_stop_at_each_other() {
     let (a, b, _client, world) = two_servers(
         &one("a", 0.0, 0.0),
         &one("b", 4.0, std::f64::consts::PI),
-        "meet",
+        world,
     )
     .await;
-    let go = fleetsim_proto::Command::Wheels {
-        left: 0.5,
-        right: 0.5,
-    };
+    let go = fleetsim_proto::Command::Wheels { left: v, right: v };
     let mut states = world.states().await.unwrap();
     let mut last: std::collections::BTreeMap<String, fleetsim_proto::RobotState> =
         std::collections::BTreeMap::new();
@@ -219,14 +236,16 @@ async fn robots_of_two_servers_stop_at_each_other() {
         {
             last.insert(s.id.clone(), s);
         }
+        // Neither passed the other.
+        if let (Some(sa), Some(sb)) = (last.get("a-bot"), last.get("b-bot")) {
+            assert!(sa.pose.x < sb.pose.x, "they passed: {sa:?} {sb:?}");
+        }
     }
     let (sa, sb) = (&last["a-bot"], &last["b-bot"]);
     assert_eq!(sa.contacts, ["b-bot"]);
     assert_eq!(sb.contacts, ["a-bot"]);
-    // Each saw the other up to one publish period (50 ms at 0.5 m/s: 25 mm) late.
-    let gap = sb.pose.x - sa.pose.x - 0.6;
-    assert!(gap > -0.06 && gap < 0.06, "gap {gap}: {sa:?} {sb:?}");
     drop((a, b));
+    sb.pose.x - sa.pose.x - 0.6
 }
 
 /// In lockstep a spawn onto another server's robot is refused as soon as that robot's

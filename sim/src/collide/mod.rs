@@ -1039,6 +1039,9 @@ pub struct Mover<'a> {
     pub end: Isometry2<f64>,
     /// Its footprint, body frame.
     pub shape: &'a Shape,
+    /// Its motion is given (another server's robot, as its frames show it): two given
+    /// movers are not checked against each other.
+    pub given: bool,
 }
 
 impl Mover<'_> {
@@ -1198,7 +1201,8 @@ pub fn resolve(movers: &[Mover], statics: Option<&Static>) -> Vec<Stop> {
         for i in a..b {
             for j in i + 1..b {
                 let (k, l) = (keyed[i].1, keyed[j].1);
-                if swept[k as usize].overlaps(&swept[l as usize]) {
+                let given = movers[k as usize].given && movers[l as usize].given;
+                if !given && swept[k as usize].overlaps(&swept[l as usize]) {
                     pairs.push((k.min(l), k.max(l)));
                 }
             }

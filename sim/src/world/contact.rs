@@ -93,6 +93,23 @@ pub(super) struct Contact {
     /// The other servers' robots by position, and their largest reach.
     foreign_grid: CenterGrid,
     foreign_reach: f64,
+    /// Where each other server's robot stood before its latest frame moved it (by its
+    /// place in `foreign`), for the next step only: that step takes the move as the
+    /// robot's motion, so that a robot a frame carries past or into one of this world's
+    /// is met on the way ([`FOREIGN_JUMP`] at most); and the longest such move.
+    foreign_from: Vec<Option<Isometry2<f64>>>,
+    foreign_jump: f64,
+}
+
+/// The longest move of another server's robot from one frame to its next that the next
+/// step takes as its motion (m); a longer one (a reset, a respawn) is a jump.
+pub const FOREIGN_JUMP: f64 = 10.0;
+
+/// The disc (centre, radius) that holds a footprint of reach `reach` wherever it stands
+/// on the segment from `a` to `b`.
+fn path_disc(a: &Isometry2<f64>, b: &Isometry2<f64>, reach: f64) -> (Point2<f64>, f64) {
+    let (p, q) = (a.translation.vector, b.translation.vector);
+    (Point2::from((p + q) / 2.0), (q - p).norm() / 2.0 + reach)
 }
 
 /// What a [`Contact::room`] query knows of this step: the robots claiming in it, and
@@ -372,20 +389,49 @@ impl World {
     }
 
     /// Robots of other servers as obstacles for the next steps (a server takes them
-    /// from their frames): each blocks this world's robots where it stands.
+    /// from their frames): each blocks this world's robots where it stands, and the next
+    /// step takes a robot's move since its last frame (up to [`FOREIGN_JUMP`]) as its
+    /// motion over that step, so that a frame that carries it past or into one of this
+    /// world's robots still makes them meet.
     pub fn set_foreign(&mut self, robots: Vec<(String, Isometry2<f64>, Arc<Shape>)>) {
         let c = &mut self.contact;
-        // A robot seen somewhere new (or first seen) may stand in a claim.
+        let before: HashMap<&str, &Isometry2<f64>> = c
+            .foreign
+            .iter()
+            .map(|(id, p, _)| (id.as_str(), p))
+            .collect();
+        let from: Vec<Option<Isometry2<f64>>> = robots
+            .iter()
+            .map(|(id, pose, _)| {
+                before.get(id.as_str()).copied().copied().filter(|p| {
+                    p != pose
+                        && (p.translation.vector - pose.translation.vector).norm() <= FOREIGN_JUMP
+                })
+            })
+            .collect();
+        // A robot seen somewhere new (or first seen) may stand in a claim: anywhere on
+        // its way there.
         for (k, (id, pose, shape)) in robots.iter().enumerate() {
             let same = c
                 .foreign
                 .get(k)
                 .is_some_and(|(i, p, s)| i == id && p == pose && Arc::ptr_eq(s, shape));
             if !same && c.guards {
-                c.pending
-                    .push((Point2::from(pose.translation.vector), shape.reach()));
+                c.pending.push(path_disc(
+                    from[k].as_ref().unwrap_or(pose),
+                    pose,
+                    shape.reach(),
+                ));
             }
         }
+        c.foreign_jump = robots
+            .iter()
+            .zip(&from)
+            .filter_map(|((_, pose, _), f)| {
+                f.map(|f| (f.translation.vector - pose.translation.vector).norm())
+            })
+            .fold(0.0, f64::max);
+        c.foreign_from = from;
         c.foreign_grid.clear();
         c.foreign_reach = 0.0;
         for (k, (_, pose, shape)) in robots.iter().enumerate() {
@@ -524,6 +570,11 @@ impl World {
     /// ([`collide::resolve`]), and each claims a fresh disc.
     pub(super) fn step_with_contact(&mut self, dt: f64) {
         self.arm();
+        // Other servers' robots move over this step from where their last frames but
+        // one showed them (this step only).
+        let jumps = std::mem::take(&mut self.contact.foreign_from);
+        let jump = std::mem::take(&mut self.contact.foreign_jump);
+        let from_of = |f: usize| jumps.get(f).copied().flatten();
         self.step_plain(dt, 1);
         let clock: Clock = self.clock();
         self.contact.generation += 1;
@@ -569,9 +620,11 @@ impl World {
                     }
                 });
                 if !c.foreign.is_empty() {
-                    c.foreign_grid.visit(&b.grown(c.foreign_reach), |f| {
+                    c.foreign_grid.visit(&b.grown(c.foreign_reach + jump), |f| {
                         let (_, pose, shape) = &c.foreign[f as usize];
-                        if disc_meets(&Point2::from(pose.translation.vector), shape.reach(), &b) {
+                        let from = from_of(f as usize).unwrap_or(*pose);
+                        let (at, r) = path_disc(&from, pose, shape.reach());
+                        if disc_meets(&at, r, &b) {
                             foreign.push(f);
                         }
                     });
@@ -635,14 +688,16 @@ impl World {
                     start: self.stores[s].before(i, clock).unwrap_or(end),
                     end,
                     shape,
+                    given: false,
                 }
             })
             .chain(foreign.iter().map(|&f| {
                 let (_, pose, shape) = &self.contact.foreign[f as usize];
                 Mover {
-                    start: *pose,
+                    start: from_of(f as usize).unwrap_or(*pose),
                     end: *pose,
                     shape,
+                    given: true,
                 }
             }))
             .collect();
