@@ -47,6 +47,10 @@ impl Server {
         let _watch = Abort(watch);
         let shutdown = stopped.notified();
         tokio::pin!(shutdown);
+        // The other servers' frames are decoded from the start when this world checks
+        // contact or has sensors (a lockstep server takes no step before its first
+        // request, and a frame another sent before then would be lost to a spawn check).
+        self.update_foreign();
         loop {
             let due = self.clock.next_due();
             if due.is_some_and(|t| t <= Instant::now()) {

@@ -463,3 +463,43 @@ async fn a_step_a_server_refuses_for_its_robot_is_answered_by_it() {
     assert_eq!(e.code(), Some(ErrorCode::OutOfRange), "{e}");
     drop((a, b));
 }
+
+/// A despawn or a lockstep step addressed to one server (`despawn/a`, `control/a`) that
+/// names another server's robot is refused by it, naming the robot, rather than dropped
+/// without an answer; the robot is left as it was.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_request_addressed_to_one_server_naming_anothers_robot_is_refused() {
+    let one = |id: &str, x: f64| one_bot("addr", ClockMode::Lockstep, id, x);
+    let (a, b, _client, world) = two_servers(&one("a", -5.0), &one("b", 5.0), "addr").await;
+    let ask = |verb: Verb, body: Vec<u8>| {
+        let key = world.keys().query(verb, "a");
+        let session = world.session().clone();
+        async move {
+            let replies = session.get(key).payload(body).await.unwrap();
+            let reply = tokio::time::timeout(WAIT, replies.recv_async())
+                .await
+                .expect("an answer")
+                .expect("a reply");
+            let err = reply.result().expect_err("refused").payload().to_bytes();
+            codec::decode::<fleetsim_proto::ProtoError>(&err).unwrap()
+        }
+    };
+    let despawn = codec::encode(&DespawnRequest {
+        ids: vec!["b-bot".into()],
+    });
+    let e = ask(Verb::Despawn, despawn).await;
+    assert_eq!(e.code, ErrorCode::UnknownRobot, "{e:?}");
+    assert!(
+        e.message.contains("b-bot") && e.message.contains("addressed"),
+        "{e:?}"
+    );
+    let step = codec::encode(&fleetsim_proto::control::ControlRequest::Step {
+        steps: 1,
+        commands: [("b-bot".to_string(), fleetsim_proto::Command::Stop {})].into(),
+        scans: Vec::new(),
+    });
+    let e = ask(Verb::Control, step).await;
+    assert_eq!(e.code, ErrorCode::UnknownRobot, "{e:?}");
+    assert_eq!(ids(&world).await.len(), 2, "b-bot is still there");
+    drop((a, b));
+}

@@ -11,7 +11,7 @@ use std::time::Instant;
 impl Server {
     pub(crate) fn despawn(&mut self, req: DespawnRequest, explicit: bool, reply: Reply) {
         let answers = explicit || self.is_default();
-        let result = self.despawn_mine(req, answers);
+        let result = self.despawn_mine(req, answers, explicit);
         match result {
             Ok(Some(mine)) if !mine.is_empty() => {
                 let bytes = codec::encode(&DespawnReply {
@@ -34,16 +34,22 @@ impl Server {
     }
 
     /// `Ok(None)`: nothing for this server; `Ok(Some(ids))`: removed (empty: an empty
-    /// request, answered by the server that answers for the request).
+    /// request, answered by the server that answers for the request). A request
+    /// addressed to this server (`explicit`) that names another server's robot is
+    /// refused whole, naming it.
     pub(crate) fn despawn_mine(
         &mut self,
         req: DespawnRequest,
         answers: bool,
+        explicit: bool,
     ) -> Result<Option<Vec<String>>, Refusal> {
         if req.ids.is_empty() {
             return Ok(answers.then(Vec::new));
         }
         self.check_known(&req.ids)?;
+        if explicit {
+            self.only_mine(&req.ids, "despawn")?;
+        }
         let mine: Vec<String> = req
             .ids
             .into_iter()

@@ -68,7 +68,17 @@ impl Server {
                     Err(e) => Err(e),
                 }
             }
-            Ok(Body::Control(req)) => self.control(req),
+            Ok(Body::Control(req)) => match &req {
+                // Addressed to this server, a step steps only its robots: a command for
+                // another's would be dropped without a word.
+                fleetsim_proto::control::ControlRequest::Step { commands, .. } if addressed => {
+                    match self.only_mine(commands.keys(), "control") {
+                        Ok(()) => self.control(req),
+                        Err(e) => Err(e),
+                    }
+                }
+                _ => self.control(req),
+            },
             Ok(Body::Stats) => Ok(Some(codec::encode(&self.stats()))),
             Ok(Body::Roster) => Ok(Some(self.roster())),
             Ok(Body::Map) => {
@@ -77,6 +87,29 @@ impl Server {
             }
         };
         self.answer(verb, answers, result, reply);
+    }
+}
+
+impl Server {
+    /// For a request addressed to this server: each robot it names is this server's,
+    /// else it is refused whole (`unknown_robot`), naming the first that is not.
+    pub(crate) fn only_mine<'a>(
+        &self,
+        ids: impl IntoIterator<Item = &'a String>,
+        verb: &str,
+    ) -> Result<(), Refusal> {
+        match ids.into_iter().find(|id| !self.world.contains(id)) {
+            None => Ok(()),
+            Some(other) => Err(Refusal::from(fleetsim_proto::ProtoError::new(
+                fleetsim_proto::ErrorCode::UnknownRobot,
+                format!(
+                    "robot {:?} is not server {:?}'s, and this request was addressed to it \
+                     (send it to `{verb}/*`, or to the robot's server)",
+                    fleetsim_proto::limits::echo(other),
+                    self.cfg.server
+                ),
+            ))),
+        }
     }
 }
 

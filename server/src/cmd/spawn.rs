@@ -73,13 +73,21 @@ impl Server {
                     // Another server's robot: its server answers for it, unless it does
                     // not exist or the request was addressed to this server.
                     Some(srv) if explicit || !m.servers().contains(&srv) => {
+                        let why = if m.servers().contains(&srv) {
+                            format!(
+                                ", but this request was addressed to server {:?} (send it to `spawn/{}` or `spawn/*`)",
+                                self.cfg.server,
+                                echo(srv)
+                            )
+                        } else {
+                            format!(", which is not serving world {:?}", self.cfg.name)
+                        };
                         return Err(Refusal::from(ProtoError::new(
                             ErrorCode::UnknownServer,
                             format!(
-                                "robot {:?} names server {:?}, which is not serving world {:?} here (servers: {})",
+                                "robot {:?} names server {:?}{why} (servers: {})",
                                 s.id,
                                 echo(srv),
-                                self.cfg.name,
                                 echo_ids(&m.servers())
                             ),
                         )));
