@@ -248,6 +248,22 @@ fn the_cli_refuses_numbers_out_of_range_before_it_connects() {
         assert!(err.contains("is not a"), "{argv:?}: {err}");
     }
     assert!(Args::try_parse_from(with(&["--duration", "0.5", "--hz", "0.5"])).is_ok());
+    // The Zenoh options, short and long, before or after the subcommand (`mode` is
+    // also a subcommand: its argument is not the session mode).
+    for argv in [
+        &["fleetsim", "-m", "client", "list"][..],
+        &[
+            "fleetsim",
+            "list",
+            "-m",
+            "client",
+            "-e",
+            "tcp/127.0.0.1:7447",
+        ],
+        &["fleetsim", "--mode", "peer", "mode", "lockstep"],
+    ] {
+        assert!(Args::try_parse_from(argv).is_ok(), "{argv:?}");
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
