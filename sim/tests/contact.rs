@@ -741,6 +741,18 @@ fn another_servers_robot_is_met_on_its_way_from_one_frame_to_the_next() {
         let (c, _) = w.take_contacts();
         assert_eq!(c.len(), 1, "{c:?}");
     }
+    // Two frames before a step (the first carried it past): the step takes both moves.
+    let mut w = World::new();
+    w.set_collisions(Some(Collisions::Stop));
+    w.spawn(vec![disc("a", 0.0, 0.0, 0.0)], 0.0, 0.0)
+        .expect("spawn");
+    w.set_foreign(foreign_at(2.0));
+    w.step(DT);
+    w.set_foreign(foreign_at(-1.0));
+    w.set_foreign(foreign_at(-2.0));
+    w.step(DT);
+    let s = w.state("a").expect("a");
+    assert!(s.stalled && s.contacts == ["b"], "{s:?}");
     // A move longer than FOREIGN_JUMP is a jump, not a motion: nothing on the way.
     let mut w = World::new();
     w.set_collisions(Some(Collisions::Stop));

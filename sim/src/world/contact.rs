@@ -395,15 +395,21 @@ impl World {
     /// world's robots still makes them meet.
     pub fn set_foreign(&mut self, robots: Vec<(String, Isometry2<f64>, Arc<Shape>)>) {
         let c = &mut self.contact;
-        let before: HashMap<&str, &Isometry2<f64>> = c
+        // Where each stood before: a move no step has taken yet (two frames between
+        // steps) starts where the first began.
+        let before: HashMap<&str, Isometry2<f64>> = c
             .foreign
             .iter()
-            .map(|(id, p, _)| (id.as_str(), p))
+            .enumerate()
+            .map(|(k, (id, p, _))| {
+                let from = c.foreign_from.get(k).copied().flatten();
+                (id.as_str(), from.unwrap_or(*p))
+            })
             .collect();
         let from: Vec<Option<Isometry2<f64>>> = robots
             .iter()
             .map(|(id, pose, _)| {
-                before.get(id.as_str()).copied().copied().filter(|p| {
+                before.get(id.as_str()).copied().filter(|p| {
                     p != pose
                         && (p.translation.vector - pose.translation.vector).norm() <= FOREIGN_JUMP
                 })
