@@ -68,17 +68,17 @@ impl Server {
                     Err(e) => Err(e),
                 }
             }
-            Ok(Body::Control(req)) => match &req {
+            Ok(Body::Control(req)) => {
                 // Addressed to this server, a step steps only its robots: a command for
                 // another's would be dropped without a word.
-                fleetsim_proto::control::ControlRequest::Step { commands, .. } if addressed => {
-                    match self.only_mine(commands.keys(), "control") {
-                        Ok(()) => self.control(req),
-                        Err(e) => Err(e),
+                let named = match &req {
+                    fleetsim_proto::control::ControlRequest::Step { commands, .. } if addressed => {
+                        self.only_mine(commands.keys(), "control")
                     }
-                }
-                _ => self.control(req),
-            },
+                    _ => Ok(()),
+                };
+                named.and_then(|()| self.control(req))
+            }
             Ok(Body::Stats) => Ok(Some(codec::encode(&self.stats()))),
             Ok(Body::Roster) => Ok(Some(self.roster())),
             Ok(Body::Map) => {
@@ -88,9 +88,7 @@ impl Server {
         };
         self.answer(verb, answers, result, reply);
     }
-}
 
-impl Server {
     /// For a request addressed to this server: each robot it names is this server's,
     /// else it is refused whole (`unknown_robot`), naming the first that is not.
     pub(crate) fn only_mine<'a>(
